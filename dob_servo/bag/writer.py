@@ -1,0 +1,441 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Write rosbag2 (Jazzy, metadata version 9) MCAP bag directories.
+
+A bag is a directory holding ``metadata.yaml`` and one ``<name>_0.mcap`` file,
+laid out as rosbag2's MCAP storage plugin writes it: profile ``ros2``, one
+``ros2msg`` schema per type with the complete definition text, one ``cdr``
+channel per topic with ``offered_qos_profiles`` and ``topic_type_hash``
+metadata, chunked and compressed records with message indexes, chunk
+indexes and statistics in the summary, and an MCAP Metadata record named
+``rosbag2`` holding the serialized bag metadata (written at open, like
+``SequentialWriter::open``, and again at close).
+
+Examples
+--------
+>>> with BagWriter('run1', compression='zstd') as bag:  # doctest: +SKIP
+...     cid = bag.add_topic('/servo/command', 'sensor_msgs/msg/JointState')
+...     bag.write(cid, 1_000_000, raw_cdr_bytes)
+
+"""
+
+import os
+import shutil
+
+from dob_servo import __version__
+from dob_servo.bag import qos as qos_mod
+from dob_servo.bag import typedefs
+from dob_servo.bag import yamlfmt
+from dob_servo.bag.errors import BagError
+from mcap.writer import CompressionType, Writer
+
+METADATA_FILE = 'metadata.yaml'
+METADATA_VERSION = 9
+STORAGE_ID = 'mcap'
+PROFILE = 'ros2'
+LIBRARY = f'dob_servo {__version__} (python mcap writer, rosbag2 jazzy layout)'
+#: ``std::chrono::nanoseconds::max()``, rosbag2's start time of an empty bag.
+NS_MAX = 9223372036854775807
+
+COMPRESSIONS = {
+    'zstd': CompressionType.ZSTD,
+    'lz4': CompressionType.LZ4,
+    'none': CompressionType.NONE,
+}
+
+
+class _UnbufferedFile:
+    """
+    A binary file the MCAP writer writes straight to the OS.
+
+    The MCAP writer already gathers each chunk into one ``write``; passing
+    the file unbuffered makes every finished chunk reach the file at once, so
+    a killed recorder leaves all complete chunks on disk.
+    """
+
+    def __init__(self, path):
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self._pos = 0
+
+    def write(self, data):
+        view = memoryview(data)
+        while view:
+            written = os.write(self._fd, view)
+            view = view[written:]
+        self._pos += len(data)
+        return len(data)
+
+    def tell(self):
+        return self._pos
+
+    def flush(self):
+        pass
+
+    def close(self):
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def mcap_file_name(bag_dir):
+    """
+    Return the name of the (single) MCAP file of a bag directory.
+
+    Parameters
+    ----------
+    bag_dir : str
+        Bag directory path.
+
+    Returns
+    -------
+    str
+        ``<basename>_0.mcap``, as rosbag2 names the first file.
+
+    """
+    base = os.path.basename(os.path.normpath(bag_dir))
+    return f'{base}_0.mcap'
+
+
+def bag_metadata(relative_file, topics, compression_format='', ros_distro='jazzy',
+                 custom_data=None):
+    """
+    Build rosbag2's ``BagMetadata`` (version 9) as an ordered dict.
+
+    Parameters
+    ----------
+    relative_file : str
+        The MCAP file name inside the bag directory.
+    topics : list of dict
+        Per topic: ``name``, ``type``, ``serialization_format``,
+        ``offered_qos_profiles`` (list of dict), ``type_description_hash``,
+        ``message_count``, ``first`` and ``last`` log times (ns, or None).
+    compression_format : str
+        rosbag2 file/message compression; ``''`` for MCAP chunk compression.
+    ros_distro : str
+        ROS distribution name.
+    custom_data : dict, optional
+        Free key-value strings.
+
+    Returns
+    -------
+    dict
+        Keys in rosbag2's order, as ``convert<BagMetadata>::encode`` emits.
+
+    """
+    firsts = [t['first'] for t in topics if t.get('first') is not None]
+    lasts = [t['last'] for t in topics if t.get('last') is not None]
+    start = min(firsts) if firsts else NS_MAX
+    duration = (max(lasts) - start) if firsts else 0
+    count = sum(t['message_count'] for t in topics)
+    entries = []
+    for topic in topics:
+        entries.append({
+            'topic_metadata': {
+                'name': topic['name'],
+                'type': topic['type'],
+                'serialization_format': topic.get('serialization_format', 'cdr'),
+                'offered_qos_profiles': list(topic.get('offered_qos_profiles', [])),
+                'type_description_hash': topic.get('type_description_hash', ''),
+            },
+            'message_count': topic['message_count'],
+        })
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': STORAGE_ID,
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': count,
+        'topics_with_message_count': entries,
+        'compression_format': compression_format,
+        'compression_mode': '',
+        'relative_file_paths': [relative_file],
+        'files': [{
+            'path': relative_file,
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'duration': {'nanoseconds': duration},
+            'message_count': count,
+        }],
+        'custom_data': dict(custom_data or {}),
+        'ros_distro': ros_distro,
+    }
+
+
+def write_metadata_yaml(bag_dir, metadata):
+    """
+    Write ``metadata.yaml`` atomically (temporary file, then rename).
+
+    Parameters
+    ----------
+    bag_dir : str
+        Bag directory.
+    metadata : dict
+        From :func:`bag_metadata`.
+
+    """
+    path = os.path.join(bag_dir, METADATA_FILE)
+    tmp = path + '.tmp'
+    with open(tmp, 'w', encoding='utf-8') as stream:
+        stream.write(yamlfmt.dump({'rosbag2_bagfile_information': metadata}) + '\n')
+        stream.flush()
+        os.fsync(stream.fileno())
+    os.replace(tmp, path)
+
+
+def prepare_bag_dir(bag_dir, overwrite=False):
+    """
+    Create an empty bag directory, refusing to clobber an existing one.
+
+    Parameters
+    ----------
+    bag_dir : str
+        Directory to create.
+    overwrite : bool
+        Replace an existing bag directory (only one that holds nothing but
+        bag files: ``metadata.yaml``, ``*.mcap``, ``*.db3``).
+
+    Raises
+    ------
+    BagError
+        If the path exists and ``overwrite`` is false, or it is not a bag.
+
+    """
+    if os.path.lexists(bag_dir):
+        if not overwrite:
+            raise BagError(f'{bag_dir}: bag directory already exists, will not overwrite it '
+                           '(set overwrite to replace it)')
+        if not os.path.isdir(bag_dir) or os.path.islink(bag_dir):
+            raise BagError(f'{bag_dir}: exists and is not a bag directory, will not replace it')
+        allowed = ('.mcap', '.db3', '.yaml', '.tmp', '.truncated', '.zstd', '.lz4')
+        strange = [n for n in os.listdir(bag_dir) if not n.endswith(allowed)]
+        if strange:
+            raise BagError(f'{bag_dir}: holds non-bag files ({strange[0]}), will not replace it')
+        shutil.rmtree(bag_dir)
+    try:
+        os.makedirs(bag_dir)
+    except OSError as error:
+        raise BagError(f'{bag_dir}: cannot create bag directory ({error.strerror})') from None
+
+
+class BagWriter:
+    """
+    Writer of a rosbag2 MCAP bag directory; use it as a context manager.
+
+    Parameters
+    ----------
+    path : str
+        Bag directory to create.
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression.
+    chunk_size : int
+        Uncompressed chunk size (bytes) at which a chunk is closed.
+    overwrite : bool
+        Replace an existing bag directory.
+    ros_distro : str, optional
+        Stored in the metadata; default ``$ROS_DISTRO`` or ``jazzy``.
+    custom_data : dict, optional
+        Stored as rosbag2 ``custom_data``.
+
+    Notes
+    -----
+    Not thread safe: call it from one thread (the recorder's disk thread).
+
+    """
+
+    def __init__(self, path, compression='zstd', chunk_size=1024 * 1024, overwrite=False,
+                 ros_distro=None, custom_data=None):
+        if compression not in COMPRESSIONS:
+            raise BagError(f'{path}: unknown compression {compression!r} '
+                           '(use one of ' + ', '.join(COMPRESSIONS) + ')')
+        if int(chunk_size) <= 0:
+            raise BagError(f'{path}: chunk_size must be positive, got {chunk_size}')
+        self.path = path
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.overwrite = overwrite
+        self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
+        self.custom_data = dict(custom_data or {})
+        self.file_name = mcap_file_name(path)
+        self._stream = None
+        self._writer = None
+        self._schemas = {}
+        self._topics = {}
+        self._by_channel = {}
+        self._closed = False
+
+    # -- life cycle ---------------------------------------------------------
+    def open(self):  # noqa: A003 - named like rosbags' writers
+        """
+        Create the directory and the MCAP file, and write header and metadata.
+
+        Returns
+        -------
+        BagWriter
+            ``self``.
+
+        """
+        prepare_bag_dir(self.path, self.overwrite)
+        self._stream = _UnbufferedFile(os.path.join(self.path, self.file_name))
+        self._writer = Writer(self._stream, chunk_size=self.chunk_size,
+                              compression=COMPRESSIONS[self.compression])
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._write_metadata_record()
+        return self
+
+    def __enter__(self):
+        """Open the bag."""
+        return self.open()
+
+    def __exit__(self, exc_type, exc, traceback):
+        """Finalise the bag (summary, indexes, metadata.yaml), also on error."""
+        self.close()
+
+    @property
+    def topics(self):
+        """
+        Topic records, ``{name: dict}`` with counts and first/last log times.
+
+        Returns
+        -------
+        dict
+            Keys ``name``, ``type``, ``channel_id``, ``message_count``...
+
+        """
+        return self._topics
+
+    def metadata(self):
+        """
+        Return the bag metadata as it stands.
+
+        Returns
+        -------
+        dict
+            rosbag2 ``BagMetadata`` (version 9).
+
+        """
+        return bag_metadata(self.file_name, list(self._topics.values()),
+                            ros_distro=self.ros_distro, custom_data=self.custom_data)
+
+    def _write_metadata_record(self):
+        serialized = yamlfmt.dump(self.metadata()) + '\n'
+        self._writer.add_metadata('rosbag2', {'serialized_metadata': serialized})
+
+    def close(self):
+        """Write the summary, the final metadata record and ``metadata.yaml``."""
+        if self._writer is None or self._closed:
+            return
+        self._closed = True
+        try:
+            self._write_metadata_record()
+            self._writer.finish()
+        finally:
+            self._stream.close()
+        write_metadata_yaml(self.path, self.metadata())
+
+    # -- topics and messages ------------------------------------------------
+    def add_topic(self, name, type_name, offered_qos_profiles=(), type_hash=None,
+                  definition=None, serialization_format='cdr'):
+        """
+        Register a topic (schema once per type, one channel per topic).
+
+        Parameters
+        ----------
+        name : str
+            Topic name, e.g. ``/clock``.
+        type_name : str
+            ``pkg/msg/Type``.
+        offered_qos_profiles : list of dict
+            Publishers' offers, from :func:`dob_servo.bag.qos.profile_to_dict`.
+        type_hash : str, optional
+            ``RIHS01_...``; looked up from the installed type if None.
+        definition : str, optional
+            Complete ``ros2msg`` text; built from the installed ``.msg`` if None.
+        serialization_format : str
+            Message encoding, ``cdr``.
+
+        Returns
+        -------
+        int
+            The channel id, for :meth:`write`.
+
+        """
+        if name in self._topics:
+            return self._topics[name]['channel_id']
+        if self._writer is None:
+            raise BagError(f'{self.path}: bag is not open')
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            text = definition if definition is not None else \
+                typedefs.message_definition(type_name)
+            schema_id = self._writer.register_schema(type_name, 'ros2msg', text.encode())
+            self._schemas[type_name] = schema_id
+        if type_hash is None:
+            type_hash = typedefs.type_hash(type_name)
+        profiles = list(offered_qos_profiles)
+        channel_id = self._writer.register_channel(
+            topic=name, message_encoding=serialization_format, schema_id=schema_id,
+            metadata={'offered_qos_profiles': qos_mod.dump_profiles(profiles),
+                      'topic_type_hash': type_hash})
+        record = {
+            'name': name, 'type': type_name, 'serialization_format': serialization_format,
+            'offered_qos_profiles': profiles, 'type_description_hash': type_hash,
+            'message_count': 0, 'first': None, 'last': None, 'channel_id': channel_id,
+        }
+        self._topics[name] = record
+        self._by_channel[channel_id] = record
+        return channel_id
+
+    def write(self, channel_id, log_time, data, publish_time=0):
+        """
+        Append one serialized message.
+
+        Parameters
+        ----------
+        channel_id : int
+            From :meth:`add_topic`.
+        log_time : int
+            Receive time (ns).
+        data : bytes
+            CDR bytes, as received.
+        publish_time : int
+            Source time stamp (ns), 0 if unknown.
+
+        """
+        record = self._by_channel[channel_id]
+        if record['first'] is None:
+            record['first'] = log_time
+        record['last'] = log_time
+        record['message_count'] += 1
+        self._writer.add_message(channel_id, log_time, data, publish_time)
+
+    def write_many(self, batch):
+        """
+        Append many messages; faster than calling :meth:`write` per message.
+
+        Parameters
+        ----------
+        batch : list of tuple
+            ``(channel_id, log_time, data, publish_time)`` in log-time order.
+
+        """
+        add = self._writer.add_message
+        by_channel = self._by_channel
+        for channel_id, log_time, data, publish_time in batch:
+            record = by_channel[channel_id]
+            if record['first'] is None:
+                record['first'] = log_time
+            record['last'] = log_time
+            record['message_count'] += 1
+            add(channel_id, log_time, data, publish_time)

@@ -1,0 +1,50 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+ROS interface names shared by the nodes, the bag layer and the report.
+
+This module imports no rclpy, so offline code (bag reading, report) can use
+it. The contract is fixed in ``docs/DESIGN.md``.
+"""
+
+#: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``.
+CONTROLLER_STATE_FIELDS = (
+    't', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd', 'delta', 'u', 'dob_enabled', 'saturated')
+
+#: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/plant_state``.
+PLANT_STATE_FIELDS = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'd', 'u_plus_d')
+
+JOINT_STATES = '/joint_states'
+COMMAND = '/servo/command'
+DISTURBANCE = '/servo/disturbance'
+REFERENCE = '/servo/reference'
+CONTROLLER_STATE = '/servo/controller_state'
+PLANT_STATE = '/servo/plant_state'
+CLOCK = '/clock'
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+
+#: Every topic of a running experiment with its message type, ``{topic: type}``.
+SERVO_TOPICS = {
+    CLOCK: CLOCK_TYPE,
+    JOINT_STATES: JOINT_STATE_TYPE,
+    COMMAND: JOINT_STATE_TYPE,
+    DISTURBANCE: JOINT_STATE_TYPE,
+    REFERENCE: JOINT_STATE_TYPE,
+    CONTROLLER_STATE: MULTI_ARRAY_TYPE,
+    PLANT_STATE: MULTI_ARRAY_TYPE,
+}
