@@ -31,6 +31,8 @@ setup(
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
         (os.path.join('share', package_name, 'config', 'experiments'),
          glob('config/experiments/*.yaml')),
+        (os.path.join('share', package_name, 'config', 'controllers'),
+         glob('config/controllers/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,0 +1,37 @@
+# The paper's system as ROS 2 parameters (params-file format, one section per node):
+# actual plant P(s), nominal model Pn(s), PID C(s) = 10 + 40/s + 0.2 s and
+# Q(s) = 1 / (1e-6 s^2 + 0.002 s + 1) (eq. 13, tau = 1 ms), at a 1 kHz control rate.
+# The offline simulator (`dob-servo simulate`) reads this same file.
+/plant:
+  ros__parameters:
+    # P(s) = (15.985 s + 18.75) / (0.239 s^3 + 10.107 s^2 + 0.634 s + 0.00677), rad/V
+    model.num: [15.985, 18.75]
+    model.den: [0.239, 10.107, 0.634, 0.00677]
+    sample_time: 0.001
+    substeps: 1
+    mode: lockstep
+    duration: 8.0
+/controller:
+  ros__parameters:
+    use_sim_time: true
+    kp: 10.0
+    ki: 40.0
+    kd: 0.2
+    derivative_filter_time: 0.0001
+    derivative_on: error
+    anti_windup: none
+    dob.enabled: true
+    dob.tau: 0.001
+    dob.order: 2
+    dob.relative_degree: 2
+    dob.method: tustin
+    # Pn(s) = 1.53 / (0.0254 s^2 + s), rad/V
+    nominal.num: [1.53]
+    nominal.den: [0.0254, 1.0, 0.0]
+    sample_time: 0.001
+/reference:
+  ros__parameters:
+    use_sim_time: true
+/disturbance:
+  ros__parameters:
+    use_sim_time: true

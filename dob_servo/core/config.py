@@ -1,0 +1,249 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Settings from ROS 2 params files, shared by the nodes and the offline simulator.
+
+A params file maps node names (``/plant``, ``plant`` or ``/**``) to
+``ros__parameters``; nested keys flatten to dotted names (``dob: {tau: ..}`` is
+``dob.tau``). Later files override earlier ones, as with several
+``--params-file`` arguments.
+"""
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+
+import yaml
+
+from .controller import ControllerConfig
+from .errors import ConfigError
+from .lti import TransferFunction
+
+NODE_NAMES = ('plant', 'controller', 'reference', 'disturbance')
+EXPERIMENTS = ('step_disturbance', 'sine_disturbance', 'sine_tracking')
+CONTROLLER_VARIANTS = ('pid', 'pid_dob')
+
+#: ROS parameter name -> ControllerConfig field.
+CONTROLLER_PARAMETERS = {
+    'kp': 'kp', 'ki': 'ki', 'kd': 'kd',
+    'derivative_filter_time': 'derivative_filter_time',
+    'derivative_on': 'derivative_on',
+    'u_min': 'u_min', 'u_max': 'u_max',
+    'anti_windup': 'anti_windup', 'tracking_time': 'tracking_time',
+    'dob.enabled': 'dob_enabled', 'dob.tau': 'dob_tau', 'dob.order': 'dob_order',
+    'dob.relative_degree': 'dob_relative_degree', 'dob.method': 'dob_method',
+    'nominal.num': 'nominal_num', 'nominal.den': 'nominal_den',
+    'sample_time': 'sample_time',
+}
+
+PROFILE_PARAMETERS = ('profile', 'amplitude', 'frequency_hz', 'start_time', 'offset', 'seed',
+                      'phase', 'end_frequency_hz', 'duration', 'sample_time', 'components')
+
+PAPER_PLANT_NUM = (15.985, 18.75)
+PAPER_PLANT_DEN = (0.239, 10.107, 0.634, 0.00677)
+
+
+def config_dir():
+    """Return the directory of the package's params files (source tree or install share)."""
+    here = Path(__file__).resolve().parents[2] / 'config'
+    if (here / 'paper.yaml').is_file():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('dob_servo')) / 'config'
+    except Exception as error:  # noqa: BLE001 - any lookup failure means "not installed"
+        raise ConfigError(f'cannot find the dob_servo config directory: {error}') from None
+
+
+def _flatten(prefix, value, out):
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _flatten(f'{prefix}.{key}' if prefix else str(key), item, out)
+    else:
+        out[prefix] = value
+
+
+def load_params_file(path):
+    """
+    Read one ROS 2 params file.
+
+    Returns
+    -------
+    dict
+        ``{node_name: {parameter: value}}`` with names without the leading
+        slash and ``'**'`` for the wildcard section.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, malformed YAML or a section without ``ros__parameters``.
+
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding='utf-8')
+    except OSError as error:
+        raise ConfigError(f'{path}: cannot read params file ({error.strerror})') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ConfigError(f'{path}: malformed YAML{where}') from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f'{path}: a params file must map node names to ros__parameters')
+    result = {}
+    for node, section in data.items():
+        if not isinstance(section, dict) or 'ros__parameters' not in section:
+            raise ConfigError(f'{path}: section {node!r} has no ros__parameters')
+        params = {}
+        _flatten('', section['ros__parameters'] or {}, params)
+        result.setdefault(str(node).lstrip('/'), {}).update(params)
+    return result
+
+
+def merge_params_files(paths):
+    """Merge params files in order; returns ``{node: params}`` for NODE_NAMES with '**' applied."""
+    merged = {}
+    for path in paths:
+        for node, params in load_params_file(path).items():
+            merged.setdefault(node, {}).update(params)
+    wildcard = merged.pop('**', {})
+    return {node: {**wildcard, **merged.get(node, {})} for node in NODE_NAMES}
+
+
+def controller_config_from_params(params, base=None):
+    """Return a validated ControllerConfig from controller node parameters."""
+    changes = {}
+    for name, field_name in CONTROLLER_PARAMETERS.items():
+        if name in params:
+            value = params[name]
+            if field_name in ('nominal_num', 'nominal_den'):
+                value = tuple(float(v) for v in value)
+            changes[field_name] = value
+    return (base or ControllerConfig()).with_changes(**changes)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """
+    Settings of the simulated plant.
+
+    Attributes
+    ----------
+    num, den : tuple of float
+        P(s) coefficients (rad/V), descending powers of s.
+    sample_time : float
+        Step dt (s).
+    substeps : int
+    initial_state : tuple of float
+        Empty for zeros.
+    noise_stddev : float
+        Measurement noise zeta (rad), 0 for none.
+    noise_seed : int
+    duration : float
+        Run length (s); 0 = no end.
+
+    """
+
+    num: tuple = PAPER_PLANT_NUM
+    den: tuple = PAPER_PLANT_DEN
+    sample_time: float = 1e-3
+    substeps: int = 1
+    initial_state: tuple = ()
+    noise_stddev: float = 0.0
+    noise_seed: int = 0
+    duration: float = 8.0
+
+    def model(self):
+        """Return P(s)."""
+        return TransferFunction(self.num, self.den, name='plant model P')
+
+    def steps(self):
+        """Return the number of steps of the run."""
+        return int(round(self.duration / self.sample_time))
+
+    @classmethod
+    def from_params(cls, params):
+        """Build from plant node parameters."""
+        def get(name, default):
+            return params.get(name, default)
+        config = cls(
+            num=tuple(float(v) for v in get('model.num', PAPER_PLANT_NUM)),
+            den=tuple(float(v) for v in get('model.den', PAPER_PLANT_DEN)),
+            sample_time=float(get('sample_time', 1e-3)),
+            substeps=int(get('substeps', 1)),
+            initial_state=tuple(float(v) for v in get('initial_state', ())),
+            noise_stddev=float(get('noise.stddev', 0.0)),
+            noise_seed=int(get('noise.seed', 0)),
+            duration=float(get('duration', 8.0)),
+        )
+        config.model()
+        if not (config.duration >= 0.0 and math.isfinite(config.duration)):
+            raise ConfigError(f'plant duration must be >= 0 and finite, got {config.duration}')
+        return config
+
+
+def profile_spec(params):
+    """Return the profile settings of a reference/disturbance parameter dict."""
+    return {key: params[key] for key in PROFILE_PARAMETERS if key in params}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One run: the plant, the controller and the two signal sources."""
+
+    name: str = 'custom'
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    reference: dict = field(default_factory=lambda: {'profile': 'none'})
+    disturbance: dict = field(default_factory=lambda: {'profile': 'none'})
+
+
+def experiment_from_files(paths, name='custom'):
+    """Build an ExperimentConfig from params files (the same ones the nodes get)."""
+    params = merge_params_files(paths)
+    return ExperimentConfig(
+        name=name,
+        plant=PlantConfig.from_params(params['plant']),
+        controller=controller_config_from_params(params['controller']),
+        reference=profile_spec(params['reference']),
+        disturbance=profile_spec(params['disturbance']),
+    )
+
+
+def experiment_files(experiment, variant, directory=None):
+    """
+    Return the params files of one paper experiment and controller variant.
+
+    ``[paper.yaml, controllers/<variant>.yaml, experiments/<experiment>.yaml]``.
+    """
+    directory = Path(directory) if directory else config_dir()
+    if variant not in CONTROLLER_VARIANTS:
+        raise ConfigError(f'unknown controller {variant!r}; use one of {CONTROLLER_VARIANTS}')
+    files = [directory / 'paper.yaml', directory / 'controllers' / f'{variant}.yaml',
+             directory / 'experiments' / f'{experiment}.yaml']
+    for path in files:
+        if not path.is_file():
+            raise ConfigError(f'{path}: no such params file (experiment {experiment!r})')
+    return files
+
+
+def paper_experiment(experiment, variant):
+    """Return the ExperimentConfig of a paper experiment for `variant` (pid or pid_dob)."""
+    return experiment_from_files(experiment_files(experiment, variant),
+                                 name=f'{experiment}/{variant}')

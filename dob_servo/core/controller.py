@@ -1,0 +1,245 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The PID + DOB servo controller: one object that the simulator and the node share.
+
+Changes of any setting mid-run are bumpless: the command that the new settings
+would give for the last inputs is made equal to the old one by moving the PID
+integral by the difference (bumpless transfer by integral re-initialisation).
+"""
+
+from dataclasses import asdict, dataclass, field, replace
+import math
+
+from .dob import DisturbanceObserver
+from .errors import ConfigError
+from .lti import DISCRETISATION_METHODS, TransferFunction
+from .pid import AntiWindup, Pid, PidGains
+from .qfilter import check_realizable, umeno_hori
+
+PAPER_NOMINAL_NUM = (1.53,)
+PAPER_NOMINAL_DEN = (0.0254, 1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """
+    Every setting of the servo controller (defaults: the paper's design).
+
+    Attributes
+    ----------
+    kp, ki, kd : float
+        PID gains (V/rad, V/(rad s), V s/rad); the paper's C(s) = 10 + 40/s + 0.2 s.
+    derivative_filter_time : float
+        Tf (s) of the derivative filter; 0.1 ms changes the paper's step peak by 0.1 %.
+    derivative_on : {'error', 'measurement'}
+    u_min, u_max : float
+        Command limits (V); unlimited by default, as in the paper's simulation.
+    anti_windup : str
+        ``none``, ``back_calculation`` or ``conditional_integration``.
+    tracking_time : float
+        Tt (s) for back-calculation, 0 = automatic.
+    dob_enabled : bool
+        Subtract the disturbance estimate from the PID output.
+    dob_tau : float
+        Q filter time constant tau (s).
+    dob_order, dob_relative_degree : int
+        N and r of the Umeno-Hori filter, eq. (5); r must be >= Pn's relative degree.
+    dob_method : str
+        Discretisation of the DOB filters (``tustin``, ``zoh``, ``foh``).
+    nominal_num, nominal_den : tuple of float
+        Pn(s) coefficients, descending powers of s.
+    sample_time : float
+        Control step dt (s).
+
+    """
+
+    kp: float = 10.0
+    ki: float = 40.0
+    kd: float = 0.2
+    derivative_filter_time: float = 1e-4
+    derivative_on: str = 'error'
+    u_min: float = -math.inf
+    u_max: float = math.inf
+    anti_windup: str = 'none'
+    tracking_time: float = 0.0
+    dob_enabled: bool = True
+    dob_tau: float = 1e-3
+    dob_order: int = 2
+    dob_relative_degree: int = 2
+    dob_method: str = 'tustin'
+    nominal_num: tuple = field(default=PAPER_NOMINAL_NUM)
+    nominal_den: tuple = field(default=PAPER_NOMINAL_DEN)
+    sample_time: float = 1e-3
+
+    def gains(self):
+        """Return the PID gains (validated)."""
+        return PidGains(self.kp, self.ki, self.kd, self.derivative_filter_time)
+
+    def nominal(self):
+        """Return Pn(s)."""
+        return TransferFunction(self.nominal_num, self.nominal_den, name='nominal model Pn')
+
+    def q_filter(self):
+        """Return Q(s) of eq. (5)."""
+        return umeno_hori(self.dob_order, self.dob_relative_degree, self.dob_tau)
+
+    def validate(self):
+        """
+        Check every rule, including the ones that tie settings together.
+
+        Raises
+        ------
+        ConfigError
+            With a message naming the offending values.
+
+        """
+        self.gains()
+        if not (self.sample_time > 0.0 and math.isfinite(self.sample_time)):
+            raise ConfigError(f'sample_time must be positive and finite, got {self.sample_time}')
+        if math.isnan(self.u_min) or math.isnan(self.u_max) or not self.u_min < self.u_max:
+            raise ConfigError(
+                f'u_min must be < u_max, got u_min={self.u_min}, u_max={self.u_max}')
+        AntiWindup.parse(self.anti_windup)
+        if self.derivative_on not in ('error', 'measurement'):
+            raise ConfigError(
+                f"derivative_on must be 'error' or 'measurement', got {self.derivative_on!r}")
+        if self.dob_method not in DISCRETISATION_METHODS:
+            raise ConfigError(
+                f'dob.method must be one of {DISCRETISATION_METHODS}, got {self.dob_method!r}')
+        if not (self.tracking_time >= 0.0 and math.isfinite(self.tracking_time)):
+            raise ConfigError(f'tracking_time must be >= 0 and finite, got {self.tracking_time}')
+        check_realizable(self.q_filter(), self.nominal())
+        return self
+
+    def with_changes(self, **changes):
+        """Return a validated copy with `changes` applied."""
+        unknown = set(changes) - set(asdict(self))
+        if unknown:
+            raise ConfigError(f'unknown controller setting(s): {sorted(unknown)}')
+        return replace(self, **changes).validate()
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    """
+    One controller step; all voltages in V, positions in rad.
+
+    The field order follows ``dob_servo.interface.CONTROLLER_STATE_FIELDS``
+    (without the time).
+    """
+
+    r: float
+    y: float
+    error: float
+    u_r: float
+    p: float
+    i: float
+    d: float
+    delta: float
+    u: float
+    dob_enabled: bool
+    saturated: bool
+
+    def as_row(self, t):
+        """Return ``(t, r, y, error, u_r, p, i, d, delta, u, dob_enabled, saturated)`` as floats."""
+        return (float(t), self.r, self.y, self.error, self.u_r, self.p, self.i, self.d,
+                self.delta, self.u, float(self.dob_enabled), float(self.saturated))
+
+
+class ServoController:
+    """
+    PID outer loop plus DOB inner loop, one step at a time.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+
+    """
+
+    def __init__(self, config=None):
+        self.config = (config or ControllerConfig()).validate()
+        c = self.config
+        self.pid = Pid(c.gains(), c.sample_time, c.u_min, c.u_max, c.anti_windup,
+                       c.tracking_time, c.derivative_on)
+        self.dob = DisturbanceObserver(c.nominal(), c.q_filter(), c.sample_time, c.dob_method)
+        self._last_inputs = None
+        self.steps = 0
+
+    def step(self, r, y):
+        """
+        Compute the command for set-point `r` and measured position `y` (rad).
+
+        Returns
+        -------
+        ControllerOutput
+
+        """
+        terms = self.pid.compute(r, y)
+        enabled = self.config.dob_enabled
+        u_unsat = self.dob.solve(terms.u_r, y, enabled)
+        u = self.pid.saturate(u_unsat)
+        delta = self.dob.commit(y, u)
+        self.pid.advance(terms, u_unsat, u)
+        self._last_inputs = (r, y)
+        self.steps += 1
+        return ControllerOutput(r, y, terms.error, terms.u_r, terms.p, terms.i, terms.d,
+                                delta, u, enabled, u != u_unsat)
+
+    def peek(self, r, y):
+        """Return the unsaturated command for (r, y) without changing any state (V)."""
+        terms = self.pid.compute(r, y)
+        return self.dob.solve(terms.u_r, y, self.config.dob_enabled)
+
+    def reconfigure(self, config):
+        """
+        Switch to `config` between two steps, bumplessly.
+
+        Raises
+        ------
+        ConfigError
+            If `config` is invalid or changes the sample time; nothing changes then.
+
+        """
+        config = config.validate()
+        old = self.config
+        if config.sample_time != old.sample_time:
+            raise ConfigError(
+                f'sample_time cannot change at runtime ({old.sample_time} -> {config.sample_time})')
+        before = self.peek(*self._last_inputs) if self._last_inputs else None
+        if (config.nominal_num, config.nominal_den, config.dob_tau, config.dob_order,
+                config.dob_relative_degree, config.dob_method) != (
+                old.nominal_num, old.nominal_den, old.dob_tau, old.dob_order,
+                old.dob_relative_degree, old.dob_method):
+            self.dob.method = config.dob_method
+            self.dob.set_filter(config.q_filter(), config.nominal())
+        self.pid.set_gains(config.gains())
+        self.pid.set_limits(config.u_min, config.u_max)
+        self.pid.anti_windup = AntiWindup.parse(config.anti_windup)
+        self.pid.tracking_time = config.tracking_time
+        if config.derivative_on != self.pid.derivative_on and self._last_inputs:
+            r, y = self._last_inputs
+            self.pid.set_derivative_input(r - y if config.derivative_on == 'error' else -y)
+        self.pid.derivative_on = config.derivative_on
+        self.config = config
+        if before is not None:
+            self.pid.integral += before - self.peek(*self._last_inputs)
+
+    def reset(self):
+        """Return to the initial state (zero integral, filters and history)."""
+        self.pid.reset()
+        self.dob.reset()
+        self._last_inputs = None
+        self.steps = 0

@@ -1,0 +1,243 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Discrete PID in parallel form with a filtered derivative, limits and anti-windup.
+
+Continuous law::
+
+    u_r(s) = Kp e(s) + Ki / s e(s) + Kd s / (Tf s + 1) e(s)
+
+Discretisation at step dt: the integral by forward Euler, the filtered
+derivative by Tustin (backward difference when Tf = 0). The integral is stored
+as a voltage (the I term itself), so a change of Ki does not move the output.
+The algorithm lives here; the ROS wrapper is ``dob_servo.controller_node``
+(the split of control_toolbox's ``pid.cpp`` / ``pid_ros.cpp``).
+"""
+
+from dataclasses import dataclass
+import enum
+import math
+
+from .errors import ConfigError
+
+
+class AntiWindup(enum.Enum):
+    """
+    Anti-windup strategy of the integral term I (V), e the error, dt the step.
+
+    NONE
+        ``I[k+1] = I[k] + Ki e[k] dt``.
+    BACK_CALCULATION
+        ``I[k+1] = I[k] + Ki e[k] dt + (u_sat[k] - u_unsat[k]) dt / Tt``
+        (Astrom and Hagglund; Tt the tracking time constant, default
+        ``sqrt(Kd / Ki)``, i.e. sqrt(Ti Td), or Ti = Kp / Ki when Kd = 0).
+    CONDITIONAL_INTEGRATION
+        ``I[k+1] = I[k]`` while the output is saturated and ``e[k]`` drives it
+        further into the limit, else as NONE (clamping).
+    """
+
+    NONE = 'none'
+    BACK_CALCULATION = 'back_calculation'
+    CONDITIONAL_INTEGRATION = 'conditional_integration'
+
+    @classmethod
+    def parse(cls, value):
+        """Return the strategy named `value` (a member or its string value)."""
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value))
+        except ValueError:
+            names = ', '.join(member.value for member in cls)
+            raise ConfigError(f'unknown anti-windup strategy {value!r}; use one of {names}') \
+                from None
+
+
+def _finite(name, value, minimum=None):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f'{name} must be a number, got {value!r}') from None
+    if not math.isfinite(value):
+        raise ConfigError(f'{name} must be finite, got {value!r}')
+    if minimum is not None and value < minimum:
+        raise ConfigError(f'{name} must be >= {minimum}, got {value!r}')
+    return value
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """
+    Gains of the parallel PID.
+
+    Attributes
+    ----------
+    kp : float
+        Proportional gain (V/rad), >= 0.
+    ki : float
+        Integral gain (V/(rad s)), >= 0.
+    kd : float
+        Derivative gain (V s/rad), >= 0.
+    derivative_filter_time : float
+        Tf (s) of the derivative low-pass, >= 0 (0: unfiltered backward difference).
+
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    derivative_filter_time: float = 1e-4
+
+    def __post_init__(self):
+        """Validate: finite and non-negative."""
+        for name in ('kp', 'ki', 'kd', 'derivative_filter_time'):
+            object.__setattr__(self, name, _finite(name, getattr(self, name), 0.0))
+
+
+@dataclass(frozen=True)
+class PidTerms:
+    """
+    One evaluation of the PID.
+
+    Error e (rad), the P, I, D terms and their sum u_r (V), and the signal the
+    derivative acts on (e or -y, rad).
+    """
+
+    error: float
+    p: float
+    i: float
+    d: float
+    u_r: float
+    derivative_input: float
+
+
+class Pid:
+    """
+    Discrete parallel PID.
+
+    Parameters
+    ----------
+    gains : PidGains
+    dt : float
+        Step (s).
+    u_min, u_max : float, optional
+        Output limits (V); the integral's anti-windup uses them. -inf/inf: none.
+    anti_windup : AntiWindup or str, optional
+    tracking_time : float, optional
+        Tt (s) of back-calculation; 0 picks the default described in AntiWindup.
+    derivative_on : {'error', 'measurement'}
+        Differentiate e (as C(s) of the paper) or -y (no kick on set-point steps).
+
+    """
+
+    def __init__(self, gains, dt, u_min=-math.inf, u_max=math.inf,
+                 anti_windup=AntiWindup.NONE, tracking_time=0.0, derivative_on='error'):
+        self.dt = _finite('sample time', dt, 0.0)
+        if self.dt <= 0.0:
+            raise ConfigError(f'sample time must be positive, got {dt!r}')
+        self.integral = 0.0
+        self._d_state = 0.0
+        self._last_signal = 0.0
+        self.set_gains(gains)
+        self.set_limits(u_min, u_max)
+        self.anti_windup = AntiWindup.parse(anti_windup)
+        self.tracking_time = _finite('tracking_time', tracking_time, 0.0)
+        if derivative_on not in ('error', 'measurement'):
+            raise ConfigError(
+                f"derivative_on must be 'error' or 'measurement', got {derivative_on!r}")
+        self.derivative_on = derivative_on
+
+    def set_gains(self, gains):
+        """Replace the gains (the caller keeps the output continuous, see ServoController)."""
+        self.gains = gains
+        tf, dt = gains.derivative_filter_time, self.dt
+        if tf > 0.0:
+            self._d_pole = (2.0 * tf - dt) / (2.0 * tf + dt)
+            self._d_gain = 2.0 * gains.kd / (2.0 * tf + dt)
+        else:
+            self._d_pole = 0.0
+            self._d_gain = gains.kd / dt
+
+    def set_limits(self, u_min, u_max):
+        """Set the output limits (V); u_min < u_max, either may be infinite."""
+        u_min, u_max = float(u_min), float(u_max)
+        if math.isnan(u_min) or math.isnan(u_max) or not u_min < u_max:
+            raise ConfigError(f'u_min must be < u_max, got u_min={u_min}, u_max={u_max}')
+        self.u_min, self.u_max = u_min, u_max
+
+    def effective_tracking_time(self):
+        """Return Tt (s) of back-calculation."""
+        if self.tracking_time > 0.0:
+            return self.tracking_time
+        g = self.gains
+        if g.ki > 0.0 and g.kd > 0.0:
+            return math.sqrt(g.kd / g.ki)
+        if g.ki > 0.0 and g.kp > 0.0:
+            return g.kp / g.ki
+        return self.dt
+
+    def compute(self, r, y):
+        """
+        Evaluate the PID for set-point `r` and measurement `y` (rad), state unchanged.
+
+        Returns
+        -------
+        PidTerms
+
+        """
+        error = r - y
+        signal = error if self.derivative_on == 'error' else -y
+        d = self._d_pole * self._d_state + self._d_gain * (signal - self._last_signal)
+        p = self.gains.kp * error
+        return PidTerms(error, p, self.integral, d, p + self.integral + d, signal)
+
+    def saturate(self, u):
+        """Clip `u` to [u_min, u_max]."""
+        return min(max(u, self.u_min), self.u_max)
+
+    def advance(self, terms, u_unsat, u_sat):
+        """
+        Move to the next step after `terms` were applied.
+
+        Parameters
+        ----------
+        terms : PidTerms
+            The result of :meth:`compute` for this step.
+        u_unsat, u_sat : float
+            The total command before and after the limits (V); they may include
+            other additive terms (the DOB compensation), which anti-windup sees.
+
+        """
+        error = terms.error
+        increment = self.gains.ki * error * self.dt
+        if self.anti_windup is AntiWindup.BACK_CALCULATION:
+            increment += (u_sat - u_unsat) * self.dt / self.effective_tracking_time()
+        elif self.anti_windup is AntiWindup.CONDITIONAL_INTEGRATION:
+            if (u_unsat > self.u_max and error > 0.0) or (u_unsat < self.u_min and error < 0.0):
+                increment = 0.0
+        self.integral += increment
+        self._d_state = terms.d
+        self._last_signal = terms.derivative_input
+        return self.integral
+
+    def set_derivative_input(self, value):
+        """Set the previous derivative input (rad), used when derivative_on changes."""
+        self._last_signal = float(value)
+
+    def reset(self):
+        """Zero the integral and the derivative state."""
+        self.integral = 0.0
+        self._d_state = 0.0
+        self._last_signal = 0.0

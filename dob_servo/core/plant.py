@@ -1,0 +1,138 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Plant simulator: a transfer function discretised exactly (ZOH) for a held input.
+
+The input is held constant over each step `dt`; with `substeps` > 1 the step is
+split into equal ZOH sub-steps (the same exact result for a held input; useful
+to sample the state inside a step).
+"""
+
+import math
+
+import numpy as np
+
+from .errors import ConfigError
+from .lti import DiscreteStateSpace, StateSpaceFilter
+
+
+class Plant:
+    """
+    Simulated servo: position y (rad) driven by the total input u + d (V).
+
+    Parameters
+    ----------
+    model : TransferFunction
+        The actual plant P(s), strictly proper.
+    dt : float
+        Step (s).
+    substeps : int, optional
+        ZOH sub-steps per step (>= 1).
+    x0 : array_like, shape (n,), optional
+        Initial state of the controllable-canonical realisation
+        (:func:`scipy.signal.tf2ss`); zeros by default.
+
+    """
+
+    def __init__(self, model, dt, substeps=1, x0=None):
+        if model.relative_degree < 1:
+            raise ConfigError(
+                f'the plant must be strictly proper (relative degree {model.relative_degree})')
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f'plant substeps must be an integer >= 1, got {substeps!r}')
+        self.model = model
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        discrete = DiscreteStateSpace.from_tf(model, self.dt / self.substeps, 'zoh')
+        self._filter = StateSpaceFilter(discrete, x0)
+        a, b, c, _ = model.to_state_space()
+        self._c_a = (c @ a).ravel()
+        self._c_b = float((c @ b).ravel()[0])
+        self.last_input = 0.0
+
+    def reset(self, x0=None):
+        """Return to the initial state `x0` (zeros if None)."""
+        self._filter.reset(x0)
+        self.last_input = 0.0
+
+    @property
+    def state(self):
+        """Current state, shape (n,)."""
+        return self._filter.state
+
+    def position(self):
+        """Return the output y = C x (rad) at the current sample."""
+        return self._filter.free_output()
+
+    def velocity(self):
+        """Return dy/dt = C (A x + B u) (rad/s) with the last applied input."""
+        return float(self._c_a @ self._filter.state) + self._c_b * self.last_input
+
+    def step(self, u_total):
+        """
+        Advance one step `dt` with the input held at `u_total` (V).
+
+        Raises
+        ------
+        ConfigError
+            If `u_total` is not finite (the state is left unchanged).
+
+        """
+        u_total = float(u_total)
+        if not math.isfinite(u_total):
+            raise ConfigError(f'plant input must be finite, got {u_total!r}')
+        for _ in range(self.substeps):
+            self._filter.advance(u_total)
+        self.last_input = u_total
+        return self.position()
+
+
+class MeasurementNoise:
+    """
+    Seeded Gaussian measurement noise zeta added to the plant output.
+
+    Sample k of the noise depends only on (seed, k), so a node and the offline
+    simulator draw the same values whatever order they ask in.
+
+    Parameters
+    ----------
+    stddev : float
+        Standard deviation (rad), >= 0; 0 disables the noise.
+    seed : int
+        Seed of the generator.
+
+    """
+
+    BLOCK = 4096
+
+    def __init__(self, stddev=0.0, seed=0):
+        stddev = float(stddev)
+        if not (stddev >= 0.0 and math.isfinite(stddev)):
+            raise ConfigError(f'noise standard deviation must be >= 0 and finite, got {stddev!r}')
+        self.stddev = stddev
+        self.seed = int(seed)
+        self._block_index = None
+        self._block = None
+
+    def sample(self, k):
+        """Return the noise of sample `k` (rad)."""
+        if self.stddev == 0.0:
+            return 0.0
+        block_index, offset = divmod(int(k), self.BLOCK)
+        if block_index != self._block_index:
+            rng = np.random.default_rng([self.seed, block_index])
+            self._block = rng.standard_normal(self.BLOCK)
+            self._block_index = block_index
+        return self.stddev * float(self._block[offset])

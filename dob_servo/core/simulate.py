@@ -1,0 +1,130 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Offline simulator: the core objects in a plain loop, no ROS.
+
+Each step k (t_k = k dt): y_k = plant position (+ zeta_k), r_k = reference(t_k),
+d_k = disturbance(t_k), u_k from the controller, then the plant advances with
+u_k + d_k held for dt. The nodes run the same sequence in lockstep mode.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .controller import ServoController
+from .plant import MeasurementNoise, Plant
+from .signals import make_profile
+from .timebase import step_time
+
+RESULT_FIELDS = ('t', 'r', 'y', 'y_true', 'error', 'u_r', 'p', 'i', 'd_term', 'delta', 'u', 'd',
+                 'dob_enabled', 'saturated')
+
+
+@dataclass
+class SimResult:
+    """
+    Sampled run; every array has shape (n,).
+
+    Attributes
+    ----------
+    t : time (s); r, y, y_true : set-point, measured and noise-free position (rad);
+    error : r - y (rad); u_r : PID output (V); p, i, d_term : PID terms (V);
+    delta : DOB estimate (V); u : command (V); d : input disturbance (V);
+    dob_enabled, saturated : 0/1 flags.
+
+    """
+
+    name: str
+    t: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    y_true: np.ndarray
+    error: np.ndarray
+    u_r: np.ndarray
+    p: np.ndarray
+    i: np.ndarray
+    d_term: np.ndarray
+    delta: np.ndarray
+    u: np.ndarray
+    d: np.ndarray
+    dob_enabled: np.ndarray
+    saturated: np.ndarray
+
+
+class ClosedLoop:
+    """
+    The loop of one experiment, stepped one sample at a time.
+
+    Parameters
+    ----------
+    experiment : ExperimentConfig
+
+    """
+
+    def __init__(self, experiment):
+        self.experiment = experiment
+        plant_config = experiment.plant
+        self.dt = plant_config.sample_time
+        self.plant = Plant(plant_config.model(), self.dt, plant_config.substeps,
+                           plant_config.initial_state or None)
+        self.noise = MeasurementNoise(plant_config.noise_stddev, plant_config.noise_seed)
+        self.controller = ServoController(experiment.controller)
+        self.reference = make_profile(experiment.reference)
+        self.disturbance = make_profile(experiment.disturbance)
+        self.k = 0
+
+    def step(self):
+        """Run step k and return its row, in the order of RESULT_FIELDS."""
+        k = self.k
+        t = step_time(k, self.dt)
+        y_true = self.plant.position()
+        y = y_true + self.noise.sample(k)
+        r = self.reference(t)
+        d = self.disturbance(t)
+        out = self.controller.step(r, y)
+        self.plant.step(out.u + d)
+        self.k += 1
+        return (t, r, y, y_true, out.error, out.u_r, out.p, out.i, out.d, out.delta, out.u, d,
+                float(out.dob_enabled), float(out.saturated))
+
+
+def simulate(experiment, steps=None, on_step=None):
+    """
+    Run an experiment offline.
+
+    Parameters
+    ----------
+    experiment : ExperimentConfig
+    steps : int, optional
+        Number of steps; the plant's duration / sample time by default.
+    on_step : callable, optional
+        ``on_step(k, loop)`` before step k, for scripted runtime changes
+        (e.g. ``loop.controller.reconfigure(...)``).
+
+    Returns
+    -------
+    SimResult
+
+    """
+    loop = ClosedLoop(experiment)
+    n = experiment.plant.steps() if steps is None else int(steps)
+    rows = np.empty((n, len(RESULT_FIELDS)))
+    for k in range(n):
+        if on_step is not None:
+            on_step(k, loop)
+        rows[k] = loop.step()
+    columns = {name: rows[:, index].copy() for index, name in enumerate(RESULT_FIELDS)}
+    return SimResult(name=experiment.name, **columns)
