@@ -137,6 +137,29 @@ def _degree(p):
     return np.asarray(p).size - 1
 
 
+def cancel_origin(num, den):
+    """
+    Cancel the common factor s^k of two polynomials (exact trailing zeros only).
+
+    Parameters
+    ----------
+    num, den : array_like, shape (m+1,), (n+1,)
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(num / s^k, den / s^k)`` with k the largest power dividing both.
+
+    """
+    num = np.asarray(num, dtype=float)
+    den = np.asarray(den, dtype=float)
+    k = 0
+    while (k < num.size - 1 and k < den.size - 1 and num[num.size - 1 - k] == 0.0
+           and den[den.size - 1 - k] == 0.0):
+        k += 1
+    return num[:num.size - k], den[:den.size - k]
+
+
 class Rational:
     """
     Rational function num(s)/den(s) that may be improper (an ideal PID, for example).
@@ -390,7 +413,13 @@ class DobLoop:
     s_dob, t_dob : TransferFunction
         Eqs. (2) and (3).
     characteristic : ndarray, shape (n+1,)
-        Den = Nn Dp Dq + (Np Dn - Nn Dp) Nq, descending powers of s.
+        Den = Nn Dp Dq + (Np Dn - Nn Dp) Nq, descending powers of s (monic).
+
+    Notes
+    -----
+    Common factors s^k of a numerator and Den are cancelled in the transfer
+    functions (Gyd(0) is then finite), never in `characteristic`: with an
+    integrating Pn and Q(0) = 1, Den(0) = 0 and Gur keeps that integrator.
 
     """
 
@@ -440,7 +469,8 @@ def dob_loop(plant, nominal, q):
     lead = den[0]
 
     def make(num, name):
-        return TransferFunction(num / lead, den / lead, name=name)
+        n, d = cancel_origin(num / lead, den / lead)
+        return TransferFunction(n, d, name=name)
 
     return DobLoop(gur=make(num_ur, 'Gur'), gyd=make(num_yd, 'Gyd'), gyn=make(num_yn, 'Gyn'),
                    s_dob=make(num_yd, 'S_DOB'), t_dob=make(-num_yn, 'T_DOB'),

@@ -15,9 +15,10 @@
 """
 The PID + DOB servo controller: one object that the simulator and the node share.
 
-Changes of any setting mid-run are bumpless: the command that the new settings
-would give for the last inputs is made equal to the old one by moving the PID
-integral by the difference (bumpless transfer by integral re-initialisation).
+Changes of any setting mid-run are bumpless: the PID terms for the last inputs
+and the disturbance estimate in use change by some amount, and the PID integral
+moves by the opposite, so u = u_r - delta stays where it was (bumpless transfer
+by integral re-initialisation).
 """
 
 from dataclasses import asdict, dataclass, field, replace
@@ -218,7 +219,8 @@ class ServoController:
         if config.sample_time != old.sample_time:
             raise ConfigError(
                 f'sample_time cannot change at runtime ({old.sample_time} -> {config.sample_time})')
-        before = self.peek(*self._last_inputs) if self._last_inputs else None
+        pid_before = self.pid.compute(*self._last_inputs).u_r if self._last_inputs else 0.0
+        delta_before = self.dob.estimate if old.dob_enabled else 0.0
         if (config.nominal_num, config.nominal_den, config.dob_tau, config.dob_order,
                 config.dob_relative_degree, config.dob_method) != (
                 old.nominal_num, old.nominal_den, old.dob_tau, old.dob_order,
@@ -234,8 +236,11 @@ class ServoController:
             self.pid.set_derivative_input(r - y if config.derivative_on == 'error' else -y)
         self.pid.derivative_on = config.derivative_on
         self.config = config
-        if before is not None:
-            self.pid.integral += before - self.peek(*self._last_inputs)
+        if self._last_inputs:
+            # Keep u = u_r - delta: absorb the change of both parts into the integral.
+            pid_after = self.pid.compute(*self._last_inputs).u_r
+            delta_after = self.dob.estimate if config.dob_enabled else 0.0
+            self.pid.integral += (pid_before - pid_after) + (delta_after - delta_before)
 
     def reset(self):
         """Return to the initial state (zero integral, filters and history)."""

@@ -91,14 +91,25 @@ class DisturbanceObserver:
 
         The new filters start from zero and are run over the last samples of y
         and u (at least 20 time constants of Q), so their states match the
-        recent past; ServoController absorbs any remaining step in u into the
-        PID integral.
+        recent past.
+
+        Returns
+        -------
+        float
+            The new filters' estimate delta (V) for the last sample; it becomes
+            :attr:`estimate`. ServoController moves the PID integral by the
+            change of estimate, so the command does not jump.
+
         """
         self._build(nominal if nominal is not None else self.nominal,
                     q if q is not None else self.q)
+        delta = 0.0
         for y, u in self._history:
+            delta = self._y_path.output(y) - self._u_path.output(u)
             self._y_path.advance(y)
             self._u_path.advance(u)
+        self.estimate = delta
+        return delta
 
     def solve(self, u_r, y, enabled=True):
         """

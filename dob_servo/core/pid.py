@@ -111,8 +111,8 @@ class PidTerms:
     """
     One evaluation of the PID.
 
-    Error e (rad), the P, I, D terms and their sum u_r (V), and the signal the
-    derivative acts on (e or -y, rad).
+    Error e (rad), the P, I, D terms and their sum u_r (V), the signal the
+    derivative acts on (e or -y, rad) and its filtered rate (rad/s).
     """
 
     error: float
@@ -121,6 +121,7 @@ class PidTerms:
     d: float
     u_r: float
     derivative_input: float
+    derivative_rate: float
 
 
 class Pid:
@@ -165,10 +166,10 @@ class Pid:
         tf, dt = gains.derivative_filter_time, self.dt
         if tf > 0.0:
             self._d_pole = (2.0 * tf - dt) / (2.0 * tf + dt)
-            self._d_gain = 2.0 * gains.kd / (2.0 * tf + dt)
+            self._d_gain = 2.0 / (2.0 * tf + dt)
         else:
             self._d_pole = 0.0
-            self._d_gain = gains.kd / dt
+            self._d_gain = 1.0 / dt
 
     def set_limits(self, u_min, u_max):
         """Set the output limits (V); u_min < u_max, either may be infinite."""
@@ -199,9 +200,10 @@ class Pid:
         """
         error = r - y
         signal = error if self.derivative_on == 'error' else -y
-        d = self._d_pole * self._d_state + self._d_gain * (signal - self._last_signal)
+        rate = self._d_pole * self._d_state + self._d_gain * (signal - self._last_signal)
         p = self.gains.kp * error
-        return PidTerms(error, p, self.integral, d, p + self.integral + d, signal)
+        d = self.gains.kd * rate
+        return PidTerms(error, p, self.integral, d, p + self.integral + d, signal, rate)
 
     def saturate(self, u):
         """Clip `u` to [u_min, u_max]."""
@@ -228,7 +230,7 @@ class Pid:
             if (u_unsat > self.u_max and error > 0.0) or (u_unsat < self.u_min and error < 0.0):
                 increment = 0.0
         self.integral += increment
-        self._d_state = terms.d
+        self._d_state = terms.derivative_rate
         self._last_signal = terms.derivative_input
         return self.integral
 
