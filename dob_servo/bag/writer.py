@@ -247,6 +247,14 @@ class BagWriter:
         Stored in the metadata; default ``$ROS_DISTRO`` or ``jazzy``.
     custom_data : dict, optional
         Stored as rosbag2 ``custom_data``.
+    create_dir : bool
+        Create the bag directory (refusing an existing one unless
+        ``overwrite``); False writes into an existing directory (recovery).
+    temp_suffix : str
+        If set, the MCAP file is written as ``<name>_0.mcap<temp_suffix>`` and
+        renamed to its final name on close (recovery replaces a file so).
+    file_name : str, optional
+        MCAP file name inside the directory; default ``<basename>_0.mcap``.
 
     Notes
     -----
@@ -255,7 +263,8 @@ class BagWriter:
     """
 
     def __init__(self, path, compression='zstd', chunk_size=1024 * 1024, overwrite=False,
-                 ros_distro=None, custom_data=None):
+                 ros_distro=None, custom_data=None, create_dir=True, temp_suffix='',
+                 file_name=None):
         if compression not in COMPRESSIONS:
             raise BagError(f'{path}: unknown compression {compression!r} '
                            '(use one of ' + ', '.join(COMPRESSIONS) + ')')
@@ -267,7 +276,9 @@ class BagWriter:
         self.overwrite = overwrite
         self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
         self.custom_data = dict(custom_data or {})
-        self.file_name = mcap_file_name(path)
+        self.file_name = file_name or mcap_file_name(path)
+        self.create_dir = create_dir
+        self.temp_suffix = temp_suffix
         self._stream = None
         self._writer = None
         self._schemas = {}
@@ -286,8 +297,13 @@ class BagWriter:
             ``self``.
 
         """
-        prepare_bag_dir(self.path, self.overwrite)
-        self._stream = _UnbufferedFile(os.path.join(self.path, self.file_name))
+        if self.create_dir:
+            prepare_bag_dir(self.path, self.overwrite)
+        target = os.path.join(self.path, self.file_name + self.temp_suffix)
+        try:
+            self._stream = _UnbufferedFile(target)
+        except OSError as error:
+            raise BagError(f'{target}: cannot create ({error.strerror})') from None
         self._writer = Writer(self._stream, chunk_size=self.chunk_size,
                               compression=COMPRESSIONS[self.compression])
         self._writer.start(profile=PROFILE, library=LIBRARY)
@@ -342,6 +358,9 @@ class BagWriter:
             self._writer.finish()
         finally:
             self._stream.close()
+        if self.temp_suffix:
+            final = os.path.join(self.path, self.file_name)
+            os.replace(final + self.temp_suffix, final)
         write_metadata_yaml(self.path, self.metadata())
 
     # -- topics and messages ------------------------------------------------

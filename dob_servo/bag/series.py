@@ -1,0 +1,173 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Recorded runs as numpy arrays, for the report and for tests.
+
+:func:`load_run` reads a bag of one experiment and returns a :class:`RunData`
+with one dict of equal-length float64 arrays per servo topic. Times ``t`` are
+seconds (from the message: header stamp, or the ``t`` field of the state
+arrays); ``log_t`` is the bag's log (receive) time in seconds.
+
+Examples
+--------
+>>> run = load_run('bags/dob_on')  # doctest: +SKIP
+>>> run.controller['u'].shape, run.topics['/servo/command']  # doctest: +SKIP
+((5000,), 5000)
+
+"""
+
+from dataclasses import dataclass, field
+
+from dob_servo import interface
+from dob_servo.bag import cdr
+from dob_servo.bag.errors import BagError
+from dob_servo.bag.reader import BagReader
+import numpy as np
+
+#: Topics :func:`load_run` requires by default.
+DEFAULT_REQUIRED = (interface.CONTROLLER_STATE, interface.PLANT_STATE)
+
+
+@dataclass
+class RunData:
+    """
+    One recorded run.
+
+    Attributes
+    ----------
+    controller : dict of str to numpy.ndarray
+        ``/servo/controller_state`` by ``CONTROLLER_STATE_FIELDS`` (+ ``log_t``), shape (n,).
+    plant : dict of str to numpy.ndarray
+        ``/servo/plant_state`` by ``PLANT_STATE_FIELDS`` (+ ``log_t``).
+    joint_states : dict of str to numpy.ndarray
+        ``t``, ``position``, ``velocity``, ``effort`` (first joint), ``log_t``.
+    reference : dict of str to numpy.ndarray
+        ``t``, ``position`` (r), ``velocity``, ``log_t``.
+    disturbance : dict of str to numpy.ndarray
+        ``t``, ``value`` (d, from ``effort[0]``), ``log_t``.
+    command : dict of str to numpy.ndarray
+        ``t``, ``value`` (u, from ``effort[0]``), ``log_t``.
+    clock : dict of str to numpy.ndarray
+        ``t`` of every ``/clock`` message, ``log_t``.
+    metadata : dict
+        ``metadata.yaml`` (``rosbag2_bagfile_information``).
+    topics : dict of str to int
+        Message count per topic.
+    bag_dir : str
+        Where it was read from.
+
+    """
+
+    controller: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+    joint_states: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
+    disturbance: dict = field(default_factory=dict)
+    command: dict = field(default_factory=dict)
+    clock: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    topics: dict = field(default_factory=dict)
+    bag_dir: str = ''
+
+
+def _first(values):
+    return values[0] if len(values) else np.nan
+
+
+def _joint_series(rows, names):
+    arrays = {name: np.array([r[i] for r in rows], dtype=float) for i, name in enumerate(names)}
+    return arrays
+
+
+def _state_series(bag, topic, fields, rows):
+    if not rows:
+        return {name: np.zeros(0) for name in fields + ('log_t',)}
+    labels, _ = rows[0][1]
+    if labels and labels[0] and tuple(labels[0].split(',')) != tuple(fields):
+        expected = ','.join(fields)
+        raise BagError(f'{bag.bag_dir}: {topic} labels {labels[0]!r} do not match {expected}')
+    width = len(fields)
+    data = np.full((len(rows), width), np.nan)
+    for k, (_, (_, values)) in enumerate(rows):
+        if len(values) != width:
+            raise BagError(f'{bag.bag_dir}: {topic} message {k} has {len(values)} values, '
+                           f'expected {width}')
+        data[k] = values
+    series = {name: data[:, i].copy() for i, name in enumerate(fields)}
+    series['log_t'] = np.array([r[0] for r in rows], dtype=float) * 1e-9
+    return series
+
+
+def load_run(bag_dir, require=DEFAULT_REQUIRED):
+    """
+    Load a recorded run into numpy arrays.
+
+    Parameters
+    ----------
+    bag_dir : str
+        Bag directory.
+    require : iterable of str
+        Topics that must be in the bag.
+
+    Returns
+    -------
+    RunData
+        The series; topics absent from the bag give empty arrays.
+
+    Raises
+    ------
+    BagError
+        If the bag is unreadable or a required topic is missing (naming both).
+
+    """
+    with BagReader(bag_dir) as bag:
+        bag.require_topics(require)
+        joint_topics = (interface.JOINT_STATES, interface.REFERENCE, interface.DISTURBANCE,
+                        interface.COMMAND)
+        state_topics = (interface.CONTROLLER_STATE, interface.PLANT_STATE)
+        wanted = [t for t in joint_topics + state_topics + (interface.CLOCK,)
+                  if t in bag.topics]
+        rows = {t: [] for t in wanted}
+        for topic, log_time, data, _ in bag.messages(wanted):
+            try:
+                if topic in state_topics:
+                    rows[topic].append((log_time, cdr.decode_float64_multi_array(data)))
+                elif topic == interface.CLOCK:
+                    rows[topic].append((log_time * 1e-9, cdr.decode_clock(data) * 1e-9))
+                else:
+                    stamp, _, pos, vel, eff = cdr.decode_joint_state(data)
+                    rows[topic].append((log_time * 1e-9, stamp * 1e-9, _first(pos),
+                                        _first(vel), _first(eff)))
+            except (BagError, ValueError, IndexError, UnicodeDecodeError) as error:
+                raise BagError(f'{bag.bag_dir}: cannot decode a {topic} message '
+                               f'({error})') from None
+        run = RunData(metadata=bag.metadata, bag_dir=bag.bag_dir,
+                      topics={name: info.count for name, info in bag.topics.items()})
+    joint_names = ('log_t', 't', 'position', 'velocity', 'effort')
+    joints = {t: _joint_series(rows.get(t, []), joint_names) for t in joint_topics}
+    run.joint_states = joints[interface.JOINT_STATES]
+    ref = joints[interface.REFERENCE]
+    run.reference = {k: ref[k] for k in ('t', 'position', 'velocity', 'log_t')}
+    for name, topic in (('disturbance', interface.DISTURBANCE), ('command', interface.COMMAND)):
+        src = joints[topic]
+        setattr(run, name, {'t': src['t'], 'value': src['effort'], 'log_t': src['log_t']})
+    run.controller = _state_series(bag, interface.CONTROLLER_STATE,
+                                   interface.CONTROLLER_STATE_FIELDS,
+                                   rows.get(interface.CONTROLLER_STATE, []))
+    run.plant = _state_series(bag, interface.PLANT_STATE, interface.PLANT_STATE_FIELDS,
+                              rows.get(interface.PLANT_STATE, []))
+    clock_rows = rows.get(interface.CLOCK, [])
+    run.clock = _joint_series(clock_rows, ('log_t', 't'))
+    return run
