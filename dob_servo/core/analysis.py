@@ -53,7 +53,7 @@ from scipy import linalg, optimize, signal
 
 from .errors import ConfigError, ModelError
 from .lti import TransferFunction
-from .qfilter import paper_q, PAPER_ORDER, PAPER_RELATIVE_DEGREE, PAPER_TAU, umeno_hori
+from .qfilter import PAPER_ORDER, paper_q, PAPER_RELATIVE_DEGREE, PAPER_TAU, umeno_hori
 
 # -- The paper's models, section 3 (single source of truth of this module) --------------------
 #: Real plant P(s) = (15.985 s + 18.75) / (0.239 s^3 + 10.107 s^2 + 0.634 s + 0.00677), rad/V.
@@ -103,7 +103,10 @@ def poly_add(a, b):
 
     Parameters
     ----------
-    a, b : array_like, shape (m+1,), (n+1,)
+    a : array_like, shape (m+1,)
+        First polynomial.
+    b : array_like, shape (n+1,)
+        Second polynomial.
 
     Returns
     -------
@@ -143,7 +146,10 @@ def cancel_origin(num, den):
 
     Parameters
     ----------
-    num, den : array_like, shape (m+1,), (n+1,)
+    num : array_like, shape (m+1,)
+        Numerator, descending powers of s.
+    den : array_like, shape (n+1,)
+        Denominator, descending powers of s.
 
     Returns
     -------
@@ -193,6 +199,8 @@ class Rational:
         model : Rational, TransferFunction, tuple (num, den) or float
             Anything with ``.num``/``.den``, a pair of coefficient sequences,
             or a constant gain.
+        name : str, optional
+            Name used in error messages.
 
         """
         if isinstance(model, Rational):
@@ -214,7 +222,7 @@ class Rational:
 
     @property
     def is_proper(self):
-        """True when deg num <= deg den."""
+        """Tell whether deg num <= deg den."""
         return self.relative_degree >= 0
 
     def evaluate(self, s):
@@ -372,7 +380,7 @@ class PaperModels:
 
     @property
     def controller(self):
-        """The PID C(s) as a :class:`Rational`."""
+        """Return the PID C(s) as a :class:`Rational`."""
         return pid_controller(self.kp, self.ki, self.kd, self.derivative_tf)
 
 
@@ -515,11 +523,11 @@ class ClosedLoop:
     with_dob: bool
 
     def poles(self):
-        """Closed-loop poles (rad/s), shape (n,), sorted by real part then imaginary part."""
+        """Return the closed-loop poles, shape (n,), in rad/s, sorted by real part."""
         return np.sort_complex(np.roots(self.characteristic))
 
     def is_stable(self, margin=0.0):
-        """True if every pole has a real part below ``-margin`` (rad/s)."""
+        """Tell whether every pole has a real part below ``-margin`` (rad/s)."""
         return bool(np.all(self.poles().real < -margin))
 
 
@@ -648,7 +656,7 @@ class FrequencyResponse:
 
     @property
     def phase(self):
-        """Unwrapped phase (rad), shape (k,)."""
+        """Return the unwrapped phase in rad, shape (k,)."""
         return np.unwrap(np.angle(self.response))
 
     @property
@@ -664,6 +672,7 @@ def frequency_response(model, omega):
     Parameters
     ----------
     model : TransferFunction or Rational
+        The model.
     omega : array_like, shape (k,)
         Angular frequencies (rad/s), finite and >= 0.
 
@@ -753,6 +762,7 @@ def simulate_closed_loop(loop, t, r=None, d=None, noise=None):
     Parameters
     ----------
     loop : ClosedLoop
+        The loop, from :func:`closed_loop`.
     t : array_like, shape (n,)
         Times (s).
     r, d, noise : array_like or callable, optional
@@ -960,11 +970,13 @@ def hinf_norm(model, omega=None, points_per_decade=200):
     Parameters
     ----------
     model : TransferFunction or Rational
+        The model G.
     omega : array_like, shape (k,), optional
         Grid (rad/s). By default 200 points per decade from 1e-4 times the
         smallest to 1e4 times the largest pole/zero magnitude; the limits at
         omega = 0 and omega -> inf are always included.
     points_per_decade : int, optional
+        Density of the default grid.
 
     Returns
     -------
@@ -1115,8 +1127,8 @@ def smallest_tau(plant, nominal, order=PAPER_ORDER, relative_degree=PAPER_RELATI
         q = umeno_hori(order, relative_degree, tau, coefficients)
         return hinf_norm(delta * Rational.of(q))
 
-    taus = np.logspace(math.log10(tau_min), math.log10(tau_max),
-                       max(2, int(math.ceil(math.log10(tau_max / tau_min) * points_per_decade)) + 1))
+    count = int(math.ceil(math.log10(tau_max / tau_min) * points_per_decade)) + 1
+    taus = np.logspace(math.log10(tau_min), math.log10(tau_max), max(2, count))
     best = None
     previous = None
     for tau in taus:
