@@ -1,0 +1,345 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``recorder`` node: record servo topics into a rosbag2 (Jazzy) MCAP bag.
+
+``ros2 run dob_servo recorder --ros-args -p output:=bags/run1``
+
+Subscribes (``raw=True``, so the CDR bytes are stored exactly as received)
+to the selected topics at start-up, before their publishers exist, so the
+first step of a run is not lost; subscriptions ask for what every publisher
+offers (reliable only if all offer it, as rosbag2), with a deep keep-last
+queue. A callback takes every message waiting on its subscription at once
+and hands the batch to a disk thread, which sorts by receive time, keeps the
+log time non-decreasing and writes chunks. SIGINT/SIGTERM finalise the bag.
+
+Parameters: ``output``, ``topics``, ``compression``, ``chunk_size``,
+``overwrite``, ``storage_id``, ``queue_depth``, ``discovery_period``.
+Log time: the rmw receive time stamp (wall clock), or the node clock when
+``use_sim_time`` is true (sim time; 0 before the first ``/clock``), as
+``ros2 bag record`` does.
+"""
+
+import collections
+import datetime
+import sys
+import threading
+import time
+
+from dob_servo import interface
+from dob_servo.bag import node_support
+from dob_servo.bag import qos as qos_mod
+from dob_servo.bag.errors import BagError
+from dob_servo.bag.writer import BagWriter, COMPRESSIONS
+from rclpy.node import Node
+
+IGNORED = ('/rosout', '/parameter_events')
+
+
+class _Topic:
+    """A recorded topic: subscription, type, offered QoS and channel (once written)."""
+
+    __slots__ = ('name', 'type', 'subscription', 'offers', 'type_hash', 'channel_id', 'msgs')
+
+    def __init__(self, name, type_name):
+        self.name = name
+        self.type = type_name
+        self.subscription = None
+        self.offers = None
+        self.type_hash = ''
+        self.channel_id = None
+        self.msgs = 0
+
+
+class DiskThread(threading.Thread):
+    """
+    Write batches of received messages to a :class:`BagWriter`.
+
+    Parameters
+    ----------
+    writer : BagWriter
+        Open writer.
+
+    """
+
+    def __init__(self, writer):
+        super().__init__(name='bag-writer', daemon=True)
+        self.writer = writer
+        self.queue = collections.deque()
+        self.wake = threading.Event()
+        self.stopping = False
+        self.last_log_time = 0
+        self.error = None
+        self.written = 0
+
+    def put(self, topic, items):
+        """
+        Queue messages of one topic.
+
+        Parameters
+        ----------
+        topic : _Topic
+            The topic.
+        items : list of tuple
+            ``(log_time, data, publish_time)``.
+
+        """
+        self.queue.append((topic, items))
+        if len(self.queue) > 64:
+            self.wake.set()
+
+    def run(self):
+        """Write until stopped, then write what is left."""
+        while True:
+            self.wake.wait(0.02)
+            self.wake.clear()
+            stopping = self.stopping
+            try:
+                self._write_pending()
+            except Exception as error:  # noqa: B902 - reported by the node, not lost
+                self.error = error
+                return
+            if stopping:
+                return
+
+    def _write_pending(self):
+        batch = []
+        queue = self.queue
+        while queue:
+            topic, items = queue.popleft()
+            if topic.channel_id is None:
+                topic.channel_id = self.writer.add_topic(
+                    topic.name, topic.type, topic.offers or [], type_hash=topic.type_hash or None)
+            cid = topic.channel_id
+            batch.extend((t, cid, d, p) for t, d, p in items)
+        if not batch:
+            return
+        batch.sort(key=lambda item: item[0])
+        last = self.last_log_time
+        rows = []
+        for log_time, cid, data, publish_time in batch:
+            if log_time < last:
+                log_time = last
+            last = log_time
+            rows.append((cid, log_time, data, publish_time))
+        self.last_log_time = last
+        self.writer.write_many(rows)
+        self.written += len(rows)
+
+
+class RecorderNode(Node):
+    """
+    Record topics into a bag directory.
+
+    Attributes
+    ----------
+    topics : dict of str to _Topic
+        The recorded topics.
+
+    """
+
+    def __init__(self):
+        super().__init__('recorder')
+        stamp = datetime.datetime.now().strftime('%Y_%m_%d-%H_%M_%S')
+        self.output = node_support.declare(
+            self, 'output', f'bag_{stamp}', 'Bag directory to create (rosbag2 layout)')
+        selected = node_support.declare(
+            self, 'topics', [''], 'Topics to record; empty: every servo topic incl. /clock')
+        self.compression = node_support.declare(
+            self, 'compression', 'zstd', 'Chunk compression: zstd, lz4 or none')
+        chunk_size = node_support.declare(
+            self, 'chunk_size', 1024 * 1024, 'Uncompressed size at which a chunk is written',
+            units='bytes')
+        overwrite = node_support.declare(
+            self, 'overwrite', False, 'Replace an existing bag directory')
+        storage_id = node_support.declare(
+            self, 'storage_id', 'mcap', 'Storage plugin (only mcap)')
+        self.queue_depth = node_support.declare(
+            self, 'queue_depth', 1000, 'Keep-last depth of each subscription', units='messages')
+        period = node_support.declare(
+            self, 'discovery_period', 0.5, 'Period of topic discovery (types, offered QoS)',
+            units='s')
+        if storage_id != 'mcap':
+            raise BagError(f'{self.output}: storage_id {storage_id!r} not supported (only mcap)')
+        if self.compression not in COMPRESSIONS:
+            raise BagError(f'{self.output}: unknown compression {self.compression!r} '
+                           '(use zstd, lz4 or none)')
+        if self.queue_depth < 1 or period <= 0:
+            raise BagError(f'{self.output}: queue_depth must be >= 1 and discovery_period > 0')
+        names = [t for t in selected if t]
+        self.selection = names or list(interface.SERVO_TOPICS)
+        for name in self.selection:
+            if not name.startswith('/'):
+                raise BagError(f'{self.output}: topic {name!r} is not an absolute name')
+        self.use_sim_time = self.get_parameter('use_sim_time').value
+        self.writer = BagWriter(self.output, compression=self.compression,
+                                chunk_size=chunk_size, overwrite=overwrite,
+                                custom_data={'recorder': 'dob_servo'})
+        self.writer.open()
+        self.disk = DiskThread(self.writer)
+        self.disk.start()
+        self.topics = {}
+        for name in self.selection:
+            if name in interface.SERVO_TOPICS:
+                self._subscribe(name, interface.SERVO_TOPICS[name])
+        self._discover()
+        self.timer = self.create_timer(period, self._discover)
+        self.done = False
+        self.get_logger().info(
+            f'Recording {len(self.topics)} of {len(self.selection)} topics to {self.output}')
+
+    # -- subscriptions -------------------------------------------------------
+    def _subscribe(self, name, type_name):
+        topic = _Topic(name, type_name)
+        offers = self._offers(topic)
+        try:
+            msg_type = node_support.get_message(type_name)
+        except ValueError as error:
+            self.get_logger().warning(f'cannot record {name}: type {type_name} ({error})')
+            return
+        qos = qos_mod.request_for_offers(offers, self.queue_depth)
+        clock = self.get_clock()
+        put = self.disk.put
+        sim = self.use_sim_time
+
+        def on_message(data, info):
+            if sim:
+                stamp = clock.now().nanoseconds
+                items = [(stamp, data, info['source_timestamp'])]
+            else:
+                items = [(info['received_timestamp'], data, info['source_timestamp'])]
+            handle = topic.subscription.handle
+            while True:
+                taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                data, info = taken
+                items.append((stamp if sim else info['received_timestamp'], data,
+                              info['source_timestamp']))
+            if topic.offers is None:
+                self._offers(topic)
+            topic.msgs += len(items)
+            put(topic, items)
+
+        topic.subscription = self.create_subscription(
+            msg_type, name, on_message, qos, raw=True)
+        self.topics[name] = topic
+
+    def _offers(self, topic):
+        """Record the publishers' offers of a topic (once some publisher is known)."""
+        endpoints = self.get_publishers_info_by_topic(topic.name)
+        if not endpoints:
+            return []
+        topic.offers = [qos_mod.profile_to_dict(e.qos_profile) for e in endpoints]
+        hashes = {node_support.type_hash_string(e) for e in endpoints} - {''}
+        if len(hashes) == 1:
+            topic.type_hash = hashes.pop()
+        return topic.offers
+
+    def _discover(self):
+        for name, types in self.get_topic_names_and_types():
+            if name in self.topics or name in IGNORED or name not in self.selection:
+                continue
+            if len(types) != 1:
+                self.get_logger().warning(f'not recording {name}: several types {types}')
+                continue
+            self._subscribe(name, types[0])
+            self.get_logger().info(f'Subscribed to topic {name} ({types[0]})')
+        for topic in self.topics.values():
+            if topic.offers is None:
+                self._offers(topic)
+
+    # -- loop and end --------------------------------------------------------
+    def step(self, executor):
+        """
+        Spin once; stop on a disk error.
+
+        Parameters
+        ----------
+        executor : rclpy.executors.Executor
+            The executor.
+
+        """
+        executor.spin_once(timeout_sec=0.05)
+        if self.disk.error is not None:
+            raise BagError(f'{self.output}: cannot write bag ({self.disk.error})')
+
+    def drain(self, quiet=0.05, limit=2.0):
+        """
+        Take every message still queued in the subscriptions.
+
+        Parameters
+        ----------
+        quiet : float
+            Stop after this long without a new message (s).
+        limit : float
+            Stop after this long in any case (s).
+
+        """
+        start = last = time.monotonic()
+        while time.monotonic() - last < quiet and time.monotonic() - start < limit:
+            for topic in list(self.topics.values()):
+                before = topic.msgs
+                handle = topic.subscription.handle
+                with handle:
+                    taken = handle.take_message(topic.subscription.msg_type, True)
+                if taken is not None:
+                    topic.subscription.callback(*taken)
+                if topic.msgs != before:
+                    last = time.monotonic()
+
+    def finish(self):
+        """Take what is left, finalise the bag (summary, indexes, metadata.yaml)."""
+        if self.writer is None:
+            return
+        try:
+            self.drain()
+        finally:
+            self.disk.stopping = True
+            self.disk.wake.set()
+            self.disk.join()
+            for topic in self.topics.values():
+                if topic.channel_id is None:
+                    if topic.offers is None:
+                        self._offers(topic)
+                    self.writer.add_topic(topic.name, topic.type, topic.offers or [],
+                                          type_hash=topic.type_hash or None)
+            self.writer.close()
+            written = self.disk.written
+            self.writer = None
+        sys.stderr.write(f'[recorder] finalised {self.output}: {written} messages\n')
+
+
+def main(args=None):
+    """
+    Run the recorder node (console script ``recorder``).
+
+    Parameters
+    ----------
+    args : list of str, optional
+        ROS arguments (``--ros-args -p output:=...``).
+
+    Returns
+    -------
+    int
+        Exit code: 0 after SIGINT/SIGTERM with the bag finalised, 1 for a user
+        error (e.g. the bag exists).
+
+    """
+    return node_support.run_node('recorder', RecorderNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,287 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Recorder over real DDS: exact message counts, signals, kill + recover, readers agree.
+
+The recorder runs as its own process (``python -m dob_servo.recorder_node``);
+this test process publishes with rclpy on a private domain.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+from dob_servo import interface
+from dob_servo.bag import reader as bag_reader
+from dob_servo.bag.recover import main as recover_main
+from dob_servo.bag.series import load_run
+from mcap.reader import make_reader
+import pytest
+
+DOMAIN = str(150 + os.getpid() % 20)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_DOMAIN_ID'] = DOMAIN
+
+rclpy = pytest.importorskip('rclpy')
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+
+pytestmark = pytest.mark.ros
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _env():
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = DOMAIN
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def start_recorder(output, *params):
+    args = [sys.executable, '-m', 'dob_servo.recorder_node', '--ros-args',
+            '-p', f'output:={output}']
+    for param in params:
+        args += ['-p', param]
+    return subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture(scope='module')
+def node():
+    rclpy.init()
+    test_node = rclpy.create_node('bag_test_publisher')
+    yield test_node
+    test_node.destroy_node()
+    rclpy.shutdown()
+
+
+def wait_subscribed(node, publishers, proc, timeout=15.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if all(p.get_subscription_count() > 0 for p in publishers):
+            return
+        assert proc.poll() is None, f'recorder exited early: {proc.communicate()}'
+        rclpy.spin_once(node, timeout_sec=0.05)
+    raise AssertionError('recorder did not subscribe in time')
+
+
+def joint_state(k, dt_ns=1_000_000):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * dt_ns, 1_000_000_000)
+    msg.name = ['axis']
+    msg.position = [0.001 * k]
+    msg.velocity = [float(k)]
+    msg.effort = [float(-k)]
+    return msg
+
+
+def state(k, fields):
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(fields), size=len(fields),
+                                          stride=len(fields))]
+    msg.data = [k * 1e-3] + [float(k + i) for i in range(1, len(fields))]
+    return msg
+
+
+def make_publishers(node):
+    """Create a publisher for every servo topic except /servo/reference."""
+    pubs = {
+        interface.CLOCK: node.create_publisher(Clock, interface.CLOCK, QOS),
+        interface.JOINT_STATES: node.create_publisher(JointState, interface.JOINT_STATES, QOS),
+        interface.COMMAND: node.create_publisher(JointState, interface.COMMAND, QOS),
+        interface.DISTURBANCE: node.create_publisher(JointState, interface.DISTURBANCE, QOS),
+        interface.CONTROLLER_STATE: node.create_publisher(
+            Float64MultiArray, interface.CONTROLLER_STATE, QOS),
+        interface.PLANT_STATE: node.create_publisher(
+            Float64MultiArray, interface.PLANT_STATE, QOS),
+    }
+    return pubs
+
+
+def run_steps(pubs, n, rate_hz=1000.0):
+    """Publish n steps on every topic at rate_hz (realtime), like a 1 kHz run."""
+    start = time.monotonic()
+    for k in range(n):
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+        pubs[interface.CLOCK].publish(clock)
+        pubs[interface.JOINT_STATES].publish(joint_state(k))
+        pubs[interface.DISTURBANCE].publish(joint_state(k))
+        pubs[interface.COMMAND].publish(joint_state(k))
+        pubs[interface.CONTROLLER_STATE].publish(state(k, interface.CONTROLLER_STATE_FIELDS))
+        pubs[interface.PLANT_STATE].publish(state(k, interface.PLANT_STATE_FIELDS))
+        delay = start + (k + 1) / rate_hz - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    for pub in pubs.values():
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0)), \
+            f'{pub.topic_name}: not all messages acknowledged by the recorder'
+
+
+def stop(proc, signum=signal.SIGINT, timeout=20.0):
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def check_rosbags(bag_dir, expected):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    counts = {}
+    values = {}
+    with Reader(bag_dir) as rdr:
+        for conn, _, raw in rdr.messages():
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.msgtype == 'sensor_msgs/msg/JointState':
+                values.setdefault(conn.topic, []).append(msg.velocity[0])
+        types = {c.topic: c.msgtype for c in rdr.connections}
+    for topic, count in expected.items():
+        assert counts.get(topic, 0) == count, f'rosbags: {topic} has {counts.get(topic)} ' \
+            f'messages, expected {count}'
+        assert types[topic] == interface.SERVO_TOPICS[topic]
+    for topic, seq in values.items():
+        assert seq == [float(k) for k in range(len(seq))], \
+            f'rosbags: {topic} values out of order or missing'
+
+
+def check_mcap(bag_dir, expected):
+    mcap_path = bag_reader.resolve_bag(bag_dir)[1]
+    with open(mcap_path, 'rb') as stream:
+        rdr = make_reader(stream)
+        summary = rdr.get_summary()
+        assert rdr.get_header().profile == 'ros2'
+        by_topic = {c.topic: c for c in summary.channels.values()}
+        for topic, count in expected.items():
+            channel = by_topic[topic]
+            assert summary.statistics.channel_message_counts[channel.id] == count, topic
+            assert channel.message_encoding == 'cdr'
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_'), topic
+            assert 'reliability: reliable' in channel.metadata['offered_qos_profiles'], topic
+            schema = summary.schemas[channel.schema_id]
+            assert schema.encoding == 'ros2msg' and schema.name == interface.SERVO_TOPICS[topic]
+        assert summary.chunk_indexes, 'no chunk index'
+        names = [m.name for m in rdr.iter_metadata()]
+        assert 'rosbag2' in names
+        last = -1
+        n = 0
+        for _, _, message in rdr.iter_messages(log_time_order=False):
+            assert message.log_time >= last, 'log time decreased in file order'
+            last = message.log_time
+            n += 1
+        assert n == sum(expected.values())
+
+
+def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
+    bag = str(tmp_path / 'run')
+    n = 1500
+    proc = start_recorder(bag, 'compression:=zstd')
+    pubs = make_publishers(node)
+    wait_subscribed(node, list(pubs.values()), proc)
+    run_steps(pubs, n)
+    code, _, err = stop(proc)
+    assert code == 0, f'recorder exit {code}: {err}'
+    assert 'Traceback' not in err, err
+    expected = {topic: n for topic in pubs}
+    check_rosbags(bag, expected)
+    check_mcap(bag, expected)
+    info = bag_reader.read_metadata(bag)
+    assert info['version'] == 9 and info['message_count'] == 6 * n
+    entries = {e['topic_metadata']['name']: e for e in info['topics_with_message_count']}
+    assert entries[interface.CLOCK]['message_count'] == n
+    offered = entries[interface.COMMAND]['topic_metadata']['offered_qos_profiles']
+    assert offered and offered[0]['reliability'] == 'reliable', offered
+    run = load_run(bag)
+    assert run.controller['t'].shape == (n,)
+    assert run.controller['r'][5] == 6.0, 'controller_state values decoded wrongly'
+    assert run.joint_states['velocity'][-1] == n - 1
+    assert run.disturbance['t'][10] == pytest.approx(0.010)
+    assert run.topics[interface.PLANT_STATE] == n
+    for t in pubs.values():
+        node.destroy_publisher(t)
+
+
+def test_sigkill_then_recover_lz4(node, tmp_path):
+    bag = str(tmp_path / 'killed')
+    n = 600
+    proc = start_recorder(bag, 'compression:=lz4', 'chunk_size:=4096')
+    pubs = make_publishers(node)
+    wait_subscribed(node, list(pubs.values()), proc)
+    run_steps(pubs, n, rate_hz=4000.0)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=10)
+    assert not os.path.exists(os.path.join(bag, 'metadata.yaml'))
+    mcap_path = os.path.join(bag, 'killed_0.mcap')
+    with pytest.raises(bag_reader.BagError, match='truncated'):
+        bag_reader.BagReader(bag).open()
+    assert recover_main([bag]) == 0
+    info = bag_reader.read_metadata(bag)
+    total = info['message_count']
+    assert total > 0.5 * 6 * n, f'only {total} messages recovered'
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as rdr:
+        assert rdr.message_count == total
+        assert {c.topic for c in rdr.connections} >= {interface.CLOCK, interface.COMMAND}
+    with open(mcap_path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary.statistics.message_count == total
+    assert all(c.compression == 'lz4' for c in summary.chunk_indexes)
+    for t in pubs.values():
+        node.destroy_publisher(t)
+
+
+def test_sigterm_exit_zero_and_refuses_overwrite(tmp_path):
+    bag = str(tmp_path / 'term')
+    proc = start_recorder(bag)
+    time.sleep(1.5)
+    code, _, err = stop(proc, signal.SIGTERM)
+    assert code == 0, err
+    assert os.path.isfile(os.path.join(bag, 'metadata.yaml'))
+    proc = start_recorder(bag)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode != 0
+    assert 'already exists' in err and bag in err, err
+    assert 'Traceback' not in err, err
+    proc = start_recorder(bag, 'overwrite:=true')
+    time.sleep(1.5)
+    code, _, err = stop(proc)
+    assert code == 0, err
+
+
+def test_bad_parameters_one_line_error(tmp_path):
+    proc = start_recorder(str(tmp_path / 'x'), 'compression:=brotli')
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode != 0
+    assert 'unknown compression' in err and 'Traceback' not in err, err
+    assert not os.path.exists(tmp_path / 'x')
+
+
+@pytest.mark.skipif(shutil.which('mcap') is None, reason='mcap CLI not installed')
+def test_mcap_doctor(tmp_path):
+    bag = str(tmp_path / 'doc')
+    proc = start_recorder(bag)
+    time.sleep(1.0)
+    stop(proc)
+    result = subprocess.run(['mcap', 'doctor', os.path.join(bag, 'doc_0.mcap')],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
