@@ -131,7 +131,12 @@ def run_node(prog, factory, args=None):
         0 after a clean stop (signals included), 1 for a user error.
 
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as error:  # RCLError: bad --ros-args
+        text = ' '.join(str(error).split())
+        print(f'{prog}: error: bad ROS arguments ({text})', file=sys.stderr)
+        return 1
     stop = threading.Event()
 
     def on_signal(signum, frame):
