@@ -932,11 +932,14 @@ def multiplicative_uncertainty(plant, nominal):
     """
     Return Delta = P/Pn - 1 = (Np Dn - Nn Dp) / (Nn Dp), eq. (11), as a :class:`Rational`.
 
-    No common factor is cancelled.
+    Only a common factor s^k is cancelled (exactly, see :func:`cancel_origin`),
+    so that integrators shared by P and Pn do not show up as poles of Delta on
+    the imaginary axis; any other common factor stays.
     """
     p, pn = Rational.of(plant), Rational.of(nominal)
-    return Rational(poly_sub(poly_mul(p.num, pn.den), poly_mul(pn.num, p.den)),
-                    poly_mul(pn.num, p.den), name='Delta')
+    num, den = cancel_origin(poly_sub(poly_mul(p.num, pn.den), poly_mul(pn.num, p.den)),
+                             poly_mul(pn.num, p.den))
+    return Rational(num, den, name='Delta')
 
 
 class HinfNorm(NamedTuple):
