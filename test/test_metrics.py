@@ -38,7 +38,7 @@ def first_order(t, time_constant, t_step=0.0, gain=1.0):
 
 
 def second_order(t, zeta, wn):
-    """Unit step response of wn^2 / (s^2 + 2 zeta wn s + wn^2), 0 < zeta < 1."""
+    """Return the unit step response of wn^2 / (s^2 + 2 zeta wn s + wn^2), 0 < zeta < 1."""
     wd = wn * math.sqrt(1.0 - zeta ** 2)
     phi = math.acos(zeta)
     return 1.0 - np.exp(-zeta * wn * t) / math.sqrt(1.0 - zeta ** 2) * np.sin(wd * t + phi)
@@ -99,7 +99,7 @@ def test_second_order_overshoot_and_peak(zeta):
 
 
 def test_integral_criteria_known_values():
-    """IAE of sin over a period = 4; ISE = pi; ITAE of 1 on [0, L] = L^2/2; RMS of sin = 1/sqrt2."""
+    """Check IAE of sin over a period = 4, ISE = pi, ITAE of 1 = L^2/2, RMS of sin = 1/sqrt2."""
     t = np.linspace(0.0, 2.0 * math.pi, 200001)
     e = np.sin(t)
     assert metrics.iae(t, e) == pytest.approx(4.0, abs=1e-8), 'IAE of sin over [0, 2 pi]'
@@ -181,7 +181,7 @@ def test_sine_fit_with_noise_is_unbiased():
 
 
 def test_disturbance_metrics_closed_form():
-    """y = 1 + A x exp(-x), x = (t - t_d)/T: peak A/e, closed-form RMS, recovery."""
+    """Check y = 1 + A x exp(-x), x = (t - t_d)/T: peak A/e, closed-form RMS, recovery."""
     amp, tc, t_d, window = 0.5, 0.1, 4.0, 2.0
     t = np.arange(0.0, 8.0, DT)
     x = np.clip((t - t_d) / tc, 0.0, None)
