@@ -29,7 +29,7 @@ from dob_servo import interface
 from dob_servo.bag.writer import BagWriter
 import pytest
 
-DOMAIN = str(150 + (os.getpid() + 7) % 20)
+DOMAIN = str(150 + os.getpid() % 20)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = DOMAIN
 
@@ -72,7 +72,8 @@ def make_bag(path, n):
 
 
 def start_player(*params):
-    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_DOMAIN_ID=DOMAIN,
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     args = [sys.executable, '-m', 'dob_servo.player_node', '--ros-args']
     for param in params:
         args += ['-p', param]
@@ -82,7 +83,7 @@ def start_player(*params):
 
 @pytest.fixture(scope='module')
 def node():
-    rclpy.init()
+    rclpy.init(domain_id=int(DOMAIN))
     test_node = rclpy.create_node('player_test')
     yield test_node
     test_node.destroy_node()

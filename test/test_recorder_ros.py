@@ -66,14 +66,14 @@ def start_recorder(output, *params):
 
 @pytest.fixture(scope='module')
 def node():
-    rclpy.init()
+    rclpy.init(domain_id=int(DOMAIN))
     test_node = rclpy.create_node('bag_test_publisher')
     yield test_node
     test_node.destroy_node()
     rclpy.shutdown()
 
 
-def wait_subscribed(node, publishers, proc, timeout=15.0):
+def wait_subscribed(node, publishers, proc, timeout=30.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if all(p.get_subscription_count() > 0 for p in publishers):

@@ -1,0 +1,103 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Bag layer without ROS processes: writer, readers agree, recover, series, bad input."""
+
+import os
+
+from dob_servo import interface
+from dob_servo.bag import reader as bag_reader
+from dob_servo.bag import typedefs
+from dob_servo.bag.errors import BagError
+from dob_servo.bag.recover import main as recover_main
+from dob_servo.bag.series import load_run
+from dob_servo.bag.writer import BagWriter
+from dob_servo.core.errors import DobServoError
+import pytest
+
+pytest.importorskip('rclpy')
+from rclpy.serialization import serialize_message  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+
+def js(k):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    msg.name = ['axis']
+    msg.position, msg.velocity, msg.effort = [k * 0.5], [1.0], [float(k)]
+    return serialize_message(msg)
+
+
+def write(path, n, compression='zstd', chunk_size=1 << 20):
+    with BagWriter(path, compression=compression, chunk_size=chunk_size) as bag:
+        cid = bag.add_topic(interface.DISTURBANCE, interface.JOINT_STATE_TYPE)
+        for k in range(n):
+            bag.write(cid, 1000 + k, js(k))
+
+
+def test_definition_and_hash_like_rosbag2():
+    text = typedefs.message_definition('sensor_msgs/msg/JointState')
+    assert '\n' + '=' * 80 + '\nMSG: std_msgs/Header\n' in text
+    assert text.index('MSG: std_msgs/Header') < text.index('MSG: builtin_interfaces/Time')
+    assert typedefs.type_hash('sensor_msgs/msg/JointState').startswith('RIHS01_')
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_readers_agree(tmp_path, compression):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    bag = str(tmp_path / 'b')
+    write(bag, 500, compression)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as rdr:
+        values = [store.deserialize_cdr(raw, c.msgtype).effort[0]
+                  for c, _, raw in rdr.messages()]
+    assert values == [float(k) for k in range(500)], 'rosbags disagrees'
+    run = load_run(bag, require=(interface.DISTURBANCE,))
+    assert list(run.disturbance['value']) == values
+    assert run.metadata['message_count'] == 500
+
+
+def test_truncated_recover_and_errors(tmp_path, capsys):
+    bag = str(tmp_path / 'b')
+    write(bag, 3000, chunk_size=8192)
+    mcap_path = os.path.join(bag, 'b_0.mcap')
+    os.truncate(mcap_path, os.path.getsize(mcap_path) // 2)
+    os.remove(os.path.join(bag, 'metadata.yaml'))
+    assert bag_reader.info_main([bag]) == 1
+    err = capsys.readouterr().err.strip()
+    assert 'truncated' in err and mcap_path in err and len(err.splitlines()) == 1, err
+    assert recover_main([bag]) == 0
+    run = load_run(bag, require=(interface.DISTURBANCE,))
+    n = len(run.disturbance['value'])
+    assert 0 < n < 3000
+    assert list(run.disturbance['value']) == [float(k) for k in range(n)]
+    with pytest.raises(BagError, match='no topic /servo/controller_state'):
+        load_run(bag)
+    assert issubclass(BagError, DobServoError)
+    assert bag_reader.info_main([str(tmp_path / 'none')]) == 1
+    with open(tmp_path / 'x.mcap', 'wb') as stream:
+        stream.write(b'not an mcap file at all')
+    assert bag_reader.info_main([str(tmp_path / 'x.mcap')]) == 1
+    assert 'not an MCAP file' in capsys.readouterr().err
+
+
+def test_refuses_overwrite(tmp_path):
+    bag = str(tmp_path / 'b')
+    write(bag, 3)
+    with pytest.raises(BagError, match='already exists'):
+        write(bag, 3)
+    with BagWriter(bag, overwrite=True) as writer:
+        writer.add_topic(interface.CLOCK, interface.CLOCK_TYPE)
+    assert set(bag_reader.BagReader(bag).open().topics) == {interface.CLOCK}
