@@ -1,0 +1,215 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+PID + DOB controller node: a thin ROS wrapper around ``core.controller.ServoController``.
+
+Each joint state (with the reference of the same stamp, when a reference node
+runs) gives one controller step; the command goes out stamped like the joint
+state it answers. Parameter changes are validated in the on-set callback
+(cross-parameter rules included) and applied, bumplessly, at the next step.
+"""
+
+import math
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from .core.config import CONTROLLER_PARAMETERS, controller_config_from_params
+from .core.controller import ControllerConfig
+from .core.errors import DobServoError
+from .interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
+from .interface import REFERENCE
+from .node_common import descriptor, first_value, joint_state, parameter_value, run_node
+from .node_common import SERVO_QOS, stamp_to_ns
+
+_DEFAULTS = ControllerConfig()
+
+
+def _declarations():
+    inf = math.inf
+    return {
+        'kp': (_DEFAULTS.kp, descriptor('proportional gain', 'V/rad', 0.0, None)),
+        'ki': (_DEFAULTS.ki, descriptor('integral gain', 'V/(rad s)', 0.0, None)),
+        'kd': (_DEFAULTS.kd, descriptor('derivative gain', 'V s/rad', 0.0, None)),
+        'derivative_filter_time': (_DEFAULTS.derivative_filter_time, descriptor(
+            'time constant Tf of the derivative low-pass (0 = none)', 's', 0.0, 10.0)),
+        'derivative_on': ('error', descriptor(
+            'differentiate the error or the measurement', additional='error | measurement')),
+        'u_min': (-inf, descriptor('lower command limit (-inf: none)', 'V')),
+        'u_max': (inf, descriptor('upper command limit (inf: none)', 'V')),
+        'anti_windup': ('none', descriptor(
+            'anti-windup strategy',
+            additional='none | back_calculation | conditional_integration')),
+        'tracking_time': (0.0, descriptor(
+            'back-calculation tracking time Tt (0 = sqrt(kd/ki))', 's', 0.0, None)),
+        'dob.enabled': (True, descriptor('compensate the DOB disturbance estimate')),
+        'dob.tau': (_DEFAULTS.dob_tau, descriptor('Q filter time constant tau', 's',
+                                                  1e-6, 10.0)),
+        'dob.order': (_DEFAULTS.dob_order, descriptor(
+            'Q filter denominator order N', None, 1, 10, integer=True)),
+        'dob.relative_degree': (_DEFAULTS.dob_relative_degree, descriptor(
+            'Q filter relative degree r (<= N, >= relative degree of Pn)', None, 1, 10,
+            integer=True)),
+        'dob.method': ('tustin', descriptor(
+            'discretisation of the DOB filters', additional='tustin | zoh | foh')),
+        'nominal.num': (list(_DEFAULTS.nominal_num), descriptor(
+            'numerator of the nominal model Pn(s), descending powers of s', 'rad/V')),
+        'nominal.den': (list(_DEFAULTS.nominal_den), descriptor(
+            'denominator of Pn(s), descending powers of s')),
+        'sample_time': (_DEFAULTS.sample_time, descriptor(
+            'control step', 's', 1e-6, 1.0, read_only=True)),
+    }
+
+
+class ControllerNode(Node):
+    """Servo controller: /joint_states + /servo/reference -> /servo/command."""
+
+    NODE_NAME = 'controller'
+
+    def __init__(self):
+        super().__init__(self.NODE_NAME)
+        self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=True))
+        self.declare_parameter('wait_for_reference', True, descriptor(
+            'wait for the reference stamped like each joint state (false: use the latest)'))
+        for name, (default, desc) in _declarations().items():
+            self.declare_parameter(name, default, desc)
+        self.joint = self.get_parameter('joint_name').value
+        self.controller_config = controller_config_from_params(self._controller_params())
+        from .core.controller import ServoController
+        self.controller = ServoController(self.controller_config)
+        self.pending_config = None
+        self.reference = 0.0
+        self.references = {}
+        self.pending_state = None
+        self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0}
+        self.last_u = 0.0
+        self.add_on_set_parameters_callback(self.validate_parameters)
+        self.add_post_set_parameters_callback(self.stage_parameters)
+        self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
+        self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
+        self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
+                                                SERVO_QOS)
+        self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
+                                               SERVO_QOS)
+        self.label = ','.join(CONTROLLER_STATE_FIELDS)
+        c = self.controller_config
+        self.get_logger().info(
+            f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {"on" if c.dob_enabled else "off"} '
+            f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}), dt={c.sample_time}')
+
+    def _controller_params(self, overrides=None):
+        params = {name: parameter_value(self.get_parameter(name))
+                  for name in CONTROLLER_PARAMETERS}
+        params.update(overrides or {})
+        return params
+
+    # -- parameters -----------------------------------------------------------
+    def validate_parameters(self, parameters):
+        """Accept a set of changes only if the whole resulting configuration is valid."""
+        overrides = {p.name: parameter_value(p) for p in parameters
+                     if p.name in CONTROLLER_PARAMETERS}
+        for name, value in overrides.items():
+            if isinstance(value, float) and math.isnan(value):
+                self.faults['rejected_parameters'] += 1
+                return SetParametersResult(successful=False, reason=f'{name} must not be NaN')
+        if not overrides:
+            return SetParametersResult(successful=True)
+        try:
+            base = self.pending_config or self.controller.config
+            controller_config_from_params(self._controller_params(overrides), base=base)
+        except (DobServoError, TypeError, ValueError) as error:
+            self.faults['rejected_parameters'] += 1
+            changes = ', '.join(f'{k}={v}' for k, v in overrides.items())
+            return SetParametersResult(successful=False, reason=f'rejected {changes}: {error}')
+        return SetParametersResult(successful=True)
+
+    def stage_parameters(self, parameters):
+        """After acceptance: build the new configuration; it takes effect at the next step."""
+        if any(p.name in CONTROLLER_PARAMETERS for p in parameters):
+            self.pending_config = controller_config_from_params(self._controller_params())
+            self.get_logger().info('accepted: ' + ', '.join(
+                f'{p.name}={parameter_value(p)}' for p in parameters))
+
+    # -- inputs ---------------------------------------------------------------
+    def on_reference(self, msg):
+        """Store the set-point r of a step."""
+        r, reason = first_value(msg, 'position', self.joint)
+        if reason:
+            self.faults['bad_reference'] += 1
+            self.get_logger().warn(f'ignored reference: {reason}', throttle_duration_sec=1.0)
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        self.reference = r
+        if self.pending_state is not None and self.pending_state[0] == ns:
+            _, y, stamp = self.pending_state
+            self.pending_state = None
+            self.step(ns, stamp, y, r)
+        else:
+            self.references[ns] = r
+            if len(self.references) > 1000:
+                self.references.pop(next(iter(self.references)))
+
+    def on_joint_state(self, msg):
+        """Run one controller step for this measurement."""
+        y, reason = first_value(msg, 'position', self.joint)
+        if reason:
+            self.faults['bad_joint_state'] += 1
+            self.get_logger().warn(
+                f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
+            self.cmd_pub.publish(joint_state(self.joint, stamp_to_ns(msg.header.stamp),
+                                             effort=[self.last_u]))
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        if self.get_parameter('wait_for_reference').value:
+            if ns in self.references:
+                self.step(ns, msg.header.stamp, y, self.references.pop(ns))
+            else:
+                if self.pending_state is not None:
+                    # The reference of the previous state never came: use the last one.
+                    old_ns, old_y, old_stamp = self.pending_state
+                    self.step(old_ns, old_stamp, old_y, self.reference)
+                self.pending_state = (ns, y, msg.header.stamp)
+            return
+        self.step(ns, msg.header.stamp, y, self.reference)
+
+    def step(self, ns, stamp, y, r):
+        """Apply staged parameters, step the core controller, publish."""
+        if self.pending_config is not None:
+            self.controller.reconfigure(self.pending_config)
+            self.pending_config = None
+        out = self.controller.step(r, y)
+        self.last_u = out.u
+        self.cmd_pub.publish(joint_state(self.joint, ns, effort=[out.u]))
+        state = Float64MultiArray()
+        row = out.as_row(ns / 1e9)
+        state.layout.dim = [MultiArrayDimension(label=self.label, size=len(row),
+                                                stride=len(row))]
+        state.data = list(row)
+        self.state_pub.publish(state)
+
+    def on_shutdown(self):
+        """Return the closing summary: steps and fault counters."""
+        return f'{self.controller.steps} steps; faults {self.faults}'
+
+
+def main(args=None):
+    """Run the controller node."""
+    return run_node(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,165 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Helpers shared by the dob_servo nodes: QoS, parameter descriptors, stamps, main().
+
+Nodes are thin: they map parameters, messages and timers onto the core objects.
+"""
+
+import math
+import sys
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterType
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+
+from .core.errors import DobServoError
+
+#: QoS of every servo topic: reliable, and transient-local with a deep history
+#: so a subscriber (the recorder) that matches a little late still gets every sample.
+SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def descriptor(description, units=None, minimum=None, maximum=None, read_only=False,
+               integer=False, additional=None):
+    """
+    Build a ParameterDescriptor; the units go at the end of the description.
+
+    A float range needs both bounds in ROS 2; an open side is written as +-1e300.
+    """
+    text = description + (f' [{units}]' if units else '')
+    kwargs = {'description': text, 'read_only': read_only}
+    if additional:
+        kwargs['additional_constraints'] = additional
+    if minimum is not None or maximum is not None:
+        low = -1e300 if minimum is None else minimum
+        high = 1e300 if maximum is None else maximum
+        if integer:
+            kwargs['integer_range'] = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                    step=0)]
+        else:
+            kwargs['floating_point_range'] = [FloatingPointRange(from_value=float(low),
+                                                                 to_value=float(high), step=0.0)]
+    return ParameterDescriptor(**kwargs)
+
+
+def stamp_to_ns(stamp):
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns, stamp):
+    """Fill `stamp` (builtin_interfaces/Time) from integer nanoseconds and return it."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    return stamp
+
+
+def joint_state(joint, ns, position=(), velocity=(), effort=()):
+    """Return a JointState for one joint stamped `ns`."""
+    msg = JointState()
+    ns_to_stamp(ns, msg.header.stamp)
+    msg.name = [joint]
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def first_value(msg, field, joint):
+    """
+    Return ``msg.<field>[index of joint]`` as a float, or None with a reason.
+
+    Returns
+    -------
+    tuple
+        ``(value, None)`` or ``(None, reason)`` for a wrong joint name, a
+        missing entry or a non-finite value.
+
+    """
+    names = list(msg.name)
+    if joint not in names:
+        return None, f'joint {joint!r} not in {names}'
+    values = getattr(msg, field)
+    index = names.index(joint)
+    if index >= len(values):
+        return None, f'{field} has no entry for joint {joint!r}'
+    value = float(values[index])
+    if not math.isfinite(value):
+        return None, f'non-finite {field} {value!r} for joint {joint!r}'
+    return value, None
+
+
+def parameter_value(parameter):
+    """Return a Parameter's Python value (arrays as lists)."""
+    value = parameter.value
+    if parameter.type_ in (ParameterType.PARAMETER_DOUBLE_ARRAY,
+                           ParameterType.PARAMETER_INTEGER_ARRAY,
+                           ParameterType.PARAMETER_STRING_ARRAY):
+        return list(value)
+    return value
+
+
+class NodeExit(Exception):
+    """Raised inside a node to stop it with an exit code and a message."""
+
+    def __init__(self, code, message=''):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+def run_node(node_class, args=None):
+    """
+    Create, spin and tear down a node; the body of every ``main``.
+
+    SIGINT and SIGTERM end it with exit code 0; a :class:`NodeExit` ends it with
+    its code; a DobServoError from the user's settings prints one line and
+    exits 2, with no traceback.
+    """
+    # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    node = None
+    code = 0
+    try:
+        node = node_class()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except NodeExit as stop:
+        code = stop.code
+        if stop.message:
+            print(f'[{node_class.NODE_NAME}] {stop.message}', file=sys.stderr if code else sys.stdout)
+    except DobServoError as error:
+        print(f'[{node_class.NODE_NAME}] error: {error}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            try:
+                summary = node.on_shutdown()
+                if summary:
+                    print(f'[{node_class.NODE_NAME}] {summary}', flush=True)
+            except Exception as error:  # noqa: BLE001 - report, never mask the exit code
+                print(f'[{node_class.NODE_NAME}] shutdown: {error}', file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

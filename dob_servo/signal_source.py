@@ -1,0 +1,142 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Shared body of the reference and disturbance nodes: a profile sampled at each step.
+
+The node answers every joint state with the profile's value at that state's
+stamp, so in lockstep it is one more deterministic step of the loop. Changes of
+the profile parameters are validated as a whole and applied at the next step;
+a frequency change keeps the phase of a sine or square wave continuous.
+"""
+
+import math
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from .core.config import profile_spec
+from .core.errors import DobServoError
+from .core.signals import make_profile, PROFILE_KINDS
+from .interface import JOINT_STATES
+from .node_common import descriptor, joint_state, parameter_value, SERVO_QOS, stamp_to_ns
+
+PROFILE_DECLARATIONS = {
+    'profile': ('none', descriptor('signal shape', additional=' | '.join(PROFILE_KINDS))),
+    'amplitude': (0.0, descriptor('amplitude (slope per s for ramp, std for noise)',
+                                  'signal unit')),
+    'frequency_hz': (1.0, descriptor('frequency (start frequency of a chirp)', 'Hz', 0.0,
+                                     None)),
+    'start_time': (0.0, descriptor('time the shape starts', 's', 0.0, None)),
+    'offset': (0.0, descriptor('constant added at all times', 'signal unit')),
+    'seed': (0, descriptor('noise seed', None, 0, 2**31 - 1, integer=True)),
+    'phase': (0.0, descriptor('phase of a sine/square', 'rad')),
+    'end_frequency_hz': (10.0, descriptor('chirp end frequency', 'Hz', 0.0, None)),
+    'duration': (10.0, descriptor('chirp sweep duration', 's', 1e-9, None)),
+    'sample_time': (1e-3, descriptor('noise hold time', 's', 1e-9, None)),
+    'components': ('', descriptor('sum: JSON list of profile settings')),
+}
+
+
+class SignalSourceNode(Node):
+    """
+    Publish a profile's value for every joint state.
+
+    Subclasses set NODE_NAME, TOPIC, UNIT and ``message(ns, t, value)``.
+    """
+
+    NODE_NAME = 'signal_source'
+    TOPIC = '/servo/signal'
+
+    def __init__(self):
+        super().__init__(self.NODE_NAME)
+        self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=True))
+        for name, (default, desc) in PROFILE_DECLARATIONS.items():
+            self.declare_parameter(name, default, desc)
+        self.joint = self.get_parameter('joint_name').value
+        self.spec = self._spec()
+        self.profile = make_profile(self.spec)
+        self.pending = None
+        self.faults = {'bad_joint_state': 0, 'rejected_parameters': 0}
+        self.add_on_set_parameters_callback(self.validate_parameters)
+        self.add_post_set_parameters_callback(self.stage_parameters)
+        self.pub = self.create_publisher(JointState, self.TOPIC, SERVO_QOS)
+        self.sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
+                                            SERVO_QOS)
+        self.get_logger().info(f'{self.TOPIC}: {self.spec}')
+
+    def _spec(self, overrides=None):
+        params = {name: parameter_value(self.get_parameter(name))
+                  for name in PROFILE_DECLARATIONS}
+        params.update(overrides or {})
+        spec = profile_spec(params)
+        return spec
+
+    def validate_parameters(self, parameters):
+        """Accept changes only if the resulting profile is valid."""
+        overrides = {p.name: parameter_value(p) for p in parameters
+                     if p.name in PROFILE_DECLARATIONS}
+        if not overrides:
+            return SetParametersResult(successful=True)
+        try:
+            make_profile(self._spec(overrides))
+        except (DobServoError, TypeError, ValueError) as error:
+            self.faults['rejected_parameters'] += 1
+            changes = ', '.join(f'{k}={v}' for k, v in overrides.items())
+            return SetParametersResult(successful=False, reason=f'rejected {changes}: {error}')
+        return SetParametersResult(successful=True)
+
+    def stage_parameters(self, parameters):
+        """After acceptance: the new profile takes effect at the next step."""
+        if any(p.name in PROFILE_DECLARATIONS for p in parameters):
+            self.pending = self._spec()
+
+    def _apply_pending(self, t):
+        new = self.pending
+        self.pending = None
+        old = self.spec
+        if (new.get('profile') == old.get('profile') and new.get('profile') in ('sine', 'square')
+                and new.get('frequency_hz') != old.get('frequency_hz')
+                and new.get('phase') == old.get('phase') and t >= new.get('start_time', 0.0)):
+            # Same phase at t with the new frequency: no jump in the waveform.
+            elapsed = t - new.get('start_time', 0.0)
+            old_phase = 2.0 * math.pi * old.get('frequency_hz', 1.0) * elapsed + old.get(
+                'phase', 0.0)
+            new_phase = old_phase - 2.0 * math.pi * new.get('frequency_hz', 1.0) * elapsed
+            new = dict(new, phase=math.remainder(new_phase, 2.0 * math.pi))
+        self.spec = new
+        self.profile = make_profile(new)
+        self.get_logger().info(f'{self.TOPIC}: now {new}')
+
+    def on_joint_state(self, msg):
+        """Answer a joint state with the value at its stamp."""
+        if self.joint not in msg.name:
+            self.faults['bad_joint_state'] += 1
+            self.get_logger().warn(f'ignored joint state without joint {self.joint!r}',
+                                   throttle_duration_sec=1.0)
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        t = ns / 1e9
+        if self.pending is not None:
+            self._apply_pending(t)
+        self.pub.publish(self.message(ns, t, self.profile(t)))
+
+    def message(self, ns, t, value):
+        """Return the message for `value` at `ns`."""
+        return joint_state(self.joint, ns, effort=[value])
+
+    def on_shutdown(self):
+        """Return the closing summary: fault counters."""
+        return f'faults {self.faults}'

@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# Run one experiment over ROS 2 with the real nodes, no launch file:
+#   scripts/run_experiment.sh EXPERIMENT CONTROLLER OUT [MODE]
+# EXPERIMENT: step_disturbance | sine_disturbance | sine_tracking (config/experiments/)
+# CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
+# OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output.
+set -euo pipefail
+set -m  # each background node in its own process group, so SIGINT reaches it
+
+usage() { echo "usage: $0 EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2; exit 2; }
+[ $# -ge 3 ] && [ $# -le 4 ] || usage
+experiment=$1 controller=$2 out=$3 mode=${4:-lockstep}
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="${DOB_SERVO_VENV:-$repo/.venv}"
+config="$repo/config"
+case "$controller" in pid|pid_dob) ;; *) echo "run_experiment.sh: unknown controller '$controller' (pid or pid_dob)" >&2; exit 2;; esac
+case "$mode" in lockstep|realtime) ;; *) echo "run_experiment.sh: unknown mode '$mode' (lockstep or realtime)" >&2; exit 2;; esac
+[ -f "$config/experiments/$experiment.yaml" ] || {
+  echo "run_experiment.sh: unknown experiment '$experiment' (have: $(cd "$config/experiments" && ls ./*.yaml | sed 's|./||; s|.yaml||' | tr '\n' ' '))" >&2; exit 2; }
+[ -x "$venv/bin/plant" ] || { echo "run_experiment.sh: no $venv; run scripts/setup.sh first" >&2; exit 1; }
+
+# shellcheck disable=SC1091
+source "$venv/bin/activate"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
+export PYTHONUNBUFFERED=1
+params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
+        --params-file "$config/experiments/$experiment.yaml")
+mkdir -p "$(dirname "$out")"
+log="$out.log"
+: >"$log"
+pids=()
+names=()
+start() {  # start NAME EXE ARGS...: a node in the background, output to the log
+  local name=$1; shift
+  "$@" >>"$log" 2>&1 &
+  pids+=("$!"); names+=("$name")
+}
+stop_all() {
+  local pid
+  for pid in "${pids[@]}"; do kill -INT -- "-$pid" 2>/dev/null || true; done
+}
+trap 'stop_all' EXIT
+
+subscribers=3
+recording=0
+if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
+  rm -rf "$out"
+  start recorder "$venv/bin/recorder" --ros-args "${params[@]}" -p "output:=$out" -p use_sim_time:=true
+  subscribers=4
+  recording=1
+fi
+start controller "$venv/bin/controller" --ros-args "${params[@]}"
+start reference "$venv/bin/reference" --ros-args "${params[@]}"
+start disturbance "$venv/bin/disturbance" --ros-args "${params[@]}"
+"$venv/bin/plant" --ros-args "${params[@]}" -p "mode:=$mode" \
+  -p "wait_for_subscribers:=$subscribers" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
+plant_pid=$!
+echo "run_experiment.sh: $experiment/$controller ($mode), domain $ROS_DOMAIN_ID, log $log"
+set +e
+wait "$plant_pid"
+plant_rc=$?
+set -e
+failed=0
+for i in "${!pids[@]}"; do
+  if ! kill -0 "${pids[$i]}" 2>/dev/null; then
+    echo "run_experiment.sh: node ${names[$i]} died during the run (see $log)" >&2
+    failed=1
+  fi
+done
+stop_all
+for i in "${!pids[@]}"; do
+  set +e; wait "${pids[$i]}"; rc=$?; set -e
+  if [ "$rc" -ne 0 ] && [ "$rc" -ne 130 ]; then
+    echo "run_experiment.sh: node ${names[$i]} exited with code $rc (see $log)" >&2
+    failed=1
+  fi
+done
+trap - EXIT
+if [ "$plant_rc" -ne 0 ]; then
+  echo "run_experiment.sh: plant failed (code $plant_rc): $(grep -m1 'error' "$log" || tail -n 1 "$log")" >&2
+  exit 1
+fi
+[ "$failed" -eq 0 ] || exit 1
+grep -m1 'done:' "$log" | sed 's/^/run_experiment.sh: /' || true
+[ "$recording" -eq 1 ] && echo "run_experiment.sh: bag $out"
+exit 0
