@@ -28,7 +28,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .core.config import CONTROLLER_PARAMETERS, controller_config_from_params
+from .core.config import controller_config_from_params, CONTROLLER_PARAMETERS
 from .core.controller import ControllerConfig
 from .core.errors import DobServoError
 from .interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
@@ -107,8 +107,9 @@ class ControllerNode(Node):
                                                SERVO_QOS)
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
         c = self.controller_config
+        state = 'on' if c.dob_enabled else 'off'
         self.get_logger().info(
-            f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {"on" if c.dob_enabled else "off"} '
+            f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {state} '
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}), dt={c.sample_time}')
 
     def _controller_params(self, overrides=None):

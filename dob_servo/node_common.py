@@ -146,7 +146,8 @@ def run_node(node_class, args=None):
     except NodeExit as stop:
         code = stop.code
         if stop.message:
-            print(f'[{node_class.NODE_NAME}] {stop.message}', file=sys.stderr if code else sys.stdout)
+            stream = sys.stderr if code else sys.stdout
+            print(f'[{node_class.NODE_NAME}] {stop.message}', file=stream, flush=True)
     except DobServoError as error:
         print(f'[{node_class.NODE_NAME}] error: {error}', file=sys.stderr)
         code = 2

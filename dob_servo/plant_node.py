@@ -42,7 +42,7 @@ from .core.errors import ConfigError
 from .core.plant import MeasurementNoise, Plant
 from .core.timebase import dt_to_ns
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
-from .node_common import descriptor, first_value, joint_state, ns_to_stamp, NodeExit
+from .node_common import descriptor, first_value, joint_state, NodeExit, ns_to_stamp
 from .node_common import run_node, SERVO_QOS, stamp_to_ns
 
 
@@ -275,7 +275,8 @@ class PlantNode(Node):
             missing = [name for name, store in (('command', self.commands),
                                                 ('disturbance', self.disturbances))
                        if ns not in store]
-            raise NodeExit(3, f'error: no {" or ".join(missing) or "reply"} for step {self.k} '
+            what = ' or '.join(missing) or 'reply'
+            raise NodeExit(3, f'error: no {what} for step {self.k} '
                               f'(t={ns / 1e9:.3f} s) within {silent:.1f} s; is a peer dead?')
 
     def finish(self):

@@ -86,7 +86,7 @@ class ControllerConfig:
     sample_time: float = 1e-3
 
     def gains(self):
-        """Return the PID gains (validated)."""
+        """Build the validated PID gains."""
         return PidGains(self.kp, self.ki, self.kd, self.derivative_filter_time)
 
     def nominal(self):
@@ -155,7 +155,7 @@ class ControllerOutput:
     saturated: bool
 
     def as_row(self, t):
-        """Return ``(t, r, y, error, u_r, p, i, d, delta, u, dob_enabled, saturated)`` as floats."""
+        """Return the row ``(t, r, y, error, u_r, p, i, d, delta, u, dob_enabled, saturated)``."""
         return (float(t), self.r, self.y, self.error, self.u_r, self.p, self.i, self.d,
                 self.delta, self.u, float(self.dob_enabled), float(self.saturated))
 
@@ -218,7 +218,8 @@ class ServoController:
         old = self.config
         if config.sample_time != old.sample_time:
             raise ConfigError(
-                f'sample_time cannot change at runtime ({old.sample_time} -> {config.sample_time})')
+                f'sample_time cannot change at runtime '
+                f'({old.sample_time} -> {config.sample_time})')
         pid_before = self.pid.compute(*self._last_inputs).u_r if self._last_inputs else 0.0
         delta_before = self.dob.estimate if old.dob_enabled else 0.0
         if (config.nominal_num, config.nominal_den, config.dob_tau, config.dob_order,

@@ -99,6 +99,7 @@ class TransferFunction:
         Parameters
         ----------
         s : complex or array_like of complex, shape (k,)
+            Laplace variable (rad/s).
 
         Returns
         -------
@@ -187,6 +188,7 @@ class DiscreteStateSpace:
         Parameters
         ----------
         tf : TransferFunction
+            The continuous model.
         dt : float
             Sample time (s), positive.
         method : {'zoh', 'tustin', 'foh'}
@@ -206,7 +208,7 @@ class DiscreteStateSpace:
 
     @property
     def order(self):
-        """Number of states n."""
+        """Return the number of states n."""
         return self.A.shape[0]
 
 
@@ -248,7 +250,7 @@ class StateSpaceFilter:
 
     @property
     def state(self):
-        """Current state, shape (n,)."""
+        """Return the current state, shape (n,)."""
         return np.array(self._x)
 
     def free_output(self):

@@ -69,7 +69,7 @@ class Plant:
 
     @property
     def state(self):
-        """Current state, shape (n,)."""
+        """Return the current state, shape (n,)."""
         return self._filter.state
 
     def position(self):

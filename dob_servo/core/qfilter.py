@@ -111,7 +111,7 @@ def kim_chung_second(tau):
 
 
 def paper_q(tau=PAPER_TAU):
-    """Return eq. (13): Q(s) = 1 / (tau^2 s^2 + 2 tau s + 1); 1/(1e-6 s^2 + 0.002 s + 1) at 1 ms."""
+    """Return eq. (13), Q(s) = 1 / (tau^2 s^2 + 2 tau s + 1); tau = 1 ms by default."""
     return umeno_hori(PAPER_ORDER, PAPER_RELATIVE_DEGREE, tau)
 
 

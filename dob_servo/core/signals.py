@@ -265,4 +265,5 @@ def make_profile(spec):
         if any(c.get('profile') == 'sum' for c in components):
             raise ConfigError('a sum profile cannot contain another sum')
         return Sum([make_profile(c) for c in components], offset=spec.get('offset', 0.0))
-    raise ConfigError(f'unknown profile {kind!r}; use one of {", ".join(PROFILE_KINDS)}')
+    kinds = ', '.join(PROFILE_KINDS)
+    raise ConfigError(f'unknown profile {kind!r}; use one of {kinds}')

@@ -108,6 +108,7 @@ def simulate(experiment, steps=None, on_step=None):
     Parameters
     ----------
     experiment : ExperimentConfig
+        Plant, controller and signal settings.
     steps : int, optional
         Number of steps; the plant's duration / sample time by default.
     on_step : callable, optional
