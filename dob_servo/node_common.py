@@ -24,6 +24,7 @@ import sys
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import ParameterType
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -135,7 +136,12 @@ def run_node(node_class, args=None):
     exits 2, with no traceback.
     """
     # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    except RuntimeError as error:  # RCLError: bad --ros-args, unreadable/malformed --params-file
+        text = ' '.join(str(error).split())
+        print(f'[{node_class.NODE_NAME}] error: bad ROS arguments ({text})', file=sys.stderr)
+        return 2
     node = None
     code = 0
     try:
@@ -148,10 +154,17 @@ def run_node(node_class, args=None):
         if stop.message:
             stream = sys.stderr if code else sys.stdout
             print(f'[{node_class.NODE_NAME}] {stop.message}', file=stream, flush=True)
-    except DobServoError as error:
+    except (DobServoError, ParameterException) as error:
+        # ParameterException: a start-up value outside its descriptor (range, type).
         print(f'[{node_class.NODE_NAME}] error: {error}', file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except RuntimeError:
+        if rclpy.ok():
+            raise
+        # A callback ran into the context that SIGINT/SIGTERM had just shut down
+        # ("publisher's context is invalid"): that is the requested stop, not a failure.
         code = 0
     finally:
         if node is not None:

@@ -1,0 +1,354 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Run the real dob_servo executables as processes over DDS, and watch them from rclpy.
+
+:class:`NodeProcess` starts one executable in its own session (process group)
+with its output in a log file and stops it by that group's id. :class:`Probe`
+is this process's rclpy node on its own context: it collects every
+``/servo/controller_state`` sample and calls the controller's parameter
+services (what ``ros2 param set`` calls). :class:`Loop` starts the four nodes of
+one experiment with the package's params files plus an override file, which
+the offline simulator reads too (:meth:`Loop.experiment`).
+"""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import threading
+import time
+
+from dob_servo.core.config import experiment_files, experiment_from_files
+from dob_servo.interface import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
+import numpy as np
+import yaml
+
+#: A private DDS domain per test process (190-229), so parallel runs do not collide.
+DOMAIN = 190 + os.getpid() % 40
+REPO = Path(__file__).resolve().parents[1]
+VENV = Path(os.environ.get('DOB_SERVO_VENV', REPO / '.venv'))
+BIN = VENV / 'bin'
+#: Where ``ros2 run dob_servo <exe>`` looks (``<prefix>/lib/<package>/<exe>``).
+ROS2_RUN_DIR = VENV / 'lib' / 'dob_servo'
+FIELD = {name: index for index, name in enumerate(CONTROLLER_STATE_FIELDS)}
+NODES = ('plant', 'controller', 'reference', 'disturbance')
+
+
+def node_env(**extra):
+    """Return the environment of a node process: private domain, localhost only."""
+    env = dict(os.environ)
+    env.update({'ROS_DOMAIN_ID': str(DOMAIN), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+                'PYTHONUNBUFFERED': '1', 'RCUTILS_COLORIZED_OUTPUT': '0'})
+    env.update(extra)
+    return env
+
+
+class NodeProcess:
+    """
+    One executable in its own process group, output (stdout + stderr) to a log file.
+
+    Parameters
+    ----------
+    name : str
+        Label for messages.
+    exe : str or Path
+        The executable (``.venv/bin/plant``, ``.venv/lib/dob_servo/plant`` ...).
+    ros_args : list of str
+        Arguments after ``--ros-args``.
+    log_dir : Path
+
+    """
+
+    def __init__(self, name, exe, ros_args, log_dir):
+        self.name = name
+        self.log_path = Path(log_dir) / f'{name}.log'
+        self._log = open(self.log_path, 'w', encoding='utf-8')
+        self.proc = subprocess.Popen([str(exe), '--ros-args', *ros_args], env=node_env(),
+                                     stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        self.pid = self.proc.pid
+
+    def poll(self):
+        """Return the exit code, or None while running."""
+        return self.proc.poll()
+
+    def send(self, signum):
+        """Send `signum` to the node's process group (nothing if it is gone)."""
+        try:
+            os.killpg(self.pid, signum)
+        except ProcessLookupError:
+            pass
+
+    def wait(self, timeout):
+        """Wait for the exit and return the code; kill the group and raise on timeout."""
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise AssertionError(f'{self.name} did not exit within {timeout} s:\n'
+                                 f'{self.output()}') from None
+
+    def stop(self, signum=signal.SIGINT, timeout=10.0):
+        """Signal the group (if still running) and return the exit code."""
+        if self.proc.poll() is None:
+            self.send(signum)
+        return self.wait(timeout)
+
+    def kill(self):
+        """SIGKILL the group and reap it."""
+        self.send(signal.SIGKILL)
+        try:
+            self.proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            pass
+
+    def output(self):
+        """Return everything the node printed so far."""
+        self._log.flush()
+        return self.log_path.read_text(encoding='utf-8', errors='replace')
+
+    def close(self):
+        """Kill if still running and close the log."""
+        if self.proc.poll() is None:
+            self.kill()
+        self._log.close()
+
+
+class Probe:
+    """
+    This test process's rclpy node (own context, spun in a thread).
+
+    Collects ``/servo/controller_state`` rows into :attr:`rows` (a list of
+    tuples, arrival order) and calls the parameter services of the
+    ``/controller`` node.
+    """
+
+    def __init__(self, name='dob_servo_test_probe'):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter_client import AsyncParameterClient
+        from std_msgs.msg import Float64MultiArray
+
+        from dob_servo.node_common import SERVO_QOS
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.rows = []
+        self._lock = threading.Lock()
+        self.sub = self.node.create_subscription(Float64MultiArray, CONTROLLER_STATE,
+                                                 self._on_state, SERVO_QOS)
+        self.params = AsyncParameterClient(self.node, 'controller')
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def _on_state(self, msg):
+        with self._lock:
+            self.rows.append(tuple(msg.data))
+
+    def reset(self):
+        """Forget the collected rows."""
+        with self._lock:
+            self.rows = []
+
+    def count(self):
+        """Return how many rows have arrived."""
+        with self._lock:
+            return len(self.rows)
+
+    def states(self):
+        """Return the rows as an array (n, len(CONTROLLER_STATE_FIELDS)), sorted by t."""
+        with self._lock:
+            rows = list(self.rows)
+        data = np.array(rows, dtype=float).reshape(-1, len(CONTROLLER_STATE_FIELDS))
+        return data[np.argsort(data[:, FIELD['t']], kind='stable')]
+
+    def wait_for(self, predicate, timeout, what, processes=()):
+        """Poll `predicate()` until true; fail with `what` and the logs if a process dies."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return
+            for proc in processes:
+                if proc.poll() is not None:
+                    raise AssertionError(f'{proc.name} exited ({proc.poll()}) while waiting '
+                                         f'for {what}:\n{proc.output()}')
+            time.sleep(0.01)
+        raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+
+    def _result(self, future, timeout, what):
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.005)
+        assert future.done(), f'{what}: no answer within {timeout} s'
+        return future.result()
+
+    def set_parameters(self, values, atomically=False, timeout=10.0):
+        """
+        Set controller parameters through /controller/set_parameters[_atomically].
+
+        Returns
+        -------
+        list of rcl_interfaces.msg.SetParametersResult
+            One per parameter (one in all when `atomically`).
+
+        """
+        from rclpy.parameter import Parameter
+        assert self.params.wait_for_services(timeout_sec=timeout), \
+            'the /controller parameter services did not appear'
+        parameters = [Parameter(name, value=value) for name, value in values.items()]
+        if atomically:
+            future = self.params.set_parameters_atomically(parameters)
+            return [self._result(future, timeout, f'set_parameters_atomically {values}').result]
+        future = self.params.set_parameters(parameters)
+        return list(self._result(future, timeout, f'set_parameters {values}').results)
+
+    def get_parameters(self, names, timeout=10.0):
+        """Return ``{name: value}`` of controller parameters (get_parameters service)."""
+        from rclpy.parameter import parameter_value_to_python
+        assert self.params.wait_for_services(timeout_sec=timeout), \
+            'the /controller parameter services did not appear'
+        response = self._result(self.params.get_parameters(list(names)), timeout,
+                                f'get_parameters {names}')
+        return {name: parameter_value_to_python(value)
+                for name, value in zip(names, response.values)}
+
+    def publisher_count(self):
+        """Return how many publishers of /servo/controller_state are matched."""
+        return self.sub.get_publisher_count()
+
+    def close(self):
+        """Stop spinning, destroy the node and shut the context down."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+class Loop:
+    """
+    The four nodes of one experiment: controller, reference, disturbance, then the plant.
+
+    Parameters
+    ----------
+    probe : Probe
+    workdir : Path
+        Logs and the override params file go here.
+    experiment, variant : str
+        A paper experiment (``config/experiments``) and ``pid`` / ``pid_dob``.
+    overrides : dict, optional
+        ``{node: {parameter: value}}`` written as a params file that comes last,
+        for the nodes and for :meth:`experiment` alike.
+    extra_args : dict, optional
+        ``{node: [ros args]}`` for one node only (e.g. ``['-p', 'peer_timeout:=1.0']``),
+        not seen by the simulator.
+    exe_dir : Path, optional
+        Where the executables are (``.venv/bin`` by default).
+
+    """
+
+    def __init__(self, probe, workdir, experiment, variant, overrides=None, extra_args=None,
+                 exe_dir=BIN):
+        self.probe = probe
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.files = [str(p) for p in experiment_files(experiment, variant)]
+        if overrides:
+            path = self.workdir / 'overrides.yaml'
+            path.write_text(yaml.safe_dump(
+                {f'/{node}': {'ros__parameters': params} for node, params in overrides.items()}),
+                encoding='utf-8')
+            self.files.append(str(path))
+        self.name = f'{experiment}/{variant}'
+        self.extra_args = extra_args or {}
+        self.exe_dir = Path(exe_dir)
+        self.nodes = {}
+
+    def ros_args(self, node):
+        """Return the --ros-args of `node`: every params file, then its extra arguments."""
+        args = []
+        for path in self.files:
+            args += ['--params-file', path]
+        return args + list(self.extra_args.get(node, ()))
+
+    def experiment(self):
+        """Return the ExperimentConfig the offline simulator runs for the same files."""
+        return experiment_from_files(self.files, name=self.name)
+
+    def start(self, timeout=30.0):
+        """Start the peers, wait until the probe sees the controller, then start the plant."""
+        self.probe.reset()
+        for node in ('controller', 'reference', 'disturbance'):
+            self.nodes[node] = NodeProcess(node, self.exe_dir / node, self.ros_args(node),
+                                           self.workdir)
+        self.probe.wait_for(lambda: self.probe.publisher_count() > 0, timeout,
+                            'the controller state publisher', self.nodes.values())
+        self.nodes['plant'] = NodeProcess(
+            'plant', self.exe_dir / 'plant',
+            self.ros_args('plant') + ['-p', 'wait_for_subscribers:=3'], self.workdir)
+        return self
+
+    def run(self, timeout=120.0):
+        """Start, wait for the plant to finish (exit 0), stop the peers; return the states."""
+        self.start()
+        code = self.nodes['plant'].wait(timeout)
+        assert code == 0, f'{self.name}: plant exited with {code}:\n{self.logs()}'
+        return self.finish()
+
+    def finish(self, steps=None, timeout=10.0):
+        """Wait until `steps` rows (default: the plant's step count) arrived; return them."""
+        steps = self.experiment().plant.steps() if steps is None else steps
+        self.probe.wait_for(lambda: self.probe.count() >= steps, timeout,
+                            f'{steps} controller states (have {self.probe.count()})')
+        return self.probe.states()
+
+    def stop(self, signum=signal.SIGINT, timeout=10.0):
+        """Signal every node still running; return ``{node: exit code}``."""
+        running = [proc for proc in self.nodes.values() if proc.poll() is None]
+        for proc in running:
+            proc.send(signum)
+        return {name: proc.wait(timeout) for name, proc in self.nodes.items()}
+
+    def logs(self):
+        """Return the output of every node, labelled."""
+        return '\n'.join(f'--- {name} ---\n{proc.output()}' for name, proc in self.nodes.items())
+
+    def close(self):
+        """Kill whatever still runs (by process group) and close the logs."""
+        for proc in self.nodes.values():
+            proc.close()
+
+
+def run_executable(exe, args, timeout=30.0, **env):
+    """Run an executable to completion in its own session; return (code, stdout, stderr)."""
+    proc = subprocess.Popen([str(exe), *args], env=node_env(**env), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        raise AssertionError(f'{exe} did not exit within {timeout} s:\n{out}\n{err}') from None
+    return proc.returncode, out, err

@@ -1,0 +1,370 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The four nodes as real processes over DDS, checked against the offline simulator.
+
+Every run is lockstep and short (1-2 s of simulated time). The controller
+states come from this process's rclpy subscription; the reference values are
+``dob_servo.core.simulate.simulate`` on the same params files.
+"""
+
+import math
+import os
+from pathlib import Path
+import shutil
+import signal
+import time
+
+from dob_servo.core.controller import ServoController
+from dob_servo.core.simulate import simulate
+import numpy as np
+import pytest
+
+import ros_helpers
+from ros_helpers import FIELD, Loop, NodeProcess, NODES
+
+rclpy = pytest.importorskip('rclpy')
+
+pytestmark = pytest.mark.ros
+TOL = 1e-9
+COMPARED = ('t', 'r', 'y', 'u_r', 'delta', 'u', 'dob_enabled')
+
+
+@pytest.fixture(scope='module')
+def probe():
+    test_probe = ros_helpers.Probe()
+    yield test_probe
+    test_probe.close()
+
+
+@pytest.fixture
+def loops(tmp_path):
+    started = []
+
+    def make(*args, **kwargs):
+        loop = Loop(*args, workdir=tmp_path / f'run{len(started)}', **kwargs)
+        started.append(loop)
+        return loop
+    yield make
+    for loop in started:
+        loop.close()
+
+
+def sim_columns(result):
+    """Return the simulator's columns under the controller-state names."""
+    return {'t': result.t, 'r': result.r, 'y': result.y, 'u_r': result.u_r,
+            'delta': result.delta, 'u': result.u, 'dob_enabled': result.dob_enabled}
+
+
+def assert_matches(states, result, what, start=0):
+    """Assert the node run equals the simulator in every compared field (from `start`)."""
+    n = len(result.t)
+    assert states.shape[0] == n, f'{what}: {states.shape[0]} controller states, expected {n}'
+    expected_t = np.arange(n) * 1e-3
+    np.testing.assert_allclose(states[:, FIELD['t']], expected_t, rtol=0, atol=1e-12,
+                               err_msg=f'{what}: stamps are not t_k = k dt, k = 0..{n - 1}')
+    sim = sim_columns(result)
+    for name in COMPARED:
+        got = states[start:, FIELD[name]]
+        want = sim[name][start:]
+        worst = float(np.max(np.abs(got - want))) if got.size else 0.0
+        assert worst <= TOL, (f'{what}: {name} differs from the offline simulator by {worst:.3e} '
+                              f'(worst at k={start + int(np.argmax(np.abs(got - want)))})')
+
+
+def assert_clean_exit(proc, code, what):
+    """Assert an exit code of 0 and no traceback in the node's output."""
+    out = proc.output()
+    assert code == 0, f'{what}: {proc.name} exited with {code}:\n{out}'
+    assert 'Traceback' not in out, f'{what}: {proc.name} printed a traceback:\n{out}'
+
+
+def sine_amplitude(t, y, hz):
+    """Return the amplitude of the `hz` component of y(t) (least squares with an offset)."""
+    w = 2.0 * math.pi * hz
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return float(math.hypot(coef[0], coef[1]))
+
+
+# -- requirement 7 and 8a: the node run is the offline simulation ----------------------------
+CASES = [
+    # step disturbance moved to 0.5 s so that a 1-s run sees the set-point step and the load step
+    ('step_disturbance', 'pid', {'plant': {'duration': 1.0},
+                                 'disturbance': {'start_time': 0.5}}),
+    ('step_disturbance', 'pid_dob', {'plant': {'duration': 1.0},
+                                     'disturbance': {'start_time': 0.5}}),
+    ('sine_tracking', 'pid', {'plant': {'duration': 1.0}}),
+    ('sine_tracking', 'pid_dob', {'plant': {'duration': 1.0}}),
+]
+
+
+@pytest.mark.parametrize('experiment,variant,overrides', CASES,
+                         ids=[f'{c[0]}-{c[1]}' for c in CASES])
+def test_lockstep_run_equals_offline_simulator(probe, loops, experiment, variant, overrides):
+    loop = loops(probe, experiment=experiment, variant=variant, overrides=overrides)
+    states = loop.run()
+    codes = loop.stop()
+    for name in ('controller', 'reference', 'disturbance'):
+        assert_clean_exit(loop.nodes[name], codes[name], f'{loop.name} SIGINT after the run')
+    result = simulate(loop.experiment())
+    assert np.ptp(result.u) > 0.5, f'{loop.name}: the reference run does not move u'
+    assert_matches(states, result, loop.name)
+
+
+@pytest.fixture(scope='module')
+def sine_runs(probe, tmp_path_factory):
+    """Run sine_disturbance for 2 s with pid and pid_dob; return {variant: (states, sim)}."""
+    runs = {}
+    for variant in ('pid', 'pid_dob'):
+        loop = Loop(probe, tmp_path_factory.mktemp(variant), 'sine_disturbance', variant,
+                    overrides={'plant': {'duration': 2.0}})
+        try:
+            states = loop.run()
+            loop.stop()
+        finally:
+            loop.close()
+        runs[variant] = (states, simulate(loop.experiment()))
+    return runs
+
+
+@pytest.mark.parametrize('variant', ['pid', 'pid_dob'])
+def test_sine_disturbance_equals_offline_simulator(sine_runs, variant):
+    states, result = sine_runs[variant]
+    assert_matches(states, result, f'sine_disturbance/{variant}')
+
+
+def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
+    amplitude = {}
+    for variant, (states, result) in sine_runs.items():
+        last = states[:, FIELD['t']] >= 1.0 - 1e-12  # the last whole period, 1 s .. 2 s
+        assert np.count_nonzero(last) == 1000, f'{variant}: {np.count_nonzero(last)} samples'
+        t = states[last, FIELD['t']]
+        amplitude[variant] = sine_amplitude(t, states[last, FIELD['y']], 1.0)
+        sim_amplitude = sine_amplitude(result.t[1000:], result.y[1000:], 1.0)
+        assert amplitude[variant] == pytest.approx(sim_amplitude, rel=1e-9), \
+            f'{variant}: node amplitude {amplitude[variant]} != simulator {sim_amplitude}'
+    ratio = amplitude['pid'] / amplitude['pid_dob']
+    assert ratio >= 50.0, (f'DOB attenuates the 1 Hz disturbance only {ratio:.1f}x '
+                           f"(pid {amplitude['pid']:.3e} rad, pid_dob {amplitude['pid_dob']:.3e})")
+
+
+# -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
+def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops):
+    loop = loops(probe, experiment='sine_disturbance', variant='pid',
+                 overrides={'plant': {'duration': 1.2}}).start()
+    plant = loop.nodes['plant']
+    for when, value in ((300, True), (700, False)):
+        probe.wait_for(lambda: probe.count() >= when, 60.0, f'{when} states', [plant])
+        results = probe.set_parameters({'dob.enabled': value})
+        assert results[0].successful, f'dob.enabled:={value} rejected: {results[0].reason}'
+        assert probe.get_parameters(['dob.enabled']) == {'dob.enabled': value}, \
+            'get_parameters does not return the value just set'
+    assert plant.wait(60.0) == 0, f'plant failed:\n{loop.logs()}'
+    states = loop.finish()
+    loop.stop()
+    flag = states[:, FIELD['dob_enabled']]
+    flips = [int(k) for k in np.flatnonzero(np.diff(flag)) + 1]
+    assert len(flips) == 2 and flag[0] == 0.0, f'dob_enabled flips at {flips}, expected two'
+    assert flag[flips[0]] == 1.0 and flag[flips[1]] == 0.0, 'flips in the wrong direction'
+    assert 300 <= flips[0] < flips[1], f'flip steps {flips}: the first one precedes the set'
+
+    u, delta = states[:, FIELD['u']], states[:, FIELD['delta']]
+    du = np.diff(u)
+    for k in flips:
+        jump = abs(du[k - 1])
+        neighbours = max(abs(du[k - 2]), abs(du[k]))
+        assert jump <= 2.0 * neighbours, (f'bump at k={k}: |u_k - u_k-1| = {jump:.3e} vs '
+                                          f'neighbouring increments {neighbours:.3e}')
+        # Without bumpless transfer u would jump by the estimate delta (about 3 V here).
+        assert jump <= 0.01 * abs(delta[k - 1]), \
+            f'bump at k={k}: {jump:.3e} V against delta {delta[k - 1]:.3e} V'
+
+    toggles = {flips[0]: True, flips[1]: False}
+
+    def on_step(k, sim_loop):
+        if k in toggles:
+            controller = sim_loop.controller
+            controller.reconfigure(controller.config.with_changes(dob_enabled=toggles[k]))
+    result = simulate(loop.experiment(), on_step=on_step)
+    assert_matches(states, result, f'dob.enabled toggled at {flips}')
+
+
+# -- requirement 8c: rejected parameters ---------------------------------------------------------
+REJECTED = [
+    ({'dob.tau': -1.0}, False, ('dob.tau', '-1.0')),
+    ({'kp': math.nan}, False, ('kp', 'nan')),
+    ({'u_min': 60.0}, False, ('u_min', '60.0', '50.0')),
+    ({'u_min': 2.0, 'u_max': 1.0}, True, ('u_min', '2.0', '1.0')),
+    ({'dob.relative_degree': 1}, False, ('r=1', 'relative degree 2')),
+    ({'dob.relative_degree': 3}, False, ('3',)),
+]
+
+
+def test_rejected_parameters_change_nothing(probe, loops):
+    loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
+                 overrides={'plant': {'duration': 1.0}, 'controller': {'u_max': 50.0}}).start()
+    plant = loop.nodes['plant']
+    names = ['dob.tau', 'kp', 'u_min', 'u_max', 'dob.relative_degree', 'dob.order']
+    probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', [plant])
+    before = probe.get_parameters(names)
+    assert before['u_max'] == 50.0 and before['dob.tau'] == 0.001, f'start values {before}'
+    for values, atomically, words in REJECTED:
+        results = probe.set_parameters(values, atomically=atomically)
+        for result in results:
+            assert not result.successful, f'{values} accepted, expected a rejection'
+            reason = result.reason.lower()
+            missing = [w for w in words if w.lower() not in reason]
+            assert not missing, f'{values}: reason {result.reason!r} does not name {missing}'
+        after = probe.get_parameters(names)
+        assert after == before, f'{values} rejected but the values changed: {after}'
+    sets_done_at = probe.count()
+    assert plant.wait(60.0) == 0, f'plant failed:\n{loop.logs()}'
+    states = loop.finish()
+    codes = loop.stop()
+    assert_clean_exit(loop.nodes['controller'], codes['controller'], 'after rejections')
+    assert sets_done_at < 900, f'the sets ended at step {sets_done_at}, too late to check the run'
+    assert_matches(states, simulate(loop.experiment()), 'run with rejected parameter sets')
+
+
+# -- requirement 8d: signals, and ros2 run's executables ------------------------------------------
+def test_ros2_run_finds_every_executable():
+    from importlib.metadata import distribution
+
+    from ament_index_python.packages import get_package_prefix
+    os.environ.setdefault('AMENT_PREFIX_PATH', str(ros_helpers.VENV))
+    prefix = Path(get_package_prefix('dob_servo'))
+    assert prefix.resolve() == ros_helpers.VENV.resolve(), \
+        f'ament index prefix of dob_servo is {prefix}, expected {ros_helpers.VENV}'
+    scripts = {ep.name for ep in distribution('dob_servo').entry_points
+               if ep.group == 'console_scripts'}
+    executables = NODES + ('recorder', 'player')
+    assert set(executables) <= scripts, f'console scripts {sorted(scripts)} lack a node'
+    for name in executables:
+        path = prefix / 'lib' / 'dob_servo' / name
+        assert path.is_file() and os.access(path, os.X_OK), \
+            f'ros2 run dob_servo {name}: {path} is missing or not executable'
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_ends_every_node_cleanly(probe, loops, signum):
+    # Started from <prefix>/lib/dob_servo/<exe>, the path `ros2 run dob_servo <exe>` runs.
+    loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
+                 overrides={'plant': {'duration': 0.0}}, exe_dir=ros_helpers.ROS2_RUN_DIR)
+    loop.start()
+    probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', loop.nodes.values())
+    codes = loop.stop(signum)
+    for name in NODES:
+        assert_clean_exit(loop.nodes[name], codes[name], signal.Signals(signum).name)
+
+
+# -- requirement 8e: a dead peer ------------------------------------------------------------------
+def test_dead_controller_stops_plant_with_one_line_error(probe, loops):
+    timeout = 1.0
+    loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
+                 overrides={'plant': {'duration': 0.0}},
+                 extra_args={'plant': ['-p', f'peer_timeout:={timeout}']}).start()
+    plant = loop.nodes['plant']
+    probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', loop.nodes.values())
+    loop.nodes['controller'].kill()
+    killed = time.monotonic()
+    code = plant.wait(timeout + 5.0)
+    elapsed = time.monotonic() - killed
+    out = plant.output()
+    assert code not in (0, None), f'plant exited with {code} after its controller died:\n{out}'
+    assert 0.8 * timeout <= elapsed <= timeout + 1.5, \
+        f'plant stopped {elapsed:.2f} s after the kill, peer_timeout is {timeout} s'
+    errors = [line for line in out.splitlines() if 'error: no command' in line]
+    assert len(errors) == 1, f'expected one "error: no command" line:\n{out}'
+    assert 'Traceback' not in out, f'plant printed a traceback:\n{out}'
+    codes = loop.stop()
+    for name in ('reference', 'disturbance'):
+        assert_clean_exit(loop.nodes[name], codes[name], 'after the dead-peer stop')
+
+
+# -- requirement 8f: bad input --------------------------------------------------------------------
+MALFORMED = '/controller:\n  ros__parameters:\n    kp: [1.0, 2.0\n    ki: 3.0\n'
+
+
+def test_malformed_params_file_gives_one_line_error(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(MALFORMED, encoding='utf-8')
+    for name in NODES:
+        code, out, err = ros_helpers.run_executable(ros_helpers.BIN / name,
+                                                    ['--ros-args', '--params-file', str(bad)])
+        text = out + err
+        assert code not in (0, None), f'{name} accepted a malformed params file:\n{text}'
+        assert 'Traceback' not in text, f'{name} printed a traceback:\n{text}'
+        assert f'[{name}] error:' in err and str(bad) in err, \
+            f'{name}: no one-line error naming the file:\n{text}'
+
+
+def test_run_experiment_rejects_malformed_experiment_file(tmp_path):
+    # A copy of the script beside a config tree whose experiment file is malformed.
+    (tmp_path / 'scripts').mkdir()
+    shutil.copy(ros_helpers.REPO / 'scripts' / 'run_experiment.sh', tmp_path / 'scripts')
+    shutil.copytree(ros_helpers.REPO / 'config', tmp_path / 'config')
+    (tmp_path / 'config' / 'experiments' / 'broken.yaml').write_text(MALFORMED, encoding='utf-8')
+    code, out, err = ros_helpers.run_executable(
+        'bash', [str(tmp_path / 'scripts' / 'run_experiment.sh'), 'broken', 'pid_dob',
+                 str(tmp_path / 'out' / 'run')],
+        timeout=60.0, DOB_SERVO_VENV=str(ros_helpers.VENV), DOB_SERVO_RECORD='0')
+    log = (tmp_path / 'out' / 'run.log').read_text(encoding='utf-8')
+    assert code != 0, f'run_experiment.sh succeeded on a malformed file:\n{out}{err}'
+    assert 'Traceback' not in out + err + log, f'traceback:\n{out}{err}{log}'
+    assert 'error' in err and 'broken.yaml' in err, f'unclear error:\n{err}'
+
+
+def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
+    from dob_servo.core.config import experiment_files, experiment_from_files
+    from dob_servo.interface import COMMAND, JOINT_STATES
+    from dob_servo.node_common import joint_state, SERVO_QOS
+    from sensor_msgs.msg import JointState
+
+    files = [str(p) for p in experiment_files('sine_disturbance', 'pid_dob')]
+    args = [a for f in files for a in ('--params-file', f)] + ['-p', 'wait_for_reference:=false']
+    controller = NodeProcess('controller', ros_helpers.BIN / 'controller', args, tmp_path)
+    commands = []
+    node = probe.node
+    pub = node.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
+    sub = node.create_subscription(JointState, COMMAND, commands.append, SERVO_QOS)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0,
+                       30.0, 'the controller', [controller])
+        sent = [('servo', 0.1), ('servo', 0.2), ('wrong_joint', 0.3), ('servo', math.nan),
+                ('servo', 0.4)]
+        for k, (joint, y) in enumerate(sent):
+            pub.publish(joint_state(joint, k * 1_000_000, position=[y]))
+            probe.wait_for(lambda: len(commands) > k, 10.0, f'the command of state {k}',
+                           [controller])
+        assert controller.poll() is None, f'controller died:\n{controller.output()}'
+        code = controller.stop(signal.SIGINT)
+        out = controller.output()
+    finally:
+        node.destroy_publisher(pub)
+        node.destroy_subscription(sub)
+        controller.close()
+    offline = ServoController(experiment_from_files(files).controller)
+    u0 = offline.step(0.0, 0.1).u
+    u1 = offline.step(0.0, 0.2).u
+    u4 = offline.step(0.0, 0.4).u  # the bad states did not step the controller
+    expected = [u0, u1, u1, u1, u4]
+    got = [m.effort[0] for m in commands]
+    stamps = [m.header.stamp.nanosec for m in commands]
+    assert stamps == [k * 1_000_000 for k in range(5)], f'command stamps {stamps}'
+    np.testing.assert_allclose(got, expected, rtol=0, atol=TOL,
+                               err_msg='commands for good, good, wrong-joint, NaN, good states')
+    assert code == 0 and 'Traceback' not in out, f'controller exit {code}:\n{out}'
+    assert "'bad_joint_state': 2" in out, f'bad joint states not counted:\n{out}'
