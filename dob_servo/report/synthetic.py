@@ -1,0 +1,130 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Bags written from offline simulator results, without ROS.
+
+Used by the report tests and the benchmark: a :class:`SimResult` becomes a bag
+with ``/servo/controller_state`` and ``/servo/plant_state`` (the topics the
+report reads), in the layout of ``docs/DESIGN.md``, log time = step time.
+"""
+
+import os
+import struct
+
+from dob_servo import interface
+from dob_servo.bag.writer import BagWriter
+from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS, paper_experiment
+from dob_servo.core.simulate import simulate
+import numpy as np
+
+_CDR_HEADER = b'\x00\x01\x00\x00'
+
+
+def _align(buffer, size):
+    rem = (len(buffer) - 4) % size
+    if rem:
+        buffer.extend(b'\x00' * (size - rem))
+
+
+def encode_float64_multi_array(label, values):
+    """
+    Serialize a ``std_msgs/msg/Float64MultiArray`` with one dimension (little-endian CDR).
+
+    Parameters
+    ----------
+    label : str
+        ``layout.dim[0].label``.
+    values : array_like, shape (n,)
+        The data.
+
+    Returns
+    -------
+    bytes
+
+    """
+    values = np.asarray(values, dtype='<f8')
+    text = label.encode('utf-8') + b'\x00'
+    buffer = bytearray(_CDR_HEADER)
+    buffer += struct.pack('<I', 1)
+    buffer += struct.pack('<I', len(text)) + text
+    _align(buffer, 4)
+    buffer += struct.pack('<III', values.size, values.size, 0)  # size, stride, data_offset
+    buffer += struct.pack('<I', values.size)
+    if values.size:
+        _align(buffer, 8)
+        buffer += values.tobytes()
+    return bytes(buffer)
+
+
+def controller_rows(result):
+    """Return the controller-state rows of a SimResult, shape (n, 12)."""
+    return np.column_stack((result.t, result.r, result.y, result.error, result.u_r, result.p,
+                            result.i, result.d_term, result.delta, result.u,
+                            result.dob_enabled, result.saturated))
+
+
+def plant_rows(result):
+    """Return the plant-state rows of a SimResult, shape (n, 7) (velocity recorded as 0)."""
+    zeros = np.zeros_like(result.t)
+    return np.column_stack((result.t, result.y_true, result.y, zeros, result.u, result.d,
+                            result.u + result.d))
+
+
+def write_result_bag(result, path, compression='zstd'):
+    """
+    Write a simulated run as a bag directory.
+
+    Parameters
+    ----------
+    result : SimResult
+        From :func:`dob_servo.core.simulate.simulate`.
+    path : str
+        Bag directory to create.
+    compression : {'zstd', 'lz4', 'none'}
+        MCAP chunk compression.
+
+    """
+    c_label = ','.join(interface.CONTROLLER_STATE_FIELDS)
+    p_label = ','.join(interface.PLANT_STATE_FIELDS)
+    with BagWriter(path, compression=compression) as bag:
+        cid = bag.add_topic(interface.CONTROLLER_STATE, interface.MULTI_ARRAY_TYPE)
+        pid = bag.add_topic(interface.PLANT_STATE, interface.MULTI_ARRAY_TYPE)
+        batch = []
+        stamps = np.rint(result.t * 1e9).astype(np.int64)
+        for stamp, c_row, p_row in zip(stamps.tolist(), controller_rows(result),
+                                       plant_rows(result)):
+            batch.append((cid, stamp, encode_float64_multi_array(c_label, c_row), stamp))
+            batch.append((pid, stamp + 1, encode_float64_multi_array(p_label, p_row), stamp))
+        bag.write_many(batch)
+
+
+def write_paper_bags(out, compression='zstd'):
+    """
+    Simulate the paper's six runs offline and write them as ``out/<experiment>/<variant>``.
+
+    Returns
+    -------
+    dict
+        ``{(experiment, variant): SimResult}``.
+
+    """
+    results = {}
+    for experiment in EXPERIMENTS:
+        for variant in CONTROLLER_VARIANTS:
+            result = simulate(paper_experiment(experiment, variant))
+            os.makedirs(os.path.join(out, experiment), exist_ok=True)
+            write_result_bag(result, os.path.join(out, experiment, variant), compression)
+            results[(experiment, variant)] = result
+    return results
