@@ -32,6 +32,8 @@
 /reference:
   ros__parameters:
     use_sim_time: true
+    sample_time: 0.001
 /disturbance:
   ros__parameters:
     use_sim_time: true
+    sample_time: 0.001

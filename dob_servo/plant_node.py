@@ -115,6 +115,7 @@ class PlantNode(Node):
         self.held_disturbance = 0.0
         self.periods = []
         self.last_tick = None
+        self.applied = None
 
         self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
@@ -218,6 +219,7 @@ class PlantNode(Node):
         self.apply(u, d)
         self.last_progress = time.monotonic()
         if self.k >= self.steps:
+            self.publish_applied()
             self.finish()
             return
         self.publish_step()
@@ -236,6 +238,7 @@ class PlantNode(Node):
             u = 0.0
         self.apply(u, self.held_disturbance)
         if self.k >= self.steps:
+            self.publish_applied()
             self.finish()
             return
         self.publish_step()
@@ -247,7 +250,7 @@ class PlantNode(Node):
         velocity = self.plant.velocity()
         t = self.k * self.dt_ns / 1e9
         self.plant.step(u + d)
-        self.state_pub.publish(self._plant_state((t, y_true, y_measured, velocity, u, d, u + d)))
+        self.applied = self._plant_state((t, y_true, y_measured, velocity, u, d, u + d))
         self.k += 1
 
     def _plant_state(self, values):
@@ -258,14 +261,25 @@ class PlantNode(Node):
         return msg
 
     def publish_step(self):
-        """Publish /clock and the joint state of the current step k."""
+        """
+        Publish the joint state of the current step k, then /clock and the plant state.
+
+        The joint state goes first: it is what the controller waits for.
+        """
         ns = self.k * self.dt_ns
-        clock = Clock()
-        ns_to_stamp(ns, clock.clock)
-        self.clock_pub.publish(clock)
         y = self.plant.position() + self.noise.sample(self.k)
         self.js_pub.publish(joint_state(self.joint, ns, [y], [self.plant.velocity()],
                                         [self.plant.last_input]))
+        clock = Clock()
+        ns_to_stamp(ns, clock.clock)
+        self.clock_pub.publish(clock)
+        self.publish_applied()
+
+    def publish_applied(self):
+        """Publish the plant state of the step just applied, if any."""
+        if self.applied is not None:
+            self.state_pub.publish(self.applied)
+            self.applied = None
 
     def check_peers(self):
         """Lockstep watchdog: stop with an error when no reply comes."""

@@ -44,6 +44,7 @@ from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 
 IGNORED = ('/rosout', '/parameter_events')
 
@@ -210,6 +211,11 @@ class RecorderNode(Node):
             self.get_logger().warning(f'cannot record {name}: type {type_name} ({error})')
             return
         qos = qos_mod.request_for_offers(offers, self.queue_depth)
+        if not offers and name in interface.SERVO_TOPICS:
+            # No publisher yet: ask for what every dob_servo publisher offers
+            # (reliable, transient-local), so samples sent before discovery
+            # completes are still delivered from the publisher's history.
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
         clock = self.get_clock()
         put = self.disk.put
         sim = self.use_sim_time

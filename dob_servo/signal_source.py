@@ -15,8 +15,11 @@
 """
 Shared body of the reference and disturbance nodes: a profile sampled at each step.
 
-The node answers every joint state with the profile's value at that state's
-stamp, so in lockstep it is one more deterministic step of the loop. Changes of
+The node answers the joint state of step k with the profile's value for step
+k + 1 (its stamp plus ``sample_time``), and publishes step 0 at start-up: the
+value is waiting when the controller or plant needs it, so the loop's critical
+path is only plant -> controller -> plant. With ``lookahead`` false it answers
+with the value at the joint state's own stamp instead. Changes of
 the profile parameters are validated as a whole and applied at the next step;
 a frequency change keeps the phase of a sine or square wave continuous.
 """
@@ -30,6 +33,7 @@ from sensor_msgs.msg import JointState
 from .core.config import profile_spec
 from .core.errors import DobServoError
 from .core.signals import make_profile, PROFILE_KINDS
+from .core.timebase import dt_to_ns
 from .interface import JOINT_STATES
 from .node_common import descriptor, joint_state, parameter_value, SERVO_QOS, stamp_to_ns
 
@@ -45,7 +49,7 @@ PROFILE_DECLARATIONS = {
     'phase': (0.0, descriptor('phase of a sine/square', 'rad')),
     'end_frequency_hz': (10.0, descriptor('chirp end frequency', 'Hz', 0.0, None)),
     'duration': (10.0, descriptor('chirp sweep duration', 's', 1e-9, None)),
-    'sample_time': (1e-3, descriptor('noise hold time', 's', 1e-9, None)),
+    'hold_time': (1e-3, descriptor('noise hold time', 's', 1e-9, None)),
     'components': ('', descriptor('sum: JSON list of profile settings')),
 }
 
@@ -65,6 +69,12 @@ class SignalSourceNode(Node):
         self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=True))
         for name, (default, desc) in PROFILE_DECLARATIONS.items():
             self.declare_parameter(name, default, desc)
+        self.declare_parameter('sample_time', 1e-3, descriptor(
+            'step of the loop, for the look-ahead', 's', 1e-6, 1.0, read_only=True))
+        self.declare_parameter('lookahead', True, descriptor(
+            'publish the value of the next step on each joint state', read_only=True))
+        self.dt_ns = dt_to_ns(self.get_parameter('sample_time').value)
+        self.lookahead = self.get_parameter('lookahead').value
         self.joint = self.get_parameter('joint_name').value
         self.spec = self._spec()
         self.profile = make_profile(self.spec)
@@ -76,6 +86,8 @@ class SignalSourceNode(Node):
         self.sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
                                             SERVO_QOS)
         self.get_logger().info(f'{self.TOPIC}: {self.spec}')
+        if self.lookahead:
+            self.publish_value(0)
 
     def _spec(self, overrides=None):
         params = {name: parameter_value(self.get_parameter(name))
@@ -128,6 +140,10 @@ class SignalSourceNode(Node):
                                    throttle_duration_sec=1.0)
             return
         ns = stamp_to_ns(msg.header.stamp)
+        self.publish_value(ns + self.dt_ns if self.lookahead else ns)
+
+    def publish_value(self, ns):
+        """Publish the value for time `ns` (applying staged parameter changes first)."""
         t = ns / 1e9
         if self.pending is not None:
             self._apply_pending(t)

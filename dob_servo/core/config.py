@@ -49,7 +49,7 @@ CONTROLLER_PARAMETERS = {
 }
 
 PROFILE_PARAMETERS = ('profile', 'amplitude', 'frequency_hz', 'start_time', 'offset', 'seed',
-                      'phase', 'end_frequency_hz', 'duration', 'sample_time', 'components')
+                      'phase', 'end_frequency_hz', 'duration', 'hold_time', 'components')
 
 PAPER_PLANT_NUM = (15.985, 18.75)
 PAPER_PLANT_DEN = (0.239, 10.107, 0.634, 0.00677)

@@ -145,7 +145,7 @@ class Ramp(Profile):
 
 class Noise(Profile):
     """
-    Seeded Gaussian noise, held over each `sample_time`.
+    Seeded Gaussian noise, held over each `hold_time` (s).
 
     The value of sample k depends only on (seed, k), so every caller sees the
     same sequence. `amplitude` is the standard deviation.
@@ -154,19 +154,19 @@ class Noise(Profile):
     kind = 'noise'
     BLOCK = 4096
 
-    def __init__(self, amplitude=1.0, seed=0, sample_time=1e-3, start_time=0.0, offset=0.0):
+    def __init__(self, amplitude=1.0, seed=0, hold_time=1e-3, start_time=0.0, offset=0.0):
         super().__init__(amplitude, start_time, offset)
         if isinstance(seed, bool) or int(seed) != seed or seed < 0:
             raise ConfigError(f'seed must be a non-negative integer, got {seed!r}')
         self.seed = int(seed)
-        self.sample_time = _finite('sample_time', sample_time)
-        if self.sample_time <= 0.0:
-            raise ConfigError(f'noise sample_time must be positive, got {sample_time!r} s')
+        self.hold_time = _finite('hold_time', hold_time)
+        if self.hold_time <= 0.0:
+            raise ConfigError(f'noise hold_time must be positive, got {hold_time!r} s')
         self._cache = (None, None)
 
     def shape(self, tau):
         """Return the noise sample covering `tau`."""
-        k = int(math.floor(tau / self.sample_time + 1e-9))
+        k = int(math.floor(tau / self.hold_time + 1e-9))
         block, index = divmod(k, self.BLOCK)
         if self._cache[0] != block:
             values = np.random.default_rng([self.seed, block]).standard_normal(self.BLOCK)
@@ -217,7 +217,7 @@ def make_profile(spec):
     spec : dict
         ``profile`` (one of PROFILE_KINDS) and the settings it uses:
         ``amplitude``, ``frequency_hz``, ``start_time``, ``offset``, ``seed``,
-        ``phase``, ``end_frequency_hz``, ``duration``, ``sample_time``; a
+        ``phase``, ``end_frequency_hz``, ``duration``, ``hold_time``; a
         ``sum`` takes ``components``, a list of such dicts or its JSON text.
         Unused keys are ignored.
 
@@ -251,7 +251,7 @@ def make_profile(spec):
     if kind == 'ramp':
         return Ramp(**common)
     if kind == 'noise':
-        return Noise(seed=spec.get('seed', 0), sample_time=spec.get('sample_time', 1e-3),
+        return Noise(seed=spec.get('seed', 0), hold_time=spec.get('hold_time', 1e-3),
                      **common)
     if kind == 'sum':
         components = spec.get('components', [])
