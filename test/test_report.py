@@ -103,6 +103,14 @@ def steady_amplitude(t, y, frequency_hz, t_min):
     return math.hypot(coef[1], coef[2])
 
 
+def sine_ratio(results):
+    """Return the Figs. 5-6 amplitude ratio without / with the DOB, fitted on the raw arrays."""
+    amplitude = {v: steady_amplitude(results[('sine_disturbance', v)].t,
+                                     results[('sine_disturbance', v)].y, 1.0, 4.0)
+                 for v in ('pid', 'pid_dob')}
+    return amplitude['pid'] / amplitude['pid_dob']
+
+
 # -- the paper report ------------------------------------------------------------------------
 
 def test_paper_report_exit_code_and_files(paper_report):
@@ -126,10 +134,7 @@ def test_paper_report_exit_code_and_files(paper_report):
 def test_sine_attenuation_matches_simulator_arrays(paper_report):
     """Attenuation ratio (Figs. 5-6) within 1 % of the ratio fitted here on the raw arrays."""
     _, data, _, results = paper_report
-    amplitude = {v: steady_amplitude(results[('sine_disturbance', v)].t,
-                                     results[('sine_disturbance', v)].y, 1.0, 4.0)
-                 for v in ('pid', 'pid_dob')}
-    expected = amplitude['pid'] / amplitude['pid_dob']
+    expected = sine_ratio(results)
     comparison = [c for c in data['comparisons'] if c['group'] == 'sine_disturbance'][0]
     entry = [e for e in comparison['measured'] if e['quantity'] == 'periodic output amplitude'][0]
     assert entry['ratio'] == pytest.approx(expected, rel=0.01), \
@@ -143,10 +148,7 @@ def test_sine_attenuation_matches_simulator_arrays(paper_report):
 def test_claims_follow_the_numbers(paper_report):
     """Verdicts of the two "2 orders" lines follow the ratio computed from the arrays."""
     _, data, _, results = paper_report
-    amplitude = {v: steady_amplitude(results[('sine_disturbance', v)].t,
-                                     results[('sine_disturbance', v)].y, 1.0, 4.0)
-                 for v in ('pid', 'pid_dob')}
-    ratio = amplitude['pid'] / amplitude['pid_dob']
+    ratio = sine_ratio(results)
     about = claim(data, 'fig5-6-about-two-orders')
     full = claim(data, 'fig5-6-two-full-orders')
     assert about['verdict'] == ('supported' if ratio >= 50 else 'not supported'), \
@@ -249,12 +251,9 @@ def test_two_bags_compared(paper_dir, tmp_path):
     data = strict_json(tmp_path / 'r' / 'report.json')
     assert [s['dob_enabled'] for s in data['runs']] == [False, True], \
         f'dob flags {[s['dob_enabled'] for s in data['runs']]}'
-    amplitude = {v: steady_amplitude(results[('sine_disturbance', v)].t,
-                                     results[('sine_disturbance', v)].y, 1.0, 4.0)
-                 for v in ('pid', 'pid_dob')}
     comparison = data['comparisons'][0]
     entry = [e for e in comparison['measured'] if e['quantity'] == 'periodic output amplitude'][0]
-    expected = amplitude['pid'] / amplitude['pid_dob']
+    expected = sine_ratio(results)
     assert entry['ratio'] == pytest.approx(expected, rel=0.01), \
         f'ratio {entry['ratio']}, from the arrays {expected}'
     assert data['claims'] is None, 'claims are for --paper only'
