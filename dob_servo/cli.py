@@ -1,0 +1,111 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``dob-servo``: the package's command line, no ROS graph needed.
+
+Sub-commands::
+
+    dob-servo simulate [EXPERIMENT ...] [--controller pid|pid_dob|both] [--params-file F ...]
+                       [--json FILE]
+    dob-servo bag info BAG
+    dob-servo bag recover BAG
+    dob-servo report ...          (same as the ``report`` executable)
+"""
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from .core.config import CONTROLLER_VARIANTS, EXPERIMENTS, experiment_files
+from .core.config import experiment_from_files
+from .core.errors import DobServoError
+from .core.simulate import simulate
+
+
+def _amplitude(y, t, start):
+    window = y[t >= start]
+    return float((window.max() - window.min()) / 2.0) if window.size else float('nan')
+
+
+def simulate_main(argv=None):
+    """Run paper experiments offline and print their figures; return the exit code."""
+    parser = argparse.ArgumentParser(
+        prog='dob-servo simulate',
+        description='Run the paper experiments with the offline simulator (no ROS).')
+    parser.add_argument('experiments', nargs='*', default=list(EXPERIMENTS),
+                        help=f'experiments to run (default: all of {", ".join(EXPERIMENTS)})')
+    parser.add_argument('--controller', default='both',
+                        choices=list(CONTROLLER_VARIANTS) + ['both'])
+    parser.add_argument('--params-file', action='append', default=[],
+                        help='extra ROS 2 params file applied after the experiment files')
+    parser.add_argument('--json', help='write the figures to this JSON file')
+    args = parser.parse_args(argv)
+    variants = CONTROLLER_VARIANTS if args.controller == 'both' else (args.controller,)
+    rows = []
+    try:
+        for experiment in args.experiments:
+            for variant in variants:
+                files = experiment_files(experiment, variant) + args.params_file
+                result = simulate(experiment_from_files(files, f'{experiment}/{variant}'))
+                rows.append({
+                    'experiment': experiment, 'controller': variant,
+                    'peak_y': float(np.max(result.y)),
+                    'amplitude_y_after_4s': _amplitude(result.y, result.t, 4.0),
+                    'rms_error_after_4s': float(np.sqrt(np.mean(result.error[result.t >= 4.0]
+                                                                ** 2))),
+                    'peak_abs_u': float(np.max(np.abs(result.u))),
+                })
+    except DobServoError as error:
+        print(f'dob-servo simulate: {error}', file=sys.stderr)
+        return 2
+    print(f'{"experiment":18} {"controller":8} {"peak y":>10} {"amp y (t>4s)":>13} '
+          f'{"rms e (t>4s)":>13} {"peak |u|":>9}')
+    for row in rows:
+        print(f'{row["experiment"]:18} {row["controller"]:8} {row["peak_y"]:10.5f} '
+              f'{row["amplitude_y_after_4s"]:13.6f} {row["rms_error_after_4s"]:13.6f} '
+              f'{row["peak_abs_u"]:9.2f}')
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as handle:
+            json.dump(rows, handle, indent=2)
+    return 0
+
+
+def main(argv=None):
+    """Dispatch ``dob-servo`` sub-commands; return the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    usage = 'usage: dob-servo {simulate,bag info,bag recover,report} ...'
+    if not argv or argv[0] in ('-h', '--help'):
+        print(usage + '\n\n' + __doc__.strip())
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command == 'simulate':
+        return simulate_main(rest)
+    if command == 'bag' and rest and rest[0] in ('info', 'recover'):
+        if rest[0] == 'info':
+            from .bag.reader import info_main
+            return info_main(rest[1:])
+        from .bag.recover import main as recover_main
+        return recover_main(rest[1:])
+    if command == 'report':
+        from .report.cli import main as report_main
+        return report_main(rest)
+    print(f'dob-servo: unknown command {" ".join(argv[:2])!r}\n{usage}', file=sys.stderr)
+    return 2
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
