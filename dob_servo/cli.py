@@ -30,7 +30,7 @@ import sys
 
 import numpy as np
 
-from .core.config import CONTROLLER_VARIANTS, EXPERIMENTS, experiment_files
+from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files
 from .core.errors import DobServoError
 from .core.simulate import simulate
@@ -47,7 +47,7 @@ def simulate_main(argv=None):
         prog='dob-servo simulate',
         description='Run the paper experiments with the offline simulator (no ROS).')
     parser.add_argument('experiments', nargs='*', default=list(EXPERIMENTS),
-                        help=f'experiments to run (default: all of {", ".join(EXPERIMENTS)})')
+                        help='experiments to run (default: all of %s)' % ', '.join(EXPERIMENTS))
     parser.add_argument('--controller', default='both',
                         choices=list(CONTROLLER_VARIANTS) + ['both'])
     parser.add_argument('--params-file', action='append', default=[],
@@ -72,12 +72,11 @@ def simulate_main(argv=None):
     except DobServoError as error:
         print(f'dob-servo simulate: {error}', file=sys.stderr)
         return 2
-    print(f'{"experiment":18} {"controller":8} {"peak y":>10} {"amp y (t>4s)":>13} '
-          f'{"rms e (t>4s)":>13} {"peak |u|":>9}')
+    header = ('experiment', 'controller', 'peak y', 'amp y (t>4s)', 'rms e (t>4s)', 'peak |u|')
+    print('{:18} {:10} {:>10} {:>13} {:>13} {:>9}'.format(*header))
     for row in rows:
-        print(f'{row["experiment"]:18} {row["controller"]:8} {row["peak_y"]:10.5f} '
-              f'{row["amplitude_y_after_4s"]:13.6f} {row["rms_error_after_4s"]:13.6f} '
-              f'{row["peak_abs_u"]:9.2f}')
+        print('{experiment:18} {controller:10} {peak_y:10.5f} {amplitude_y_after_4s:13.6f} '
+              '{rms_error_after_4s:13.6f} {peak_abs_u:9.2f}'.format(**row))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as handle:
             json.dump(rows, handle, indent=2)
@@ -103,7 +102,8 @@ def main(argv=None):
     if command == 'report':
         from .report.cli import main as report_main
         return report_main(rest)
-    print(f'dob-servo: unknown command {" ".join(argv[:2])!r}\n{usage}', file=sys.stderr)
+    unknown = ' '.join(argv[:2])
+    print(f'dob-servo: unknown command {unknown!r}\n{usage}', file=sys.stderr)
     return 2
 
 
