@@ -220,7 +220,16 @@ class ServoController:
             raise ConfigError(
                 f'sample_time cannot change at runtime '
                 f'({old.sample_time} -> {config.sample_time})')
-        pid_before = self.pid.compute(*self._last_inputs).u_r if self._last_inputs else 0.0
+
+        def applied_u_r():
+            # u_r of the last step under the current gains: its error and its filtered
+            # rate. (compute() at the held inputs would give the derivative pole * rate,
+            # -0.67 rate for Tf = 0.1 ms, dt = 1 ms, and a bump on any change of Kd or Tf.)
+            r, y = self._last_inputs
+            gains = self.pid.gains
+            return gains.kp * (r - y) + self.pid.integral + gains.kd * self.pid._d_state
+
+        pid_before = applied_u_r() if self._last_inputs else 0.0
         delta_before = self.dob.estimate if old.dob_enabled else 0.0
         if (config.nominal_num, config.nominal_den, config.dob_tau, config.dob_order,
                 config.dob_relative_degree, config.dob_method) != (
@@ -239,7 +248,7 @@ class ServoController:
         self.config = config
         if self._last_inputs:
             # Keep u = u_r - delta: absorb the change of both parts into the integral.
-            pid_after = self.pid.compute(*self._last_inputs).u_r
+            pid_after = applied_u_r()
             delta_after = self.dob.estimate if config.dob_enabled else 0.0
             self.pid.integral += (pid_before - pid_after) + (delta_after - delta_before)
 
