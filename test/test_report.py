@@ -46,8 +46,7 @@ def report_command():
     script = Path(sys.executable).with_name('report')
     if script.is_file():
         return [str(script)]
-    return [sys.executable, '-c', 'import sys; from dob_servo.report.cli import main; '
-            'sys.exit(main())']
+    return [sys.executable, '-m', 'dob_servo.report']
 
 
 def run_report(*args):
@@ -378,3 +377,20 @@ def test_signal_recognition():
     assert sine.amplitude == pytest.approx(5.0, rel=1e-6), f'amplitude {sine.amplitude}'
     noise = recognise(t, np.random.default_rng(1).normal(size=t.size))
     assert noise.kind == 'other', f'noise recognised as {noise}'
+
+
+def test_foh_response_equals_lsim():
+    """The fast prediction path gives the samples of analysis.lsim (scipy) to round-off."""
+    from dob_servo.report.compute import foh_response
+    pid = analysis.pid_controller(10.0, 40.0, 0.2, 1e-4)
+    m = analysis.paper_models()
+    loop = analysis.closed_loop(m.plant, pid, m.nominal, m.q)
+    t = np.arange(3000) * 1e-3
+    for name, model, u in (('step r', loop.t_ry, np.ones_like(t)),
+                           ('sine d', loop.t_yd, 3.0 * np.sin(2 * np.pi * t)),
+                           ('late step d', loop.t_yd, np.where(t >= 1.0, 0.5, 0.0))):
+        expected = analysis.lsim(model, t, u)
+        got = foh_response(model, 1e-3, u)
+        scale = np.max(np.abs(expected))
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9 * scale,
+                                   err_msg=f'{name}: FOH modal response differs from lsim')

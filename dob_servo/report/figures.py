@@ -24,6 +24,7 @@ against d; once: the Bode magnitudes of Q, 1 - Q, S_DOB, T_DOB and 1/|Delta|.
 import math
 
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 import numpy as np
 
 MAX_POINTS = 2000
@@ -199,7 +200,6 @@ def bode_figure(bode, robust, path):
     ax1.set_ylim(-160.0, 40.0)
     ax1.set_title('DOB filter and sensitivities, eqs. (2), (3), (13)', fontsize=10)
     ax1.legend(fontsize=8, loc='lower left')
-    ax1.grid(alpha=0.3, which='both')
     ax2.semilogx(f, db(mag['Q']), lw=1.2, label='|Q|')
     ax2.semilogx(f, db(mag['1/|Delta|']), lw=1.2, label='1/|Delta|')
     ax2.semilogx(f, db(mag['Delta Q']), lw=1.0, ls='--', label='|Delta Q|')
@@ -214,5 +214,10 @@ def bode_figure(bode, robust, path):
     ax2.set_xlabel('frequency (Hz)')
     ax2.set_ylim(-120.0, 40.0)
     ax2.legend(fontsize=8, loc='lower left')
-    ax2.grid(alpha=0.3, which='both')
+    for ax in (ax1, ax2):
+        # plain tick labels and no minor ticks: log-axis mathtext labels are slow to lay out
+        ax.xaxis.set_major_locator(LogLocator(base=10.0, numticks=12))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f'{x:g}'))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.grid(alpha=0.3)
     fig.savefig(path, dpi=DPI)

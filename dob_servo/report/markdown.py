@@ -270,8 +270,9 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     lines += [
         '**Predictions.** "predicted" values are the same metrics computed on the '
         'continuous-time closed loop of `dob_servo.core.analysis` (eq. 1 with the PID, the '
-        "configured models), simulated with `scipy.signal.lsim` on the run's time grid with "
-        'the recorded r and d as inputs, with the DOB when the run had it enabled. Where a '
+        "configured models), driven on the run's time grid by the recorded r and d joined by "
+        'straight lines (the response `scipy.signal.lsim` gives, computed by an exact '
+        'first-order-hold discretisation), with the DOB when the run had it enabled. Where a '
         'closed form exists (sine amplitude |T_yd(j 2 pi f)|), it is given too.', '',
         '**Signals.** The reference and the disturbance are recognised from the recorded '
         'samples (step or sine, amplitude, onset, frequency); metrics follow from them '
