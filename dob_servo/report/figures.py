@@ -69,8 +69,9 @@ def response_figure(runs, path, title):
     """
     Write the overlaid responses of one experiment group.
 
-    Panels: (a) y of every run with r; (b) the runs with the DOB alone on
-    their own scale (the paper's Fig. 6 view); (c) the command u.
+    Panels: (a) y of every run with r; (b) without a reference, the runs
+    with the DOB alone on their own scale (the paper's Fig. 6 view), else the
+    error r - y of every run; (c) the command u.
 
     Parameters
     ----------
@@ -103,15 +104,20 @@ def response_figure(runs, path, title):
     ax.grid(alpha=0.3)
     if panels == 3:
         ax = axes[1]
-        for run in with_dob:
-            t, y, r = _decimate(run.t, run.y, run.r)
-            if run.reference.kind == 'none':
+        if ref.reference.kind == 'none':
+            # the paper's Fig. 6: the output with the DOB on its own scale
+            for run in with_dob:
+                t, y = _decimate(run.t, run.y)
                 ax.plot(t, y, color=COLOURS[run.variant], lw=1.0, label=f'y, {_label(run)}')
-            else:
+            ax.set_ylabel('position (rad)')
+            ax.set_title('with the DOB alone (own scale)', fontsize=9)
+        else:
+            for run in runs:
+                t, y, r = _decimate(run.t, run.y, run.r)
                 ax.plot(t, r - y, color=COLOURS[run.variant], lw=1.0,
                         label=f'r - y, {_label(run)}')
-        ax.set_ylabel('rad (own scale)')
-        ax.set_title('with the DOB alone (own scale)', fontsize=9)
+            ax.set_ylabel('error r - y (rad)')
+            ax.set_title('tracking error', fontsize=9)
         ax.legend(fontsize=8, loc='upper right')
         ax.grid(alpha=0.3)
     ax = axes[-1]
