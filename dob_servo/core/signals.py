@@ -156,7 +156,11 @@ class Noise(Profile):
 
     def __init__(self, amplitude=1.0, seed=0, hold_time=1e-3, start_time=0.0, offset=0.0):
         super().__init__(amplitude, start_time, offset)
-        if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        try:
+            valid = not isinstance(seed, (bool, str)) and int(seed) == seed and seed >= 0
+        except (TypeError, ValueError, OverflowError):  # None, NaN, inf...
+            valid = False
+        if not valid:
             raise ConfigError(f'seed must be a non-negative integer, got {seed!r}')
         self.seed = int(seed)
         self.hold_time = _finite('hold_time', hold_time)
