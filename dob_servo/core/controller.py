@@ -108,6 +108,17 @@ class ControllerConfig:
 
         """
         self.gains()
+        for name in ('sample_time', 'u_min', 'u_max', 'tracking_time', 'dob_order',
+                     'dob_relative_degree'):
+            value = getattr(self, name)
+            try:
+                number = None if isinstance(value, (bool, str)) else float(value)
+            except (TypeError, ValueError):
+                number = None
+            if number is None or (name.startswith('dob_') and not math.isfinite(number)):
+                raise ConfigError(f'{name} must be a number, got {value!r}')
+        if self.dob_enabled not in (True, False):
+            raise ConfigError(f'dob_enabled must be true or false, got {self.dob_enabled!r}')
         if not (self.sample_time > 0.0 and math.isfinite(self.sample_time)):
             raise ConfigError(f'sample_time must be positive and finite, got {self.sample_time}')
         if math.isnan(self.u_min) or math.isnan(self.u_max) or not self.u_min < self.u_max:
