@@ -117,13 +117,22 @@ def load_params_file(path):
 
 
 def merge_params_files(paths):
-    """Merge params files in order; returns ``{node: params}`` for NODE_NAMES with '**' applied."""
+    """
+    Merge params files in order; returns ``{node: params}`` for NODE_NAMES with '**' applied.
+
+    As rcl does: a later value of a section replaces the earlier one in place, and
+    the sections apply in the order they first appear, so a '/**' section that
+    comes after a node's own section overrides it.
+    """
     merged = {}
     for path in paths:
         for node, params in load_params_file(path).items():
             merged.setdefault(node, {}).update(params)
-    wildcard = merged.pop('**', {})
-    return {node: {**wildcard, **merged.get(node, {})} for node in NODE_NAMES}
+    result = {node: {} for node in NODE_NAMES}
+    for node, params in merged.items():
+        for target in NODE_NAMES if node == '**' else (node,) if node in result else ():
+            result[target].update(params)
+    return result
 
 
 def controller_config_from_params(params, base=None):
