@@ -18,8 +18,8 @@ Run the real dob_servo executables as processes over DDS, and watch them from rc
 :class:`NodeProcess` starts one executable in its own session (process group)
 with its output in a log file and stops it by that group's id. :class:`Probe`
 is this process's rclpy node on its own context: it collects every
-``/servo/controller_state`` sample and calls the controller's parameter
-services (what ``ros2 param set`` calls). :class:`Loop` starts the four nodes of
+``/servo/controller_state`` sample and calls the nodes' parameter services
+(what ``ros2 param set`` calls). :class:`Loop` starts the four nodes of
 one experiment with the package's params files plus an override file, which
 the offline simulator reads too (:meth:`Loop.experiment`).
 """
@@ -132,8 +132,8 @@ class Probe:
     This test process's rclpy node (own context, spun in a thread).
 
     Collects ``/servo/controller_state`` rows into :attr:`rows` (a list of
-    tuples, arrival order) and calls the parameter services of the
-    ``/controller`` node.
+    tuples, arrival order) and calls the parameter services of the nodes
+    (``/controller`` by default).
     """
 
     def __init__(self, name='dob_servo_test_probe'):
@@ -153,7 +153,8 @@ class Probe:
         self._lock = threading.Lock()
         self.sub = self.node.create_subscription(Float64MultiArray, CONTROLLER_STATE,
                                                  self._on_state, SERVO_QOS)
-        self.params = AsyncParameterClient(self.node, 'controller')
+        self._client_class = AsyncParameterClient
+        self._clients = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -203,9 +204,18 @@ class Probe:
         assert future.done(), f'{what}: no answer within {timeout} s'
         return future.result()
 
-    def set_parameters(self, values, atomically=False, timeout=10.0):
+    def client(self, node):
+        """Return the parameter client of `node` (its services ready)."""
+        if node not in self._clients:
+            self._clients[node] = self._client_class(self.node, node)
+        client = self._clients[node]
+        assert client.wait_for_services(timeout_sec=10.0), \
+            f'the /{node} parameter services did not appear'
+        return client
+
+    def set_parameters(self, values, atomically=False, timeout=10.0, node='controller'):
         """
-        Set controller parameters through /controller/set_parameters[_atomically].
+        Set parameters through /<node>/set_parameters[_atomically] (``ros2 param set``).
 
         Returns
         -------
@@ -214,21 +224,18 @@ class Probe:
 
         """
         from rclpy.parameter import Parameter
-        assert self.params.wait_for_services(timeout_sec=timeout), \
-            'the /controller parameter services did not appear'
+        client = self.client(node)
         parameters = [Parameter(name, value=value) for name, value in values.items()]
         if atomically:
-            future = self.params.set_parameters_atomically(parameters)
+            future = client.set_parameters_atomically(parameters)
             return [self._result(future, timeout, f'set_parameters_atomically {values}').result]
-        future = self.params.set_parameters(parameters)
+        future = client.set_parameters(parameters)
         return list(self._result(future, timeout, f'set_parameters {values}').results)
 
-    def get_parameters(self, names, timeout=10.0):
-        """Return ``{name: value}`` of controller parameters (get_parameters service)."""
+    def get_parameters(self, names, timeout=10.0, node='controller'):
+        """Return ``{name: value}`` of `node`'s parameters (get_parameters service)."""
         from rclpy.parameter import parameter_value_to_python
-        assert self.params.wait_for_services(timeout_sec=timeout), \
-            'the /controller parameter services did not appear'
-        response = self._result(self.params.get_parameters(list(names)), timeout,
+        response = self._result(self.client(node).get_parameters(list(names)), timeout,
                                 f'get_parameters {names}')
         return {name: parameter_value_to_python(value)
                 for name, value in zip(names, response.values)}

@@ -272,12 +272,17 @@ def test_signal_ends_every_node_cleanly(probe, loops, signum):
 
 # -- requirement 8e: a dead peer ------------------------------------------------------------------
 def test_dead_controller_stops_plant_with_one_line_error(probe, loops):
+    # peer_timeout is set to 1 s once the loop runs (ros2 param set plant peer_timeout 1.0):
+    # given at start-up (-p peer_timeout:=1.0) the plant can time out on step 0 while the
+    # disturbance node's step-0 sample is still being delivered after discovery.
     timeout = 1.0
     loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
-                 overrides={'plant': {'duration': 0.0}},
-                 extra_args={'plant': ['-p', f'peer_timeout:={timeout}']}).start()
+                 overrides={'plant': {'duration': 0.0}}).start()
     plant = loop.nodes['plant']
     probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', loop.nodes.values())
+    result = probe.set_parameters({'peer_timeout': timeout}, node='plant')[0]
+    assert result.successful, f'peer_timeout:={timeout} rejected: {result.reason}'
+    probe.wait_for(lambda: probe.count() >= 300, 30.0, '300 states', loop.nodes.values())
     loop.nodes['controller'].kill()
     killed = time.monotonic()
     code = plant.wait(timeout + 5.0)

@@ -1,0 +1,199 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Lockstep speed: steps per second of the full loop against a bare rclpy round trip.
+
+The loop is the four real executables (plant, controller, reference,
+disturbance; no recorder) on ``sine_disturbance/pid_dob``; the plant's
+``stats_file`` gives the steps and the wall time from the start of stepping
+to the last step. In the same run, before and after the loop, ``bench/ping.py``
+and ``bench/pong.py`` measure a bare two-process rclpy round trip with the same
+message type, QoS and executor. Ratio = mean step time / mean round trip
+(target <= 1.5). Results go to ``bench/results/lockstep.json``.
+
+Run: ``python bench/bench_lockstep.py [--duration 4] [--repeats 3]`` (inside the .venv).
+"""
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+BIN = os.path.join(os.environ.get('DOB_SERVO_VENV', os.path.join(REPO, '.venv')), 'bin')
+RESULTS = os.path.join(HERE, 'results')
+TARGET_RATIO = 1.5
+
+
+def bench_env(domain):
+    """Return the environment of the benchmark's processes (private domain, localhost)."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    return env
+
+
+def start(args, env, log):
+    """Start a process in its own session (stopped later by its group id)."""
+    return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def stop(procs, timeout=15.0):
+    """SIGINT each process group, wait, SIGKILL what is left; return the exit codes."""
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+    codes = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(timeout=timeout))
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            codes.append(proc.wait())
+    return codes
+
+
+def params_args(experiment='sine_disturbance', variant='pid_dob'):
+    """Return the --params-file arguments of a paper experiment."""
+    from dob_servo.core.config import experiment_files
+    args = []
+    for path in experiment_files(experiment, variant):
+        args += ['--params-file', str(path)]
+    return args
+
+
+def run_loop(plant_params, env, workdir, timeout, peers=True):
+    """
+    Run the four nodes until the plant exits; return (plant exit code, stats, log text).
+
+    Parameters
+    ----------
+    plant_params : list of str
+        ``name:=value`` settings for the plant (after the params files).
+    peers : bool
+        False: the plant alone (realtime only; it then waits for no subscriber).
+
+    """
+    stats_path = os.path.join(workdir, f'stats_{time.monotonic_ns()}.json')
+    log_path = os.path.join(workdir, 'loop.log')
+    files = params_args()
+    with open(log_path, 'a', encoding='utf-8') as log:
+        names = ('controller', 'reference', 'disturbance') if peers else ()
+        peers = [start([os.path.join(BIN, name), '--ros-args', *files], env, log)
+                 for name in names]
+        plant_args = [os.path.join(BIN, 'plant'), '--ros-args', *files,
+                      '-p', f'wait_for_subscribers:={len(names)}',
+                      '-p', f'stats_file:={stats_path}']
+        for param in plant_params:
+            plant_args += ['-p', param]
+        plant = start(plant_args, env, log)
+        try:
+            code = plant.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            code = None
+        stop([plant] + peers)
+    stats = {}
+    if os.path.exists(stats_path):
+        with open(stats_path, encoding='utf-8') as handle:
+            stats = json.load(handle)
+    with open(log_path, encoding='utf-8') as handle:
+        text = handle.read()
+    return code, stats, text
+
+
+def ping_pong(env, workdir, count, warmup=200):
+    """Measure a bare rclpy round trip between two processes; return ping's JSON."""
+    with open(os.path.join(workdir, 'pingpong.log'), 'a', encoding='utf-8') as log:
+        pong = start([sys.executable, os.path.join(HERE, 'pong.py')], env, log)
+        try:
+            out = subprocess.run([sys.executable, os.path.join(HERE, 'ping.py'), str(count),
+                                  str(warmup)], env=env, capture_output=True, text=True,
+                                 timeout=300, start_new_session=True)
+        finally:
+            stop([pong])
+    if out.returncode != 0:
+        raise SystemExit(f'bench_lockstep: ping failed ({out.returncode}): {out.stderr}')
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def write_result(path, result):
+    """Add the machine and the date to `result` and write it as JSON to `path`."""
+    result['machine'] = {
+        'cpus': os.cpu_count(), 'python': platform.python_version(),
+        'platform': platform.platform(),
+        'rmw': os.environ.get('RMW_IMPLEMENTATION', 'default (rmw_fastrtps_cpp)'),
+        'executor': os.environ.get('DOB_SERVO_EXECUTOR', 'SingleThreadedExecutor')}
+    result['date'] = time.strftime('%Y-%m-%d')
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, 'w', encoding='utf-8') as handle:
+        json.dump(result, handle, indent=2)
+        handle.write('\n')
+
+
+def main():
+    """Run the benchmark and write bench/results/lockstep.json."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--duration', type=float, default=4.0, help='simulated s per run')
+    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--round-trips', type=int, default=3000)
+    parser.add_argument('--output', default=os.path.join(RESULTS, 'lockstep.json'))
+    opts = parser.parse_args()
+    env = bench_env(190 + os.getpid() % 40)
+    workdir = tempfile.mkdtemp(prefix='bench_lockstep_')
+    pings, loops = [], []
+    pings.append(ping_pong(env, workdir, opts.round_trips))
+    for repeat in range(opts.repeats):
+        code, stats, log = run_loop([f'duration:={opts.duration}'], env, workdir,
+                                    timeout=60.0 + 30.0 * opts.duration)
+        if code != 0 or not stats.get('wall_s'):
+            raise SystemExit(f'bench_lockstep: plant exited with {code}:\n{log[-3000:]}')
+        step_s = stats['wall_s'] / stats['steps']
+        loops.append({'steps': stats['steps'], 'wall_s': stats['wall_s'],
+                      'steps_per_s': 1.0 / step_s, 'step_ms': step_s * 1e3,
+                      'faults': stats.get('faults')})
+        print(f'loop {repeat + 1}/{opts.repeats}: {1.0 / step_s:.0f} steps/s '
+              f'({step_s * 1e3:.3f} ms/step)', flush=True)
+    pings.append(ping_pong(env, workdir, opts.round_trips))
+    rtt = sum(p['mean_s'] for p in pings) / len(pings)
+    step = sorted(run['step_ms'] for run in loops)[len(loops) // 2] / 1e3
+    ratio = step / rtt
+    result = {
+        'benchmark': 'lockstep loop (plant+controller+reference+disturbance, no recorder) '
+                     'vs bare rclpy ping-pong, same run',
+        'experiment': 'sine_disturbance/pid_dob',
+        'duration_s': opts.duration,
+        'loop_runs': loops,
+        'median_steps_per_s': 1.0 / step,
+        'median_step_ms': step * 1e3,
+        'ping_pong': pings,
+        'round_trip_mean_ms': rtt * 1e3,
+        'ratio_step_over_round_trip': ratio,
+        'target_ratio': TARGET_RATIO,
+        'meets_target': ratio <= TARGET_RATIO,
+    }
+    write_result(opts.output, result)
+    print(f'bench_lockstep: {1.0 / step:.0f} steps/s, step {step * 1e3:.3f} ms, round trip '
+          f'{rtt * 1e3:.3f} ms, ratio {ratio:.2f} (target <= {TARGET_RATIO}) -> {opts.output}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
