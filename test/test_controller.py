@@ -1,0 +1,193 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Tests of dob_servo.core.controller: ControllerConfig rules and ServoController.reconfigure.
+
+A rejected reconfiguration must leave the controller exactly as it was: a twin
+that never saw the call produces bit-identical outputs afterwards. An accepted
+one is bumpless by integral re-initialisation: replaying the last step under the
+new settings (new gains on the last error and filtered rate, the corrected
+integral, the new filters' estimate) gives the command that was applied.
+"""
+
+import dataclasses
+import math
+
+from dob_servo.core.controller import ControllerConfig, ServoController
+from dob_servo.core.errors import ConfigError, DobServoError
+from dob_servo.core.lti import TransferFunction
+from dob_servo.core.plant import Plant
+from dob_servo.interface import CONTROLLER_STATE_FIELDS
+import numpy as np
+import pytest
+
+P_NUM = [15.985, 18.75]
+P_DEN = [0.239, 10.107, 0.634, 0.00677]
+
+
+def drive(controllers, steps, start=0):
+    """
+    Step every controller with the same (r, y): y from the paper's plant under the first one.
+
+    Returns the outputs of each controller, a list per controller.
+    """
+    plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
+    outputs = [[] for _ in controllers]
+    for k in range(start, start + steps):
+        t = k * 1e-3
+        r, y = math.sin(2.0 * math.pi * t), plant.position()
+        for out, controller in zip(outputs, controllers):
+            out.append(controller.step(r, y))
+        plant.step(outputs[0][-1].u + 3.0 * math.sin(2.0 * math.pi * t))
+    return outputs
+
+
+def test_default_config_is_the_paper_design():
+    """Defaults: C(s) = 10 + 40/s + 0.2 s, Pn = 1.53/(0.0254 s^2 + s), eq. (13), 1 kHz."""
+    c = ControllerConfig().validate()
+    assert (c.kp, c.ki, c.kd) == (10.0, 40.0, 0.2), 'paper gains'
+    assert (c.nominal_num, c.nominal_den) == ((1.53,), (0.0254, 1.0, 0.0)), 'paper Pn'
+    assert (c.dob_tau, c.dob_order, c.dob_relative_degree, c.sample_time) == \
+        (1e-3, 2, 2, 1e-3), 'paper Q filter and rate'
+    assert c.dob_enabled and c.anti_windup == 'none' and c.derivative_on == 'error', \
+        'the paper: DOB on, no anti-windup, derivative on the error'
+
+
+@pytest.mark.parametrize('changes', [
+    {'u_min': -12.0, 'u_max': 12.0}, {'u_max': 5.0}, {'anti_windup': 'back_calculation'},
+    {'anti_windup': 'conditional_integration', 'tracking_time': 0.1},
+    {'dob_method': 'zoh'}, {'dob_method': 'foh'}, {'dob_order': 3, 'dob_relative_degree': 2},
+    {'dob_order': 3, 'dob_relative_degree': 3}, {'derivative_filter_time': 0.0},
+    {'kp': 0.0, 'ki': 0.0, 'kd': 0.0}, {'dob_enabled': False}, {'sample_time': 5e-4},
+])
+def test_valid_configs_are_accepted(changes):
+    """Legal settings validate and build a controller."""
+    config = ControllerConfig().with_changes(**changes)
+    for name, value in changes.items():
+        assert getattr(config, name) == value, f'{name} not applied'
+    ServoController(config).step(1.0, 0.0)
+
+
+@pytest.mark.parametrize('changes, error, fragment', [
+    ({'sample_time': 0.0}, ConfigError, 'sample_time'),
+    ({'sample_time': math.nan}, ConfigError, 'sample_time'),
+    ({'sample_time': 'fast'}, ConfigError, 'sample_time'),
+    ({'u_min': 1.0, 'u_max': -1.0}, ConfigError, 'u_min must be < u_max'),
+    ({'u_max': None}, ConfigError, 'u_max'),
+    ({'anti_windup': 'clamp'}, ConfigError, 'anti-windup'),
+    ({'derivative_on': 'y'}, ConfigError, 'derivative_on'),
+    ({'dob_method': 'euler'}, ConfigError, 'dob.method'),
+    ({'tracking_time': -0.1}, ConfigError, 'tracking_time'),
+    ({'tracking_time': 'auto'}, ConfigError, 'tracking_time'),
+    ({'dob_tau': 0.0}, ConfigError, 'tau'),
+    ({'dob_tau': math.inf}, ConfigError, 'tau'),
+    ({'dob_order': 0}, ConfigError, 'order'),
+    ({'dob_order': math.nan}, ConfigError, 'dob_order'),
+    ({'dob_order': 'two'}, ConfigError, 'dob_order'),
+    ({'dob_order': 3, 'dob_relative_degree': 4}, ConfigError, 'relative degree'),
+    ({'dob_relative_degree': 1}, ConfigError, 'improper'),
+    ({'dob_enabled': 'false'}, ConfigError, 'dob_enabled'),
+    ({'kd': -0.2}, ConfigError, 'kd'),
+    ({'nominal_den': (0.0, 1.0, 0.0)}, DobServoError, 'leading denominator'),
+    ({'nominal_num': (1.0, 0.0, 0.0, 0.0)}, DobServoError, 'improper'),
+])
+def test_invalid_configs_are_rejected(changes, error, fragment):
+    """Every rule of validate() raises (ConfigError; ModelError for Pn) naming the setting."""
+    config = dataclasses.replace(ControllerConfig(), **changes)
+    with pytest.raises(error) as info:
+        config.validate()
+    assert fragment in str(info.value), f'message {str(info.value)!r} should mention {fragment!r}'
+    assert isinstance(info.value, ValueError), 'configuration errors are ValueErrors'
+    with pytest.raises(error):
+        ServoController(config)
+
+
+def test_with_changes_rejects_unknown_settings():
+    """with_changes() names unknown fields and validates the result."""
+    with pytest.raises(ConfigError, match='kq'):
+        ControllerConfig().with_changes(kq=1.0)
+    with pytest.raises(ConfigError, match='kp'):
+        ControllerConfig().with_changes(kp=-1.0)
+
+
+@pytest.mark.parametrize('changes', [
+    {'sample_time': 2e-3}, {'kp': -1.0}, {'ki': math.nan}, {'u_min': 3.0, 'u_max': 3.0},
+    {'dob_relative_degree': 1}, {'dob_method': 'euler'}, {'anti_windup': 'x'},
+    {'dob_tau': -1e-3, 'kp': 20.0}, {'dob_enabled': 'no', 'kd': 0.0},
+    {'nominal_den': (0.0, 1.0)}, {'kp': 30.0, 'sample_time': 1e-4},
+])
+def test_rejected_reconfigure_changes_nothing(changes):
+    """After a rejected reconfigure the controller behaves bit for bit like an untouched twin."""
+    subject, twin = ServoController(), ServoController()
+    drive([subject, twin], 500)
+    config = subject.config
+    bad = dataclasses.replace(config, **changes)
+    with pytest.raises(DobServoError) as info:
+        subject.reconfigure(bad)
+    if 'sample_time' in changes and len(changes) == 1:
+        assert 'sample_time cannot change' in str(info.value), f'message {info.value}'
+    assert subject.config is config, 'the configuration was replaced'
+    after_subject, after_twin = drive([subject, twin], 300, start=500)
+    for k, (a, b) in enumerate(zip(after_subject, after_twin)):
+        assert a == b, f'step {k} after the rejected reconfigure: {a} != {b}'
+
+
+@pytest.mark.parametrize('changes', [
+    {'kp': 25.0}, {'ki': 5.0}, {'kd': 0.05}, {'derivative_filter_time': 3e-3},
+    {'dob_enabled': False}, {'dob_tau': 3e-3}, {'dob_order': 3, 'dob_relative_degree': 2},
+    {'kp': 5.0, 'kd': 0.4, 'dob_tau': 5e-4, 'dob_enabled': False},
+])
+def test_reconfigure_replays_the_applied_command(changes):
+    """The last step replayed under the new settings gives the command that was applied."""
+    controller = ServoController()
+    out = drive([controller], 700)[0][-1]
+    old = controller.config
+    rate = out.d / old.kd
+    increment = controller.pid.integral - out.i
+    controller.reconfigure(old.with_changes(**changes))
+    new = controller.config
+    delta = controller.dob.estimate if new.dob_enabled else 0.0
+    replay = new.kp * out.error + (controller.pid.integral - increment) + new.kd * rate - delta
+    assert replay == pytest.approx(out.u, abs=1e-9 * max(1.0, abs(out.u))), \
+        f'{changes}: replayed command {replay} V, applied {out.u} V'
+
+
+def test_output_fields_follow_the_interface():
+    """as_row() gives (t,) + the fields of CONTROLLER_STATE_FIELDS in that order."""
+    out = ServoController(ControllerConfig(u_max=0.5, dob_enabled=False)).step(1.0, 0.2)
+    row = out.as_row(0.25)
+    assert len(row) == len(CONTROLLER_STATE_FIELDS), f'row of {len(row)} values'
+    assert row[0] == 0.25, 'the first value is t'
+    for name, value in zip(CONTROLLER_STATE_FIELDS[1:], row[1:]):
+        assert value == float(getattr(out, name)), f'{name} is not at its interface position'
+    assert out.saturated and out.u == 0.5, 'u_max applies and is flagged'
+    assert out.error == pytest.approx(0.8) and out.u_r == out.p + out.i + out.d, \
+        'error = r - y and u_r = p + i + d'
+
+
+def test_peek_is_pure_and_reset_restarts():
+    """peek() leaves the controller alone; reset() makes it a fresh controller."""
+    subject, twin = ServoController(), ServoController()
+    drive([subject, twin], 200)
+    first = subject.peek(0.3, 0.1)
+    assert subject.peek(0.3, 0.1) == first, 'peek() is not repeatable'
+    after_peek, untouched = drive([subject, twin], 50, start=200)
+    assert after_peek == untouched, 'peek() changed the following steps'
+    subject.reset()
+    fresh = ServoController()
+    assert subject.steps == 0 and subject.dob.estimate == 0.0, 'reset keeps counters or estimate'
+    a, b = drive([subject, fresh], 100)
+    assert a == b, 'a reset controller differs from a fresh one'
+    assert np.isfinite([o.u for o in a]).all(), 'outputs must be finite'
