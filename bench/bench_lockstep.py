@@ -88,6 +88,12 @@ def run_loop(plant_params, env, workdir, timeout, peers=True):
     ----------
     plant_params : list of str
         ``name:=value`` settings for the plant (after the params files).
+    env : dict
+        Environment of the node processes.
+    workdir : str
+        Directory for the log and the plant's stats file.
+    timeout : float
+        Longest wait for the plant (s).
     peers : bool
         False: the plant alone (realtime only; it then waits for no subscriber).
 

@@ -95,7 +95,8 @@ class ControllerNode(Node):
         self.reference = 0.0
         self.references = {}
         self.pending_state = None
-        self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0}
+        self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
+                       'non_finite': 0}
         self.last_u = 0.0
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
@@ -193,6 +194,16 @@ class ControllerNode(Node):
             self.controller.reconfigure(self.pending_config)
             self.pending_config = None
         out = self.controller.step(r, y)
+        if not math.isfinite(out.u):
+            # A diverged loop (e.g. a DOB with more delay than it tolerates):
+            # restart the controller from rest and hold the last finite command.
+            self.faults['non_finite'] += 1
+            self.get_logger().error(
+                f'non-finite command at t={ns / 1e9:.3f} s; controller reset, holding '
+                f'u={self.last_u}', throttle_duration_sec=1.0)
+            self.controller.reset()
+            self.cmd_pub.publish(joint_state(self.joint, ns, effort=[self.last_u]))
+            return
         self.last_u = out.u
         self.cmd_pub.publish(joint_state(self.joint, ns, effort=[out.u]))
         state = Float64MultiArray()

@@ -284,7 +284,11 @@ class PlantNode(Node):
     def check_peers(self):
         """Lockstep watchdog: stop with an error when no reply comes."""
         silent = time.monotonic() - self.last_progress
-        if silent > self.get_parameter('peer_timeout').value:
+        limit = self.get_parameter('peer_timeout').value
+        if self.k == 0:
+            # Step 0 may wait for discovery to complete on every link.
+            limit = max(limit, self.get_parameter('start_timeout').value)
+        if silent > limit:
             ns = self.k * self.dt_ns
             missing = [name for name, store in (('command', self.commands),
                                                 ('disturbance', self.disturbances))

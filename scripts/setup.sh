@@ -7,7 +7,7 @@ set -euo pipefail
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
-executables=(plant controller disturbance reference recorder player report)
+executables=(plant controller disturbance reference recorder player report dob-servo)
 
 find_python() {
   local candidate
