@@ -318,8 +318,6 @@ def test_gain_change_mid_run_is_bumpless(change_settings, dob):
         f'neighbour {neighbours:.3g} V'
 
 
-@pytest.mark.xfail(strict=True, reason='known bump: the derivative filter keeps the rate of e '
-                                       'when derivative_on switches to -y (2.1 V, ~100x)')
 def test_derivative_mode_change_mid_run_is_bumpless():
     """Switching derivative_on from error to measurement mid-run does not kick u."""
     jump, neighbours = jump_at_change({'derivative_on': 'measurement'}, False)

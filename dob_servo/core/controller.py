@@ -238,7 +238,7 @@ class ServoController:
             # -0.67 rate for Tf = 0.1 ms, dt = 1 ms, and a bump on any change of Kd or Tf.)
             r, y = self._last_inputs
             gains = self.pid.gains
-            return gains.kp * (r - y) + self.pid.integral + gains.kd * self.pid._d_state
+            return gains.kp * (r - y) + self.pid.integral + gains.kd * self.pid.last_rate()
 
         pid_before = applied_u_r() if self._last_inputs else 0.0
         delta_before = self.dob.estimate if old.dob_enabled else 0.0
@@ -252,9 +252,6 @@ class ServoController:
         self.pid.set_limits(config.u_min, config.u_max)
         self.pid.anti_windup = AntiWindup.parse(config.anti_windup)
         self.pid.tracking_time = config.tracking_time
-        if config.derivative_on != self.pid.derivative_on and self._last_inputs:
-            r, y = self._last_inputs
-            self.pid.set_derivative_input(r - y if config.derivative_on == 'error' else -y)
         self.pid.derivative_on = config.derivative_on
         self.config = config
         if self._last_inputs:

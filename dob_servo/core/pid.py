@@ -112,7 +112,9 @@ class PidTerms:
     One evaluation of the PID.
 
     Error e (rad), the P, I, D terms and their sum u_r (V), the signal the
-    derivative acts on (e or -y, rad) and its filtered rate (rad/s).
+    derivative acts on (e or -y, rad) and its filtered rate (rad/s). `rates`
+    and `signals` hold both candidates, (of e, of -y), so that a switch of
+    ``derivative_on`` finds its filter already up to date.
     """
 
     error: float
@@ -122,6 +124,8 @@ class PidTerms:
     u_r: float
     derivative_input: float
     derivative_rate: float
+    rates: tuple = (0.0, 0.0)
+    signals: tuple = (0.0, 0.0)
 
 
 class Pid:
@@ -149,8 +153,8 @@ class Pid:
         if self.dt <= 0.0:
             raise ConfigError(f'sample time must be positive, got {dt!r}')
         self.integral = 0.0
-        self._d_state = 0.0
-        self._last_signal = 0.0
+        self._d_states = (0.0, 0.0)
+        self._last_signals = (0.0, 0.0)
         self.set_gains(gains)
         self.set_limits(u_min, u_max)
         self.anti_windup = AntiWindup.parse(anti_windup)
@@ -199,11 +203,15 @@ class Pid:
 
         """
         error = r - y
-        signal = error if self.derivative_on == 'error' else -y
-        rate = self._d_pole * self._d_state + self._d_gain * (signal - self._last_signal)
+        signals = (error, -y)
+        pole, gain = self._d_pole, self._d_gain
+        rates = (pole * self._d_states[0] + gain * (error - self._last_signals[0]),
+                 pole * self._d_states[1] + gain * (-y - self._last_signals[1]))
+        active = 0 if self.derivative_on == 'error' else 1
         p = self.gains.kp * error
-        d = self.gains.kd * rate
-        return PidTerms(error, p, self.integral, d, p + self.integral + d, signal, rate)
+        d = self.gains.kd * rates[active]
+        return PidTerms(error, p, self.integral, d, p + self.integral + d, signals[active],
+                        rates[active], rates, signals)
 
     def saturate(self, u):
         """Clip `u` to [u_min, u_max]."""
@@ -230,16 +238,16 @@ class Pid:
             if (u_unsat > self.u_max and error > 0.0) or (u_unsat < self.u_min and error < 0.0):
                 increment = 0.0
         self.integral += increment
-        self._d_state = terms.derivative_rate
-        self._last_signal = terms.derivative_input
+        self._d_states = terms.rates
+        self._last_signals = terms.signals
         return self.integral
 
-    def set_derivative_input(self, value):
-        """Set the previous derivative input (rad), used when derivative_on changes."""
-        self._last_signal = float(value)
+    def last_rate(self):
+        """Return the filtered rate (rad/s) of the last step in the active derivative mode."""
+        return self._d_states[0 if self.derivative_on == 'error' else 1]
 
     def reset(self):
         """Zero the integral and the derivative state."""
         self.integral = 0.0
-        self._d_state = 0.0
-        self._last_signal = 0.0
+        self._d_states = (0.0, 0.0)
+        self._last_signals = (0.0, 0.0)
