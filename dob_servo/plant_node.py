@@ -24,12 +24,21 @@ lockstep
     not depend on load. A peer silent for ``peer_timeout`` s stops it with an
     error (exit code 3).
 realtime
-    A wall-clock timer steps the plant at 1/sample_time; the last command is
-    held, and zeroed after ``command_timeout`` s without one (watchdog).
+    A dedicated thread steps the plant at absolute wall-clock deadlines
+    start + k dt (sleep, then a short spin; SCHED_FIFO when permitted); the last
+    command is held, and zeroed after ``command_timeout`` s without one
+    (watchdog). A deadline missed by more than a period is counted and the
+    thread resynchronises to the grid (no burst of catch-up steps). The
+    executor keeps serving the inputs and parameters in the main thread.
 """
 
+from array import array
+import gc
 import json
 import math
+import os
+import sys
+import threading
 import time
 
 from rclpy.node import Node
@@ -44,6 +53,38 @@ from .core.timebase import dt_to_ns
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from .node_common import descriptor, first_value, joint_state, NodeExit, ns_to_stamp
 from .node_common import run_node, SERVO_QOS, stamp_to_ns
+
+#: Realtime stepping thread: SCHED_FIFO priority (when permitted), busy-wait
+#: before each deadline (ns; sleeping closer overshoots by the timer slack), and
+#: the interpreter's thread switch interval (s; default 5 ms would let the
+#: executor thread hold the GIL for that long).
+REALTIME_PRIORITY = 80
+REALTIME_PROCESS_PRIORITY = 70  # the executor and middleware threads
+REALTIME_SPIN_NS = 100_000
+REALTIME_SWITCH_INTERVAL = 1e-4
+
+
+def _realtime_scheduling(priority, tid=0):
+    """Make a thread (0: the calling one) SCHED_FIFO if permitted; return the policy's name."""
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):
+        return 'SCHED_OTHER (SCHED_FIFO not permitted)'
+    return f'SCHED_FIFO {priority}'
+
+
+def _realtime_process_scheduling(priority):
+    """
+    Make every thread of this process SCHED_FIFO at `priority`, if permitted.
+
+    The executor thread shares the GIL with the stepping thread: preempted by
+    ordinary load while it holds the GIL, it would stall the stepping thread.
+    """
+    try:
+        tids = [int(tid) for tid in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    return sorted({_realtime_scheduling(priority, tid) for tid in tids})
 
 
 class PlantNode(Node):
@@ -111,7 +152,7 @@ class PlantNode(Node):
         self.faults = {'bad_command': 0, 'bad_disturbance': 0, 'watchdog': 0, 'stale': 0}
         self.commands = {}
         self.disturbances = {}
-        self.held_command = (0.0, None)
+        self.held_command = (0.0, None, None)  # realtime: (u, received ns, stamp ns)
         self.held_disturbance = 0.0
         self.periods = []
         self.last_tick = None
@@ -162,8 +203,7 @@ class PlantNode(Node):
             self.publish_step()
         else:
             self.publish_step()
-            self.timer = self.create_timer(self.config.sample_time, self.on_tick)
-            self.last_tick = time.monotonic()
+            self.start_realtime()
 
     # -- inputs -------------------------------------------------------------
     def on_command(self, msg):
@@ -175,7 +215,7 @@ class PlantNode(Node):
             return
         ns = stamp_to_ns(msg.header.stamp)
         if self.mode == 'realtime':
-            self.held_command = (u, time.monotonic())
+            self.held_command = (u, time.monotonic_ns(), ns)  # one atomic assignment
             return
         if ns < self.k * self.dt_ns:
             self.faults['stale'] += 1
@@ -224,24 +264,94 @@ class PlantNode(Node):
             return
         self.publish_step()
 
-    def on_tick(self):
-        """Realtime: step with the held command, watchdog-zeroed when stale."""
-        if not self.started:
-            return
-        now = time.monotonic()
-        self.periods.append(now - self.last_tick)
-        self.last_tick = now
-        u, received = self.held_command
-        if received is None or now - received > self.get_parameter('command_timeout').value:
-            if received is not None:
-                self.faults['watchdog'] += 1
+    # -- realtime stepping ----------------------------------------------------
+    def start_realtime(self):
+        """Realtime: start the stepping thread; the executor keeps serving the inputs."""
+        sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
+        gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
+        self.rt_process_policy = _realtime_process_scheduling(REALTIME_PROCESS_PRIORITY)
+        self.rt_periods = array('q')  # ns between successive steps
+        self.rt_lateness = array('q')  # ns after the step's deadline
+        self.rt_ages = array('q')  # command age at each step (periods)
+        self.rt_no_command = 0
+        self.rt_skipped = 0
+        self.rt_error = None
+        self.rt_policy = None
+        self.rt_stop = threading.Event()
+        self.rt_done = self.create_guard_condition(self.on_realtime_done)
+        self.rt_start_ns = time.monotonic_ns()
+        self.rt_last_ns = self.rt_start_ns
+        self.t_start = self.rt_start_ns / 1e9
+        self.rt_thread = threading.Thread(target=self.realtime_loop, name='plant_realtime',
+                                          daemon=True)
+        self.rt_thread.start()
+
+    def realtime_loop(self):
+        """
+        Step the plant at the absolute deadlines start + k dt (the stepping thread).
+
+        Sleeps until ``REALTIME_SPIN_NS`` before each deadline and spins the rest.
+        A deadline missed by more than a period is counted (``rt_skipped``) and
+        the grid moves on to the next deadline after now: one late step, no burst.
+        """
+        try:
+            self.rt_policy = _realtime_scheduling(REALTIME_PRIORITY)
+            dt = self.dt_ns
+            deadline = self.rt_start_ns
+            last = self.rt_start_ns
+            clock = time.monotonic_ns
+            while not self.rt_stop.is_set():
+                deadline += dt
+                remaining = deadline - REALTIME_SPIN_NS - clock()
+                if remaining > 0:
+                    time.sleep(remaining * 1e-9)
+                now = clock()
+                while now < deadline:
+                    now = clock()
+                late = now - deadline
+                if late >= dt:
+                    skipped = late // dt
+                    self.rt_skipped += skipped
+                    deadline += skipped * dt
+                self.rt_periods.append(now - last)
+                self.rt_lateness.append(now - deadline)
+                last = now
+                self.rt_last_ns = now
+                self.realtime_step(now)
+                if self.k >= self.steps:
+                    break
+        except Exception as error:  # noqa: BLE001 - handed to the executor thread
+            self.rt_error = error
+        try:
+            self.rt_done.trigger()
+        except Exception:  # noqa: BLE001 - context already shut down (SIGINT/SIGTERM)
+            pass
+
+    def realtime_step(self, now):
+        """Apply step k with the held command (watchdog-zeroed when stale) and publish."""
+        u, received, stamp = self.held_command
+        if received is None:
+            self.rt_no_command += 1
             u = 0.0
+        else:
+            # Command age in periods: 0 = the answer to the joint state of this step.
+            self.rt_ages.append(self.k - stamp // self.dt_ns)
+            if now - received > self.get_parameter('command_timeout').value * 1e9:
+                self.faults['watchdog'] += 1
+                u = 0.0
         self.apply(u, self.held_disturbance)
         if self.k >= self.steps:
             self.publish_applied()
-            self.finish()
             return
         self.publish_step()
+
+    def on_realtime_done(self):
+        """Executor thread: the stepping thread ended (run complete or failed)."""
+        if not self.started:
+            return
+        if self.rt_error is not None:
+            raise NodeExit(1, f'error: realtime stepping failed: {self.rt_error!r}')
+        self.finish()
 
     def apply(self, u, d):
         """Advance the plant over step k with u + d and publish what was applied."""
@@ -300,6 +410,9 @@ class PlantNode(Node):
     def finish(self):
         """End of the run: stop stepping, let the last samples reach the readers, exit."""
         wall = time.monotonic() - self.t_start
+        if self.mode == 'realtime':
+            self.rt_stop.set()
+            wall = (self.rt_last_ns - self.rt_start_ns) / 1e9  # start to the last step
         self.started = False
         for timer in (getattr(self, 'timer', None), getattr(self, 'watchdog', None)):
             if timer is not None:
@@ -320,18 +433,62 @@ class PlantNode(Node):
             return
         stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
                  'wall_s': getattr(self, 'wall', None)}
-        if self.periods:
-            import numpy as np
-            periods = np.asarray(self.periods[1:])
-            err = np.abs(periods - self.config.sample_time)
+        if self.mode == 'realtime' and getattr(self, 'rt_thread', None) is not None:
+            self.rt_stop.set()
+            self.rt_thread.join(timeout=2.0)
+            stats.update(self.realtime_stats())
+        with open(path, 'w', encoding='utf-8') as handle:
+            json.dump(stats, handle, indent=2)
+
+    def realtime_stats(self):
+        """
+        Return the realtime timing and command-age statistics (a JSON-able dict).
+
+        Period error is |period - dt| of the intervals between steps (ms).
+        ``missed_periods`` counts the periods an interval spans beyond its own,
+        sum(max(round(period / dt) - 1, 0)); ``late_periods`` the intervals longer
+        than 1.5 dt; ``lost_periods`` round(wall / dt) - steps. The command age of
+        a step is k minus the step its command answers (0: no delay).
+        """
+        import numpy as np
+        dt = self.config.sample_time
+        periods = np.frombuffer(self.rt_periods, dtype=np.int64) / 1e9
+        n = len(periods)
+        wall = getattr(self, 'wall', None)
+        if wall is None:
+            wall = (self.rt_last_ns - self.rt_start_ns) / 1e9
+        lost = max(0, int(round(wall / dt)) - self.k)
+        stats = {'scheduling': self.rt_policy, 'process_scheduling': self.rt_process_policy,
+                 'spin_us': REALTIME_SPIN_NS / 1e3,
+                 'periods': n, 'lost_periods': lost, 'skipped_deadlines': int(self.rt_skipped)}
+        if n:
+            err = np.abs(periods - dt)
+            late = np.frombuffer(self.rt_lateness, dtype=np.int64) / 1e6
+            missed = int(np.maximum(np.rint(periods / dt) - 1, 0).sum())
             stats.update({
                 'period_error_p50_ms': float(np.percentile(err, 50) * 1e3),
                 'period_error_p99_ms': float(np.percentile(err, 99) * 1e3),
                 'period_error_max_ms': float(err.max() * 1e3),
-                'missed_periods': int(np.sum(periods > 1.5 * self.config.sample_time)),
-                'periods': int(periods.size)})
-        with open(path, 'w', encoding='utf-8') as handle:
-            json.dump(stats, handle, indent=2)
+                'deadline_lateness_p50_ms': float(np.percentile(late, 50)),
+                'deadline_lateness_p99_ms': float(np.percentile(late, 99)),
+                'deadline_lateness_max_ms': float(late.max()),
+                'late_periods': int(np.sum(periods > 1.5 * dt)),
+                'missed_periods': missed,
+                'missed_percent': 100.0 * max(missed, lost) / (self.k + lost)})
+        ages = np.frombuffer(self.rt_ages, dtype=np.int64)
+        stats['steps_without_command'] = int(self.rt_no_command)
+        if ages.size:
+            counts = {str(a): int(c) for a, c in zip(*np.unique(np.minimum(ages, 10),
+                                                                return_counts=True))}
+            if '10' in counts:
+                counts['10+'] = counts.pop('10')
+            stats.update({
+                'command_age_p50_periods': float(np.percentile(ages, 50)),
+                'command_age_p99_periods': float(np.percentile(ages, 99)),
+                'command_age_max_periods': int(ages.max()),
+                'command_age_counts': counts,
+                'steps_command_older_than_1_period': int(np.sum(ages > 1))})
+        return stats
 
 
 def main(args=None):
