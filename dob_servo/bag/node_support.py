@@ -24,6 +24,7 @@ import sys
 import threading
 
 from dob_servo.core.errors import DobServoError
+from dob_servo.exit_signals import ignore_stop_signals
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -136,13 +137,15 @@ def run_node(prog, factory, args=None):
     except RuntimeError as error:  # RCLError: bad --ros-args
         text = ' '.join(str(error).split())
         print(f'{prog}: error: bad ROS arguments ({text})', file=sys.stderr)
+        ignore_stop_signals()
         return 1
     stop = threading.Event()
 
     def on_signal(signum, frame):
         stop.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, on_signal)
     node = None
     code = 0
     try:
@@ -167,10 +170,9 @@ def run_node(prog, factory, args=None):
             print(f'{prog}: error: {error}', file=sys.stderr)
             code = 1
         finally:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
             if node is not None:
                 node.destroy_node()
             if rclpy.ok():
                 rclpy.shutdown()
+            ignore_stop_signals()
     return code
