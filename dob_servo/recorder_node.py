@@ -202,8 +202,8 @@ class RecorderNode(Node):
             f'Recording {len(self.topics)} of {len(self.selection)} topics to {self.output}')
 
     # -- subscriptions -------------------------------------------------------
-    def _subscribe(self, name, type_name):
-        topic = _Topic(name, type_name)
+    def _subscribe(self, name, type_name, topic=None):
+        topic = topic or _Topic(name, type_name)
         offers = self._offers(topic)
         try:
             msg_type = node_support.get_message(type_name)
@@ -263,9 +263,37 @@ class RecorderNode(Node):
                 continue
             self._subscribe(name, types[0])
             self.get_logger().info(f'Subscribed to topic {name} ({types[0]})')
-        for topic in self.topics.values():
+        for topic in list(self.topics.values()):
             if topic.offers is None:
                 self._offers(topic)
+            self._adapt(topic)
+
+    def _adapt(self, topic):
+        """
+        Re-subscribe a topic whose publishers cannot serve the current request.
+
+        The servo topics are first requested transient-local (before any
+        publisher is known); a volatile or best-effort publisher would never
+        match that, so, as rosbag2 adapts its request to the offers, the
+        subscription is made again with what every publisher can serve.
+        """
+        endpoints = self.get_publishers_info_by_topic(topic.name)
+        if not endpoints:
+            return
+        offers = [qos_mod.profile_to_dict(e.qos_profile) for e in endpoints]
+        wanted = qos_mod.request_for_offers(offers, self.queue_depth)
+        current = topic.subscription.qos_profile
+        if (current.durability == wanted.durability
+                and current.reliability == wanted.reliability):
+            return
+        if (current.durability == DurabilityPolicy.VOLATILE
+                and current.reliability == wanted.reliability):
+            return  # a volatile request is served by every durability
+        self.destroy_subscription(topic.subscription)
+        self._subscribe(topic.name, topic.type, topic)
+        self.get_logger().info(
+            f'{topic.name}: re-subscribed for the publishers\' QoS '
+            f'({wanted.reliability.name.lower()}, {wanted.durability.name.lower()})')
 
     # -- loop and end --------------------------------------------------------
     def step(self, executor):
