@@ -13,27 +13,34 @@
 # limitations under the License.
 
 """
-Realtime mode at 1 kHz: period error and missed periods of the plant's wall-clock timer.
+Realtime mode at 1 kHz: period error, missed periods and command age of the plant.
 
 Runs the four real executables (``sine_disturbance/pid_dob``, no recorder) with
-``-p mode:=realtime -p duration:=60 -p stats_file:=...`` on the plant and reads
-the plant's statistics: the error |period - dt| of the intervals between timer
-callbacks (p50, p99, max) and ``missed_periods`` (intervals > 1.5 dt).
-
-The plant's count is checked here: an rcl timer that falls behind by more
-than a period skips the lost periods, so one long interval stands for several
-lost steps and ``missed_periods`` (one per long interval) undercounts them.
-The lost steps follow from the wall time instead: ``round(wall / dt) - steps``
-(the plant stops after ``duration / dt`` callbacks, so every lost period
-lengthens the run). Both are reported; the target uses the larger.
+``-p mode:=realtime -p duration:=60 -p stats_file:=...`` on the plant, then the
+plant alone, and reads the plant's statistics (``PlantNode.realtime_stats``):
+the error |period - dt| of the intervals between steps (p50, p99, max),
+``missed_periods`` = sum(max(round(period / dt) - 1, 0)), ``late_periods``
+(intervals > 1.5 dt), ``lost_periods`` = round(wall / dt) - steps (the plant
+stops after ``duration / dt`` steps, so every skipped deadline lengthens the
+run), and the age of the command each step used, in periods (0: the answer to
+that step's joint state; the paper's DOB with tau = 1 ms tolerates 1, not 2).
+The target uses the larger of missed and lost. The controller's ``non_finite``
+fault count (diverged loop: reset and hold) comes from its closing summary.
 Targets: p99 period error < 0.2 ms, < 0.1 % missed. Results go to
 ``bench/results/realtime.json``.
 
-Run: ``python bench/bench_realtime.py [--duration 60]`` (inside the .venv).
+The nodes run under ordinary scheduling; the plant raises its own stepping and
+executor threads to SCHED_FIFO when permitted. (Running every node under
+SCHED_FIFO, inherited from this process, was tried and removed: the nodes spun
+at ~95 % CPU in start-up and starved the 2-CPU machine for minutes.)
+
+Run: ``python bench/bench_realtime.py [--duration 60] [--domain N]`` (inside the .venv).
 """
 
 import argparse
+import ast
 import os
+import re
 import sys
 import tempfile
 
@@ -43,6 +50,21 @@ from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E
 TARGET_P99_MS = 0.2
 TARGET_MISSED_PERCENT = 0.1
 DT = 1e-3
+PLANT_KEYS = ('period_error_p50_ms', 'period_error_p99_ms', 'period_error_max_ms',
+              'deadline_lateness_p99_ms', 'deadline_lateness_max_ms', 'late_periods',
+              'missed_periods', 'lost_periods', 'command_age_p50_periods',
+              'command_age_p99_periods', 'command_age_max_periods',
+              'steps_command_older_than_1_period', 'command_age_counts', 'scheduling')
+
+
+def controller_faults(log):
+    """Return the controller's closing fault counters from the loop log ({} if none)."""
+    match = re.search(r'\[controller\] (\d+) steps; faults (\{[^}]*\})', log)
+    if not match:
+        return {}
+    faults = ast.literal_eval(match.group(2))
+    faults['steps'] = int(match.group(1))
+    return faults
 
 
 def measure(duration, env, peers):
@@ -53,29 +75,20 @@ def measure(duration, env, peers):
     if code != 0 or 'period_error_p99_ms' not in stats:
         raise SystemExit(f'bench_realtime: plant exited with {code}:\n{log[-3000:]}')
     steps = stats['steps']
-    wall = stats['wall_s']
-    # The timer's first callback comes one period after the start; the plant's wall
-    # time runs from the start to the last step.
-    lost = max(0, int(round(wall / DT)) - steps)
-    expected = steps + lost
-    missed_reported = stats['missed_periods']
-    missed_percent = 100.0 * max(lost, missed_reported) / expected
-    non_finite = log.count('non-finite effort')
-    return {
-        'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone',
-        'plant_stats': stats,
-        'period_error_p50_ms': stats['period_error_p50_ms'],
-        'period_error_p99_ms': stats['period_error_p99_ms'],
-        'period_error_max_ms': stats['period_error_max_ms'],
-        'missed_periods_reported': missed_reported,
-        'lost_periods_from_wall_time': lost,
+    missed = max(stats['lost_periods'], stats['missed_periods'])
+    missed_percent = 100.0 * missed / (steps + stats['lost_periods'])
+    result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone'}
+    result.update({key: stats[key] for key in PLANT_KEYS if key in stats})
+    result.update({
         'missed_percent': missed_percent,
         'target_p99_ms': TARGET_P99_MS,
         'target_missed_percent': TARGET_MISSED_PERCENT,
         'meets_p99_target': stats['period_error_p99_ms'] < TARGET_P99_MS,
         'meets_missed_target': missed_percent < TARGET_MISSED_PERCENT,
-        'non_finite_command_warnings': non_finite,
-    }
+        'controller_faults': controller_faults(log) if peers else None,
+        'plant_stats': stats,
+    })
+    return result
 
 
 def main():
@@ -83,35 +96,47 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--duration', type=float, default=60.0, help='run length (s)')
     parser.add_argument('--output', default=os.path.join(RESULTS, 'realtime.json'))
+    parser.add_argument('--domain', type=int, default=190 + os.getpid() % 40,
+                        help='ROS_DOMAIN_ID (Fast DDS: at most 232)')
     parser.add_argument('--skip-plant-only', action='store_true',
                         help='do not also time the plant alone (the timer without load)')
     opts = parser.parse_args()
-    env = bench_env(190 + os.getpid() % 40)
+    env = bench_env(opts.domain)
     runs = {'full_loop': measure(opts.duration, env, peers=True)}
     if not opts.skip_plant_only:
         runs['plant_only'] = measure(opts.duration, env, peers=False)
     full = runs['full_loop']
     result = {
-        'benchmark': 'realtime plant at 1 kHz with controller, reference and disturbance '
-                     '(no recorder); the plant alone for comparison',
+        'benchmark': 'realtime plant at 1 kHz (stepping thread, absolute deadlines) with '
+                     'controller, reference and disturbance (no recorder); the plant alone '
+                     'for comparison',
         'experiment': 'sine_disturbance/pid_dob',
         'duration_s': opts.duration,
+        'node_scheduling': 'SCHED_OTHER (the plant: stepping thread SCHED_FIFO 80, executor '
+                           'thread SCHED_FIFO 70, when permitted)',
+        'load_average_1min_at_end': os.getloadavg()[0],
         'period_error_p50_ms': full['period_error_p50_ms'],
         'period_error_p99_ms': full['period_error_p99_ms'],
         'period_error_max_ms': full['period_error_max_ms'],
         'missed_percent': full['missed_percent'],
         'meets_p99_target': full['meets_p99_target'],
         'meets_missed_target': full['meets_missed_target'],
+        'command_age_p99_periods': full.get('command_age_p99_periods'),
+        'steps_command_older_than_1_period': full.get('steps_command_older_than_1_period'),
         'runs': runs,
     }
     write_result(opts.output, result)
     for name, run in runs.items():
         print(f"bench_realtime {name}: period error p50 {run['period_error_p50_ms']:.3f} ms, "
               f"p99 {run['period_error_p99_ms']:.3f} ms (target < {TARGET_P99_MS}), "
-              f"max {run['period_error_max_ms']:.3f} ms; missed "
-              f"{run['missed_periods_reported']} reported, "
-              f"{run['lost_periods_from_wall_time']} lost by wall time "
-              f"({run['missed_percent']:.3f} %, target < {TARGET_MISSED_PERCENT} %)")
+              f"max {run['period_error_max_ms']:.3f} ms; missed {run['missed_periods']}, "
+              f"lost {run['lost_periods']} ({run['missed_percent']:.3f} %, "
+              f"target < {TARGET_MISSED_PERCENT} %)")
+        if 'command_age_p50_periods' in run:
+            print(f"  command age p50 {run['command_age_p50_periods']:.0f}, p99 "
+                  f"{run['command_age_p99_periods']:.0f} periods; "
+                  f"{run['steps_command_older_than_1_period']} steps older than 1 period; "
+                  f"controller faults {run['controller_faults']}")
     print(f'bench_realtime: -> {opts.output}')
     return 0
 

@@ -59,7 +59,11 @@ from .node_common import run_node, SERVO_QOS, stamp_to_ns
 #: the interpreter's thread switch interval (s; default 5 ms would let the
 #: executor thread hold the GIL for that long).
 REALTIME_PRIORITY = 80
-REALTIME_PROCESS_PRIORITY = 70  # the executor and middleware threads
+#: The executor thread shares the GIL with the stepping thread: preempted by
+#: ordinary load while it holds the GIL, it would stall the stepping thread. The
+#: middleware's threads stay as they are (under SCHED_FIFO, Fast DDS start-up
+#: spins and starved this 2-CPU machine).
+REALTIME_EXECUTOR_PRIORITY = 70
 REALTIME_SPIN_NS = 100_000
 REALTIME_SWITCH_INTERVAL = 1e-4
 
@@ -71,20 +75,6 @@ def _realtime_scheduling(priority, tid=0):
     except (AttributeError, OSError):
         return 'SCHED_OTHER (SCHED_FIFO not permitted)'
     return f'SCHED_FIFO {priority}'
-
-
-def _realtime_process_scheduling(priority):
-    """
-    Make every thread of this process SCHED_FIFO at `priority`, if permitted.
-
-    The executor thread shares the GIL with the stepping thread: preempted by
-    ordinary load while it holds the GIL, it would stall the stepping thread.
-    """
-    try:
-        tids = [int(tid) for tid in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    return sorted({_realtime_scheduling(priority, tid) for tid in tids})
 
 
 class PlantNode(Node):
@@ -269,7 +259,7 @@ class PlantNode(Node):
         """Realtime: start the stepping thread; the executor keeps serving the inputs."""
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
         gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
-        self.rt_process_policy = _realtime_process_scheduling(REALTIME_PROCESS_PRIORITY)
+        self.rt_executor_policy = _realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
         self.rt_periods = array('q')  # ns between successive steps
         self.rt_lateness = array('q')  # ns after the step's deadline
         self.rt_ages = array('q')  # command age at each step (periods)
@@ -458,7 +448,7 @@ class PlantNode(Node):
         if wall is None:
             wall = (self.rt_last_ns - self.rt_start_ns) / 1e9
         lost = max(0, int(round(wall / dt)) - self.k)
-        stats = {'scheduling': self.rt_policy, 'process_scheduling': self.rt_process_policy,
+        stats = {'scheduling': self.rt_policy, 'executor_scheduling': self.rt_executor_policy,
                  'spin_us': REALTIME_SPIN_NS / 1e3,
                  'periods': n, 'lost_periods': lost, 'skipped_deadlines': int(self.rt_skipped)}
         if n:
