@@ -20,10 +20,15 @@ disturbance; no recorder) on ``sine_disturbance/pid_dob``; the plant's
 ``stats_file`` gives the steps and the wall time from the start of stepping
 to the last step. In the same run, before and after the loop, ``bench/ping.py``
 and ``bench/pong.py`` measure a bare two-process rclpy round trip with the same
-message type, QoS and executor. Ratio = mean step time / mean round trip
-(target <= 1.5). Results go to ``bench/results/lockstep.json``.
+message type and QoS, on rclpy's stock ``SingleThreadedExecutor``. Ratio =
+median step time / mean round trip (target <= 1.5). The nodes run on
+``dob_servo.executor.LeanExecutor`` (``run_node``'s default); with
+``--compare-stock`` each repeat also runs the loop on the stock executor
+(``DOB_SERVO_EXECUTOR=SingleThreadedExecutor``), interleaved, so both are
+measured under the same load. Results go to ``bench/results/lockstep.json``.
 
-Run: ``python bench/bench_lockstep.py [--duration 4] [--repeats 3]`` (inside the .venv).
+Run: ``python bench/bench_lockstep.py [--duration 4] [--repeats 3] [--compare-stock]``
+(inside the .venv).
 """
 
 import argparse
@@ -140,13 +145,29 @@ def ping_pong(env, workdir, count, warmup=200):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def loop_run(opts, env, workdir):
+    """Run the loop once; return its entry (steps, wall time, steps/s, ms/step, faults)."""
+    code, stats, log = run_loop([f'duration:={opts.duration}'], env, workdir,
+                                timeout=60.0 + 30.0 * opts.duration)
+    if code != 0 or not stats.get('wall_s'):
+        raise SystemExit(f'bench_lockstep: plant exited with {code}:\n{log[-3000:]}')
+    step_s = stats['wall_s'] / stats['steps']
+    return {'steps': stats['steps'], 'wall_s': stats['wall_s'], 'steps_per_s': 1.0 / step_s,
+            'step_ms': step_s * 1e3, 'faults': stats.get('faults')}
+
+
+def median_step(runs):
+    """Return the median step time (s) of loop runs."""
+    return sorted(run['step_ms'] for run in runs)[len(runs) // 2] / 1e3
+
+
 def write_result(path, result):
     """Add the machine and the date to `result` and write it as JSON to `path`."""
     result['machine'] = {
         'cpus': os.cpu_count(), 'python': platform.python_version(),
         'platform': platform.platform(),
         'rmw': os.environ.get('RMW_IMPLEMENTATION', 'default (rmw_fastrtps_cpp)'),
-        'executor': os.environ.get('DOB_SERVO_EXECUTOR', 'SingleThreadedExecutor')}
+        'executor': os.environ.get('DOB_SERVO_EXECUTOR', 'LeanExecutor')}
     result['date'] = time.strftime('%Y-%m-%d')
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, 'w', encoding='utf-8') as handle:
@@ -161,25 +182,29 @@ def main():
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--round-trips', type=int, default=3000)
     parser.add_argument('--output', default=os.path.join(RESULTS, 'lockstep.json'))
+    parser.add_argument('--compare-stock', action='store_true',
+                        help='also run each repeat on the stock SingleThreadedExecutor')
+    parser.add_argument('--domain', type=int, default=None,
+                        help='ROS_DOMAIN_ID of the run (default: 190 + pid % 40)')
     opts = parser.parse_args()
-    env = bench_env(190 + os.getpid() % 40)
+    env = bench_env(190 + os.getpid() % 40 if opts.domain is None else opts.domain)
     workdir = tempfile.mkdtemp(prefix='bench_lockstep_')
-    pings, loops = [], []
+    stock_env = dict(env, DOB_SERVO_EXECUTOR='SingleThreadedExecutor')
+    pings, loops, stock_loops = [], [], []
     pings.append(ping_pong(env, workdir, opts.round_trips))
     for repeat in range(opts.repeats):
-        code, stats, log = run_loop([f'duration:={opts.duration}'], env, workdir,
-                                    timeout=60.0 + 30.0 * opts.duration)
-        if code != 0 or not stats.get('wall_s'):
-            raise SystemExit(f'bench_lockstep: plant exited with {code}:\n{log[-3000:]}')
-        step_s = stats['wall_s'] / stats['steps']
-        loops.append({'steps': stats['steps'], 'wall_s': stats['wall_s'],
-                      'steps_per_s': 1.0 / step_s, 'step_ms': step_s * 1e3,
-                      'faults': stats.get('faults')})
-        print(f'loop {repeat + 1}/{opts.repeats}: {1.0 / step_s:.0f} steps/s '
-              f'({step_s * 1e3:.3f} ms/step)', flush=True)
+        runs = [(env, loops, 'lean')]
+        if opts.compare_stock:
+            runs.append((stock_env, stock_loops, 'stock'))
+        for run_env, runs_list, label in runs:
+            entry = loop_run(opts, run_env, workdir)
+            runs_list.append(entry)
+            print(f'loop {repeat + 1}/{opts.repeats} ({label} executor): '
+                  f"{entry['steps_per_s']:.0f} steps/s ({entry['step_ms']:.3f} ms/step)",
+                  flush=True)
     pings.append(ping_pong(env, workdir, opts.round_trips))
     rtt = sum(p['mean_s'] for p in pings) / len(pings)
-    step = sorted(run['step_ms'] for run in loops)[len(loops) // 2] / 1e3
+    step = median_step(loops)
     ratio = step / rtt
     result = {
         'benchmark': 'lockstep loop (plant+controller+reference+disturbance, no recorder) '
@@ -195,6 +220,14 @@ def main():
         'target_ratio': TARGET_RATIO,
         'meets_target': ratio <= TARGET_RATIO,
     }
+    if stock_loops:
+        stock = median_step(stock_loops)
+        result['stock_executor'] = {
+            'loop_runs': stock_loops, 'median_steps_per_s': 1.0 / stock,
+            'median_step_ms': stock * 1e3, 'ratio_step_over_round_trip': stock / rtt,
+            'speedup_of_lean': stock / step}
+        print(f'stock executor: {1.0 / stock:.0f} steps/s, ratio {stock / rtt:.2f}; '
+              f'lean is {stock / step:.2f}x faster', flush=True)
     write_result(opts.output, result)
     print(f'bench_lockstep: {1.0 / step:.0f} steps/s, step {step * 1e3:.3f} ms, round trip '
           f'{rtt * 1e3:.3f} ms, ratio {ratio:.2f} (target <= {TARGET_RATIO}) -> {opts.output}')

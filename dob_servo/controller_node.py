@@ -21,12 +21,13 @@ state it answers. Parameter changes are validated in the on-set callback
 (cross-parameter rules included) and applied, bumplessly, at the next step.
 """
 
+from array import array
 import math
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from .core.config import controller_config_from_params, CONTROLLER_PARAMETERS
 from .core.controller import ControllerConfig
@@ -98,6 +99,8 @@ class ControllerNode(Node):
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
                        'non_finite': 0}
         self.last_u = 0.0
+        # Read per step: cached here and refreshed by stage_parameters.
+        self.wait_for_reference = self.get_parameter('wait_for_reference').value
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
@@ -107,6 +110,10 @@ class ControllerNode(Node):
         self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
                                                SERVO_QOS)
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
+        # One layout for every controller state message (built once, not per step).
+        size = len(CONTROLLER_STATE_FIELDS)
+        self.state_layout = MultiArrayLayout(dim=[MultiArrayDimension(
+            label=self.label, size=size, stride=size)])
         c = self.controller_config
         state = 'on' if c.dob_enabled else 'off'
         self.get_logger().info(
@@ -141,6 +148,9 @@ class ControllerNode(Node):
 
     def stage_parameters(self, parameters):
         """After acceptance: build the new configuration; it takes effect at the next step."""
+        for p in parameters:
+            if p.name == 'wait_for_reference':
+                self.wait_for_reference = p.value
         if any(p.name in CONTROLLER_PARAMETERS for p in parameters):
             self.pending_config = controller_config_from_params(self._controller_params())
             self.get_logger().info('accepted: ' + ', '.join(
@@ -176,7 +186,7 @@ class ControllerNode(Node):
                                              effort=[self.last_u]))
             return
         ns = stamp_to_ns(msg.header.stamp)
-        if self.get_parameter('wait_for_reference').value:
+        if self.wait_for_reference:
             if ns in self.references:
                 self.step(ns, msg.header.stamp, y, self.references.pop(ns))
             else:
@@ -206,12 +216,8 @@ class ControllerNode(Node):
             return
         self.last_u = out.u
         self.cmd_pub.publish(joint_state(self.joint, ns, effort=[out.u]))
-        state = Float64MultiArray()
         row = out.as_row(ns / 1e9)
-        state.layout.dim = [MultiArrayDimension(label=self.label, size=len(row),
-                                                stride=len(row))]
-        state.data = list(row)
-        self.state_pub.publish(state)
+        self.state_pub.publish(Float64MultiArray(layout=self.state_layout, data=array('d', row)))
 
     def on_shutdown(self):
         """Return the closing summary: steps and fault counters."""

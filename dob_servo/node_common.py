@@ -18,7 +18,9 @@ Helpers shared by the dob_servo nodes: QoS, parameter descriptors, stamps, main(
 Nodes are thin: they map parameters, messages and timers onto the core objects.
 """
 
+from array import array
 import math
+import os
 import sys
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -31,6 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from .core.errors import DobServoError
+from .executor import LeanExecutor
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
 #: so a subscriber (the recorder) that matches a little late still gets every sample.
@@ -78,9 +81,10 @@ def joint_state(joint, ns, position=(), velocity=(), effort=()):
     msg = JointState()
     ns_to_stamp(ns, msg.header.stamp)
     msg.name = [joint]
-    msg.position = [float(v) for v in position]
-    msg.velocity = [float(v) for v in velocity]
-    msg.effort = [float(v) for v in effort]
+    # array('d') takes the setters' fast path (no per-element checks).
+    msg.position = array('d', position)
+    msg.velocity = array('d', velocity)
+    msg.effort = array('d', effort)
     return msg
 
 
@@ -118,6 +122,19 @@ def parameter_value(parameter):
     return value
 
 
+def make_executor():
+    """
+    Return the executor of a node process.
+
+    :class:`~dob_servo.executor.LeanExecutor` (a cached wait set, direct
+    callback calls), unless the environment variable ``DOB_SERVO_EXECUTOR``
+    is ``SingleThreadedExecutor`` (rclpy's stock one, for comparison).
+    """
+    if os.environ.get('DOB_SERVO_EXECUTOR', 'LeanExecutor') == 'SingleThreadedExecutor':
+        return SingleThreadedExecutor()
+    return LeanExecutor()
+
+
 class NodeExit(Exception):
     """Raised inside a node to stop it with an exit code and a message."""
 
@@ -146,7 +163,7 @@ def run_node(node_class, args=None):
     code = 0
     try:
         node = node_class()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except NodeExit as stop:

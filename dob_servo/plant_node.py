@@ -44,7 +44,7 @@ import time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from .core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
 from .core.errors import ConfigError
@@ -147,6 +147,11 @@ class PlantNode(Node):
         self.periods = []
         self.last_tick = None
         self.applied = None
+        # Lockstep hot path: the read-only wait_for_disturbance and the plant state layout.
+        self.wait_disturbance = self.get_parameter('wait_for_disturbance').value
+        size = len(PLANT_STATE_FIELDS)
+        self.state_layout = MultiArrayLayout(dim=[MultiArrayDimension(
+            label=','.join(PLANT_STATE_FIELDS), size=size, stride=size)])
 
         self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
@@ -238,9 +243,8 @@ class PlantNode(Node):
         ns = self.k * self.dt_ns
         if ns not in self.commands:
             return
-        wait_d = self.get_parameter('wait_for_disturbance').value
         if ns not in self.disturbances:
-            if wait_d or self.dist_sub.get_publisher_count() > 0:
+            if self.wait_disturbance or self.dist_sub.get_publisher_count() > 0:
                 return
             d = 0.0
         else:
@@ -354,11 +358,7 @@ class PlantNode(Node):
         self.k += 1
 
     def _plant_state(self, values):
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=','.join(PLANT_STATE_FIELDS),
-                                              size=len(values), stride=len(values))]
-        msg.data = [float(v) for v in values]
-        return msg
+        return Float64MultiArray(layout=self.state_layout, data=array('d', values))
 
     def publish_step(self):
         """
