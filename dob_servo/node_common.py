@@ -34,6 +34,7 @@ from sensor_msgs.msg import JointState
 
 from .core.errors import DobServoError
 from .executor import LeanExecutor
+from .exit_signals import ignore_stop_signals
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
 #: so a subscriber (the recorder) that matches a little late still gets every sample.
@@ -158,6 +159,7 @@ def run_node(node_class, args=None):
     except RuntimeError as error:  # RCLError: bad --ros-args, unreadable/malformed --params-file
         text = ' '.join(str(error).split())
         print(f'[{node_class.NODE_NAME}] error: bad ROS arguments ({text})', file=sys.stderr)
+        ignore_stop_signals()
         return 2
     node = None
     code = 0
@@ -193,4 +195,5 @@ def run_node(node_class, args=None):
                 print(f'[{node_class.NODE_NAME}] shutdown: {error}', file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_stop_signals()
     return code

@@ -188,8 +188,9 @@ def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops):
         neighbours = max(abs(du[k - 2]), abs(du[k]))
         assert jump <= 2.0 * neighbours, (f'bump at k={k}: |u_k - u_k-1| = {jump:.3e} vs '
                                           f'neighbouring increments {neighbours:.3e}')
-        # Without bumpless transfer u would jump by the estimate delta (about 3 V here).
-        assert jump <= 0.01 * abs(delta[k - 1]), \
+        # Without bumpless transfer u would jump by the estimate delta (1-3 V here);
+        # a normal step changes u by about 1 % of it, depending on where the switch lands.
+        assert jump <= 0.1 * abs(delta[k - 1]), \
             f'bump at k={k}: {jump:.3e} V against delta {delta[k - 1]:.3e} V'
 
     toggles = {flips[0]: True, flips[1]: False}
