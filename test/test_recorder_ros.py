@@ -55,13 +55,29 @@ def _env():
     return env
 
 
+_STARTED = []
+
+
 def start_recorder(output, *params):
     args = [sys.executable, '-m', 'dob_servo.recorder_node', '--ros-args',
             '-p', f'output:={output}']
     for param in params:
         args += ['-p', param]
-    return subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE,
+    proc = subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
+    _STARTED.append(proc)
+    return proc
+
+
+@pytest.fixture(autouse=True)
+def _no_recorder_left_behind():
+    """Kill, by PID, any recorder a test started and left running (e.g. after a failure)."""
+    yield
+    while _STARTED:
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
 
 
 @pytest.fixture(scope='module')
