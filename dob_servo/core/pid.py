@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import enum
 import math
 
+from .checks import finite_number
 from .errors import ConfigError
 
 
@@ -65,18 +66,6 @@ class AntiWindup(enum.Enum):
                 from None
 
 
-def _finite(name, value, minimum=None):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ConfigError(f'{name} must be finite, got {value!r}')
-    if minimum is not None and value < minimum:
-        raise ConfigError(f'{name} must be >= {minimum}, got {value!r}')
-    return value
-
-
 @dataclass(frozen=True)
 class PidGains:
     """
@@ -103,7 +92,7 @@ class PidGains:
     def __post_init__(self):
         """Validate: finite and non-negative."""
         for name in ('kp', 'ki', 'kd', 'derivative_filter_time'):
-            object.__setattr__(self, name, _finite(name, getattr(self, name), 0.0))
+            object.__setattr__(self, name, finite_number(name, getattr(self, name), 0.0))
 
 
 @dataclass(frozen=True)
@@ -149,7 +138,7 @@ class Pid:
 
     def __init__(self, gains, dt, u_min=-math.inf, u_max=math.inf,
                  anti_windup=AntiWindup.NONE, tracking_time=0.0, derivative_on='error'):
-        self.dt = _finite('sample time', dt, 0.0)
+        self.dt = finite_number('sample time', dt, 0.0)
         if self.dt <= 0.0:
             raise ConfigError(f'sample time must be positive, got {dt!r}')
         self.integral = 0.0
@@ -158,7 +147,7 @@ class Pid:
         self.set_gains(gains)
         self.set_limits(u_min, u_max)
         self.anti_windup = AntiWindup.parse(anti_windup)
-        self.tracking_time = _finite('tracking_time', tracking_time, 0.0)
+        self.tracking_time = finite_number('tracking_time', tracking_time, 0.0)
         if derivative_on not in ('error', 'measurement'):
             raise ConfigError(
                 f"derivative_on must be 'error' or 'measurement', got {derivative_on!r}")

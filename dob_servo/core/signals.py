@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from .checks import finite_number
 from .errors import ConfigError
 
 PROFILE_KINDS = ('none', 'constant', 'step', 'sine', 'square', 'chirp', 'ramp', 'noise', 'sum')
@@ -49,9 +50,9 @@ class Profile:
     kind = 'constant'
 
     def __init__(self, amplitude=0.0, start_time=0.0, offset=0.0):
-        self.amplitude = _finite('amplitude', amplitude)
-        self.start_time = _finite('start_time', start_time, minimum=0.0)
-        self.offset = _finite('offset', offset)
+        self.amplitude = finite_number('amplitude', amplitude)
+        self.start_time = finite_number('start_time', start_time, minimum=0.0)
+        self.offset = finite_number('offset', offset)
 
     def shape(self, tau):
         """Return the shape at time `tau` = t - start_time >= 0."""
@@ -89,8 +90,8 @@ class Sine(Profile):
 
     def __init__(self, amplitude=1.0, frequency_hz=1.0, start_time=0.0, offset=0.0, phase=0.0):
         super().__init__(amplitude, start_time, offset)
-        self.frequency_hz = _finite('frequency_hz', frequency_hz, minimum=0.0)
-        self.phase = _finite('phase', phase)
+        self.frequency_hz = finite_number('frequency_hz', frequency_hz, minimum=0.0)
+        self.phase = finite_number('phase', phase)
         self._omega = 2.0 * math.pi * self.frequency_hz
 
     def shape(self, tau):
@@ -117,9 +118,9 @@ class Chirp(Profile):
     def __init__(self, amplitude=1.0, frequency_hz=0.1, end_frequency_hz=10.0, duration=10.0,
                  start_time=0.0, offset=0.0):
         super().__init__(amplitude, start_time, offset)
-        self.frequency_hz = _finite('frequency_hz', frequency_hz, minimum=0.0)
-        self.end_frequency_hz = _finite('end_frequency_hz', end_frequency_hz, minimum=0.0)
-        self.duration = _finite('duration', duration)
+        self.frequency_hz = finite_number('frequency_hz', frequency_hz, minimum=0.0)
+        self.end_frequency_hz = finite_number('end_frequency_hz', end_frequency_hz, minimum=0.0)
+        self.duration = finite_number('duration', duration)
         if self.duration <= 0.0:
             raise ConfigError(f'chirp duration must be positive, got {duration!r} s')
 
@@ -163,7 +164,7 @@ class Noise(Profile):
         if not valid:
             raise ConfigError(f'seed must be a non-negative integer, got {seed!r}')
         self.seed = int(seed)
-        self.hold_time = _finite('hold_time', hold_time)
+        self.hold_time = finite_number('hold_time', hold_time)
         if self.hold_time <= 0.0:
             raise ConfigError(f'noise hold_time must be positive, got {hold_time!r} s')
         self._cache = (None, None)
@@ -196,20 +197,6 @@ class Sum(Profile):
     def __call__(self, t):
         """Return the sum at time `t`."""
         return self.offset + sum(component(t) for component in self.components)
-
-
-def _finite(name, value, minimum=None):
-    if isinstance(value, bool):
-        raise ConfigError(f'{name} must be a number, got {value!r}')
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ConfigError(f'{name} must be finite, got {value!r}')
-    if minimum is not None and value < minimum:
-        raise ConfigError(f'{name} must be >= {minimum}, got {value!r}')
-    return value
 
 
 def make_profile(spec):
