@@ -41,6 +41,7 @@ import sys
 import threading
 import time
 
+from rclpy.clock import Clock as RclpyClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -114,6 +115,12 @@ class PlantNode(Node):
         self.declare_parameter('wait_for_subscribers', 1, descriptor(
             'start once /joint_states has this many matched subscribers', None, 0, 100,
             read_only=ro, integer=True))
+        self.declare_parameter('wait_for_clock_subscribers', 0, descriptor(
+            'start once /clock has this many matched subscribers', None, 0, 100,
+            read_only=ro, integer=True))
+        self.declare_parameter('wait_for_state_subscribers', 0, descriptor(
+            'start once /servo/plant_state has this many matched subscribers', None, 0, 100,
+            read_only=ro, integer=True))
         self.declare_parameter('wait_for_disturbance', True, descriptor(
             'lockstep: wait for the disturbance of every step (false: d = 0 if none)',
             read_only=ro))
@@ -161,7 +168,9 @@ class PlantNode(Node):
                                                  SERVO_QOS)
         self.created = time.monotonic()
         self.last_progress = self.created
-        self.wait_timer = self.create_timer(0.01, self.check_start)
+        # Wall-clock timers, also when this node is given use_sim_time.
+        self.steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
+        self.wait_timer = self.create_timer(0.01, self.check_start, clock=self.steady)
         self.get_logger().info(
             f'{self.mode} plant, dt={self.config.sample_time} s, '
             f'{self.config.duration} s run; waiting for peers')
@@ -170,10 +179,14 @@ class PlantNode(Node):
     def peers_ready(self):
         """Return (ready, what is missing)."""
         missing = []
-        wanted = self.get_parameter('wait_for_subscribers').value
-        if self.js_pub.get_subscription_count() < wanted:
-            missing.append(f'{wanted} subscriber(s) of {JOINT_STATES} '
-                           f'(have {self.js_pub.get_subscription_count()})')
+        for publisher, topic, parameter in (
+                (self.js_pub, JOINT_STATES, 'wait_for_subscribers'),
+                (self.clock_pub, '/clock', 'wait_for_clock_subscribers'),
+                (self.state_pub, PLANT_STATE, 'wait_for_state_subscribers')):
+            wanted = self.get_parameter(parameter).value
+            have = publisher.get_subscription_count()
+            if have < wanted:
+                missing.append(f'{wanted} subscriber(s) of {topic} (have {have})')
         if self.mode == 'lockstep':
             if self.cmd_sub.get_publisher_count() < 1:
                 missing.append(f'a publisher of {COMMAND}')
@@ -194,7 +207,7 @@ class PlantNode(Node):
         self.get_logger().info('peers matched; starting')
         self.t_start = time.monotonic()
         if self.mode == 'lockstep':
-            self.watchdog = self.create_timer(0.05, self.check_peers)
+            self.watchdog = self.create_timer(0.05, self.check_peers, clock=self.steady)
             self.publish_step()
         else:
             self.publish_step()
@@ -410,7 +423,7 @@ class PlantNode(Node):
         self.summary = (f'done: {self.k} steps in {wall:.3f} s wall '
                         f'({self.k / wall:.0f} steps/s); faults {self.faults}')
         self.wall = wall
-        self.create_timer(0.5, self.exit_done)
+        self.create_timer(0.5, self.exit_done, clock=self.steady)
 
     def exit_done(self):
         """Leave the executor with exit code 0."""

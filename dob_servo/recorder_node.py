@@ -43,6 +43,7 @@ from dob_servo.bag import node_support
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 
@@ -172,6 +173,11 @@ class RecorderNode(Node):
         period = node_support.declare(
             self, 'discovery_period', 0.5, 'Period of topic discovery (types, offered QoS)',
             units='s')
+        self.ready_file = node_support.declare(
+            self, 'ready_file', '', 'Create this file once ready_publishers publishers are '
+            'matched (summed over the recorded topics), for scripts to wait on')
+        self.ready_publishers = node_support.declare(
+            self, 'ready_publishers', 0, 'Matched publishers that make the recorder ready')
         if storage_id != 'mcap':
             raise BagError(f'{self.output}: storage_id {storage_id!r} not supported (only mcap)')
         if self.compression not in COMPRESSIONS:
@@ -196,10 +202,24 @@ class RecorderNode(Node):
             if name in interface.SERVO_TOPICS:
                 self._subscribe(name, interface.SERVO_TOPICS[name])
         self._discover()
-        self.timer = self.create_timer(period, self._discover)
+        # Wall-clock timers: with use_sim_time the node clock stands still until /clock.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.timer = self.create_timer(period, self._discover, clock=steady)
         self.done = False
         self.get_logger().info(
             f'Recording {len(self.topics)} of {len(self.selection)} topics to {self.output}')
+        if self.ready_file:
+            self.ready_timer = self.create_timer(0.02, self._check_ready, clock=steady)
+
+    def _check_ready(self):
+        """Create `ready_file` once enough publishers are matched to the subscriptions."""
+        matched = sum(topic.subscription.get_publisher_count()
+                      for topic in self.topics.values())
+        if matched >= self.ready_publishers:
+            with open(self.ready_file, 'w', encoding='utf-8') as handle:
+                handle.write(f'{matched}\n')
+            self.ready_timer.cancel()
+            self.get_logger().info(f'ready: {matched} publishers matched')
 
     # -- subscriptions -------------------------------------------------------
     def _subscribe(self, name, type_name, topic=None):
@@ -278,8 +298,8 @@ class RecorderNode(Node):
         subscription is made again with what every publisher can serve.
         """
         endpoints = self.get_publishers_info_by_topic(topic.name)
-        if not endpoints:
-            return
+        if not endpoints or topic.subscription.get_publisher_count() >= len(endpoints):
+            return  # every publisher is matched: nothing to adapt
         offers = [qos_mod.profile_to_dict(e.qos_profile) for e in endpoints]
         wanted = qos_mod.request_for_offers(offers, self.queue_depth)
         current = topic.subscription.qos_profile

@@ -42,19 +42,38 @@ stop_all() {
 }
 trap 'stop_all' EXIT
 
-subscribers=3
+# The plant starts once every link to the recorder is matched: the recorder sees
+# the publishers of the three other nodes (ready file), the plant sees the
+# recorder (and the other nodes) on each of its own topics.
+js_subscribers=3 clock_subscribers=3 state_subscribers=0
 recording=0
+ready="$out.ready"
+rm -f "$ready"
 if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
   rm -rf "$out"
-  start recorder "$venv/bin/recorder" --ros-args "${params[@]}" -p "output:=$out" -p use_sim_time:=true
-  subscribers=4
+  start recorder "$venv/bin/recorder" --ros-args "${params[@]}" -p "output:=$out" \
+    -p use_sim_time:=true -p "ready_file:=$ready" -p ready_publishers:=4
+  js_subscribers=4 clock_subscribers=5 state_subscribers=1
   recording=1
 fi
 start controller "$venv/bin/controller" --ros-args "${params[@]}"
 start reference "$venv/bin/reference" --ros-args "${params[@]}"
 start disturbance "$venv/bin/disturbance" --ros-args "${params[@]}"
+if [ "$recording" -eq 1 ]; then
+  for _ in $(seq 600); do
+    [ -f "$ready" ] && break
+    for i in "${!pids[@]}"; do
+      kill -0 "${pids[$i]}" 2>/dev/null || {
+        echo "run_experiment.sh: node ${names[$i]} died at start-up (see $log)" >&2; exit 1; }
+    done
+    sleep 0.05
+  done
+  [ -f "$ready" ] || { echo "run_experiment.sh: the recorder did not see the nodes within 30 s (see $log)" >&2; exit 1; }
+  rm -f "$ready"
+fi
 "$venv/bin/plant" --ros-args "${params[@]}" -p "mode:=$mode" \
-  -p "wait_for_subscribers:=$subscribers" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
+  -p "wait_for_subscribers:=$js_subscribers" -p "wait_for_clock_subscribers:=$clock_subscribers" \
+  -p "wait_for_state_subscribers:=$state_subscribers" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
 plant_pid=$!
 echo "run_experiment.sh: $experiment/$controller ($mode), domain $ROS_DOMAIN_ID, log $log"
 set +e

@@ -26,6 +26,7 @@ End to end over real DDS: scripts/run_experiment.sh records a bag, counts match,
 
 from pathlib import Path
 import subprocess
+import time
 
 from dob_servo.bag.series import load_run
 from dob_servo.core.config import paper_experiment
@@ -79,22 +80,36 @@ def test_replayed_disturbance_drives_another_variant(pid_run, tmp_path):
     replay = tmp_path / 'replay'
     logs = tmp_path / 'logs'
     logs.mkdir()
+    ready = tmp_path / 'recorder.ready'
     procs = [
-        NodeProcess('recorder', BIN / 'recorder', params + ['-p', f'output:={replay}',
-                                                            '-p', 'use_sim_time:=true'], logs),
+        NodeProcess('recorder', BIN / 'recorder', params + [
+            '-p', f'output:={replay}', '-p', 'use_sim_time:=true', '-p', f'ready_file:={ready}',
+            '-p', 'ready_publishers:=4'], logs),
         NodeProcess('controller', BIN / 'controller', params, logs),
         NodeProcess('reference', BIN / 'reference', params, logs),
         NodeProcess('player', BIN / 'player', [
             '-p', f'bag:={pid_run}', '-p', "topics:=['/servo/disturbance']",
             '-p', 'sync_to_clock:=true', '-p', 'use_sim_time:=true'], logs),
     ]
-    plant = NodeProcess('plant', BIN / 'plant', params + [
-        '-p', f'duration:={STEPS / 1000}', '-p', 'wait_for_subscribers:=3'], logs)
     try:
+        # As run_experiment.sh: the recorder sees the other publishers first, then the
+        # plant waits for every subscriber of its own topics (/clock: the time sources of
+        # controller, reference, recorder and player, the recorder and the player).
+        end = time.monotonic() + 60
+        while not ready.exists():
+            assert time.monotonic() < end, 'the recorder never saw the four publishers'
+            assert all(p.poll() is None for p in procs), \
+                'a node died:\n' + '\n'.join(p.output() for p in procs)
+            time.sleep(0.05)
+        plant = NodeProcess('plant', BIN / 'plant', params + [
+            '-p', f'duration:={STEPS / 1000}', '-p', 'wait_for_subscribers:=3',
+            '-p', 'wait_for_clock_subscribers:=6', '-p', 'wait_for_state_subscribers:=1'],
+            logs)
+        procs.append(plant)
         code = plant.wait(timeout=180)
         assert code == 0, f'plant exit code {code}:\n{plant.output()}'
     finally:
-        for proc in procs + [plant]:
+        for proc in procs:
             proc.stop()
             proc.close()
     recorded = load_run(str(pid_run))
