@@ -153,13 +153,23 @@ def run_node(node_class, args=None):
     its code; a DobServoError from the user's settings prints one line and
     exits 2, with no traceback.
     """
+    try:
+        return _run_node(node_class, args)
+    except KeyboardInterrupt:
+        # rclpy passes SIGINT on to Python's handler as well; when that
+        # KeyboardInterrupt lands during the teardown, it is still the stop asked for.
+        return 0
+    finally:
+        ignore_stop_signals()
+
+
+def _run_node(node_class, args):
     # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context.
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
     except RuntimeError as error:  # RCLError: bad --ros-args, unreadable/malformed --params-file
         text = ' '.join(str(error).split())
         print(f'[{node_class.NODE_NAME}] error: bad ROS arguments ({text})', file=sys.stderr)
-        ignore_stop_signals()
         return 2
     node = None
     code = 0
@@ -186,6 +196,7 @@ def run_node(node_class, args=None):
         # ("publisher's context is invalid"): that is the requested stop, not a failure.
         code = 0
     finally:
+        ignore_stop_signals()
         if node is not None:
             try:
                 summary = node.on_shutdown()
@@ -195,5 +206,4 @@ def run_node(node_class, args=None):
                 print(f'[{node_class.NODE_NAME}] shutdown: {error}', file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
-        ignore_stop_signals()
     return code
