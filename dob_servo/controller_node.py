@@ -31,10 +31,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from .core.config import controller_config_from_params, CONTROLLER_PARAMETERS
 from .core.controller import ControllerConfig
-from .core.errors import DobServoError
 from .interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
 from .interface import REFERENCE
-from .node_common import descriptor, first_value, joint_state, parameter_value, run_node
+from .node_common import check_parameters, descriptor, first_value, joint_state
+from .node_common import parameter_value, run_node
 from .node_common import SERVO_QOS, stamp_to_ns
 
 _DEFAULTS = ControllerConfig()
@@ -135,16 +135,9 @@ class ControllerNode(Node):
             if isinstance(value, float) and math.isnan(value):
                 self.faults['rejected_parameters'] += 1
                 return SetParametersResult(successful=False, reason=f'{name} must not be NaN')
-        if not overrides:
-            return SetParametersResult(successful=True)
-        try:
-            base = self.pending_config or self.controller.config
-            controller_config_from_params(self._controller_params(overrides), base=base)
-        except (DobServoError, TypeError, ValueError) as error:
-            self.faults['rejected_parameters'] += 1
-            changes = ', '.join(f'{k}={v}' for k, v in overrides.items())
-            return SetParametersResult(successful=False, reason=f'rejected {changes}: {error}')
-        return SetParametersResult(successful=True)
+        return check_parameters(overrides, lambda changes: controller_config_from_params(
+            self._controller_params(changes), base=self.pending_config or self.controller.config),
+            self.faults)
 
     def stage_parameters(self, parameters):
         """After acceptance: build the new configuration; it takes effect at the next step."""

@@ -24,7 +24,7 @@ import os
 import sys
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.msg import ParameterType, SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -111,6 +111,28 @@ def first_value(msg, field, joint):
     if not math.isfinite(value):
         return None, f'non-finite {field} {value!r} for joint {joint!r}'
     return value, None
+
+
+def check_parameters(overrides, check, faults):
+    """
+    Validate a set of parameter changes with `check(overrides)`, as an on-set callback.
+
+    Returns
+    -------
+    SetParametersResult
+        Refused, with a reason naming the values and the rule, if `check`
+        raises; `faults['rejected_parameters']` then counts one more.
+
+    """
+    if not overrides:
+        return SetParametersResult(successful=True)
+    try:
+        check(overrides)
+    except (DobServoError, TypeError, ValueError) as error:
+        faults['rejected_parameters'] += 1
+        changes = ', '.join(f'{k}={v}' for k, v in overrides.items())
+        return SetParametersResult(successful=False, reason=f'rejected {changes}: {error}')
+    return SetParametersResult(successful=True)
 
 
 def parameter_value(parameter):

@@ -26,16 +26,15 @@ a frequency change keeps the phase of a sine or square wave continuous.
 
 import math
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from .core.config import profile_spec
-from .core.errors import DobServoError
 from .core.signals import make_profile, PROFILE_KINDS
 from .core.timebase import dt_to_ns
 from .interface import JOINT_STATES
-from .node_common import descriptor, joint_state, parameter_value, SERVO_QOS, stamp_to_ns
+from .node_common import check_parameters, descriptor, joint_state, parameter_value
+from .node_common import SERVO_QOS, stamp_to_ns
 
 PROFILE_DECLARATIONS = {
     'profile': ('none', descriptor('signal shape', additional=' | '.join(PROFILE_KINDS))),
@@ -100,15 +99,8 @@ class SignalSourceNode(Node):
         """Accept changes only if the resulting profile is valid."""
         overrides = {p.name: parameter_value(p) for p in parameters
                      if p.name in PROFILE_DECLARATIONS}
-        if not overrides:
-            return SetParametersResult(successful=True)
-        try:
-            make_profile(self._spec(overrides))
-        except (DobServoError, TypeError, ValueError) as error:
-            self.faults['rejected_parameters'] += 1
-            changes = ', '.join(f'{k}={v}' for k, v in overrides.items())
-            return SetParametersResult(successful=False, reason=f'rejected {changes}: {error}')
-        return SetParametersResult(successful=True)
+        return check_parameters(overrides, lambda changes: make_profile(self._spec(changes)),
+                                self.faults)
 
     def stage_parameters(self, parameters):
         """After acceptance: the new profile takes effect at the next step."""

@@ -52,7 +52,7 @@ import numpy as np
 from scipy import linalg, optimize, signal
 
 from .errors import ConfigError, ModelError
-from .lti import TransferFunction
+from .lti import coefficients_array, TransferFunction
 from .qfilter import PAPER_ORDER, paper_q, PAPER_RELATIVE_DEGREE, PAPER_TAU, umeno_hori
 
 # -- The paper's models, section 3 (single source of truth of this module) --------------------
@@ -75,15 +75,7 @@ _EPS = np.finfo(float).eps
 # -- polynomial helpers -----------------------------------------------------------------------
 
 def _poly(values, what='polynomial'):
-    try:
-        array = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
-    except (TypeError, ValueError):
-        raise ModelError(f'{what} coefficients must be numbers, got {values!r}') from None
-    if array.size == 0:
-        raise ModelError(f'{what} has no coefficients')
-    if not np.all(np.isfinite(array)):
-        raise ModelError(f'{what} coefficients must be finite, got {array.tolist()}')
-    return _trim(array)
+    return _trim(coefficients_array(values, what))
 
 
 def _trim(p):

@@ -32,7 +32,16 @@ from .errors import ModelError
 DISCRETISATION_METHODS = ('zoh', 'tustin', 'foh')
 
 
-def _coefficients(values, what):
+def coefficients_array(values, what):
+    """
+    Return polynomial coefficients as a finite float array, shape (n,).
+
+    Raises
+    ------
+    ModelError
+        Naming `what`, for non-numbers, an empty list or non-finite values.
+
+    """
     try:
         array = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
     except (TypeError, ValueError):
@@ -65,8 +74,8 @@ class TransferFunction:
 
     def __init__(self, num, den, name='model'):
         self.name = name
-        num = _coefficients(num, f'{name} numerator')
-        den = _coefficients(den, f'{name} denominator')
+        num = coefficients_array(num, f'{name} numerator')
+        den = coefficients_array(den, f'{name} denominator')
         if den[0] == 0.0:
             raise ModelError(
                 f'{name}: leading denominator coefficient is zero ({den.tolist()}); '
