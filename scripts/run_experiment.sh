@@ -5,7 +5,7 @@
 # CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
 # OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output.
 set -euo pipefail
-set -m  # each background node in its own process group, so SIGINT reaches it
+set -m  # each background node in its own process group, so a signal reaches all of it
 
 usage() { echo "usage: $0 EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2; exit 2; }
 [ $# -ge 3 ] && [ $# -le 4 ] || usage
@@ -36,9 +36,9 @@ start() {  # start NAME EXE ARGS...: a node in the background, output to the log
   "$@" >>"$log" 2>&1 &
   pids+=("$!"); names+=("$name")
 }
-stop_all() {
-  local pid
-  for pid in "${pids[@]}"; do kill -INT -- "-$pid" 2>/dev/null || true; done
+stop_all() {  # SIGTERM: the nodes end cleanly on it, and unlike SIGINT it raises no
+  local pid    # KeyboardInterrupt traceback in a node that is still importing
+  for pid in "${pids[@]}"; do kill -TERM -- "-$pid" 2>/dev/null || true; done
 }
 trap 'stop_all' EXIT
 
@@ -90,7 +90,7 @@ done
 stop_all
 for i in "${!pids[@]}"; do
   set +e; wait "${pids[$i]}"; rc=$?; set -e
-  if [ "$rc" -ne 0 ] && [ "$rc" -ne 130 ]; then
+  if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ]; then
     echo "run_experiment.sh: node ${names[$i]} exited with code $rc (see $log)" >&2
     failed=1
   fi
