@@ -40,3 +40,23 @@ def finite_number(name, value, minimum=None):
     if minimum is not None and value < minimum:
         raise ConfigError(f'{name} must be >= {minimum}, got {value!r}')
     return value
+
+
+def positive_number(name, value, unit=''):
+    """
+    Return `value` as a positive finite float.
+
+    Raises
+    ------
+    ConfigError
+        Naming `name` (and `unit`), for a non-number, zero, a negative value, NaN or inf.
+
+    """
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f'{name} must be a number, got {value!r}') from None
+    if not (value > 0.0 and math.isfinite(value)):
+        suffix = f' {unit}' if unit else ''
+        raise ConfigError(f'{name} must be positive and finite, got {value!r}{suffix}')
+    return value

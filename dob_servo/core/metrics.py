@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from .checks import positive_number
 from .errors import ConfigError
 
 
@@ -71,16 +72,6 @@ def _window(t, y, start, end, what):
             f'{what}: fewer than 2 samples in the window [{start:g}, {end:g}] s '
             f'(record spans [{t[0]:g}, {t[-1]:g}] s)')
     return t[mask], y[mask]
-
-
-def _positive(value, what):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f'{what} must be a number, got {value!r}') from None
-    if not (value > 0.0 and math.isfinite(value)):
-        raise ConfigError(f'{what} must be positive and finite, got {value!r}')
-    return value
 
 
 def _crossing(t, z, level, start=0):
@@ -211,7 +202,7 @@ def settling_time(t, y, t_step=0.0, t_end=None, initial=None, final=None, band=0
         ``inf`` when the last sample is still outside the band.
 
     """
-    band = _positive(band, 'settling band')
+    band = positive_number('settling band', band)
     t, z, _, _ = _normalised_step(t, y, t_step, t_end, initial, final)
     err = np.abs(z - 1.0)
     outside = np.flatnonzero(err > band)
@@ -245,7 +236,7 @@ def steady_state_error(t, y, reference, window=None, t_end=None):
     if not np.all(np.isfinite(r)):
         raise ConfigError('reference has non-finite samples')
     end = t[-1] if t_end is None else float(t_end)
-    window = 0.1 * (end - t[0]) if window is None else _positive(window, 'window')
+    window = 0.1 * (end - t[0]) if window is None else positive_number('window', window)
     tw, e = _window(t, r - y, end - window, end, 'steady-state error')
     return float(np.trapezoid(e, tw) / (tw[-1] - tw[0]))
 
@@ -350,9 +341,9 @@ def deviation_after(t, y, t_d, window, baseline=None, pre_window=None):
 
     """
     t, y = _series(t, y)
-    window = _positive(window, 'disturbance window')
+    window = positive_number('disturbance window', window)
     if baseline is None:
-        pre = window / 10.0 if pre_window is None else _positive(pre_window, 'pre_window')
+        pre = window / 10.0 if pre_window is None else positive_number('pre_window', pre_window)
         mask = (t >= t_d - pre) & (t < t_d)
         if not np.any(mask):
             raise ConfigError(f'no samples before the disturbance at {t_d:g} s for the baseline')
@@ -418,7 +409,7 @@ def fit_sine(t, y, frequency_hz, periods=None, t_min=None):
 
     """
     t, y = _series(t, y)
-    frequency_hz = _positive(frequency_hz, 'sine frequency')
+    frequency_hz = positive_number('sine frequency', frequency_hz)
     period = 1.0 / frequency_hz
     t_min = t[0] if t_min is None else float(t_min)
     available = int(math.floor((t[-1] - t_min) / period * (1.0 + 1e-12)))
@@ -458,8 +449,8 @@ def attenuation(amplitude_without, amplitude_with):
         ``20 log10(ratio)`` (dB).
 
     """
-    a = _positive(amplitude_without, 'amplitude without')
-    b = _positive(amplitude_with, 'amplitude with')
+    a = positive_number('amplitude without', amplitude_without)
+    b = positive_number('amplitude with', amplitude_with)
     return a / b, 20.0 * math.log10(a / b)
 
 
@@ -519,7 +510,7 @@ def disturbance_metrics(t, y, t_d, window, baseline=None, frequency_hz=None, ban
     peak_dev, rms_dev, level = deviation_after(t, y, t_d, window, baseline)
     tw, yw = _window(t, y, t_d, t_d + window, 'disturbance metrics')
     dev = np.abs(yw - level)
-    outside = np.flatnonzero(dev > _positive(band, 'recovery band') * peak_dev)
+    outside = np.flatnonzero(dev > positive_number('recovery band', band) * peak_dev)
     if outside.size == 0 or peak_dev == 0.0:
         recovery = 0.0
     elif outside[-1] == tw.size - 1:

@@ -27,22 +27,13 @@ import math
 
 import numpy as np
 
+from .checks import positive_number
 from .errors import ConfigError
 from .lti import TransferFunction
 
 PAPER_TAU = 1e-3
 PAPER_ORDER = 2
 PAPER_RELATIVE_DEGREE = 2
-
-
-def _check_tau(tau):
-    try:
-        tau = float(tau)
-    except (TypeError, ValueError):
-        raise ConfigError(f'Q filter time constant tau must be a number, got {tau!r}') from None
-    if not (tau > 0.0 and math.isfinite(tau)):
-        raise ConfigError(f'Q filter time constant tau must be positive and finite, got {tau!r} s')
-    return tau
 
 
 def binomial_coefficients(order):
@@ -77,7 +68,7 @@ def umeno_hori(order, relative_degree, tau, coefficients=None):
         or coefficients of the wrong length or sign.
 
     """
-    tau = _check_tau(tau)
+    tau = positive_number('Q filter time constant tau', tau, 's')
     if isinstance(order, bool) or int(order) != order or order < 1:
         raise ConfigError(f'Q filter order N must be an integer >= 1, got {order!r}')
     if (isinstance(relative_degree, bool) or int(relative_degree) != relative_degree
