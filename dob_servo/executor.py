@@ -36,6 +36,9 @@ conditions, waitables such as the QoS event handlers, tasks from
 - calls plain-function callbacks directly (coroutine callbacks still run as
   rclpy ``Task`` objects, resumed by the loop);
 - does not trigger a guard condition after each callback;
+- ends ``spin`` as soon as the SIGINT guard condition fires, and never waits
+  longer than :data:`SPIN_WAIT_LIMIT_NS` at a time, so a stop signal cannot be
+  missed between the wake-up and rclpy's Python-level SIGTERM handler;
 - takes one message (request, response) per ready entity per wake-up, in
   rclpy's order (per node: timers, subscriptions, guard conditions,
   clients, services), like the stock executor.
@@ -54,6 +57,10 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.task import Task
 from rclpy.utilities import timeout_sec_to_nsec
+
+#: Longest single wait of :meth:`LeanExecutor.spin` (ns): a stop signal whose
+#: handler has not run yet is seen within this time at the latest.
+SPIN_WAIT_LIMIT_NS = 500_000_000
 
 
 class _WaitPlan:
@@ -114,6 +121,8 @@ class _WaitPlan:
             + [(self.wait_set.add_client, c.handle) for c in clients]
             + [(self.wait_set.add_service, s.handle) for s in services])
         self.own_guard = executor._guard.handle.pointer if executor._guard else None
+        self.signal_guard = (executor._sigint_gc.handle.pointer
+                             if executor._sigint_gc else None)
 
     def wait(self, timeout_nsec):
         """Wait; return the ready pointers by kind (sets) and the ready waitables."""
@@ -157,7 +166,7 @@ class LeanExecutor(SingleThreadedExecutor):
         """Execute callbacks until shutdown, reusing the wait set between wake-ups."""
         try:
             while self._context.ok() and not self._is_shutdown:
-                self._spin_once_cached(-1)
+                self._spin_once_cached(SPIN_WAIT_LIMIT_NS)
         finally:
             self._release()
 
@@ -196,9 +205,12 @@ class LeanExecutor(SingleThreadedExecutor):
         ready, ready_waitables = plan.wait(timeout_nsec)
         if self._is_shutdown:
             return
-        if not self._context.ok():
-            raise ExternalShutdownException()
         guards_ready = ready['guard_condition']
+        if not self._context.ok() or plan.signal_guard in guards_ready:
+            # SIGTERM reaches rclpy as a Python handler that shuts the context down
+            # only once the main thread runs Python again: if the wake-up came
+            # before the handler ran, waiting again would miss the stop.
+            raise ExternalShutdownException()
         try:
             self._dispatch(plan, ready, ready_waitables)
         finally:

@@ -12,9 +12,15 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Process-exit helper shared by the node mains."""
+"""Process-exit helpers shared by the node mains."""
 
+import os
 import signal
+import sys
+import threading
+
+#: Seconds the middleware teardown of a node may take before the process exits anyway.
+TEARDOWN_TIMEOUT = 10.0
 
 
 def ignore_stop_signals():
@@ -27,3 +33,41 @@ def ignore_stop_signals():
     """
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, signal.SIG_IGN)
+
+
+def exit_if_teardown_hangs(name, code, timeout=TEARDOWN_TIMEOUT):
+    """
+    Start a watchdog that ends the process with ``code`` if the teardown hangs.
+
+    Fast DDS 2.14 (the Jazzy wheels) can deadlock while it deletes a domain
+    participant if a peer leaves at the same moment: the main thread spins
+    in ``DomainParticipant::set_listener`` waiting for a discovery callback
+    that waits for a lock the main thread holds. Everything of value (a bag,
+    the summary line) is written before the teardown, so the watchdog exits
+    with the node's own exit code after ``timeout`` s and says why.
+
+    Parameters
+    ----------
+    name : str
+        Node name, for the message.
+    code : int
+        Exit code to end with.
+    timeout : float
+        Seconds to allow for ``destroy_node`` and ``rclpy.try_shutdown``.
+
+    Returns
+    -------
+    threading.Timer
+        The started watchdog; ``cancel()`` it once the teardown returned.
+
+    """
+    def force_exit():
+        print(f'[{name}] the middleware teardown hung for {timeout:g} s (a Fast DDS '
+              'participant-deletion deadlock); exiting anyway', file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(code)
+
+    watchdog = threading.Timer(timeout, force_exit)
+    watchdog.daemon = True
+    watchdog.start()
+    return watchdog

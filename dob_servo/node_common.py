@@ -34,7 +34,7 @@ from sensor_msgs.msg import JointState
 
 from .core.errors import DobServoError
 from .executor import LeanExecutor
-from .exit_signals import ignore_stop_signals
+from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
 #: so a subscriber (the recorder) that matches a little late still gets every sample.
@@ -213,6 +213,7 @@ def _run_node(node_class, args):
         code = 0
     except RuntimeError:
         if rclpy.ok():
+            code = 1
             raise
         # A callback ran into the context that SIGINT/SIGTERM had just shut down
         # ("publisher's context is invalid"): that is the requested stop, not a failure.
@@ -226,6 +227,9 @@ def _run_node(node_class, args):
                     print(f'[{node_class.NODE_NAME}] {summary}', flush=True)
             except Exception as error:  # noqa: BLE001 - report, never mask the exit code
                 print(f'[{node_class.NODE_NAME}] shutdown: {error}', file=sys.stderr)
+        watchdog = exit_if_teardown_hangs(node_class.NODE_NAME, code)
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        watchdog.cancel()
     return code

@@ -41,6 +41,18 @@ stop_all() {  # SIGTERM: the nodes end cleanly on it, and unlike SIGINT it raise
   for pid in "${pids[@]}"; do kill -TERM -- "-$pid" 2>/dev/null || true; done
 }
 trap 'stop_all' EXIT
+stop_one() {  # stop_one INDEX: SIGTERM, wait up to 30 s, then SIGKILL; sets rc
+  local pid=${pids[$1]} waited=0
+  kill -TERM -- "-$pid" 2>/dev/null || true
+  while kill -0 "$pid" 2>/dev/null && [ "$waited" -lt 600 ]; do
+    sleep 0.05; waited=$((waited + 1))
+  done
+  if kill -0 "$pid" 2>/dev/null; then
+    echo "run_experiment.sh: node ${names[$1]} did not stop within 30 s of SIGTERM; killed" >&2
+    kill -KILL -- "-$pid" 2>/dev/null || true
+  fi
+  set +e; wait "$pid"; rc=$?; set -e
+}
 
 # The plant starts once every link to the recorder is matched: the recorder sees
 # the publishers of the three other nodes (ready file), the plant sees the
@@ -87,9 +99,12 @@ for i in "${!pids[@]}"; do
     failed=1
   fi
 done
-stop_all
-for i in "${!pids[@]}"; do
-  set +e; wait "${pids[$i]}"; rc=$?; set -e
+# One node at a time: Fast DDS 2.14 can deadlock deleting a participant while a
+# peer's participant leaves at the same moment (the nodes' teardown watchdog
+# ends such a node after 10 s, but it need not happen at all).
+# The recorder (started first) stops last.
+for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
+  stop_one "$i"
   if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ]; then
     echo "run_experiment.sh: node ${names[$i]} exited with code $rc (see $log)" >&2
     failed=1

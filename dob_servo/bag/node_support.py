@@ -24,7 +24,7 @@ import sys
 import threading
 
 from dob_servo.core.errors import DobServoError
-from dob_servo.exit_signals import ignore_stop_signals
+from dob_servo.exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -170,9 +170,11 @@ def run_node(prog, factory, args=None):
             print(f'{prog}: error: {error}', file=sys.stderr)
             code = 1
         finally:
+            ignore_stop_signals()
+            watchdog = exit_if_teardown_hangs(prog, code)
             if node is not None:
                 node.destroy_node()
             if rclpy.ok():
                 rclpy.shutdown()
-            ignore_stop_signals()
+            watchdog.cancel()
     return code

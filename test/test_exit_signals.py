@@ -1,0 +1,52 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The teardown watchdog ends a process whose middleware teardown hangs, with its own code."""
+
+import subprocess
+import sys
+import time
+
+HANGING_TEARDOWN = """
+import time
+from dob_servo.exit_signals import exit_if_teardown_hangs
+exit_if_teardown_hangs('probe', 3, timeout=0.2)
+time.sleep(30)  # stands in for a destroy_node() that never returns
+"""
+
+QUICK_TEARDOWN = """
+from dob_servo.exit_signals import exit_if_teardown_hangs
+watchdog = exit_if_teardown_hangs('probe', 3, timeout=0.2)
+watchdog.cancel()
+"""
+
+
+def test_watchdog_exits_a_hung_teardown_with_the_node_code():
+    """A teardown stuck past the timeout ends with the given code and says why."""
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, '-c', HANGING_TEARDOWN], capture_output=True,
+                          text=True, timeout=20)
+    elapsed = time.monotonic() - start
+    assert done.returncode == 3, f'exit code {done.returncode}, expected 3: {done.stderr}'
+    assert elapsed < 15, f'the process lived {elapsed:.1f} s, the watchdog did not fire'
+    assert '[probe] the middleware teardown hung for 0.2 s' in done.stderr, \
+        f'no explanation on stderr: {done.stderr!r}'
+
+
+def test_cancelled_watchdog_leaves_the_exit_code_alone():
+    """A teardown that returns in time cancels the watchdog: exit 0, nothing printed."""
+    done = subprocess.run([sys.executable, '-c', QUICK_TEARDOWN + 'import time\n'
+                           'time.sleep(0.6)\n'], capture_output=True, text=True, timeout=20)
+    assert done.returncode == 0, f'exit code {done.returncode}: {done.stderr}'
+    assert done.stderr == '', f'unexpected stderr: {done.stderr!r}'
