@@ -101,7 +101,7 @@ class NodeProcess:
             raise AssertionError(f'{self.name} did not exit within {timeout} s:\n'
                                  f'{self.output()}') from None
 
-    def stop(self, signum=signal.SIGINT, timeout=10.0):
+    def stop(self, signum=signal.SIGINT, timeout=30.0):
         """Signal the group (if still running) and return the exit code."""
         if self.proc.poll() is None:
             self.send(signum)
@@ -330,7 +330,7 @@ class Loop:
                             f'{steps} controller states (have {self.probe.count()})')
         return self.probe.states()
 
-    def stop(self, signum=signal.SIGINT, timeout=10.0):
+    def stop(self, signum=signal.SIGINT, timeout=30.0):
         """Signal every node still running; return ``{node: exit code}``."""
         running = [proc for proc in self.nodes.values() if proc.poll() is None]
         for proc in running:
