@@ -111,7 +111,8 @@ def run_loop(plant_params, env, workdir, timeout, peers=True):
         peers = [start([os.path.join(BIN, name), '--ros-args', *files], env, log)
                  for name in names]
         plant_args = [os.path.join(BIN, 'plant'), '--ros-args', *files,
-                      '-p', f'wait_for_subscribers:={len(names)}',
+                      '-p', f'wait_for_subscribers:={min(len(names), 1)}',
+                      '-p', f'wait_for_clock_subscribers:={len(names)}',
                       '-p', f'stats_file:={stats_path}']
         for param in plant_params:
             plant_args += ['-p', param]

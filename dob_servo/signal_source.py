@@ -15,26 +15,46 @@
 """
 Shared body of the reference and disturbance nodes: a profile sampled at each step.
 
-The node answers the joint state of step k with the profile's value for step
-k + 1 (its stamp plus ``sample_time``), and publishes step 0 at start-up: the
-value is waiting when the controller or plant needs it, so the loop's critical
-path is only plant -> controller -> plant. With ``lookahead`` false it answers
-with the value at the joint state's own stamp instead. Changes of
-the profile parameters are validated as a whole and applied at the next step;
-a frequency change keeps the phase of a sine or square wave continuous.
+The node answers step k of the loop with the profile's value for step k + 1
+(its time plus ``sample_time``), and publishes step 0 at start-up: the value is
+waiting when the controller or plant needs it, so the loop's critical path is
+only plant -> controller -> plant. With ``lookahead`` false it answers with the
+value at the step's own time instead. Changes of the profile parameters are
+validated as a whole and applied at the next step; a frequency change keeps
+the phase of a sine or square wave continuous.
+
+What marks a step is the ``trigger`` parameter:
+
+- ``clock``: each change of the node's ROS time, i.e. each ``/clock`` message
+  under ``use_sim_time`` (a jump callback on the node's clock, so no
+  subscription beyond the one ``use_sim_time`` already makes). A clock that
+  starts at 0 does not jump on its first message, so with ``lookahead`` the
+  node publishes steps 0 and 1 at start-up.
+- ``joint_states``: each ``/joint_states`` message (its header stamp); works
+  without simulated time, and counts joint states without the joint.
+- ``auto`` (default): ``clock`` under ``use_sim_time``, else ``joint_states``.
+
+In lockstep, ``clock`` spares the plant one delivery per source per step and
+each source one wake-up per step.
 """
 
 import math
 
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from .core.config import profile_spec
+from .core.errors import DobServoError
 from .core.signals import make_profile, PROFILE_KINDS
 from .core.timebase import dt_to_ns
 from .interface import JOINT_STATES
 from .node_common import check_parameters, descriptor, joint_state, parameter_value
 from .node_common import SERVO_QOS, stamp_to_ns
+
+#: Most steps a clock-triggered source publishes at once to catch up with the clock.
+MAX_CATCH_UP = 1000
 
 PROFILE_DECLARATIONS = {
     'profile': ('none', descriptor('signal shape', additional=' | '.join(PROFILE_KINDS))),
@@ -71,7 +91,10 @@ class SignalSourceNode(Node):
         self.declare_parameter('sample_time', 1e-3, descriptor(
             'step of the loop, for the look-ahead', 's', 1e-6, 1.0, read_only=True))
         self.declare_parameter('lookahead', True, descriptor(
-            'publish the value of the next step on each joint state', read_only=True))
+            'publish the value of the next step on each step', read_only=True))
+        self.declare_parameter('trigger', 'auto', descriptor(
+            'what marks a step: the ROS clock (use_sim_time) or the joint states',
+            additional='auto | clock | joint_states', read_only=True))
         self.dt_ns = dt_to_ns(self.get_parameter('sample_time').value)
         self.lookahead = self.get_parameter('lookahead').value
         self.joint = self.get_parameter('joint_name').value
@@ -82,11 +105,36 @@ class SignalSourceNode(Node):
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.pub = self.create_publisher(JointState, self.TOPIC, SERVO_QOS)
-        self.sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
-                                            SERVO_QOS)
-        self.get_logger().info(f'{self.TOPIC}: {self.spec}')
-        if self.lookahead:
+        self.trigger = self._trigger()
+        self.sub = None
+        self.jump_handle = None
+        if self.trigger == 'clock':
+            every_change = JumpThreshold(min_forward=Duration(nanoseconds=1),
+                                         min_backward=Duration(nanoseconds=-1),
+                                         on_clock_change=False)
+            self.jump_handle = self.get_clock().create_jump_callback(
+                every_change, post_callback=self.on_clock_jump)
+        else:
+            self.sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
+                                                SERVO_QOS)
+        self.get_logger().info(f'{self.TOPIC}: {self.spec} (trigger: {self.trigger})')
+        self.next_ns = 0
+        if self.trigger == 'clock':
+            self.publish_through(self.dt_ns if self.lookahead else 0)
+        elif self.lookahead:
             self.publish_value(0)
+
+    def _trigger(self):
+        trigger = self.get_parameter('trigger').value
+        sim_time = self.get_parameter('use_sim_time').value
+        if trigger == 'auto':
+            return 'clock' if sim_time else 'joint_states'
+        if trigger == 'clock' and not sim_time:
+            raise DobServoError("trigger 'clock' needs use_sim_time true (the /clock of the "
+                                "plant); use 'joint_states' for a loop on wall time")
+        if trigger not in ('clock', 'joint_states'):
+            raise DobServoError(f'trigger {trigger!r} is not one of auto, clock, joint_states')
+        return trigger
 
     def _spec(self, overrides=None):
         params = {name: parameter_value(self.get_parameter(name))
@@ -133,6 +181,27 @@ class SignalSourceNode(Node):
             return
         ns = stamp_to_ns(msg.header.stamp)
         self.publish_value(ns + self.dt_ns if self.lookahead else ns)
+
+    def on_clock_jump(self, jump):
+        """
+        Answer a change of the ROS time (a /clock message) with the next step's value.
+
+        ``use_sim_time`` keeps only the newest /clock message (depth 1), so
+        a source that fell behind sees the clock skip steps: it publishes
+        every step it has not published yet, up to the new one. A jump
+        backwards (a new run) starts over from there.
+        """
+        ns = self.get_clock().now().nanoseconds
+        target = ns + self.dt_ns if self.lookahead else ns
+        if jump.delta.nanoseconds < 0 or target - self.next_ns > MAX_CATCH_UP * self.dt_ns:
+            self.next_ns = target
+        self.publish_through(target)
+
+    def publish_through(self, ns):
+        """Publish every step from the next unpublished one through time `ns`."""
+        while self.next_ns <= ns:
+            self.publish_value(self.next_ns)
+            self.next_ns += self.dt_ns
 
     def publish_value(self, ns):
         """Publish the value for time `ns` (applying staged parameter changes first)."""

@@ -56,8 +56,10 @@ stop_one() {  # stop_one INDEX: SIGTERM, wait up to 30 s, then SIGKILL; sets rc
 
 # The plant starts once every link to the recorder is matched: the recorder sees
 # the publishers of the three other nodes (ready file), the plant sees the
-# recorder (and the other nodes) on each of its own topics.
-js_subscribers=3 clock_subscribers=3 state_subscribers=0
+# recorder and the other nodes on each of its own topics (/joint_states: the
+# controller; /clock: the use_sim_time clocks of controller, reference and
+# disturbance, which step the sources, and the recorder's clock and recording).
+js_subscribers=1 clock_subscribers=3 state_subscribers=0
 recording=0
 ready="$out.ready"
 rm -f "$ready"
@@ -65,7 +67,7 @@ if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
   rm -rf "$out"
   start recorder "$venv/bin/recorder" --ros-args "${params[@]}" -p "output:=$out" \
     -p use_sim_time:=true -p "ready_file:=$ready" -p ready_publishers:=4
-  js_subscribers=4 clock_subscribers=5 state_subscribers=1
+  js_subscribers=2 clock_subscribers=5 state_subscribers=1
   recording=1
 fi
 start controller "$venv/bin/controller" --ros-args "${params[@]}"

@@ -313,7 +313,8 @@ class Loop:
                             'the controller state publisher', self.nodes.values())
         self.nodes['plant'] = NodeProcess(
             'plant', self.exe_dir / 'plant',
-            self.ros_args('plant') + ['-p', 'wait_for_subscribers:=3'], self.workdir)
+            self.ros_args('plant') + ['-p', 'wait_for_subscribers:=1',
+                                      '-p', 'wait_for_clock_subscribers:=3'], self.workdir)
         return self
 
     def run(self, timeout=120.0):

@@ -20,6 +20,7 @@ states come from this process's rclpy subscription; the reference values are
 ``dob_servo.core.simulate.simulate`` on the same params files.
 """
 
+from contextlib import contextmanager
 import math
 import os
 from pathlib import Path
@@ -333,22 +334,40 @@ def test_run_experiment_rejects_malformed_experiment_file(tmp_path):
     assert 'error' in err and 'broken.yaml' in err, f'unclear error:\n{err}'
 
 
+@contextmanager
+def wired(probe, process, publish, subscribe, callback):
+    """
+    Connect the probe to a node process: yield a publisher once both links match.
+
+    ``publish`` and ``subscribe`` are ``(type, topic)``; ``callback`` gets each
+    message the node sends. Everything is torn down (the process closed) on exit.
+    """
+    from dob_servo.node_common import SERVO_QOS
+    node = probe.node
+    pub = node.create_publisher(*publish, SERVO_QOS)
+    sub = node.create_subscription(*subscribe, callback, SERVO_QOS)
+    try:
+        probe.wait_for(lambda: pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0,
+                       30.0, f'the {process.name} node', [process])
+        yield pub
+    finally:
+        node.destroy_publisher(pub)
+        node.destroy_subscription(sub)
+        process.close()
+
+
 def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     from dob_servo.core.config import experiment_files, experiment_from_files
     from dob_servo.interface import COMMAND, JOINT_STATES
-    from dob_servo.node_common import joint_state, SERVO_QOS
+    from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 
     files = [str(p) for p in experiment_files('sine_disturbance', 'pid_dob')]
     args = [a for f in files for a in ('--params-file', f)] + ['-p', 'wait_for_reference:=false']
     controller = NodeProcess('controller', ros_helpers.BIN / 'controller', args, tmp_path)
     commands = []
-    node = probe.node
-    pub = node.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
-    sub = node.create_subscription(JointState, COMMAND, commands.append, SERVO_QOS)
-    try:
-        probe.wait_for(lambda: pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0,
-                       30.0, 'the controller', [controller])
+    with wired(probe, controller, (JointState, JOINT_STATES), (JointState, COMMAND),
+               commands.append) as pub:
         sent = [('servo', 0.1), ('servo', 0.2), ('wrong_joint', 0.3), ('servo', math.nan),
                 ('servo', 0.4)]
         for k, (joint, y) in enumerate(sent):
@@ -358,10 +377,6 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
         assert controller.poll() is None, f'controller died:\n{controller.output()}'
         code = controller.stop(signal.SIGINT)
         out = controller.output()
-    finally:
-        node.destroy_publisher(pub)
-        node.destroy_subscription(sub)
-        controller.close()
     offline = ServoController(experiment_from_files(files).controller)
     u0 = offline.step(0.0, 0.1).u
     u1 = offline.step(0.0, 0.2).u
@@ -374,3 +389,78 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
                                err_msg='commands for good, good, wrong-joint, NaN, good states')
     assert code == 0 and 'Traceback' not in out, f'controller exit {code}:\n{out}'
     assert "'bad_joint_state': 2" in out, f'bad joint states not counted:\n{out}'
+
+
+def _source_args(extra=()):
+    from dob_servo.core.config import experiment_files
+    files = [str(p) for p in experiment_files('sine_disturbance', 'pid_dob')]
+    return [a for f in files for a in ('--params-file', f)] + list(extra)
+
+
+def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
+    """Under use_sim_time the disturbance answers /clock; a clock that skips gets every step."""
+    from dob_servo.interface import DISTURBANCE
+    from dob_servo.node_common import ns_to_stamp, stamp_to_ns
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', _source_args(),
+                         tmp_path)
+    got = {}
+    with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
+               lambda m: got.setdefault(stamp_to_ns(m.header.stamp), []).append(m.effort[0])
+               ) as pub:
+        probe.wait_for(lambda: len(got) >= 2, 10.0, 'the start-up steps 0 and 1', [source])
+        for k in (1, 2, 7, 8):  # steps 3..6 are never on the clock
+            clock = Clock()
+            ns_to_stamp(k * 1_000_000, clock.clock)
+            pub.publish(clock)
+            probe.wait_for(lambda: (k + 1) * 1_000_000 in got, 10.0,
+                           f'the value of step {k + 1}', [source])
+        code = source.stop(signal.SIGINT)
+        out = source.output()
+    stamps = sorted(got)
+    assert stamps == [k * 1_000_000 for k in range(10)], f'published steps {stamps}'
+    assert all(len(v) == 1 for v in got.values()), f'a step published twice: {got}'
+    expected = [3.0 * math.sin(2.0 * math.pi * k * 1e-3) for k in range(10)]
+    np.testing.assert_allclose([got[s][0] for s in stamps], expected, rtol=0, atol=1e-12,
+                               err_msg='d(t_k) = 3 sin(2 pi t_k) of sine_disturbance')
+    assert code == 0 and 'Traceback' not in out, f'disturbance exit {code}:\n{out}'
+    assert 'trigger: clock' in out, f'the node did not report its trigger:\n{out}'
+
+
+def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
+    """With trigger joint_states the source answers state k with step k+1, skips wrong joints."""
+    from dob_servo.interface import DISTURBANCE, JOINT_STATES
+    from dob_servo.node_common import joint_state
+    from sensor_msgs.msg import JointState
+
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', _source_args(
+        ['-p', 'trigger:=joint_states']), tmp_path)
+    got = []
+    with wired(probe, source, (JointState, JOINT_STATES), (JointState, DISTURBANCE),
+               got.append) as pub:
+        for k, joint in enumerate(('servo', 'wrong_joint', 'servo')):
+            pub.publish(joint_state(joint, k * 1_000_000, position=[0.0]))
+        probe.wait_for(lambda: len(got) >= 3, 10.0, 'three disturbance values', [source])
+        time.sleep(0.2)
+        code = source.stop(signal.SIGINT)
+        out = source.output()
+    stamps = [m.header.stamp.nanosec for m in got]
+    assert stamps == [0, 1_000_000, 3_000_000], f'published stamps {stamps}'
+    assert code == 0, f'disturbance exit {code}:\n{out}'
+    assert "'bad_joint_state': 1" in out, f'the wrong joint was not counted:\n{out}'
+
+
+def test_clock_trigger_without_sim_time_is_a_user_error(tmp_path):
+    """A clock trigger with use_sim_time false: exit 2 and one clear line, no traceback."""
+    source = NodeProcess('reference', ros_helpers.BIN / 'reference', _source_args(
+        ['-p', 'use_sim_time:=false', '-p', 'trigger:=clock']), tmp_path)
+    try:
+        code = source.wait(30.0)
+        out = source.output()
+    finally:
+        source.close()
+    assert code == 2, f'exit code {code}:\n{out}'
+    assert "trigger 'clock' needs use_sim_time true" in out and 'Traceback' not in out, \
+        f'unclear error:\n{out}'

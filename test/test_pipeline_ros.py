@@ -102,7 +102,7 @@ def test_replayed_disturbance_drives_another_variant(pid_run, tmp_path):
                 'a node died:\n' + '\n'.join(p.output() for p in procs)
             time.sleep(0.05)
         plant = NodeProcess('plant', BIN / 'plant', params + [
-            '-p', f'duration:={STEPS / 1000}', '-p', 'wait_for_subscribers:=3',
+            '-p', f'duration:={STEPS / 1000}', '-p', 'wait_for_subscribers:=2',
             '-p', 'wait_for_clock_subscribers:=6', '-p', 'wait_for_state_subscribers:=1'],
             logs)
         procs.append(plant)
