@@ -16,7 +16,9 @@
 Lockstep speed: steps per second of the full loop against a bare rclpy round trip.
 
 The loop is the four real executables (plant, controller, reference,
-disturbance; no recorder) on ``sine_disturbance/pid_dob``; the plant's
+disturbance; no recorder) on ``sine_disturbance/pid_dob``, started as
+``scripts/run_experiment.sh`` starts them without a recorder (the two sources
+at nice 19); the plant's
 ``stats_file`` gives the steps and the wall time from the start of stepping
 to the last step. In the same run, before and after the loop, ``bench/ping.py``
 and ``bench/pong.py`` measure a bare two-process rclpy round trip with the same
@@ -46,6 +48,8 @@ REPO = os.path.dirname(HERE)
 BIN = os.path.join(os.environ.get('DOB_SERVO_VENV', os.path.join(REPO, '.venv')), 'bin')
 RESULTS = os.path.join(HERE, 'results')
 TARGET_RATIO = 1.5
+#: As scripts/run_experiment.sh starts them without a recorder: the sources at nice 19.
+SOURCE_NICE = {'reference': ('nice', '-n', '19'), 'disturbance': ('nice', '-n', '19')}
 
 
 def bench_env(domain):
@@ -108,7 +112,8 @@ def run_loop(plant_params, env, workdir, timeout, peers=True):
     files = params_args()
     with open(log_path, 'a', encoding='utf-8') as log:
         names = ('controller', 'reference', 'disturbance') if peers else ()
-        peers = [start([os.path.join(BIN, name), '--ros-args', *files], env, log)
+        peers = [start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
+                        *files], env, log)
                  for name in names]
         plant_args = [os.path.join(BIN, 'plant'), '--ros-args', *files,
                       '-p', f'wait_for_subscribers:={min(len(names), 1)}',
@@ -211,6 +216,7 @@ def main():
         'benchmark': 'lockstep loop (plant+controller+reference+disturbance, no recorder) '
                      'vs bare rclpy ping-pong, same run',
         'experiment': 'sine_disturbance/pid_dob',
+        'source_niceness': 19,
         'duration_s': opts.duration,
         'loop_runs': loops,
         'median_steps_per_s': 1.0 / step,

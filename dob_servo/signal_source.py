@@ -29,7 +29,8 @@ What marks a step is the ``trigger`` parameter:
   under ``use_sim_time`` (a jump callback on the node's clock, so no
   subscription beyond the one ``use_sim_time`` already makes). A clock that
   starts at 0 does not jump on its first message, so with ``lookahead`` the
-  node publishes steps 0 and 1 at start-up.
+  node publishes steps 0 and 1 at start-up, as soon as that subscription has
+  matched a /clock publisher.
 - ``joint_states``: each ``/joint_states`` message (its header stamp); works
   without simulated time, and counts joint states without the joint.
 - ``auto`` (default): ``clock`` under ``use_sim_time``, else ``joint_states``.
@@ -40,7 +41,7 @@ each source one wake-up per step.
 
 import math
 
-from rclpy.clock import JumpThreshold
+from rclpy.clock import Clock as RclpyClock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -49,7 +50,7 @@ from .core.config import profile_spec
 from .core.errors import DobServoError
 from .core.signals import make_profile, PROFILE_KINDS
 from .core.timebase import dt_to_ns
-from .interface import JOINT_STATES
+from .interface import CLOCK, JOINT_STATES
 from .node_common import check_parameters, descriptor, joint_state, parameter_value
 from .node_common import SERVO_QOS, stamp_to_ns
 
@@ -119,10 +120,24 @@ class SignalSourceNode(Node):
                                                 SERVO_QOS)
         self.get_logger().info(f'{self.TOPIC}: {self.spec} (trigger: {self.trigger})')
         self.next_ns = 0
+        self.start_timer = None
         if self.trigger == 'clock':
-            self.publish_through(self.dt_ns if self.lookahead else 0)
+            # use_sim_time's /clock subscription is best effort: a /clock sent before it
+            # has matched the plant is lost. Publishing the first steps only once it has
+            # matched holds the loop (which waits for them) until no step can be missed.
+            self.clock_sub = next(sub for sub in self.subscriptions if sub.topic_name == CLOCK)
+            self.start_timer = self.create_timer(
+                0.005, self.start_when_clock_matched,
+                clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
         elif self.lookahead:
             self.publish_value(0)
+
+    def start_when_clock_matched(self):
+        """Publish the start-up steps once the /clock subscription has a publisher."""
+        if self.clock_sub.get_publisher_count() < 1:
+            return
+        self.start_timer.cancel()
+        self.publish_through(self.dt_ns if self.lookahead else 0)
 
     def _trigger(self):
         trigger = self.get_parameter('trigger').value

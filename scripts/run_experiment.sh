@@ -71,8 +71,15 @@ if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
   recording=1
 fi
 start controller "$venv/bin/controller" --ros-args "${params[@]}"
-start reference "$venv/bin/reference" --ros-args "${params[@]}"
-start disturbance "$venv/bin/disturbance" --ros-args "${params[@]}"
+# The sources have a whole step to answer, the plant and the controller do not:
+# without a recorder, at a lower CPU priority they stay off the critical path
+# (~20 % more steps/s here). With one they would queue behind the busy recorder
+# (~15 % fewer), so then they keep the default priority.
+default_nice=19
+[ "$recording" -eq 1 ] && default_nice=0
+source_nice="${DOB_SERVO_SOURCE_NICE:-$default_nice}"
+start reference nice -n "$source_nice" "$venv/bin/reference" --ros-args "${params[@]}"
+start disturbance nice -n "$source_nice" "$venv/bin/disturbance" --ros-args "${params[@]}"
 if [ "$recording" -eq 1 ]; then
   for _ in $(seq 600); do
     [ -f "$ready" ] && break
