@@ -23,7 +23,8 @@ at nice 19); the plant's
 to the last step. In the same run, before and after the loop, ``bench/ping.py``
 and ``bench/pong.py`` measure a bare two-process rclpy round trip with the same
 message type and QoS, on rclpy's stock ``SingleThreadedExecutor``. Ratio =
-median step time / mean round trip (target <= 1.5). The nodes run on
+median step time / mean round trip (target <= 1.5). Each repeat also runs the
+plant and the controller alone (no sources: the floor of the loop). The nodes run on
 ``dob_servo.executor.LeanExecutor`` (``run_node``'s default); with
 ``--compare-stock`` each repeat also runs the loop on the stock executor
 (``DOB_SERVO_EXECUTOR=SingleThreadedExecutor``), interleaved, so both are
@@ -89,9 +90,14 @@ def params_args(experiment='sine_disturbance', variant='pid_dob'):
     return args
 
 
-def run_loop(plant_params, env, workdir, timeout, peers=True):
+LOOP = ('controller', 'reference', 'disturbance')
+#: The plant and the controller alone: the floor of the loop, without the sources.
+PAIR = ('controller',)
+
+
+def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP):
     """
-    Run the four nodes until the plant exits; return (plant exit code, stats, log text).
+    Run the plant and its peers until the plant exits; return (exit code, stats, log text).
 
     Parameters
     ----------
@@ -105,20 +111,26 @@ def run_loop(plant_params, env, workdir, timeout, peers=True):
         Longest wait for the plant (s).
     peers : bool
         False: the plant alone (realtime only; it then waits for no subscriber).
+    names : tuple of str
+        The peers: :data:`LOOP` (default) or :data:`PAIR` (then the controller
+        waits for no reference and the plant for no disturbance).
 
     """
     stats_path = os.path.join(workdir, f'stats_{time.monotonic_ns()}.json')
     log_path = os.path.join(workdir, 'loop.log')
     files = params_args()
     with open(log_path, 'a', encoding='utf-8') as log:
-        names = ('controller', 'reference', 'disturbance') if peers else ()
+        names = names if peers else ()
+        alone = [] if 'reference' in names else ['-p', 'wait_for_reference:=false']
         peers = [start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
-                        *files], env, log)
+                        *files, *(alone if name == 'controller' else [])], env, log)
                  for name in names]
         plant_args = [os.path.join(BIN, 'plant'), '--ros-args', *files,
                       '-p', f'wait_for_subscribers:={min(len(names), 1)}',
                       '-p', f'wait_for_clock_subscribers:={len(names)}',
                       '-p', f'stats_file:={stats_path}']
+        if names == PAIR:
+            plant_args += ['-p', 'wait_for_disturbance:=false']
         for param in plant_params:
             plant_args += ['-p', param]
         plant = start(plant_args, env, log)
@@ -151,10 +163,10 @@ def ping_pong(env, workdir, count, warmup=200):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def loop_run(opts, env, workdir):
+def loop_run(opts, env, workdir, names=LOOP):
     """Run the loop once; return its entry (steps, wall time, steps/s, ms/step, faults)."""
     code, stats, log = run_loop([f'duration:={opts.duration}'], env, workdir,
-                                timeout=60.0 + 30.0 * opts.duration)
+                                timeout=60.0 + 30.0 * opts.duration, names=names)
     if code != 0 or not stats.get('wall_s'):
         raise SystemExit(f'bench_lockstep: plant exited with {code}:\n{log[-3000:]}')
     step_s = stats['wall_s'] / stats['steps']
@@ -196,9 +208,13 @@ def main():
     env = bench_env(190 + os.getpid() % 40 if opts.domain is None else opts.domain)
     workdir = tempfile.mkdtemp(prefix='bench_lockstep_')
     stock_env = dict(env, DOB_SERVO_EXECUTOR='SingleThreadedExecutor')
-    pings, loops, stock_loops = [], [], []
+    pings, loops, stock_loops, pairs = [], [], [], []
     pings.append(ping_pong(env, workdir, opts.round_trips))
     for repeat in range(opts.repeats):
+        pairs.append(loop_run(opts, env, workdir, names=PAIR))
+        print(f'pair {repeat + 1}/{opts.repeats} (plant + controller): '
+              f"{pairs[-1]['steps_per_s']:.0f} steps/s ({pairs[-1]['step_ms']:.3f} ms/step)",
+              flush=True)
         runs = [(env, loops, 'lean')]
         if opts.compare_stock:
             runs.append((stock_env, stock_loops, 'stock'))
@@ -226,6 +242,10 @@ def main():
         'ratio_step_over_round_trip': ratio,
         'target_ratio': TARGET_RATIO,
         'meets_target': ratio <= TARGET_RATIO,
+        'plant_controller_only': {
+            'loop_runs': pairs, 'median_steps_per_s': 1.0 / median_step(pairs),
+            'median_step_ms': median_step(pairs) * 1e3,
+            'ratio_step_over_round_trip': median_step(pairs) / rtt},
     }
     if stock_loops:
         stock = median_step(stock_loops)
@@ -237,7 +257,8 @@ def main():
               f'lean is {stock / step:.2f}x faster', flush=True)
     write_result(opts.output, result)
     print(f'bench_lockstep: {1.0 / step:.0f} steps/s, step {step * 1e3:.3f} ms, round trip '
-          f'{rtt * 1e3:.3f} ms, ratio {ratio:.2f} (target <= {TARGET_RATIO}) -> {opts.output}')
+          f'{rtt * 1e3:.3f} ms, ratio {ratio:.2f} (target <= {TARGET_RATIO}); plant + '
+          f'controller alone ratio {median_step(pairs) / rtt:.2f} -> {opts.output}')
     return 0
 
 
