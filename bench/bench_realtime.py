@@ -15,7 +15,8 @@
 """
 Realtime mode at 1 kHz: period error, missed periods and command age of the plant.
 
-Runs the four real executables (``sine_disturbance/pid_dob``, no recorder) with
+Runs the four real executables (``sine_disturbance/pid_dob``, no recorder; the
+sources at nice 19, as ``scripts/run_experiment.sh`` starts them without one) with
 ``-p mode:=realtime -p duration:=60 -p stats_file:=...`` on the plant, then the
 plant alone, and reads the plant's statistics (``PlantNode.realtime_stats``):
 the error |period - dt| of the intervals between steps (p50, p99, max),
