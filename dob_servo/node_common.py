@@ -185,13 +185,40 @@ def run_node(node_class, args=None):
         ignore_stop_signals()
 
 
+def init_ros(args, prefix, signal_handler_options):
+    """
+    Call ``rclpy.init``; on bad ROS arguments print one line and return False.
+
+    ``prefix`` starts the line (``[node]`` or ``prog:``). Bad arguments are an
+    unparsable ``--ros-args`` or an unreadable or malformed ``--params-file``.
+    """
+    try:
+        rclpy.init(args=args, signal_handler_options=signal_handler_options)
+    except RuntimeError as error:  # RCLError
+        text = ' '.join(str(error).split())
+        print(f'{prefix} error: bad ROS arguments ({text})', file=sys.stderr)
+        return False
+    return True
+
+
+def destroy_and_shut_down(node, name, code):
+    """
+    Destroy `node` (if any) and shut rclpy down, under the teardown watchdog.
+
+    If the middleware hangs in there, the process ends with `code` after
+    :data:`~dob_servo.exit_signals.TEARDOWN_TIMEOUT` s (see
+    :func:`~dob_servo.exit_signals.exit_if_teardown_hangs`).
+    """
+    watchdog = exit_if_teardown_hangs(name, code)
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    watchdog.cancel()
+
+
 def _run_node(node_class, args):
     # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context.
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
-    except RuntimeError as error:  # RCLError: bad --ros-args, unreadable/malformed --params-file
-        text = ' '.join(str(error).split())
-        print(f'[{node_class.NODE_NAME}] error: bad ROS arguments ({text})', file=sys.stderr)
+    if not init_ros(args, f'[{node_class.NODE_NAME}]', SignalHandlerOptions.ALL):
         return 2
     node = None
     code = 0
@@ -227,9 +254,5 @@ def _run_node(node_class, args):
                     print(f'[{node_class.NODE_NAME}] {summary}', flush=True)
             except Exception as error:  # noqa: BLE001 - report, never mask the exit code
                 print(f'[{node_class.NODE_NAME}] shutdown: {error}', file=sys.stderr)
-        watchdog = exit_if_teardown_hangs(node_class.NODE_NAME, code)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        watchdog.cancel()
+        destroy_and_shut_down(node, node_class.NODE_NAME, code)
     return code

@@ -356,15 +356,22 @@ def wired(probe, process, publish, subscribe, callback):
         process.close()
 
 
+def sine_disturbance_args(extra=()):
+    """Return the ROS arguments of a node of sine_disturbance/pid_dob, then `extra`."""
+    from dob_servo.core.config import experiment_files
+    files = [str(p) for p in experiment_files('sine_disturbance', 'pid_dob')]
+    return [a for f in files for a in ('--params-file', f)] + list(extra)
+
+
 def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
-    from dob_servo.core.config import experiment_files, experiment_from_files
+    from dob_servo.core.config import paper_experiment
     from dob_servo.interface import COMMAND, JOINT_STATES
     from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 
-    files = [str(p) for p in experiment_files('sine_disturbance', 'pid_dob')]
-    args = [a for f in files for a in ('--params-file', f)] + ['-p', 'wait_for_reference:=false']
-    controller = NodeProcess('controller', ros_helpers.BIN / 'controller', args, tmp_path)
+    controller = NodeProcess('controller', ros_helpers.BIN / 'controller',
+                             sine_disturbance_args(['-p', 'wait_for_reference:=false']),
+                             tmp_path)
     commands = []
     with wired(probe, controller, (JointState, JOINT_STATES), (JointState, COMMAND),
                commands.append) as pub:
@@ -377,7 +384,7 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
         assert controller.poll() is None, f'controller died:\n{controller.output()}'
         code = controller.stop(signal.SIGINT)
         out = controller.output()
-    offline = ServoController(experiment_from_files(files).controller)
+    offline = ServoController(paper_experiment('sine_disturbance', 'pid_dob').controller)
     u0 = offline.step(0.0, 0.1).u
     u1 = offline.step(0.0, 0.2).u
     u4 = offline.step(0.0, 0.4).u  # the bad states did not step the controller
@@ -391,12 +398,6 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     assert "'bad_joint_state': 2" in out, f'bad joint states not counted:\n{out}'
 
 
-def _source_args(extra=()):
-    from dob_servo.core.config import experiment_files
-    files = [str(p) for p in experiment_files('sine_disturbance', 'pid_dob')]
-    return [a for f in files for a in ('--params-file', f)] + list(extra)
-
-
 def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
     """Under use_sim_time the disturbance answers /clock; a clock that skips gets every step."""
     from dob_servo.interface import DISTURBANCE
@@ -404,7 +405,7 @@ def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', _source_args(),
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(),
                          tmp_path)
     got = {}
     with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
@@ -435,7 +436,7 @@ def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
     from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 
-    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', _source_args(
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
         ['-p', 'trigger:=joint_states']), tmp_path)
     got = []
     with wired(probe, source, (JointState, JOINT_STATES), (JointState, DISTURBANCE),
@@ -454,7 +455,7 @@ def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
 
 def test_clock_trigger_without_sim_time_is_a_user_error(tmp_path):
     """A clock trigger with use_sim_time false: exit 2 and one clear line, no traceback."""
-    source = NodeProcess('reference', ros_helpers.BIN / 'reference', _source_args(
+    source = NodeProcess('reference', ros_helpers.BIN / 'reference', sine_disturbance_args(
         ['-p', 'use_sim_time:=false', '-p', 'trigger:=clock']), tmp_path)
     try:
         code = source.wait(30.0)

@@ -24,7 +24,8 @@ import sys
 import threading
 
 from dob_servo.core.errors import DobServoError
-from dob_servo.exit_signals import exit_if_teardown_hangs, ignore_stop_signals
+from dob_servo.exit_signals import ignore_stop_signals
+from dob_servo.node_common import destroy_and_shut_down, init_ros
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -132,11 +133,7 @@ def run_node(prog, factory, args=None):
         0 after a clean stop (signals included), 1 for a user error.
 
     """
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except RuntimeError as error:  # RCLError: bad --ros-args
-        text = ' '.join(str(error).split())
-        print(f'{prog}: error: bad ROS arguments ({text})', file=sys.stderr)
+    if not init_ros(args, f'{prog}:', SignalHandlerOptions.NO):
         ignore_stop_signals()
         return 1
     stop = threading.Event()
@@ -171,10 +168,5 @@ def run_node(prog, factory, args=None):
             code = 1
         finally:
             ignore_stop_signals()
-            watchdog = exit_if_teardown_hangs(prog, code)
-            if node is not None:
-                node.destroy_node()
-            if rclpy.ok():
-                rclpy.shutdown()
-            watchdog.cancel()
+            destroy_and_shut_down(node, prog, code)
     return code
