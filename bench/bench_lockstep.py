@@ -18,11 +18,14 @@ Lockstep speed: steps per second of the full loop against a bare rclpy round tri
 The loop is the four real executables (plant, controller, reference,
 disturbance; no recorder) on ``sine_disturbance/pid_dob``, started as
 ``scripts/run_experiment.sh`` starts them without a recorder (the two sources
-at nice 19); the plant's
+at nice 19), with the speed settings of ``config/paper.yaml``: ``/clock`` every
+``clock_every`` steps, sources ``lookahead_steps`` ahead, and the plant holding
+``cpu_latency_us`` (Linux PM QoS); ``--baseline`` turns all three off. The plant's
 ``stats_file`` gives the steps and the wall time from the start of stepping
 to the last step. In the same run, before and after the loop, ``bench/ping.py``
 and ``bench/pong.py`` measure a bare two-process rclpy round trip with the same
-message type and QoS, on rclpy's stock ``SingleThreadedExecutor``. Ratio =
+message type and QoS, on rclpy's stock ``SingleThreadedExecutor``, while this
+process holds the same CPU latency request as the plant. Ratio =
 median step time / mean round trip (target <= 1.5). Each repeat also runs the
 plant and the controller alone (no sources: the floor of the loop). The nodes run on
 ``dob_servo.executor.LeanExecutor`` (``run_node``'s default); with
@@ -30,8 +33,8 @@ plant and the controller alone (no sources: the floor of the loop). The nodes ru
 (``DOB_SERVO_EXECUTOR=SingleThreadedExecutor``), interleaved, so both are
 measured under the same load. Results go to ``bench/results/lockstep.json``.
 
-Run: ``python bench/bench_lockstep.py [--duration 4] [--repeats 3] [--compare-stock]``
-(inside the .venv).
+Run: ``python bench/bench_lockstep.py [--duration 4] [--repeats 3] [--compare-stock]
+[--baseline --output bench/results/lockstep_baseline.json]`` (inside the .venv).
 """
 
 import argparse
@@ -91,11 +94,25 @@ def params_args(experiment='sine_disturbance', variant='pid_dob'):
 
 
 LOOP = ('controller', 'reference', 'disturbance')
+#: ``--baseline``: the loop without its speed settings of config/paper.yaml (/clock on
+#: every step, sources one step ahead, no CPU latency request); (plant, sources).
+BASELINE = (('clock_every:=1', 'cpu_latency_us:=-1'), ('lookahead_steps:=1',))
+
+
+def shipped_settings():
+    """Return the speed settings of config/paper.yaml (plant and sources)."""
+    from dob_servo.core.config import load_params_file
+    paper = load_params_file(os.path.join(REPO, 'config', 'paper.yaml'))
+    return {'clock_every': paper['plant'].get('clock_every', 1),
+            'cpu_latency_us': paper['plant'].get('cpu_latency_us', -1),
+            'lookahead_steps': paper['disturbance'].get('lookahead_steps', 1)}
+
+
 #: The plant and the controller alone: the floor of the loop, without the sources.
 PAIR = ('controller',)
 
 
-def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP):
+def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source_params=()):
     """
     Run the plant and its peers until the plant exits; return (exit code, stats, log text).
 
@@ -114,6 +131,8 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP):
     names : tuple of str
         The peers: :data:`LOOP` (default) or :data:`PAIR` (then the controller
         waits for no reference and the plant for no disturbance).
+    source_params : sequence of str
+        ``name:=value`` settings for the reference and the disturbance.
 
     """
     stats_path = os.path.join(workdir, f'stats_{time.monotonic_ns()}.json')
@@ -122,8 +141,9 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP):
     with open(log_path, 'a', encoding='utf-8') as log:
         names = names if peers else ()
         alone = [] if 'reference' in names else ['-p', 'wait_for_reference:=false']
+        sources = [a for param in source_params for a in ('-p', param)]
         peers = [start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
-                        *files, *(alone if name == 'controller' else [])], env, log)
+                        *files, *(alone if name == 'controller' else sources)], env, log)
                  for name in names]
         plant_args = [os.path.join(BIN, 'plant'), '--ros-args', *files,
                       '-p', f'wait_for_subscribers:={min(len(names), 1)}',
@@ -148,9 +168,16 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP):
     return code, stats, text
 
 
-def ping_pong(env, workdir, count, warmup=200):
-    """Measure a bare rclpy round trip between two processes; return ping's JSON."""
-    with open(os.path.join(workdir, 'pingpong.log'), 'a', encoding='utf-8') as log:
+def ping_pong(env, workdir, count, warmup=200, cpu_latency_us=-1):
+    """
+    Measure a bare rclpy round trip between two processes; return ping's JSON.
+
+    While it runs, this process holds the CPU latency request `cpu_latency_us`
+    (as the plant does during the loop), so both run under the same power management.
+    """
+    from dob_servo.cpu_latency import CpuLatencyRequest
+    with open(os.path.join(workdir, 'pingpong.log'), 'a', encoding='utf-8') as log, \
+            CpuLatencyRequest(cpu_latency_us) as request:
         pong = start([sys.executable, os.path.join(HERE, 'pong.py')], env, log)
         try:
             out = subprocess.run([sys.executable, os.path.join(HERE, 'ping.py'), str(count),
@@ -160,18 +187,23 @@ def ping_pong(env, workdir, count, warmup=200):
             stop([pong])
     if out.returncode != 0:
         raise SystemExit(f'bench_lockstep: ping failed ({out.returncode}): {out.stderr}')
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result['cpu_latency'] = request.status
+    return result
 
 
 def loop_run(opts, env, workdir, names=LOOP):
     """Run the loop once; return its entry (steps, wall time, steps/s, ms/step, faults)."""
-    code, stats, log = run_loop([f'duration:={opts.duration}'], env, workdir,
-                                timeout=60.0 + 30.0 * opts.duration, names=names)
+    plant, sources = BASELINE if opts.baseline else ((), ())
+    code, stats, log = run_loop([f'duration:={opts.duration}', *plant], env, workdir,
+                                timeout=60.0 + 30.0 * opts.duration, names=names,
+                                source_params=sources)
     if code != 0 or not stats.get('wall_s'):
         raise SystemExit(f'bench_lockstep: plant exited with {code}:\n{log[-3000:]}')
     step_s = stats['wall_s'] / stats['steps']
     return {'steps': stats['steps'], 'wall_s': stats['wall_s'], 'steps_per_s': 1.0 / step_s,
-            'step_ms': step_s * 1e3, 'faults': stats.get('faults')}
+            'step_ms': step_s * 1e3, 'faults': stats.get('faults'),
+            'clock_every': stats.get('clock_every'), 'cpu_latency': stats.get('cpu_latency')}
 
 
 def median_step(runs):
@@ -202,6 +234,9 @@ def main():
     parser.add_argument('--output', default=os.path.join(RESULTS, 'lockstep.json'))
     parser.add_argument('--compare-stock', action='store_true',
                         help='also run each repeat on the stock SingleThreadedExecutor')
+    parser.add_argument('--baseline', action='store_true',
+                        help='without the speed settings of config/paper.yaml (clock_every 1, '
+                             'lookahead_steps 1, cpu_latency_us -1)')
     parser.add_argument('--domain', type=int, default=None,
                         help='ROS_DOMAIN_ID of the run (default: 190 + pid % 40)')
     opts = parser.parse_args()
@@ -209,7 +244,11 @@ def main():
     workdir = tempfile.mkdtemp(prefix='bench_lockstep_')
     stock_env = dict(env, DOB_SERVO_EXECUTOR='SingleThreadedExecutor')
     pings, loops, stock_loops, pairs = [], [], [], []
-    pings.append(ping_pong(env, workdir, opts.round_trips))
+    settings = shipped_settings()
+    if opts.baseline:
+        settings = {'clock_every': 1, 'cpu_latency_us': -1, 'lookahead_steps': 1}
+    latency = settings['cpu_latency_us']
+    pings.append(ping_pong(env, workdir, opts.round_trips, cpu_latency_us=latency))
     for repeat in range(opts.repeats):
         pairs.append(loop_run(opts, env, workdir, names=PAIR))
         print(f'pair {repeat + 1}/{opts.repeats} (plant + controller): '
@@ -224,7 +263,7 @@ def main():
             print(f'loop {repeat + 1}/{opts.repeats} ({label} executor): '
                   f"{entry['steps_per_s']:.0f} steps/s ({entry['step_ms']:.3f} ms/step)",
                   flush=True)
-    pings.append(ping_pong(env, workdir, opts.round_trips))
+    pings.append(ping_pong(env, workdir, opts.round_trips, cpu_latency_us=latency))
     rtt = sum(p['mean_s'] for p in pings) / len(pings)
     step = median_step(loops)
     ratio = step / rtt
@@ -233,6 +272,8 @@ def main():
                      'vs bare rclpy ping-pong, same run',
         'experiment': 'sine_disturbance/pid_dob',
         'source_niceness': 19,
+        'settings': settings,
+        'baseline': opts.baseline,
         'duration_s': opts.duration,
         'loop_runs': loops,
         'median_steps_per_s': 1.0 / step,

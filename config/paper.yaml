@@ -11,6 +11,11 @@
     substeps: 1
     mode: lockstep
     duration: 8.0
+    # Speed only, results unchanged: /clock every 10 steps (the sources publish 20
+    # steps ahead), and CPUs that poll instead of halting while the run lasts
+    # (Linux PM QoS, needs root; skipped with a warning otherwise).
+    clock_every: 10
+    cpu_latency_us: 0
 /controller:
   ros__parameters:
     use_sim_time: true
@@ -33,7 +38,9 @@
   ros__parameters:
     use_sim_time: true
     sample_time: 0.001
+    lookahead_steps: 20
 /disturbance:
   ros__parameters:
     use_sim_time: true
     sample_time: 0.001
+    lookahead_steps: 20

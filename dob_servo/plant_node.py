@@ -33,6 +33,7 @@ realtime
 """
 
 from array import array
+from collections import deque
 import gc
 import json
 import math
@@ -51,6 +52,7 @@ from .core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
 from .core.errors import ConfigError
 from .core.plant import MeasurementNoise, Plant
 from .core.timebase import dt_to_ns
+from .cpu_latency import CpuLatencyRequest
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from .node_common import descriptor, first_value, joint_state, NodeExit, ns_to_stamp
 from .node_common import run_node, SERVO_QOS, stamp_to_ns
@@ -124,6 +126,14 @@ class PlantNode(Node):
         self.declare_parameter('wait_for_disturbance', True, descriptor(
             'lockstep: wait for the disturbance of every step (false: d = 0 if none)',
             read_only=ro))
+        self.declare_parameter('clock_every', 1, descriptor(
+            "lockstep: publish /clock every this many steps (a source's lookahead_steps must "
+            'be at least this; realtime: every step)', 'steps', 1, 1000, read_only=ro,
+            integer=True))
+        self.declare_parameter('cpu_latency_us', -1, descriptor(
+            'hold this CPU wake-up latency bound (Linux PM QoS /dev/cpu_dma_latency) while '
+            'the node runs; 0 = CPUs poll when idle, as cyclictest does; -1 = no request',
+            'us', -1, 1_000_000, read_only=ro, integer=True))
         self.declare_parameter('stats_file', '', descriptor(
             'write timing statistics (JSON) here at the end', read_only=ro))
 
@@ -151,11 +161,13 @@ class PlantNode(Node):
         self.disturbances = {}
         self.held_command = (0.0, None, None)  # realtime: (u, received ns, stamp ns)
         self.held_disturbance = 0.0
+        self.early_disturbances = deque(maxlen=10_000)  # realtime: (stamp ns, d) not yet due
         self.periods = []
         self.last_tick = None
         self.applied = None
         # Lockstep hot path: the read-only wait_for_disturbance and the plant state layout.
         self.wait_disturbance = self.get_parameter('wait_for_disturbance').value
+        self.clock_every = self.get_parameter('clock_every').value
         size = len(PLANT_STATE_FIELDS)
         self.state_layout = MultiArrayLayout(dim=[MultiArrayDimension(
             label=','.join(PLANT_STATE_FIELDS), size=size, stride=size)])
@@ -166,6 +178,10 @@ class PlantNode(Node):
         self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command, SERVO_QOS)
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
                                                  SERVO_QOS)
+        self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
+        if self.cpu_latency.microseconds >= 0:
+            log = self.get_logger().info if self.cpu_latency.held else self.get_logger().warn
+            log(self.cpu_latency.status)
         self.created = time.monotonic()
         self.last_progress = self.created
         # Wall-clock timers, also when this node is given use_sim_time.
@@ -238,10 +254,10 @@ class PlantNode(Node):
             self.faults['bad_disturbance'] += 1
             self.get_logger().warn(f'ignored disturbance: {reason}', throttle_duration_sec=1.0)
             return
-        if self.mode == 'realtime':
-            self.held_disturbance = d
-            return
         ns = stamp_to_ns(msg.header.stamp)
+        if self.mode == 'realtime':
+            self.early_disturbances.append((ns, d))  # deque appends are thread-safe
+            return
         if ns < self.k * self.dt_ns:
             self.faults['stale'] += 1
             return
@@ -346,6 +362,12 @@ class PlantNode(Node):
             if now - received > self.get_parameter('command_timeout').value * 1e9:
                 self.faults['watchdog'] += 1
                 u = 0.0
+        # The disturbance of this step: the newest one stamped at or before t_k
+        # (a source publishing ahead sends some early).
+        due = self.k * self.dt_ns
+        early = self.early_disturbances
+        while early and early[0][0] <= due:
+            self.held_disturbance = early.popleft()[1]
         self.apply(u, self.held_disturbance)
         if self.k >= self.steps:
             self.publish_applied()
@@ -377,15 +399,18 @@ class PlantNode(Node):
         """
         Publish the joint state of the current step k, then /clock and the plant state.
 
-        The joint state goes first: it is what the controller waits for.
+        The joint state goes first: it is what the controller waits for. /clock
+        goes out on every ``clock_every``-th step only (lockstep; realtime: every
+        step, as bursts of early samples would disturb the timing).
         """
         ns = self.k * self.dt_ns
         y = self.plant.position() + self.noise.sample(self.k)
         self.js_pub.publish(joint_state(self.joint, ns, [y], [self.plant.velocity()],
                                         [self.plant.last_input]))
-        clock = Clock()
-        ns_to_stamp(ns, clock.clock)
-        self.clock_pub.publish(clock)
+        if self.mode == 'realtime' or self.k % self.clock_every == 0:
+            clock = Clock()
+            ns_to_stamp(ns, clock.clock)
+            self.clock_pub.publish(clock)
         self.publish_applied()
 
     def publish_applied(self):
@@ -407,8 +432,14 @@ class PlantNode(Node):
                                                 ('disturbance', self.disturbances))
                        if ns not in store]
             what = ' or '.join(missing) or 'reply'
+            hint = ''
+            if self.clock_every > 1 and self.k % self.clock_every:
+                hint = (f' (with clock_every={self.clock_every} the sources need '
+                        f'lookahead_steps >= {self.clock_every}, a player sync_lookahead >= '
+                        f'{self.clock_every * self.config.sample_time:g} s)')
             raise NodeExit(3, f'error: no {what} for step {self.k} '
-                              f'(t={ns / 1e9:.3f} s) within {silent:.1f} s; is a peer dead?')
+                              f'(t={ns / 1e9:.3f} s) within {silent:.1f} s; is a peer dead?'
+                              + hint)
 
     def finish(self):
         """End of the run: stop stepping, let the last samples reach the readers, exit."""
@@ -430,12 +461,14 @@ class PlantNode(Node):
         raise NodeExit(0, self.summary)
 
     def on_shutdown(self):
-        """Write the timing statistics, if asked."""
+        """Drop the CPU latency request; write the timing statistics, if asked."""
+        self.cpu_latency.close()
         path = self.get_parameter('stats_file').value
         if not path:
             return
         stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
-                 'wall_s': getattr(self, 'wall', None)}
+                 'wall_s': getattr(self, 'wall', None),
+                 'clock_every': self.clock_every, 'cpu_latency': self.cpu_latency.status}
         if self.mode == 'realtime' and getattr(self, 'rt_thread', None) is not None:
             self.rt_stop.set()
             self.rt_thread.join(timeout=2.0)

@@ -24,10 +24,13 @@ Two modes:
   ``/clock`` with each message's log time (``ros2 bag play --clock``).
 * ``sync_to_clock``: no wall-time pacing. The player subscribes to the live
   ``/clock`` and publishes every selected message whose header stamp (log
-  time for types without a header) is not later than the live clock. In a
+  time for types without a header) is not later than the live clock plus
+  ``sync_lookahead``. In a
   lockstep run the plant publishes ``/clock`` t_k and waits for the
   disturbance stamped t_k, so a disturbance recorded in one run is fed into
-  a new closed loop step for step, identical to the bit.
+  a new closed loop step for step, identical to the bit. A plant that
+  publishes ``/clock`` only every ``clock_every`` steps needs
+  ``sync_lookahead`` >= ``clock_every * sample_time``.
 
 Messages are published as the recorded CDR bytes, on publishers that offer
 the recorded QoS (``Rosbag2QoS::adapt_offer_to_recorded_offers``).
@@ -125,6 +128,10 @@ class PlayerNode(Node):
         self.sync = node_support.declare(
             self, 'sync_to_clock', False,
             'Publish each message when the live /clock reaches its stamp (lockstep source)')
+        lookahead = node_support.declare(
+            self, 'sync_lookahead', 0.0, 'sync_to_clock: also publish the messages stamped up '
+            'to this long after the live /clock (>= clock_every * sample_time of the plant)',
+            units='s')
         depth = node_support.declare(self, 'queue_depth', 1000, 'Publisher keep-last depth',
                                      units='messages')
         self.set_parameters_callback = self.add_on_set_parameters_callback(self._on_set)
@@ -132,6 +139,9 @@ class PlayerNode(Node):
             raise BagError('player: parameter bag (bag directory) is required')
         if not self.rate > 0.0:
             raise BagError(f'{path}: rate must be > 0, got {self.rate}')
+        if not 0.0 <= lookahead < 1e9:
+            raise BagError(f'{path}: sync_lookahead must be >= 0 s and finite, got {lookahead}')
+        self.sync_lookahead_ns = round(lookahead * 1e9)
         self.bag = BagReader(path).open()
         names = [t for t in selected if t]
         self.bag.require_topics(names)
@@ -241,7 +251,7 @@ class PlayerNode(Node):
             if item is None:
                 self.done = True
                 return
-            if item[2] > self.live_clock:
+            if item[2] > self.live_clock + self.sync_lookahead_ns:
                 return
             self._publish(item)
 

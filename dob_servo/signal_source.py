@@ -92,12 +92,18 @@ class SignalSourceNode(Node):
         self.declare_parameter('sample_time', 1e-3, descriptor(
             'step of the loop, for the look-ahead', 's', 1e-6, 1.0, read_only=True))
         self.declare_parameter('lookahead', True, descriptor(
-            'publish the value of the next step on each step', read_only=True))
+            'publish ahead of the loop: on step k, the values through step k + lookahead_steps',
+            read_only=True))
+        self.declare_parameter('lookahead_steps', 1, descriptor(
+            "how many steps ahead of the loop to publish (>= the plant's clock_every)", 'steps',
+            1, MAX_CATCH_UP, read_only=True, integer=True))
         self.declare_parameter('trigger', 'auto', descriptor(
             'what marks a step: the ROS clock (use_sim_time) or the joint states',
             additional='auto | clock | joint_states', read_only=True))
         self.dt_ns = dt_to_ns(self.get_parameter('sample_time').value)
         self.lookahead = self.get_parameter('lookahead').value
+        self.lead_ns = self.get_parameter('lookahead_steps').value * self.dt_ns \
+            if self.lookahead else 0
         self.joint = self.get_parameter('joint_name').value
         self.spec = self._spec()
         self.profile = make_profile(self.spec)
@@ -129,15 +135,15 @@ class SignalSourceNode(Node):
             self.start_timer = self.create_timer(
                 0.005, self.start_when_clock_matched,
                 clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
-        elif self.lookahead:
-            self.publish_value(0)
+        else:
+            self.publish_through(self.lead_ns)
 
     def start_when_clock_matched(self):
         """Publish the start-up steps once the /clock subscription has a publisher."""
         if self.clock_sub.get_publisher_count() < 1:
             return
         self.start_timer.cancel()
-        self.publish_through(self.dt_ns if self.lookahead else 0)
+        self.publish_through(self.lead_ns)
 
     def _trigger(self):
         trigger = self.get_parameter('trigger').value
@@ -188,14 +194,17 @@ class SignalSourceNode(Node):
         self.get_logger().info(f'{self.TOPIC}: now {new}')
 
     def on_joint_state(self, msg):
-        """Answer a joint state with the value at its stamp."""
+        """Answer the joint state of step k: publish each unpublished step through k + lead."""
         if self.joint not in msg.name:
             self.faults['bad_joint_state'] += 1
             self.get_logger().warn(f'ignored joint state without joint {self.joint!r}',
                                    throttle_duration_sec=1.0)
             return
         ns = stamp_to_ns(msg.header.stamp)
-        self.publish_value(ns + self.dt_ns if self.lookahead else ns)
+        if ns + self.dt_ns < self.next_ns - self.lead_ns or \
+                ns - self.next_ns > MAX_CATCH_UP * self.dt_ns:
+            self.next_ns = ns  # a new run (time went back) or a far jump ahead
+        self.publish_through(ns + self.lead_ns)
 
     def on_clock_jump(self, jump):
         """
@@ -207,10 +216,9 @@ class SignalSourceNode(Node):
         backwards (a new run) starts over from there.
         """
         ns = self.get_clock().now().nanoseconds
-        target = ns + self.dt_ns if self.lookahead else ns
-        if jump.delta.nanoseconds < 0 or target - self.next_ns > MAX_CATCH_UP * self.dt_ns:
-            self.next_ns = target
-        self.publish_through(target)
+        if jump.delta.nanoseconds < 0 or ns - self.next_ns > MAX_CATCH_UP * self.dt_ns:
+            self.next_ns = ns
+        self.publish_through(ns + self.lead_ns)
 
     def publish_through(self, ns):
         """Publish every step from the next unpublished one through time `ns`."""

@@ -301,6 +301,73 @@ def test_dead_controller_stops_plant_with_one_line_error(probe, loops):
         assert_clean_exit(loop.nodes[name], codes[name], 'after the dead-peer stop')
 
 
+def test_source_lead_shorter_than_clock_every_stops_plant_with_a_hint(probe, loops):
+    """/clock every 10 steps with a disturbance 1 step ahead stalls at step 2: a clear error."""
+    loop = loops(probe, experiment='sine_disturbance', variant='pid_dob', extra_args={
+        'disturbance': ['-p', 'lookahead_steps:=1'], 'plant': ['-p', 'peer_timeout:=1.0']})
+    assert loop.experiment().plant.duration > 0
+    loop.start()
+    plant = loop.nodes['plant']
+    code = plant.wait(60.0)
+    out = plant.output()
+    assert code == 3, f'plant exit {code}, expected 3 (a silent peer):\n{out}'
+    errors = [line for line in out.splitlines() if 'error: no disturbance for step 2 ' in line]
+    assert len(errors) == 1 and 'lookahead_steps >= 10' in errors[0], \
+        f'expected one error naming step 2 and the lookahead rule:\n{out}'
+    assert 'Traceback' not in out, f'plant printed a traceback:\n{out}'
+    loop.stop()
+
+
+def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_command(
+        probe, tmp_path):
+    """Realtime: d stamped ahead waits for its step; u is held, then zeroed after the timeout."""
+    import json
+    from dob_servo.interface import COMMAND, DISTURBANCE, PLANT_STATE, PLANT_STATE_FIELDS
+    from dob_servo.node_common import joint_state, SERVO_QOS
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    stats = tmp_path / 'stats.json'
+    timeout = 0.05
+    plant = NodeProcess('plant', ros_helpers.BIN / 'plant', sine_disturbance_args([
+        '-p', 'mode:=realtime', '-p', 'duration:=0.4', '-p', f'command_timeout:={timeout}',
+        '-p', 'wait_for_subscribers:=0', '-p', 'wait_for_clock_subscribers:=0',
+        '-p', 'wait_for_state_subscribers:=1', '-p', f'stats_file:={stats}']), tmp_path)
+    node = probe.node
+    rows = []
+    cmd_pub = node.create_publisher(JointState, COMMAND, SERVO_QOS)
+    dist_pub = node.create_publisher(JointState, DISTURBANCE, SERVO_QOS)
+    try:
+        probe.wait_for(lambda: cmd_pub.get_subscription_count() > 0
+                       and dist_pub.get_subscription_count() > 0, 30.0, 'the plant', [plant])
+        for stamp_ms, d in ((200, 1.0), (300, -1.0)):  # sent now, due later
+            dist_pub.publish(joint_state('servo', stamp_ms * 1_000_000, effort=[d]))
+        sub = node.create_subscription(Float64MultiArray, PLANT_STATE,
+                                       lambda m: rows.append(list(m.data)), SERVO_QOS)
+        probe.wait_for(lambda: len(rows) >= 50, 30.0, '50 realtime steps', [plant])
+        cmd_pub.publish(joint_state('servo', 0, effort=[2.0]))
+        code = plant.wait(30.0)
+        out = plant.output()
+        node.destroy_subscription(sub)
+    finally:
+        node.destroy_publisher(cmd_pub)
+        node.destroy_publisher(dist_pub)
+        plant.close()
+    assert code == 0, f'plant exit {code}:\n{out}'
+    data = np.array(rows)
+    t, u, d = (data[:, PLANT_STATE_FIELDS.index(name)] for name in ('t', 'u', 'd'))
+    expected_d = np.where(t < 0.2 - 1e-9, 0.0, np.where(t < 0.3 - 1e-9, 1.0, -1.0))
+    np.testing.assert_array_equal(d, expected_d, err_msg='d must apply from the step of its stamp')
+    held = np.flatnonzero(u == 2.0)
+    assert held.size > 0, 'the command was never applied'
+    assert np.all(np.diff(held) == 1) and np.all(u[held[-1] + 1:] == 0.0), \
+        f'u must be 2.0 for one stretch, then 0: {u.tolist()}'
+    assert held.size <= round(timeout / 1e-3) + 5, \
+        f'u held for {held.size} steps; command_timeout is {timeout} s'
+    faults = json.loads(stats.read_text())['faults']
+    assert faults['watchdog'] > 0, f'the watchdog never zeroed the command: {faults}'
+
+
 # -- requirement 8f: bad input --------------------------------------------------------------------
 MALFORMED = '/controller:\n  ros__parameters:\n    kp: [1.0, 2.0\n    ki: 3.0\n'
 
@@ -399,31 +466,35 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
 
 
 def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
-    """Under use_sim_time the disturbance answers /clock; a clock that skips gets every step."""
+    """Under use_sim_time the source answers /clock t_k with every step through k + lead."""
     from dob_servo.interface import DISTURBANCE
     from dob_servo.node_common import ns_to_stamp, stamp_to_ns
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(),
-                         tmp_path)
+    lead = 3
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
+        ['-p', f'lookahead_steps:={lead}']), tmp_path)
     got = {}
     with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
                lambda m: got.setdefault(stamp_to_ns(m.header.stamp), []).append(m.effort[0])
                ) as pub:
-        probe.wait_for(lambda: len(got) >= 2, 10.0, 'the start-up steps 0 and 1', [source])
-        for k in (1, 2, 7, 8):  # steps 3..6 are never on the clock
+        probe.wait_for(lambda: len(got) >= lead + 1, 10.0, f'the start-up steps 0..{lead}',
+                       [source])
+        for k in (1, 2, 7, 8):  # the clock skips 3..6, as a decimated or lost /clock does
             clock = Clock()
             ns_to_stamp(k * 1_000_000, clock.clock)
             pub.publish(clock)
-            probe.wait_for(lambda: (k + 1) * 1_000_000 in got, 10.0,
-                           f'the value of step {k + 1}', [source])
+            probe.wait_for(lambda: (k + lead) * 1_000_000 in got, 10.0,
+                           f'the value of step {k + lead}', [source])
+        time.sleep(0.2)
         code = source.stop(signal.SIGINT)
         out = source.output()
     stamps = sorted(got)
-    assert stamps == [k * 1_000_000 for k in range(10)], f'published steps {stamps}'
+    last = 8 + lead
+    assert stamps == [k * 1_000_000 for k in range(last + 1)], f'published steps {stamps}'
     assert all(len(v) == 1 for v in got.values()), f'a step published twice: {got}'
-    expected = [3.0 * math.sin(2.0 * math.pi * k * 1e-3) for k in range(10)]
+    expected = [3.0 * math.sin(2.0 * math.pi * k * 1e-3) for k in range(last + 1)]
     np.testing.assert_allclose([got[s][0] for s in stamps], expected, rtol=0, atol=1e-12,
                                err_msg='d(t_k) = 3 sin(2 pi t_k) of sine_disturbance')
     assert code == 0 and 'Traceback' not in out, f'disturbance exit {code}:\n{out}'
@@ -431,24 +502,27 @@ def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
 
 
 def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
-    """With trigger joint_states the source answers state k with step k+1, skips wrong joints."""
+    """Trigger joint_states: state k brings the steps through k + lead; going back restarts."""
     from dob_servo.interface import DISTURBANCE, JOINT_STATES
     from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 
     source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
-        ['-p', 'trigger:=joint_states']), tmp_path)
+        ['-p', 'trigger:=joint_states', '-p', 'lookahead_steps:=2']), tmp_path)
     got = []
     with wired(probe, source, (JointState, JOINT_STATES), (JointState, DISTURBANCE),
                got.append) as pub:
-        for k, joint in enumerate(('servo', 'wrong_joint', 'servo')):
+        probe.wait_for(lambda: len(got) >= 3, 10.0, 'the start-up steps 0..2', [source])
+        for k, joint in ((0, 'servo'), (1, 'wrong_joint'), (2, 'servo')):
             pub.publish(joint_state(joint, k * 1_000_000, position=[0.0]))
-        probe.wait_for(lambda: len(got) >= 3, 10.0, 'three disturbance values', [source])
+        probe.wait_for(lambda: len(got) >= 5, 10.0, 'steps 3 and 4', [source])
+        pub.publish(joint_state('servo', 0, position=[0.0]))  # a new run from t = 0
+        probe.wait_for(lambda: len(got) >= 8, 10.0, 'steps 0..2 of the new run', [source])
         time.sleep(0.2)
         code = source.stop(signal.SIGINT)
         out = source.output()
-    stamps = [m.header.stamp.nanosec for m in got]
-    assert stamps == [0, 1_000_000, 3_000_000], f'published stamps {stamps}'
+    stamps = [m.header.stamp.nanosec // 1_000_000 for m in got]
+    assert stamps == [0, 1, 2, 3, 4, 0, 1, 2], f'published steps {stamps}'
     assert code == 0, f'disturbance exit {code}:\n{out}'
     assert "'bad_joint_state': 1" in out, f'the wrong joint was not counted:\n{out}'
 

@@ -29,7 +29,7 @@ import subprocess
 import time
 
 from dob_servo.bag.series import load_run
-from dob_servo.core.config import paper_experiment
+from dob_servo.core.config import load_params_file, paper_experiment
 from dob_servo.core.simulate import simulate
 import numpy as np
 import pytest
@@ -60,9 +60,17 @@ def pid_run(tmp_path_factory):
 def test_bag_holds_every_message_and_equals_simulator(pid_run):
     """Counts per topic are exact and the recorded samples equal the offline run."""
     run = load_run(str(pid_run))
-    expected = {'/clock': STEPS, '/joint_states': STEPS, '/servo/plant_state': STEPS,
-                '/servo/command': STEPS, '/servo/controller_state': STEPS,
-                '/servo/reference': STEPS + 1, '/servo/disturbance': STEPS + 1}
+    paper = load_params_file(REPO / 'config' / 'paper.yaml')
+    every = paper['plant']['clock_every']
+    lead = paper['disturbance']['lookahead_steps']
+    assert paper['reference']['lookahead_steps'] == lead, 'the sources should lead alike'
+    # /clock on every `every`-th step; a source publishes through the last clock + lead.
+    last_clock = (STEPS - 1) // every * every
+    expected = {'/clock': len(range(0, STEPS, every)), '/joint_states': STEPS,
+                '/servo/plant_state': STEPS, '/servo/command': STEPS,
+                '/servo/controller_state': STEPS,
+                '/servo/reference': last_clock + lead + 1,
+                '/servo/disturbance': last_clock + lead + 1}
     assert run.topics == expected, f'message counts {run.topics}, expected {expected}'
     assert (Path(pid_run) / 'metadata.yaml').is_file(), 'the bag has no metadata.yaml'
     sim = simulate(paper_experiment('sine_disturbance', 'pid'), steps=STEPS)
@@ -89,7 +97,8 @@ def test_replayed_disturbance_drives_another_variant(pid_run, tmp_path):
         NodeProcess('reference', BIN / 'reference', params, logs),
         NodeProcess('player', BIN / 'player', [
             '-p', f'bag:={pid_run}', '-p', "topics:=['/servo/disturbance']",
-            '-p', 'sync_to_clock:=true', '-p', 'use_sim_time:=true'], logs),
+            '-p', 'sync_to_clock:=true', '-p', 'use_sim_time:=true',
+            '-p', 'sync_lookahead:=0.02'], logs),  # paper.yaml: /clock every 10 steps
     ]
     try:
         # As run_experiment.sh: the recorder sees the other publishers first, then the

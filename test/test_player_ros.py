@@ -117,7 +117,9 @@ def test_paced_replay_with_remap_and_clock(node, tmp_path):
     node.destroy_subscription(csub)
 
 
-def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path):
+@pytest.mark.parametrize('clock_every', [1, 10])
+def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path, clock_every):
+    """Every step's d arrives; with /clock every 10 steps thanks to sync_lookahead."""
     bag = str(tmp_path / 'rec')
     n = 200
     make_bag(bag, n)
@@ -128,16 +130,18 @@ def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path):
         QOS)
     clock_pub = node.create_publisher(Clock, interface.CLOCK, QOS)
     proc = start_player(f'bag:={bag}', f'topics:=[{interface.DISTURBANCE}]',
-                        'sync_to_clock:=true', 'wait_for_subscribers:=1')
+                        'sync_to_clock:=true', 'wait_for_subscribers:=1',
+                        f'sync_lookahead:={(clock_every - 1) * DT_NS / 1e9}')
     end = time.monotonic() + 15
     while (clock_pub.get_subscription_count() == 0 or sub.get_publisher_count() == 0) \
             and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
     applied = []
     for k in range(n):
-        clock = Clock()
-        clock.clock.sec, clock.clock.nanosec = divmod(k * DT_NS, 1_000_000_000)
-        clock_pub.publish(clock)
+        if k % clock_every == 0:
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = divmod(k * DT_NS, 1_000_000_000)
+            clock_pub.publish(clock)
         step_end = time.monotonic() + 5
         while k * DT_NS not in got and time.monotonic() < step_end:
             rclpy.spin_once(node, timeout_sec=0.01)
