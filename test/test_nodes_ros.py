@@ -501,6 +501,49 @@ def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
     assert 'trigger: clock' in out, f'the node did not report its trigger:\n{out}'
 
 
+def test_source_amplitude_and_frequency_change_at_next_unpublished_step(probe, tmp_path):
+    """ros2 param set on the disturbance: new amplitude, then new frequency without a jump."""
+    from dob_servo.interface import DISTURBANCE
+    from dob_servo.node_common import ns_to_stamp, stamp_to_ns
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    lead = 3
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
+        ['-p', f'lookahead_steps:={lead}']), tmp_path)
+    got = {}
+    with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
+               lambda m: got.setdefault(stamp_to_ns(m.header.stamp), m.effort[0])) as pub:
+
+        def clock_step(k):
+            clock = Clock()
+            ns_to_stamp(k * 1_000_000, clock.clock)
+            pub.publish(clock)
+            probe.wait_for(lambda: (k + lead) * 1_000_000 in got, 10.0,
+                           f'the value of step {k + lead}', [source])
+
+        probe.wait_for(lambda: len(got) >= lead + 1, 10.0, 'the start-up steps', [source])
+        clock_step(1)  # published through step 4
+        for values in ({'amplitude': 5.0}, {'frequency_hz': 2.0}):
+            result = probe.set_parameters(values, node='disturbance')[0]
+            assert result.successful, f'{values} rejected: {result.reason}'
+            clock_step(2 if 'amplitude' in values else 3)
+        rejected = probe.set_parameters({'frequency_hz': -1.0}, node='disturbance')[0]
+        clock_step(4)
+        code = source.stop(signal.SIGINT)
+        out = source.output()
+    assert not rejected.successful, 'a negative frequency must be refused'
+    t = np.arange(8) * 1e-3
+    expected = 3.0 * np.sin(2 * np.pi * t)  # steps 0..4: before the change
+    expected[5] = 5.0 * np.sin(2 * np.pi * t[5])  # the first step not yet published
+    # Steps 6, 7: 2 Hz from the phase the 1 Hz wave had at t_6 (no jump; the refused
+    # frequency changes nothing).
+    expected[6:] = 5.0 * np.sin(2 * np.pi * t[6] + 2 * np.pi * 2.0 * (t[6:] - t[6]))
+    np.testing.assert_allclose([got[k * 1_000_000] for k in range(8)], expected, rtol=0,
+                               atol=1e-12, err_msg='d before and after the runtime changes')
+    assert code == 0 and 'Traceback' not in out, f'disturbance exit {code}:\n{out}'
+
+
 def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
     """Trigger joint_states: state k brings the steps through k + lead; going back restarts."""
     from dob_servo.interface import DISTURBANCE, JOINT_STATES
