@@ -31,7 +31,10 @@ Targets: p99 period error < 0.2 ms, < 0.1 % missed. Results go to
 ``bench/results/realtime.json``.
 
 The nodes run under ordinary scheduling; the plant raises its own stepping and
-executor threads to SCHED_FIFO when permitted. (Running every node under
+executor threads to SCHED_FIFO when permitted, and holds the CPU latency request
+``cpu_latency_us`` of ``config/paper.yaml`` (0 us: idle CPUs poll; its status is in
+``plant_stats.cpu_latency``). Without that request a bare C loop on this VM missed
+0.67 % of its 1-ms deadlines (p99 0.31 ms); see ``dob_servo/cpu_latency.py``. (Running every node under
 SCHED_FIFO, inherited from this process, was tried and removed: the nodes spun
 at ~95 % CPU in start-up and starved the 2-CPU machine for minutes.)
 
