@@ -33,8 +33,8 @@ Targets: p99 period error < 0.2 ms, < 0.1 % missed. Results go to
 The nodes run under ordinary scheduling; the plant raises its own stepping and
 executor threads to SCHED_FIFO when permitted, and holds the CPU latency request
 ``cpu_latency_us`` of ``config/paper.yaml`` (0 us: idle CPUs poll; its status is in
-``plant_stats.cpu_latency``). Without that request a bare C loop on this VM missed
-0.67 % of its 1-ms deadlines (p99 0.31 ms); see ``dob_servo/cpu_latency.py``. (Running every node under
+``plant_stats.cpu_latency``). ``bench_timer_floor.py`` measures the machine's
+floor: the same stepping loop without ROS, with and without that request. (Running every node under
 SCHED_FIFO, inherited from this process, was tried and removed: the nodes spun
 at ~95 % CPU in start-up and starved the 2-CPU machine for minutes.)
 

@@ -21,9 +21,9 @@ value (in microseconds); closing the file drops the request. With 0 an idle
 CPU polls instead of halting, so a sleeping thread wakes at once: this is what
 ``cyclictest`` does by default. On a virtual machine it matters most, as a
 halted vCPU wakes only when the host schedules it again. Measured on this
-project's 2-CPU VM, a C loop sleeping to absolute 1-ms deadlines missed 0.67 %
-of them and had a p99 period error of 0.31 ms; holding 0 made that 0.05 % and
-0.06 ms (``bench/results/realtime.json`` has the node figures).
+project's 2-CPU VM (``bench/bench_timer_floor.py``), the plant's stepping loop
+alone, without ROS, missed 0.62 % of its 1-ms deadlines with a p99 period error
+of 0.30 ms; holding 0 made that 0.013 % and 0.025 ms.
 
 The price is power: the CPUs poll while idle, so top shows them busy.
 Writing the file needs root (or a udev rule giving the user access); without

@@ -37,7 +37,6 @@ from collections import deque
 import gc
 import json
 import math
-import os
 import sys
 import threading
 import time
@@ -56,28 +55,8 @@ from .cpu_latency import CpuLatencyRequest
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from .node_common import descriptor, first_value, joint_state, NodeExit, ns_to_stamp
 from .node_common import run_node, SERVO_QOS, stamp_to_ns
-
-#: Realtime stepping thread: SCHED_FIFO priority (when permitted), busy-wait
-#: before each deadline (ns; sleeping closer overshoots by the timer slack), and
-#: the interpreter's thread switch interval (s; default 5 ms would let the
-#: executor thread hold the GIL for that long).
-REALTIME_PRIORITY = 80
-#: The executor thread shares the GIL with the stepping thread: preempted by
-#: ordinary load while it holds the GIL, it would stall the stepping thread. The
-#: middleware's threads stay as they are (under SCHED_FIFO, Fast DDS start-up
-#: spins and starved this 2-CPU machine).
-REALTIME_EXECUTOR_PRIORITY = 70
-REALTIME_SPIN_NS = 100_000
-REALTIME_SWITCH_INTERVAL = 1e-4
-
-
-def _realtime_scheduling(priority, tid=0):
-    """Make a thread (0: the calling one) SCHED_FIFO if permitted; return the policy's name."""
-    try:
-        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError):
-        return 'SCHED_OTHER (SCHED_FIFO not permitted)'
-    return f'SCHED_FIFO {priority}'
+from .realtime import REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY, REALTIME_SPIN_NS
+from .realtime import realtime_scheduling, REALTIME_SWITCH_INTERVAL, wait_for_deadline
 
 
 class PlantNode(Node):
@@ -292,7 +271,7 @@ class PlantNode(Node):
         """Realtime: start the stepping thread; the executor keeps serving the inputs."""
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
         gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
-        self.rt_executor_policy = _realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
+        self.rt_executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
         self.rt_periods = array('q')  # ns between successive steps
         self.rt_lateness = array('q')  # ns after the step's deadline
         self.rt_ages = array('q')  # command age at each step (periods)
@@ -318,24 +297,13 @@ class PlantNode(Node):
         the grid moves on to the next deadline after now: one late step, no burst.
         """
         try:
-            self.rt_policy = _realtime_scheduling(REALTIME_PRIORITY)
+            self.rt_policy = realtime_scheduling(REALTIME_PRIORITY)
             dt = self.dt_ns
             deadline = self.rt_start_ns
             last = self.rt_start_ns
-            clock = time.monotonic_ns
             while not self.rt_stop.is_set():
-                deadline += dt
-                remaining = deadline - REALTIME_SPIN_NS - clock()
-                if remaining > 0:
-                    time.sleep(remaining * 1e-9)
-                now = clock()
-                while now < deadline:
-                    now = clock()
-                late = now - deadline
-                if late >= dt:
-                    skipped = late // dt
-                    self.rt_skipped += skipped
-                    deadline += skipped * dt
+                now, deadline, skipped = wait_for_deadline(deadline + dt, dt)
+                self.rt_skipped += skipped
                 self.rt_periods.append(now - last)
                 self.rt_lateness.append(now - deadline)
                 last = now

@@ -1,0 +1,82 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Realtime stepping: thread scheduling and the wait for an absolute deadline (no ROS).
+
+The plant's stepping thread and ``bench/bench_timer_floor.py`` share this code,
+so the benchmark measures the very loop the plant runs.
+"""
+
+import os
+import time
+
+#: SCHED_FIFO priority of the stepping thread (when permitted).
+REALTIME_PRIORITY = 80
+#: The executor thread shares the GIL with the stepping thread: preempted by
+#: ordinary load while it holds the GIL, it would stall the stepping thread. The
+#: middleware's threads stay as they are (under SCHED_FIFO, Fast DDS start-up
+#: spins and starved this 2-CPU machine).
+REALTIME_EXECUTOR_PRIORITY = 70
+#: Busy-wait this long before each deadline (ns): sleeping closer overshoots by
+#: the timer slack.
+REALTIME_SPIN_NS = 100_000
+#: The interpreter's thread switch interval (s); the default 5 ms would let the
+#: executor thread hold the GIL for that long.
+REALTIME_SWITCH_INTERVAL = 1e-4
+
+
+def realtime_scheduling(priority, tid=0):
+    """Make a thread (0: the calling one) SCHED_FIFO if permitted; return the policy's name."""
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):
+        return 'SCHED_OTHER (SCHED_FIFO not permitted)'
+    return f'SCHED_FIFO {priority}'
+
+
+def wait_for_deadline(deadline, period, spin_ns=REALTIME_SPIN_NS, clock=time.monotonic_ns):
+    """
+    Sleep, then spin, until the monotonic clock reaches `deadline`.
+
+    Parameters
+    ----------
+    deadline : int
+        Absolute time to wake, ``time.monotonic_ns`` scale (ns).
+    period : int
+        The step period (ns).
+    spin_ns : int
+        Busy-wait this long before the deadline instead of sleeping (ns).
+    clock : callable
+        The clock (ns).
+
+    Returns
+    -------
+    now : int
+        The time of waking (ns), >= `deadline`.
+    deadline : int
+        The deadline of this step: `deadline`, moved on by the periods skipped
+        when waking more than a period late (one late step, no burst).
+    skipped : int
+        The whole periods skipped.
+
+    """
+    remaining = deadline - spin_ns - clock()
+    if remaining > 0:
+        time.sleep(remaining * 1e-9)
+    now = clock()
+    while now < deadline:
+        now = clock()
+    skipped = (now - deadline) // period
+    return now, deadline + skipped * period, skipped

@@ -1,0 +1,52 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""wait_for_deadline: never wakes early, and a late wake skips whole periods (no burst)."""
+
+import time
+
+from dob_servo.realtime import wait_for_deadline
+import pytest
+
+
+def scripted_clock(readings):
+    """Return a clock that gives `readings` (ns) in turn."""
+    values = iter(readings)
+    return lambda: next(values)
+
+
+@pytest.mark.parametrize('late, skipped', [(0, 0), (999, 0), (1000, 1), (2500, 2)])
+def test_late_wake_moves_deadline_by_whole_periods(late, skipped):
+    period, deadline = 1000, 10_000
+    clock = scripted_clock([deadline + late, deadline + late])  # already past: no sleep
+    now, new_deadline, got = wait_for_deadline(deadline, period, spin_ns=100, clock=clock)
+    assert now == deadline + late, f'woke at {now}, the clock said {deadline + late}'
+    assert got == skipped, f'{late} ns late must skip {skipped} periods, got {got}'
+    assert new_deadline == deadline + skipped * period, \
+        f'the deadline must move by the skipped periods: {new_deadline}'
+    assert 0 <= now - new_deadline < period, 'lateness after the skip must be under a period'
+
+
+def test_spins_until_the_deadline():
+    deadline = 10_000
+    clock = scripted_clock([deadline, deadline - 50, deadline - 10, deadline + 3])
+    now, new_deadline, skipped = wait_for_deadline(deadline, 1000, spin_ns=100, clock=clock)
+    assert (now, new_deadline, skipped) == (deadline + 3, deadline, 0), \
+        f'must spin past the early readings: {(now, new_deadline, skipped)}'
+
+
+def test_real_clock_never_wakes_early():
+    deadline = time.monotonic_ns() + 2_000_000
+    now, _, _ = wait_for_deadline(deadline, 1_000_000)
+    assert now >= deadline, f'woke {deadline - now} ns early'
