@@ -60,6 +60,10 @@ def bench_env(domain):
     """Return the environment of the benchmark's processes (private domain, localhost)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
+    if env.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
+        # As scripts/run_experiment.sh: quicker initial discovery, unless a profile is set.
+        env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
+                       os.path.join(REPO, 'config', 'fastdds.xml'))
     return env
 
 
