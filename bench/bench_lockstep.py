@@ -25,15 +25,18 @@ at nice 19), with the speed settings of ``config/paper.yaml``: ``/clock`` every
 to the last step. In the same run, before and after the loop, ``bench/ping.py``
 and ``bench/pong.py`` measure a bare two-process rclpy round trip with the same
 message type and QoS, on rclpy's stock ``SingleThreadedExecutor``, while this
-process holds the same CPU latency request as the plant. Ratio =
-median step time / mean round trip (target <= 1.5). Each repeat also runs the
+process holds the same CPU latency request as the plant: once before each repeat
+and once at the end. Ratio = the median over the repeats of the loop's step time
+over the mean of the round trips measured just before and after it (the machine
+is shared and drifts; target <= 1.5); the median step over the mean of all round
+trips is reported as well. Each repeat also runs the
 plant and the controller alone (no sources: the floor of the loop). The nodes run on
 ``dob_servo.executor.LeanExecutor`` (``run_node``'s default); with
 ``--compare-stock`` each repeat also runs the loop on the stock executor
 (``DOB_SERVO_EXECUTOR=SingleThreadedExecutor``), interleaved, so both are
 measured under the same load. Results go to ``bench/results/lockstep.json``.
 
-Run: ``python bench/bench_lockstep.py [--duration 4] [--repeats 3] [--compare-stock]
+Run: ``python bench/bench_lockstep.py [--duration 8] [--repeats 3] [--compare-stock]
 [--baseline --output bench/results/lockstep_baseline.json]`` (inside the .venv).
 """
 
@@ -232,7 +235,8 @@ def write_result(path, result):
 def main():
     """Run the benchmark and write bench/results/lockstep.json."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
-    parser.add_argument('--duration', type=float, default=4.0, help='simulated s per run')
+    parser.add_argument('--duration', type=float, default=8.0,
+                        help='simulated s per run (8: a paper experiment)')
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--round-trips', type=int, default=3000)
     parser.add_argument('--output', default=os.path.join(RESULTS, 'lockstep.json'))
@@ -252,8 +256,8 @@ def main():
     if opts.baseline:
         settings = {'clock_every': 1, 'cpu_latency_us': -1, 'lookahead_steps': 1}
     latency = settings['cpu_latency_us']
-    pings.append(ping_pong(env, workdir, opts.round_trips, cpu_latency_us=latency))
     for repeat in range(opts.repeats):
+        pings.append(ping_pong(env, workdir, opts.round_trips, cpu_latency_us=latency))
         pairs.append(loop_run(opts, env, workdir, names=PAIR))
         print(f'pair {repeat + 1}/{opts.repeats} (plant + controller): '
               f"{pairs[-1]['steps_per_s']:.0f} steps/s ({pairs[-1]['step_ms']:.3f} ms/step)",
@@ -270,7 +274,11 @@ def main():
     pings.append(ping_pong(env, workdir, opts.round_trips, cpu_latency_us=latency))
     rtt = sum(p['mean_s'] for p in pings) / len(pings)
     step = median_step(loops)
-    ratio = step / rtt
+    # Each repeat against the round trips measured just before and just after it.
+    per_repeat = sorted(
+        loop['step_ms'] / 1e3 / ((pings[i]['mean_s'] + pings[i + 1]['mean_s']) / 2)
+        for i, loop in enumerate(loops))
+    ratio = per_repeat[len(per_repeat) // 2]
     result = {
         'benchmark': 'lockstep loop (plant+controller+reference+disturbance, no recorder) '
                      'vs bare rclpy ping-pong, same run',
@@ -284,7 +292,9 @@ def main():
         'median_step_ms': step * 1e3,
         'ping_pong': pings,
         'round_trip_mean_ms': rtt * 1e3,
+        'ratio_per_repeat': per_repeat,
         'ratio_step_over_round_trip': ratio,
+        'ratio_median_step_over_mean_round_trip': step / rtt,
         'target_ratio': TARGET_RATIO,
         'meets_target': ratio <= TARGET_RATIO,
         'plant_controller_only': {
