@@ -15,24 +15,27 @@
 """
 Shared body of the reference and disturbance nodes: a profile sampled at each step.
 
-The node answers step k of the loop with the profile's value for step k + 1
-(its time plus ``sample_time``), and publishes step 0 at start-up: the value is
-waiting when the controller or plant needs it, so the loop's critical path is
-only plant -> controller -> plant. With ``lookahead`` false it answers with the
-value at the step's own time instead. Changes of the profile parameters are
-validated as a whole and applied at the next step; a frequency change keeps
-the phase of a sine or square wave continuous.
+The node publishes ahead of the loop: on step k, every value not yet
+published through step k + ``lookahead_steps`` (steps 0 to ``lookahead_steps``
+at start-up), so the value is waiting when the controller or plant needs it
+and the loop's critical path is only plant -> controller -> plant. A plant
+that publishes ``/clock`` every n steps (``clock_every``) needs
+``lookahead_steps`` >= n. With ``lookahead`` false it publishes the value at
+the step's own time instead. Changes of the profile parameters are validated
+as a whole and applied from the first step not yet published; a frequency
+change keeps the phase of a sine or square wave continuous.
 
 What marks a step is the ``trigger`` parameter:
 
 - ``clock``: each change of the node's ROS time, i.e. each ``/clock`` message
   under ``use_sim_time`` (a jump callback on the node's clock, so no
   subscription beyond the one ``use_sim_time`` already makes). A clock that
-  starts at 0 does not jump on its first message, so with ``lookahead`` the
-  node publishes steps 0 and 1 at start-up, as soon as that subscription has
-  matched a /clock publisher.
+  starts at 0 does not jump on its first message, so the node publishes its
+  start-up steps as soon as that subscription has matched a /clock
+  publisher.
 - ``joint_states``: each ``/joint_states`` message (its header stamp); works
-  without simulated time, and counts joint states without the joint.
+  without simulated time, counts joint states without the joint, and starts
+  over when the stamps go back (a new run).
 - ``auto`` (default): ``clock`` under ``use_sim_time``, else ``joint_states``.
 
 In lockstep, ``clock`` spares the plant one delivery per source per step and
@@ -76,7 +79,7 @@ PROFILE_DECLARATIONS = {
 
 class SignalSourceNode(Node):
     """
-    Publish a profile's value for every joint state.
+    Publish a profile's value for every step of the loop, ahead of it.
 
     Subclasses set NODE_NAME, TOPIC, UNIT and ``message(ns, t, value)``.
     """
@@ -208,7 +211,7 @@ class SignalSourceNode(Node):
 
     def on_clock_jump(self, jump):
         """
-        Answer a change of the ROS time (a /clock message) with the next step's value.
+        Answer a change of the ROS time (a /clock message): publish through it + the lead.
 
         ``use_sim_time`` keeps only the newest /clock message (depth 1), so
         a source that fell behind sees the clock skip steps: it publishes
