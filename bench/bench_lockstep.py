@@ -50,6 +50,8 @@ import sys
 import tempfile
 import time
 
+from dob_servo.realtime import REALTIME_CONTROLLER_PRIORITY
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 BIN = os.path.join(os.environ.get('DOB_SERVO_VENV', os.path.join(REPO, '.venv')), 'bin')
@@ -148,6 +150,8 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source
     with open(log_path, 'a', encoding='utf-8') as log:
         names = names if peers else ()
         alone = [] if 'reference' in names else ['-p', 'wait_for_reference:=false']
+        if 'mode:=realtime' in plant_params:  # as scripts/run_experiment.sh
+            alone += ['-p', f'realtime_priority:={REALTIME_CONTROLLER_PRIORITY}']
         sources = [a for param in source_params for a in ('-p', param)]
         peers = [start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
                         *files, *(alone if name == 'controller' else sources)], env, log)

@@ -27,18 +27,22 @@ run), and the age of the command each step used, in periods (0: the answer to
 that step's joint state; the paper's DOB with tau = 1 ms tolerates 1, not 2).
 The target uses the larger of missed and lost. The controller's ``non_finite``
 fault count (diverged loop: reset and hold) comes from its closing summary.
-Targets: p99 period error < 0.2 ms, < 0.1 % missed. Results go to
-``bench/results/realtime.json``.
+Targets: p99 period error < 0.2 ms, < 0.1 % missed, on the medians of
+``--repeats`` runs of the full loop (stalls of the shared host make single runs
+scatter). Results go to ``bench/results/realtime.json``.
 
 The nodes run under ordinary scheduling; the plant raises its own stepping and
 executor threads to SCHED_FIFO when permitted, and holds the CPU latency request
 ``cpu_latency_us`` of ``config/paper.yaml`` (0 us: idle CPUs poll; its status is in
-``plant_stats.cpu_latency``). ``bench_timer_floor.py`` measures the machine's
-floor: the same stepping loop without ROS, with and without that request. (Running every node under
-SCHED_FIFO, inherited from this process, was tried and removed: the nodes spun
-at ~95 % CPU in start-up and starved the 2-CPU machine for minutes.)
+``plant_stats.cpu_latency``); the controller gets ``realtime_priority`` 60, as
+``scripts/run_experiment.sh`` gives it in realtime. ``bench_timer_floor.py``
+measures the machine's floor: the same stepping loop without ROS, with and
+without that request. (Running every node under SCHED_FIFO, inherited from this
+process, was tried and removed: the nodes spun at ~95 % CPU in start-up and
+starved the 2-CPU machine for minutes.)
 
-Run: ``python bench/bench_realtime.py [--duration 60] [--domain N]`` (inside the .venv).
+Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--domain N]``
+(inside the .venv).
 """
 
 import argparse
@@ -50,6 +54,7 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
+from dob_servo.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
 
 TARGET_P99_MS = 0.2
 TARGET_MISSED_PERCENT = 0.1
@@ -102,14 +107,25 @@ def main():
     parser.add_argument('--output', default=os.path.join(RESULTS, 'realtime.json'))
     parser.add_argument('--domain', type=int, default=190 + os.getpid() % 40,
                         help='ROS_DOMAIN_ID (Fast DDS: at most 232)')
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='runs of the full loop; the targets use their medians')
     parser.add_argument('--skip-plant-only', action='store_true',
                         help='do not also time the plant alone (the timer without load)')
     opts = parser.parse_args()
     env = bench_env(opts.domain)
-    runs = {'full_loop': measure(opts.duration, env, peers=True)}
+    repeats = []
+    for repeat in range(opts.repeats):
+        repeats.append(measure(opts.duration, env, peers=True))
+        print(f"full loop {repeat + 1}/{opts.repeats}: p99 "
+              f"{repeats[-1]['period_error_p99_ms']:.3f} ms, "
+              f"{repeats[-1]['missed_percent']:.3f} % missed", flush=True)
+    by_missed = sorted(repeats, key=lambda run: run['missed_percent'])
+    runs = {'full_loop': by_missed[len(by_missed) // 2]}  # the median run, in full
     if not opts.skip_plant_only:
         runs['plant_only'] = measure(opts.duration, env, peers=False)
     full = runs['full_loop']
+    p99 = sorted(run['period_error_p99_ms'] for run in repeats)[len(repeats) // 2]
+    missed = full['missed_percent']
     result = {
         'benchmark': 'realtime plant at 1 kHz (stepping thread, absolute deadlines) with '
                      'controller, reference and disturbance (no recorder); the plant alone '
@@ -117,14 +133,21 @@ def main():
         'experiment': 'sine_disturbance/pid_dob',
         'duration_s': opts.duration,
         'node_scheduling': 'SCHED_OTHER (the plant: stepping thread SCHED_FIFO 80, executor '
-                           'thread SCHED_FIFO 70, when permitted)',
+                           'thread SCHED_FIFO 70; the controller: executor thread SCHED_FIFO '
+                           f'{REALTIME_CONTROLLER_PRIORITY} from the first joint state; when '
+                           'permitted)',
+        'repeats': opts.repeats,
+        'full_loop_repeats': [{key: run.get(key) for key in (
+            'period_error_p99_ms', 'period_error_max_ms', 'missed_percent',
+            'command_age_p99_periods', 'steps_command_older_than_1_period')}
+            for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],
         'period_error_p50_ms': full['period_error_p50_ms'],
-        'period_error_p99_ms': full['period_error_p99_ms'],
+        'period_error_p99_ms': p99,
         'period_error_max_ms': full['period_error_max_ms'],
-        'missed_percent': full['missed_percent'],
-        'meets_p99_target': full['meets_p99_target'],
-        'meets_missed_target': full['meets_missed_target'],
+        'missed_percent': missed,
+        'meets_p99_target': p99 < TARGET_P99_MS,
+        'meets_missed_target': missed < TARGET_MISSED_PERCENT,
         'command_age_p99_periods': full.get('command_age_p99_periods'),
         'steps_command_older_than_1_period': full.get('steps_command_older_than_1_period'),
         'runs': runs,

@@ -22,6 +22,7 @@ state it answers. Parameter changes are validated in the on-set callback
 """
 
 from array import array
+import gc
 import math
 
 from rcl_interfaces.msg import SetParametersResult
@@ -36,6 +37,7 @@ from .interface import REFERENCE
 from .node_common import check_parameters, descriptor, first_value, joint_state
 from .node_common import parameter_value, run_node
 from .node_common import SERVO_QOS, stamp_to_ns
+from .realtime import realtime_scheduling
 
 _DEFAULTS = ControllerConfig()
 
@@ -86,6 +88,10 @@ class ControllerNode(Node):
         self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=True))
         self.declare_parameter('wait_for_reference', True, descriptor(
             'wait for the reference stamped like each joint state (false: use the latest)'))
+        self.declare_parameter('realtime_priority', 0, descriptor(
+            'SCHED_FIFO priority of the executor thread from the first joint state on, when '
+            'permitted (0: ordinary scheduling); for a realtime plant', None, 0, 99,
+            read_only=True, integer=True))
         for name, (default, desc) in _declarations().items():
             self.declare_parameter(name, default, desc)
         self.joint = self.get_parameter('joint_name').value
@@ -99,6 +105,7 @@ class ControllerNode(Node):
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
                        'non_finite': 0}
         self.last_u = 0.0
+        self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
         self.wait_for_reference = self.get_parameter('wait_for_reference').value
         self.add_on_set_parameters_callback(self.validate_parameters)
@@ -170,6 +177,8 @@ class ControllerNode(Node):
 
     def on_joint_state(self, msg):
         """Run one controller step for this measurement."""
+        if self.realtime_priority:
+            self.enter_realtime()
         y, reason = first_value(msg, 'position', self.joint)
         if reason:
             self.faults['bad_joint_state'] += 1
@@ -190,6 +199,18 @@ class ControllerNode(Node):
                 self.pending_state = (ns, y, msg.header.stamp)
             return
         self.step(ns, msg.header.stamp, y, self.reference)
+
+    def enter_realtime(self):
+        """
+        Raise the executor thread to SCHED_FIFO (once, at the first joint state).
+
+        Only now, after discovery: the middleware's threads keep ordinary
+        scheduling. Start-up objects are frozen out of the garbage collector's
+        way (shorter pauses).
+        """
+        priority, self.realtime_priority = self.realtime_priority, 0
+        gc.freeze()
+        self.get_logger().info(f'executor thread: {realtime_scheduling(priority)}')
 
     def step(self, ns, stamp, y, r):
         """Apply staged parameters, step the core controller, publish."""

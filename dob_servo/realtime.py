@@ -29,6 +29,9 @@ REALTIME_PRIORITY = 80
 #: middleware's threads stay as they are (under SCHED_FIFO, Fast DDS start-up
 #: spins and starved this 2-CPU machine).
 REALTIME_EXECUTOR_PRIORITY = 70
+#: The controller's executor thread in realtime runs (``realtime_priority``; set by
+#: scripts/run_experiment.sh and bench_realtime): below the plant's threads.
+REALTIME_CONTROLLER_PRIORITY = 60
 #: Busy-wait this long before each deadline (ns): sleeping closer overshoots by
 #: the timer slack.
 REALTIME_SPIN_NS = 100_000

@@ -465,6 +465,32 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     assert "'bad_joint_state': 2" in out, f'bad joint states not counted:\n{out}'
 
 
+def test_controller_realtime_priority_from_first_joint_state(probe, tmp_path):
+    """realtime_priority: ordinary scheduling until the first joint state, then SCHED_FIFO."""
+    from dob_servo.interface import COMMAND, JOINT_STATES
+    from dob_servo.node_common import joint_state
+    from sensor_msgs.msg import JointState
+
+    controller = NodeProcess('controller', ros_helpers.BIN / 'controller', sine_disturbance_args(
+        ['-p', 'wait_for_reference:=false', '-p', 'realtime_priority:=60']), tmp_path)
+    commands = []
+    with wired(probe, controller, (JointState, JOINT_STATES), (JointState, COMMAND),
+               commands.append) as pub:
+        before = os.sched_getscheduler(controller.pid)
+        pub.publish(joint_state('servo', 0, position=[0.1]))
+        probe.wait_for(lambda: commands, 10.0, 'the command of state 0', [controller])
+        after = os.sched_getscheduler(controller.pid)  # the main (executor) thread
+        code = controller.stop(signal.SIGINT)
+        out = controller.output()
+    assert before == os.SCHED_OTHER, f'policy {before} before the first joint state'
+    permitted = os.geteuid() == 0
+    assert after == (os.SCHED_FIFO if permitted else os.SCHED_OTHER), \
+        f'policy {after} after the first joint state (root: {permitted})\n{out}'
+    expected = 'SCHED_FIFO 60' if permitted else 'SCHED_OTHER (SCHED_FIFO not permitted)'
+    assert f'executor thread: {expected}' in out, f'the policy was not logged:\n{out}'
+    assert code == 0 and 'Traceback' not in out, f'controller exit {code}:\n{out}'
+
+
 def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
     """Under use_sim_time the source answers /clock t_k with every step through k + lead."""
     from dob_servo.interface import DISTURBANCE
