@@ -23,6 +23,20 @@ import threading
 TEARDOWN_TIMEOUT = 10.0
 
 
+def sigint_without_keyboard_interrupt():
+    """
+    Make Python's own SIGINT handler a no-op; call it before ``rclpy.init``.
+
+    rclpy installs its handler over Python's and still calls Python's after
+    its own: that one would raise KeyboardInterrupt at whatever bytecode runs
+    next, also inside a C++ call such as a ``take_message`` converting a
+    message, which then fails as a RuntimeError with a traceback instead of
+    stopping. rclpy's handler alone wakes the executor (its SIGINT guard
+    condition) and shuts the context down, which ends ``spin`` cleanly.
+    """
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
+
+
 def ignore_stop_signals():
     """
     Ignore SIGINT and SIGTERM from here on: the process is on its way out.

@@ -35,6 +35,7 @@ from sensor_msgs.msg import JointState
 from .core.errors import DobServoError
 from .executor import LeanExecutor
 from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
+from .exit_signals import sigint_without_keyboard_interrupt
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
 #: so a subscriber (the recorder) that matches a little late still gets every sample.
@@ -218,6 +219,7 @@ def destroy_and_shut_down(node, name, code):
 
 def _run_node(node_class, args):
     # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context.
+    sigint_without_keyboard_interrupt()
     if not init_ros(args, f'[{node_class.NODE_NAME}]', SignalHandlerOptions.ALL):
         return 2
     node = None

@@ -50,3 +50,23 @@ def test_cancelled_watchdog_leaves_the_exit_code_alone():
                            'time.sleep(0.6)\n'], capture_output=True, text=True, timeout=20)
     assert done.returncode == 0, f'exit code {done.returncode}: {done.stderr}'
     assert done.stderr == '', f'unexpected stderr: {done.stderr!r}'
+
+
+SIGINT_DURING_WORK = """
+import os, signal
+from dob_servo.exit_signals import sigint_without_keyboard_interrupt
+sigint_without_keyboard_interrupt()
+os.kill(os.getpid(), signal.SIGINT)
+total = sum(range(100_000))  # bytecodes run after the signal: no KeyboardInterrupt here
+print('finished', total)
+"""
+
+
+def test_sigint_raises_no_keyboard_interrupt_mid_work():
+    """After sigint_without_keyboard_interrupt a SIGINT lets running Python code finish."""
+    done = subprocess.run([sys.executable, '-c', SIGINT_DURING_WORK], capture_output=True,
+                          text=True, timeout=20)
+    assert done.returncode == 0 and 'KeyboardInterrupt' not in done.stderr, \
+        f'exit code {done.returncode}: {done.stderr}'
+    assert done.stdout.strip() == f'finished {sum(range(100_000))}', \
+        f'the work was interrupted: {done.stdout!r}'
