@@ -141,8 +141,6 @@ class PlantNode(Node):
         self.held_command = (0.0, None, None)  # realtime: (u, received ns, stamp ns)
         self.held_disturbance = 0.0
         self.early_disturbances = deque(maxlen=10_000)  # realtime: (stamp ns, d) not yet due
-        self.periods = []
-        self.last_tick = None
         self.applied = None
         # Lockstep hot path: the read-only wait_for_disturbance and the plant state layout.
         self.wait_disturbance = self.get_parameter('wait_for_disturbance').value

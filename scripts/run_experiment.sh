@@ -21,14 +21,10 @@ case "$mode" in lockstep|realtime) ;; *) echo "run_experiment.sh: unknown mode '
 
 # shellcheck disable=SC1091
 source "$venv/bin/activate"
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# shellcheck source=scripts/ros_env.sh disable=SC1091
+source "$repo/scripts/ros_env.sh"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
 export PYTHONUNBUFFERED=1
-# Quicker initial discovery (config/fastdds.xml), unless the caller chose a profile.
-if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \
-    [ "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" = rmw_fastrtps_cpp ]; then
-  export FASTRTPS_DEFAULT_PROFILES_FILE="$config/fastdds.xml"
-fi
 params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
         --params-file "$config/experiments/$experiment.yaml")
 mkdir -p "$(dirname "$out")"
@@ -76,8 +72,8 @@ if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
   recording=1
 fi
 # In realtime the controller's executor thread goes SCHED_FIFO 60 (below the
-# plant's threads) once the loop runs: commands then answer the joint state of
-# the same step (p99 age 1 period, against 6-13 at ordinary priority).
+# plant's threads; dob_servo.realtime.REALTIME_CONTROLLER_PRIORITY) once the loop
+# runs: the commands' age p99 was 4-8 periods, against 94-255 at ordinary priority.
 controller_args=()
 [ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60)
 start controller "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}

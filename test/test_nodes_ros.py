@@ -430,6 +430,43 @@ def sine_disturbance_args(extra=()):
     return [a for f in files for a in ('--params-file', f)] + list(extra)
 
 
+@contextmanager
+def clock_driven_disturbance(probe, tmp_path, lead, on_message):
+    """
+    Run a disturbance node `lead` steps ahead, driven by the probe's /clock.
+
+    Yields ``(source, clock_step)``: ``clock_step(k)`` publishes /clock t_k and
+    waits for the value of step k + lead. `on_message` gets each disturbance;
+    the start-up steps 0..lead have arrived when the block starts.
+    """
+    from dob_servo.interface import DISTURBANCE
+    from dob_servo.node_common import ns_to_stamp, stamp_to_ns
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
+        ['-p', f'lookahead_steps:={lead}']), tmp_path)
+    seen = set()
+
+    def on_disturbance(msg):
+        seen.add(stamp_to_ns(msg.header.stamp))
+        on_message(msg)
+
+    with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
+               on_disturbance) as pub:
+
+        def clock_step(k):
+            clock = Clock()
+            ns_to_stamp(k * 1_000_000, clock.clock)
+            pub.publish(clock)
+            probe.wait_for(lambda: (k + lead) * 1_000_000 in seen, 10.0,
+                           f'the value of step {k + lead}', [source])
+
+        probe.wait_for(lambda: len(seen) >= lead + 1, 10.0, f'the start-up steps 0..{lead}',
+                       [source])
+        yield source, clock_step
+
+
 def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     from dob_servo.core.config import paper_experiment
     from dob_servo.interface import COMMAND, JOINT_STATES
@@ -493,26 +530,16 @@ def test_controller_realtime_priority_from_first_joint_state(probe, tmp_path):
 
 def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
     """Under use_sim_time the source answers /clock t_k with every step through k + lead."""
-    from dob_servo.interface import DISTURBANCE
-    from dob_servo.node_common import ns_to_stamp, stamp_to_ns
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
+    from dob_servo.node_common import stamp_to_ns
 
     lead = 3
-    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
-        ['-p', f'lookahead_steps:={lead}']), tmp_path)
     got = {}
-    with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
-               lambda m: got.setdefault(stamp_to_ns(m.header.stamp), []).append(m.effort[0])
-               ) as pub:
-        probe.wait_for(lambda: len(got) >= lead + 1, 10.0, f'the start-up steps 0..{lead}',
-                       [source])
+    with clock_driven_disturbance(
+            probe, tmp_path, lead,
+            lambda m: got.setdefault(stamp_to_ns(m.header.stamp), []).append(m.effort[0])
+            ) as (source, clock_step):
         for k in (1, 2, 7, 8):  # the clock skips 3..6, as a decimated or lost /clock does
-            clock = Clock()
-            ns_to_stamp(k * 1_000_000, clock.clock)
-            pub.publish(clock)
-            probe.wait_for(lambda: (k + lead) * 1_000_000 in got, 10.0,
-                           f'the value of step {k + lead}', [source])
+            clock_step(k)
         time.sleep(0.2)
         code = source.stop(signal.SIGINT)
         out = source.output()
@@ -529,26 +556,13 @@ def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
 
 def test_source_amplitude_and_frequency_change_at_next_unpublished_step(probe, tmp_path):
     """ros2 param set on the disturbance: new amplitude, then new frequency without a jump."""
-    from dob_servo.interface import DISTURBANCE
-    from dob_servo.node_common import ns_to_stamp, stamp_to_ns
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
+    from dob_servo.node_common import stamp_to_ns
 
-    lead = 3
-    source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(
-        ['-p', f'lookahead_steps:={lead}']), tmp_path)
     got = {}
-    with wired(probe, source, (Clock, '/clock'), (JointState, DISTURBANCE),
-               lambda m: got.setdefault(stamp_to_ns(m.header.stamp), m.effort[0])) as pub:
-
-        def clock_step(k):
-            clock = Clock()
-            ns_to_stamp(k * 1_000_000, clock.clock)
-            pub.publish(clock)
-            probe.wait_for(lambda: (k + lead) * 1_000_000 in got, 10.0,
-                           f'the value of step {k + lead}', [source])
-
-        probe.wait_for(lambda: len(got) >= lead + 1, 10.0, 'the start-up steps', [source])
+    with clock_driven_disturbance(
+            probe, tmp_path, 3,
+            lambda m: got.setdefault(stamp_to_ns(m.header.stamp), m.effort[0])
+            ) as (source, clock_step):
         clock_step(1)  # published through step 4
         for values in ({'amplitude': 5.0}, {'frequency_hz': 2.0}):
             result = probe.set_parameters(values, node='disturbance')[0]
