@@ -21,10 +21,14 @@ case "$mode" in lockstep|realtime) ;; *) echo "run_experiment.sh: unknown mode '
 
 # shellcheck disable=SC1091
 source "$venv/bin/activate"
-# shellcheck source=scripts/ros_env.sh disable=SC1091
-source "$repo/scripts/ros_env.sh"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
 export PYTHONUNBUFFERED=1
+# Quicker initial discovery (config/fastdds.xml), unless the caller chose a profile.
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \
+    [ "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" = rmw_fastrtps_cpp ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$config/fastdds.xml"
+fi
 params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
         --params-file "$config/experiments/$experiment.yaml")
 mkdir -p "$(dirname "$out")"

@@ -10,8 +10,12 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 # shellcheck disable=SC1091
 source "$venv/bin/activate"
-# shellcheck source=scripts/ros_env.sh disable=SC1091
-source "$repo/scripts/ros_env.sh"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (($$ % 90)) + 110 ))}"
+# Quicker initial discovery (config/fastdds.xml), unless the caller chose a profile.
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \
+    [ "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" = rmw_fastrtps_cpp ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$repo/config/fastdds.xml"
+fi
 cd "$repo"
 exec python -m pytest -p no:cacheprovider "$@"
