@@ -25,7 +25,10 @@ the error |period - dt| of the intervals between steps (p50, p99, max),
 stops after ``duration / dt`` steps, so every skipped deadline lengthens the
 run), and the age of the command each step used, in periods (0: the answer to
 that step's joint state; the paper's DOB with tau = 1 ms tolerates 1, not 2).
-The target uses the larger of missed and lost. The controller's ``non_finite``
+The target uses the larger of missed and lost. ``step_work`` is the stepping
+thread's time per step (it takes the inputs itself), ``host_steal_ms`` the
+steal time /proc/stat counted during the run (the hypervisor running other
+guests on these CPUs). The controller's ``non_finite``
 fault count (diverged loop: reset and hold) comes from its closing summary.
 Targets: p99 period error < 0.2 ms, < 0.1 % missed, on the medians of
 ``--repeats`` runs of the full loop (stalls of the shared host make single runs
@@ -63,7 +66,8 @@ PLANT_KEYS = ('period_error_p50_ms', 'period_error_p99_ms', 'period_error_max_ms
               'deadline_lateness_p99_ms', 'deadline_lateness_max_ms', 'late_periods',
               'missed_periods', 'lost_periods', 'command_age_p50_periods',
               'command_age_p99_periods', 'command_age_max_periods',
-              'steps_command_older_than_1_period', 'command_age_counts', 'scheduling')
+              'steps_command_older_than_1_period', 'command_age_counts', 'step_work_p99_ms',
+              'step_work_max_ms', 'scheduling')
 
 
 def controller_faults(log):
@@ -76,9 +80,20 @@ def controller_faults(log):
     return faults
 
 
+def host_steal_ms():
+    """Return the time the hypervisor ran other guests on this machine's CPUs (ms, all CPUs)."""
+    try:
+        with open('/proc/stat', encoding='ascii') as handle:
+            fields = handle.readline().split()
+        return 1e3 * int(fields[8]) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def measure(duration, env, peers):
     """Run the realtime loop (or the plant alone) once; return the result dict."""
     workdir = tempfile.mkdtemp(prefix='bench_realtime_')
+    steal_before = host_steal_ms()
     code, stats, log = run_loop(['mode:=realtime', f'duration:={duration}'], env, workdir,
                                 timeout=120.0 + 3.0 * duration, peers=peers)
     if code != 0 or 'period_error_p99_ms' not in stats:
@@ -86,7 +101,9 @@ def measure(duration, env, peers):
     steps = stats['steps']
     missed = max(stats['lost_periods'], stats['missed_periods'])
     missed_percent = 100.0 * missed / (steps + stats['lost_periods'])
-    result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone'}
+    steal_after = host_steal_ms()
+    result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone',
+              'host_steal_ms': None if steal_before is None else steal_after - steal_before}
     result.update({key: stats[key] for key in PLANT_KEYS if key in stats})
     result.update({
         'missed_percent': missed_percent,
@@ -139,7 +156,8 @@ def main():
         'repeats': opts.repeats,
         'full_loop_repeats': [{key: run.get(key) for key in (
             'period_error_p99_ms', 'period_error_max_ms', 'missed_percent',
-            'command_age_p99_periods', 'steps_command_older_than_1_period')}
+            'command_age_p99_periods', 'steps_command_older_than_1_period', 'step_work_p99_ms',
+            'host_steal_ms')}
             for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],
         'period_error_p50_ms': full['period_error_p50_ms'],

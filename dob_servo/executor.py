@@ -41,7 +41,10 @@ conditions, waitables such as the QoS event handlers, tasks from
   missed between the wake-up and rclpy's Python-level SIGTERM handler;
 - takes one message (request, response) per ready entity per wake-up, in
   rclpy's order (per node: timers, subscriptions, guard conditions,
-  clients, services), like the stock executor.
+  clients, services), like the stock executor;
+- leaves out the subscriptions marked with :func:`poll_subscription`, whose
+  owner takes the messages itself with :func:`take_messages` (the realtime
+  plant's stepping thread).
 
 Callback groups are not consulted: with one thread and synchronous
 callbacks, nothing ever runs concurrently, which is all a callback group can
@@ -61,6 +64,48 @@ from rclpy.utilities import timeout_sec_to_nsec
 #: Longest single wait of :meth:`LeanExecutor.spin` (ns): a stop signal whose
 #: handler has not run yet is seen within this time at the latest.
 SPIN_WAIT_LIMIT_NS = 500_000_000
+
+_POLLED = '_dob_servo_polled'
+
+
+def poll_subscription(subscription):
+    """
+    Leave `subscription` out of :class:`LeanExecutor`'s wait set; return it.
+
+    Its messages then wait in the middleware's history (its QoS depth) until
+    the owner takes them with :func:`take_messages`, from any one thread; its
+    callback is never called. Its QoS event handlers are left out too: they
+    share the reader's status condition, which stays triggered while data
+    waits, so waiting on them would spin. Mark it right after creating it,
+    before the executor next waits.
+    """
+    for entity in (subscription, *subscription.event_handlers):
+        setattr(entity, _POLLED, True)
+    return subscription
+
+
+def take_messages(subscription):
+    """
+    Take every message queued on `subscription`, oldest first.
+
+    Returns
+    -------
+    list
+        The messages (empty when none is queued or the subscription is
+        destroyed).
+
+    """
+    messages = []
+    handle = subscription.handle
+    try:
+        with handle:
+            while True:
+                taken = handle.take_message(subscription.msg_type, subscription.raw)
+                if taken is None:
+                    return messages
+                messages.append(taken[0])
+    except InvalidHandle:
+        return messages
 
 
 class _WaitPlan:
@@ -88,7 +133,8 @@ class _WaitPlan:
         subs, timers, clients, services, guards = [], [], [], [], []
         for node in nodes:
             entry = ([t for t in node.timers if self._enter(t.handle)],
-                     [s for s in node.subscriptions if self._enter(s.handle)],
+                     [s for s in node.subscriptions
+                      if not getattr(s, _POLLED, False) and self._enter(s.handle)],
                      [g for g in node.guards if self._enter(g.handle)],
                      [c for c in node.clients if self._enter(c.handle)],
                      [s for s in node.services if self._enter(s.handle)])
@@ -97,7 +143,8 @@ class _WaitPlan:
             guards += entry[2]
             clients += entry[3]
             services += entry[4]
-            waitables = [w for w in node.waitables if self._enter(w)]
+            waitables = [w for w in node.waitables
+                         if not getattr(w, _POLLED, False) and self._enter(w)]
             self.waitables += waitables
             self.nodes.append((node, entry))
         own = [g for g in (executor._guard, executor._sigint_gc)

@@ -101,10 +101,32 @@ def first_value(msg, field, joint):
         missing entry or a non-finite value.
 
     """
-    names = list(msg.name)
+    return joint_value(list(msg.name), getattr(msg, field), field, joint)
+
+
+def joint_value(names, values, field, joint):
+    """
+    Return ``values[names.index(joint)]`` as a float, or None with a reason.
+
+    Parameters
+    ----------
+    names : list of str
+        The message's joint names.
+    values : sequence of float
+        One of its ``position``, ``velocity``, ``effort`` arrays.
+    field : str
+        That array's name (for the reason).
+    joint : str
+        The joint wanted.
+
+    Returns
+    -------
+    tuple
+        ``(value, None)`` or ``(None, reason)``, as :func:`first_value`.
+
+    """
     if joint not in names:
         return None, f'joint {joint!r} not in {names}'
-    values = getattr(msg, field)
     index = names.index(joint)
     if index >= len(values):
         return None, f'{field} has no entry for joint {joint!r}'

@@ -28,8 +28,10 @@ realtime
     start + k dt (sleep, then a short spin; SCHED_FIFO when permitted); the last
     command is held, and zeroed after ``command_timeout`` s without one
     (watchdog). A deadline missed by more than a period is counted and the
-    thread resynchronises to the grid (no burst of catch-up steps). The
-    executor keeps serving the inputs and parameters in the main thread.
+    thread resynchronises to the grid (no burst of catch-up steps). That
+    thread takes the command and disturbance messages itself at each step; the
+    executor serves only parameters and timers in the main thread, so it never
+    holds the GIL at a deadline.
 """
 
 from array import array
@@ -37,6 +39,7 @@ from collections import deque
 import gc
 import json
 import math
+import struct
 import sys
 import threading
 import time
@@ -47,14 +50,17 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
+from .bag.cdr import decode_joint_state
+from .bag.errors import BagError
 from .core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
 from .core.errors import ConfigError
 from .core.plant import MeasurementNoise, Plant
 from .core.timebase import dt_to_ns
 from .cpu_latency import CpuLatencyRequest
+from .executor import poll_subscription, take_messages
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
-from .node_common import descriptor, first_value, joint_state, NodeExit, ns_to_stamp
-from .node_common import run_node, SERVO_QOS, stamp_to_ns
+from .node_common import descriptor, first_value, joint_state, joint_value, NodeExit
+from .node_common import ns_to_stamp, run_node, SERVO_QOS, stamp_to_ns
 from .realtime import REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY, REALTIME_SPIN_NS
 from .realtime import realtime_scheduling, REALTIME_SWITCH_INTERVAL, wait_for_deadline
 
@@ -152,9 +158,15 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
-        self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command, SERVO_QOS)
+        # Realtime: the stepping thread takes the inputs as CDR bytes (take_inputs).
+        realtime = self.mode == 'realtime'
+        self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command, SERVO_QOS,
+                                                raw=realtime)
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
-                                                 SERVO_QOS)
+                                                 SERVO_QOS, raw=realtime)
+        if realtime:
+            poll_subscription(self.cmd_sub)
+            poll_subscription(self.dist_sub)
         self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
         if self.cpu_latency.microseconds >= 0:
             log = self.get_logger().info if self.cpu_latency.held else self.get_logger().warn
@@ -207,17 +219,35 @@ class PlantNode(Node):
             self.start_realtime()
 
     # -- inputs -------------------------------------------------------------
-    def on_command(self, msg):
-        """Store the command u of the step it answers."""
-        u, reason = first_value(msg, 'effort', self.joint)
+    def read_input(self, msg, fault):
+        """Return (value, stamp ns) of a command or disturbance, or None (counted as `fault`)."""
+        value, reason = first_value(msg, 'effort', self.joint)
+        return self.accept_input(value, reason, fault, stamp_to_ns(msg.header.stamp))
+
+    def read_raw_input(self, data, fault):
+        """As :meth:`read_input`, from the CDR bytes of a JointState (realtime)."""
+        try:
+            stamp, names, _, _, effort = decode_joint_state(data)
+        except (BagError, ValueError, struct.error, UnicodeDecodeError) as error:
+            return self.accept_input(None, f'undecodable JointState ({error})', fault, None)
+        value, reason = joint_value(names, effort, 'effort', self.joint)
+        return self.accept_input(value, reason, fault, stamp)
+
+    def accept_input(self, value, reason, fault, ns):
+        """Return (value, ns), or count `fault`, warn (throttled) and return None."""
         if reason:
-            self.faults['bad_command'] += 1
-            self.get_logger().warn(f'ignored command: {reason}', throttle_duration_sec=1.0)
+            self.faults[fault] += 1
+            what = fault.split('_', 1)[1]
+            self.get_logger().warn(f'ignored {what}: {reason}', throttle_duration_sec=1.0)
+            return None
+        return value, ns
+
+    def on_command(self, msg):
+        """Lockstep: store the command u of the step it answers."""
+        entry = self.read_input(msg, 'bad_command')
+        if entry is None:
             return
-        ns = stamp_to_ns(msg.header.stamp)
-        if self.mode == 'realtime':
-            self.held_command = (u, time.monotonic_ns(), ns)  # one atomic assignment
-            return
+        u, ns = entry
         if ns < self.k * self.dt_ns:
             self.faults['stale'] += 1
             return
@@ -225,21 +255,35 @@ class PlantNode(Node):
         self.try_advance()
 
     def on_disturbance(self, msg):
-        """Store the input disturbance d of a step."""
-        d, reason = first_value(msg, 'effort', self.joint)
-        if reason:
-            self.faults['bad_disturbance'] += 1
-            self.get_logger().warn(f'ignored disturbance: {reason}', throttle_duration_sec=1.0)
+        """Lockstep: store the input disturbance d of a step."""
+        entry = self.read_input(msg, 'bad_disturbance')
+        if entry is None:
             return
-        ns = stamp_to_ns(msg.header.stamp)
-        if self.mode == 'realtime':
-            self.early_disturbances.append((ns, d))  # deque appends are thread-safe
-            return
+        d, ns = entry
         if ns < self.k * self.dt_ns:
             self.faults['stale'] += 1
             return
         self.disturbances[ns] = d
         self.try_advance()
+
+    def take_inputs(self, now):
+        """
+        Realtime: take the commands and disturbances queued since the last step.
+
+        The stepping thread takes them itself, as CDR bytes (the executor leaves
+        these two subscriptions alone), so no other thread holds the GIL at a
+        deadline, and decodes only what it needs. The newest command is held,
+        received at `now` (the watchdog's clock, within a period of its
+        arrival); each disturbance waits for its step.
+        """
+        for data in take_messages(self.cmd_sub):
+            entry = self.read_raw_input(data, 'bad_command')
+            if entry is not None:
+                self.held_command = (entry[0], now, entry[1])
+        for data in take_messages(self.dist_sub):
+            entry = self.read_raw_input(data, 'bad_disturbance')
+            if entry is not None:
+                self.early_disturbances.append((entry[1], entry[0]))
 
     # -- stepping -----------------------------------------------------------
     def try_advance(self):
@@ -273,6 +317,7 @@ class PlantNode(Node):
         self.rt_periods = array('q')  # ns between successive steps
         self.rt_lateness = array('q')  # ns after the step's deadline
         self.rt_ages = array('q')  # command age at each step (periods)
+        self.rt_work = array('q')  # ns from waking to the end of the step's work
         self.rt_no_command = 0
         self.rt_skipped = 0
         self.rt_error = None
@@ -307,6 +352,7 @@ class PlantNode(Node):
                 last = now
                 self.rt_last_ns = now
                 self.realtime_step(now)
+                self.rt_work.append(time.monotonic_ns() - now)
                 if self.k >= self.steps:
                     break
         except Exception as error:  # noqa: BLE001 - handed to the executor thread
@@ -318,6 +364,7 @@ class PlantNode(Node):
 
     def realtime_step(self, now):
         """Apply step k with the held command (watchdog-zeroed when stale) and publish."""
+        self.take_inputs(now)
         u, received, stamp = self.held_command
         if received is None:
             self.rt_no_command += 1
@@ -449,8 +496,10 @@ class PlantNode(Node):
         Period error is |period - dt| of the intervals between steps (ms).
         ``missed_periods`` counts the periods an interval spans beyond its own,
         sum(max(round(period / dt) - 1, 0)); ``late_periods`` the intervals longer
-        than 1.5 dt; ``lost_periods`` round(wall / dt) - steps. The command age of
-        a step is k minus the step its command answers (0: no delay).
+        than 1.5 dt; ``lost_periods`` round(wall / dt) - steps. ``step_work`` is
+        the stepping thread's time from waking to the end of the step (taking the
+        inputs, stepping, publishing). The command age of a step is k minus the
+        step its command answers (0: no delay).
         """
         import numpy as np
         dt = self.config.sample_time
@@ -477,6 +526,11 @@ class PlantNode(Node):
                 'late_periods': int(np.sum(periods > 1.5 * dt)),
                 'missed_periods': missed,
                 'missed_percent': 100.0 * max(missed, lost) / (self.k + lost)})
+        work = np.frombuffer(self.rt_work, dtype=np.int64) / 1e6
+        if work.size:  # the stepping thread's own time per step
+            stats.update({'step_work_p50_ms': float(np.percentile(work, 50)),
+                          'step_work_p99_ms': float(np.percentile(work, 99)),
+                          'step_work_max_ms': float(work.max())})
         ages = np.frombuffer(self.rt_ages, dtype=np.int64)
         stats['steps_without_command'] = int(self.rt_no_command)
         if ages.size:

@@ -345,6 +345,9 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
         sub = node.create_subscription(Float64MultiArray, PLANT_STATE,
                                        lambda m: rows.append(list(m.data)), SERVO_QOS)
         probe.wait_for(lambda: len(rows) >= 50, 30.0, '50 realtime steps', [plant])
+        cmd_pub.publish(joint_state('servo', 0, effort=[float('nan')]))  # counted, not applied
+        cmd_pub.publish(joint_state('other_joint', 0, effort=[5.0]))
+        cmd_pub.publish(b'\x00\x01\x00\x00\x07\x00')  # truncated CDR, published raw
         cmd_pub.publish(joint_state('servo', 0, effort=[2.0]))
         code = plant.wait(30.0)
         out = plant.output()
@@ -364,8 +367,11 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
         f'u must be 2.0 for one stretch, then 0: {u.tolist()}'
     assert held.size <= round(timeout / 1e-3) + 5, \
         f'u held for {held.size} steps; command_timeout is {timeout} s'
+    assert np.all(np.isin(u, (0.0, 2.0))), f'a bad command reached the plant: {u.tolist()}'
     faults = json.loads(stats.read_text())['faults']
     assert faults['watchdog'] > 0, f'the watchdog never zeroed the command: {faults}'
+    assert faults['bad_command'] == 3, \
+        f'expected the NaN, the wrong joint and the truncated bytes counted: {faults}'
 
 
 # -- requirement 8f: bad input --------------------------------------------------------------------
