@@ -112,8 +112,8 @@ class PlantNode(Node):
             'lockstep: wait for the disturbance of every step (false: d = 0 if none)',
             read_only=ro))
         self.declare_parameter('clock_every', 1, descriptor(
-            "lockstep: publish /clock every this many steps (a source's lookahead_steps must "
-            'be at least this; realtime: every step)', 'steps', 1, 1000, read_only=ro,
+            "publish /clock every this many steps (a source's lookahead_steps must be at "
+            'least this)', 'steps', 1, 1000, read_only=ro,
             integer=True))
         self.declare_parameter('cpu_latency_us', -1, descriptor(
             'hold this CPU wake-up latency bound (Linux PM QoS /dev/cpu_dma_latency) while '
@@ -413,14 +413,14 @@ class PlantNode(Node):
         Publish the joint state of the current step k, then /clock and the plant state.
 
         The joint state goes first: it is what the controller waits for. /clock
-        goes out on every ``clock_every``-th step only (lockstep; realtime: every
-        step, as bursts of early samples would disturb the timing).
+        goes out on every ``clock_every``-th step only (both modes; in realtime the
+        stepping thread takes the bursts of early samples it causes, cheaply).
         """
         ns = self.k * self.dt_ns
         y = self.plant.position() + self.noise.sample(self.k)
         self.js_pub.publish(joint_state(self.joint, ns, [y], [self.plant.velocity()],
                                         [self.plant.last_input]))
-        if self.mode == 'realtime' or self.k % self.clock_every == 0:
+        if self.k % self.clock_every == 0:
             clock = Clock()
             ns_to_stamp(ns, clock.clock)
             self.clock_pub.publish(clock)
