@@ -28,7 +28,9 @@ that step's joint state; the paper's DOB with tau = 1 ms tolerates 1, not 2).
 The target uses the larger of missed and lost. ``step_work`` is the stepping
 thread's time per step (it takes the inputs itself), ``host_steal_ms`` the
 steal time /proc/stat counted during the run (the hypervisor running other
-guests on these CPUs). The controller's ``non_finite``
+guests on these CPUs), sampled every 10 ms, and ``stalls_over_5_ms`` the
+plant's intervals longer than 5 ms with the largest steal time of one CPU
+during each (10-ms ticks, so +-10 ms). The controller's ``non_finite``
 fault count (diverged loop: reset and hold) comes from its closing summary.
 Targets: p99 period error < 0.2 ms, < 0.1 % missed, on the medians of
 ``--repeats`` runs of the full loop (stalls of the shared host make single runs
@@ -54,6 +56,8 @@ import os
 import re
 import sys
 import tempfile
+import threading
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
@@ -80,30 +84,79 @@ def controller_faults(log):
     return faults
 
 
-def host_steal_ms():
-    """Return the time the hypervisor ran other guests on this machine's CPUs (ms, all CPUs)."""
+def cpu_steal_ms():
+    """
+    Return the steal time of each CPU, the hypervisor running other guests on it (ms).
+
+    Returns
+    -------
+    list of float or None
+        ``[total, cpu0, cpu1, ...]`` from ``/proc/stat`` (10-ms ticks), None if
+        unreadable.
+
+    """
     try:
         with open('/proc/stat', encoding='ascii') as handle:
-            fields = handle.readline().split()
-        return 1e3 * int(fields[8]) / os.sysconf('SC_CLK_TCK')
+            lines = [line.split() for line in handle if line.startswith('cpu')]
+        tick_ms = 1e3 / os.sysconf('SC_CLK_TCK')
+        return [int(fields[8]) * tick_ms for fields in lines]
     except (OSError, IndexError, ValueError):
         return None
+
+
+class StealSampler(threading.Thread):
+    """Sample :func:`cpu_steal_ms` every `interval` s with CLOCK_MONOTONIC stamps (ns)."""
+
+    def __init__(self, interval=0.01):
+        super().__init__(name='steal_sampler', daemon=True)
+        self.interval = interval
+        self.samples = []
+        self.stop = threading.Event()
+
+    def run(self):
+        while not self.stop.is_set():
+            steal = cpu_steal_ms()
+            if steal is None:
+                return
+            self.samples.append((time.monotonic_ns(), steal))
+            self.stop.wait(self.interval)
+
+    def total_ms(self):
+        """Return the steal time of all CPUs over the samples (ms), None if none."""
+        if len(self.samples) < 2:
+            return None
+        return self.samples[-1][1][0] - self.samples[0][1][0]
+
+    def worst_cpu_ms(self, start_ns, end_ns):
+        """Return the largest steal of one CPU from `start_ns` to `end_ns` (ms, +-1 sample)."""
+        inside = [steal for stamp, steal in self.samples
+                  if start_ns - self.interval * 1e9 <= stamp <= end_ns + self.interval * 1e9]
+        if len(inside) < 2:
+            return None
+        return max(b - a for a, b in zip(inside[0][1:], inside[-1][1:]))
 
 
 def measure(duration, env, peers):
     """Run the realtime loop (or the plant alone) once; return the result dict."""
     workdir = tempfile.mkdtemp(prefix='bench_realtime_')
-    steal_before = host_steal_ms()
+    sampler = StealSampler()
+    sampler.start()
     code, stats, log = run_loop(['mode:=realtime', f'duration:={duration}'], env, workdir,
                                 timeout=120.0 + 3.0 * duration, peers=peers)
+    sampler.stop.set()
+    sampler.join()
     if code != 0 or 'period_error_p99_ms' not in stats:
         raise SystemExit(f'bench_realtime: plant exited with {code}:\n{log[-3000:]}')
     steps = stats['steps']
     missed = max(stats['lost_periods'], stats['missed_periods'])
     missed_percent = 100.0 * missed / (steps + stats['lost_periods'])
-    steal_after = host_steal_ms()
+    stalls = stats.get('longest_periods', [])
+    for stall in stalls:
+        end = stall['end_monotonic_ns']
+        stall['worst_cpu_steal_ms'] = sampler.worst_cpu_ms(end - stall['period_ms'] * 1e6, end)
     result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone',
-              'host_steal_ms': None if steal_before is None else steal_after - steal_before}
+              'host_steal_ms': sampler.total_ms(),
+              'stalls_over_5_ms': [s for s in stalls if s['period_ms'] > 5.0]}
     result.update({key: stats[key] for key in PLANT_KEYS if key in stats})
     result.update({
         'missed_percent': missed_percent,
@@ -157,7 +210,7 @@ def main():
         'full_loop_repeats': [{key: run.get(key) for key in (
             'period_error_p99_ms', 'period_error_max_ms', 'missed_percent',
             'command_age_p99_periods', 'steps_command_older_than_1_period', 'step_work_p99_ms',
-            'host_steal_ms')}
+            'host_steal_ms', 'stalls_over_5_ms')}
             for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],
         'period_error_p50_ms': full['period_error_p50_ms'],

@@ -16,6 +16,9 @@
     # (Linux PM QoS, needs root; skipped with a warning otherwise).
     clock_every: 10
     cpu_latency_us: 0
+    # Realtime only: lock the plant's pages in RAM (mlockall; this machine runs
+    # DAMON pageout). Skipped with a warning without the right.
+    lock_memory: true
 /controller:
   ros__parameters:
     use_sim_time: true

@@ -39,6 +39,7 @@ from collections import deque
 import gc
 import json
 import math
+import resource
 import struct
 import sys
 import threading
@@ -61,8 +62,13 @@ from .executor import poll_subscription, take_messages
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from .node_common import descriptor, first_value, joint_state, joint_value, NodeExit
 from .node_common import ns_to_stamp, run_node, SERVO_QOS, stamp_to_ns
-from .realtime import REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY, REALTIME_SPIN_NS
-from .realtime import realtime_scheduling, REALTIME_SWITCH_INTERVAL, wait_for_deadline
+from .realtime import lock_memory, REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
+from .realtime import realtime_scheduling, REALTIME_SPIN_NS, REALTIME_SWITCH_INTERVAL
+from .realtime import wait_for_deadline
+
+
+#: Realtime statistics keep this many of the longest step intervals.
+STALLS_KEPT = 20
 
 
 class PlantNode(Node):
@@ -119,6 +125,10 @@ class PlantNode(Node):
             'hold this CPU wake-up latency bound (Linux PM QoS /dev/cpu_dma_latency) while '
             'the node runs; 0 = CPUs poll when idle, as cyclictest does; -1 = no request',
             'us', -1, 1_000_000, read_only=ro, integer=True))
+        self.declare_parameter('lock_memory', False, descriptor(
+            'realtime: lock the pages of the process in RAM (mlockall) from the start of the '
+            'run, so that no step waits for a page fault; needs root or RLIMIT_MEMLOCK',
+            read_only=ro))
         self.declare_parameter('stats_file', '', descriptor(
             'write timing statistics (JSON) here at the end', read_only=ro))
 
@@ -313,6 +323,12 @@ class PlantNode(Node):
         """Realtime: start the stepping thread; the executor keeps serving the inputs."""
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
         gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
+        self.rt_memory = 'not asked'
+        if self.get_parameter('lock_memory').value:
+            self.rt_memory = lock_memory()
+            locked = self.rt_memory.startswith('memory locked')
+            (self.get_logger().info if locked else self.get_logger().warn)(self.rt_memory)
+        self.rt_major_faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt
         self.rt_executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
         self.rt_periods = array('q')  # ns between successive steps
         self.rt_lateness = array('q')  # ns after the step's deadline
@@ -509,7 +525,9 @@ class PlantNode(Node):
         if wall is None:
             wall = (self.rt_last_ns - self.rt_start_ns) / 1e9
         lost = max(0, int(round(wall / dt)) - self.k)
+        faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt - self.rt_major_faults
         stats = {'scheduling': self.rt_policy, 'executor_scheduling': self.rt_executor_policy,
+                 'memory': self.rt_memory, 'major_page_faults': faults,
                  'spin_us': REALTIME_SPIN_NS / 1e3,
                  'periods': n, 'lost_periods': lost, 'skipped_deadlines': int(self.rt_skipped)}
         if n:
@@ -526,6 +544,13 @@ class PlantNode(Node):
                 'late_periods': int(np.sum(periods > 1.5 * dt)),
                 'missed_periods': missed,
                 'missed_percent': 100.0 * max(missed, lost) / (self.k + lost)})
+            # The longest intervals, where they ended (CLOCK_MONOTONIC, comparable
+            # across processes, e.g. with the host's steal time).
+            ends = self.rt_start_ns + np.cumsum(np.frombuffer(self.rt_periods, dtype=np.int64))
+            longest = np.argsort(periods)[::-1][:STALLS_KEPT]
+            stats['longest_periods'] = [
+                {'end_monotonic_ns': int(ends[i]), 'period_ms': float(periods[i] * 1e3)}
+                for i in sorted(longest) if periods[i] > 1.5 * dt]
         work = np.frombuffer(self.rt_work, dtype=np.int64) / 1e6
         if work.size:  # the stepping thread's own time per step
             stats.update({'step_work_p50_ms': float(np.percentile(work, 50)),

@@ -19,6 +19,7 @@ The plant's stepping thread and ``bench/bench_timer_floor.py`` share this code,
 so the benchmark measures the very loop the plant runs.
 """
 
+import ctypes
 import os
 import time
 
@@ -38,6 +39,34 @@ REALTIME_SPIN_NS = 100_000
 #: The interpreter's thread switch interval (s); the default 5 ms would let the
 #: executor thread hold the GIL for that long.
 REALTIME_SWITCH_INTERVAL = 1e-4
+
+
+#: mlockall(2) flags: the pages mapped now, and those mapped later.
+MCL_CURRENT = 1
+MCL_FUTURE = 2
+
+
+def lock_memory():
+    """
+    Lock the process's pages in RAM (``mlockall(MCL_CURRENT | MCL_FUTURE)``).
+
+    A page the kernel reclaims (page cache, or ``pageout`` by DAMON, which this
+    machine runs) costs a major fault of milliseconds when next touched, in any
+    thread. Needs root or a large enough RLIMIT_MEMLOCK.
+
+    Returns
+    -------
+    str
+        What happened, for the log and the statistics.
+
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            return 'memory locked (mlockall)'
+        return f'memory not locked: {os.strerror(ctypes.get_errno())}'
+    except (AttributeError, OSError) as error:
+        return f'memory not locked: {error}'
 
 
 def realtime_scheduling(priority, tid=0):

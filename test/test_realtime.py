@@ -50,3 +50,28 @@ def test_real_clock_never_wakes_early():
     deadline = time.monotonic_ns() + 2_000_000
     now, _, _ = wait_for_deadline(deadline, 1_000_000)
     assert now >= deadline, f'woke {deadline - now} ns early'
+
+
+LOCK_AND_REPORT = """
+from dob_servo.realtime import lock_memory
+status = lock_memory()
+locked_kb = [line.split()[1] for line in open('/proc/self/status') if line.startswith('VmLck')]
+print(status)
+print(locked_kb[0] if locked_kb else 'none')
+"""
+
+
+def test_lock_memory_locks_pages_or_says_why_not():
+    """mlockall: VmLck > 0 after 'memory locked'; otherwise a reason and nothing locked."""
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', LOCK_AND_REPORT], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, f'lock_memory raised: {done.stderr}'
+    status, locked_kb = done.stdout.strip().splitlines()[-2:]
+    if status == 'memory locked (mlockall)':
+        assert locked_kb != 'none' and int(locked_kb) > 10_000, \
+            f'reported locked, but VmLck is {locked_kb} kB'
+    else:
+        assert status.startswith('memory not locked: '), f'unexpected status {status!r}'
+        assert locked_kb in ('none', '0'), f'not locked, yet VmLck is {locked_kb} kB'
