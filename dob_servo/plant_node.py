@@ -238,7 +238,7 @@ class PlantNode(Node):
         """As :meth:`read_input`, from the CDR bytes of a JointState (realtime)."""
         try:
             stamp, names, _, _, effort = decode_joint_state(data)
-        except (BagError, ValueError, struct.error, UnicodeDecodeError) as error:
+        except (BagError, ValueError, struct.error) as error:  # UnicodeDecodeError too
             return self.accept_input(None, f'undecodable JointState ({error})', fault, None)
         value, reason = joint_value(names, effort, 'effort', self.joint)
         return self.accept_input(value, reason, fault, stamp)
@@ -320,13 +320,12 @@ class PlantNode(Node):
 
     # -- realtime stepping ----------------------------------------------------
     def start_realtime(self):
-        """Realtime: start the stepping thread; the executor keeps serving the inputs."""
+        """Realtime: start the stepping thread; the executor keeps serving the parameters."""
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
         gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
         self.rt_memory = 'not asked'
         if self.get_parameter('lock_memory').value:
-            self.rt_memory = lock_memory()
-            locked = self.rt_memory.startswith('memory locked')
+            locked, self.rt_memory = lock_memory()
             (self.get_logger().info if locked else self.get_logger().warn)(self.rt_memory)
         self.rt_major_faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt
         self.rt_executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
@@ -519,7 +518,8 @@ class PlantNode(Node):
         """
         import numpy as np
         dt = self.config.sample_time
-        periods = np.frombuffer(self.rt_periods, dtype=np.int64) / 1e9
+        period_ns = np.frombuffer(self.rt_periods, dtype=np.int64)
+        periods = period_ns / 1e9
         n = len(periods)
         wall = getattr(self, 'wall', None)
         if wall is None:
@@ -546,7 +546,7 @@ class PlantNode(Node):
                 'missed_percent': 100.0 * max(missed, lost) / (self.k + lost)})
             # The longest intervals, where they ended (CLOCK_MONOTONIC, comparable
             # across processes, e.g. with the host's steal time).
-            ends = self.rt_start_ns + np.cumsum(np.frombuffer(self.rt_periods, dtype=np.int64))
+            ends = self.rt_start_ns + np.cumsum(period_ns)
             longest = np.argsort(periods)[::-1][:STALLS_KEPT]
             stats['longest_periods'] = [
                 {'end_monotonic_ns': int(ends[i]), 'period_ms': float(periods[i] * 1e3)}

@@ -56,17 +56,19 @@ def lock_memory():
 
     Returns
     -------
-    str
+    locked : bool
+        Whether the pages are locked.
+    status : str
         What happened, for the log and the statistics.
 
     """
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
-            return 'memory locked (mlockall)'
-        return f'memory not locked: {os.strerror(ctypes.get_errno())}'
+            return True, 'memory locked (mlockall)'
+        return False, f'memory not locked: {os.strerror(ctypes.get_errno())}'
     except (AttributeError, OSError) as error:
-        return f'memory not locked: {error}'
+        return False, f'memory not locked: {error}'
 
 
 def realtime_scheduling(priority, tid=0):

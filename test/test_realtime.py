@@ -54,8 +54,9 @@ def test_real_clock_never_wakes_early():
 
 LOCK_AND_REPORT = """
 from dob_servo.realtime import lock_memory
-status = lock_memory()
+locked, status = lock_memory()
 locked_kb = [line.split()[1] for line in open('/proc/self/status') if line.startswith('VmLck')]
+print(locked)
 print(status)
 print(locked_kb[0] if locked_kb else 'none')
 """
@@ -68,8 +69,10 @@ def test_lock_memory_locks_pages_or_says_why_not():
     done = subprocess.run([sys.executable, '-c', LOCK_AND_REPORT], capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0, f'lock_memory raised: {done.stderr}'
-    status, locked_kb = done.stdout.strip().splitlines()[-2:]
-    if status == 'memory locked (mlockall)':
+    locked, status, locked_kb = done.stdout.strip().splitlines()[-3:]
+    assert locked == str(status == 'memory locked (mlockall)'), \
+        f'the flag ({locked}) must match the status {status!r}'
+    if locked == 'True':
         assert locked_kb != 'none' and int(locked_kb) > 10_000, \
             f'reported locked, but VmLck is {locked_kb} kB'
     else:
