@@ -14,6 +14,7 @@
 
 """Process-exit helpers shared by the node mains."""
 
+import ctypes
 import os
 import signal
 import sys
@@ -21,6 +22,13 @@ import threading
 
 #: Seconds the middleware teardown of a node may take before the process exits anyway.
 TEARDOWN_TIMEOUT = 10.0
+
+_CLOCK_MONOTONIC = 1
+_SIGEV_THREAD = 2
+#: Delays after the timeout of the watchdog's three steps: say why, flush, exit.
+_MESSAGE_DELAY, _FLUSH_DELAY, _EXIT_DELAY = 0.0, 0.02, 0.05
+#: Armed watchdogs: their message buffers must outlive any caller's reference.
+_ARMED = set()
 
 
 def sigint_without_keyboard_interrupt():
@@ -49,6 +57,102 @@ def ignore_stop_signals():
         signal.signal(signum, signal.SIG_IGN)
 
 
+class _Timespec(ctypes.Structure):
+    _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
+
+
+class _Itimerspec(ctypes.Structure):
+    _fields_ = [('it_interval', _Timespec), ('it_value', _Timespec)]
+
+
+class _SigevThread(ctypes.Structure):
+    _fields_ = [('function', ctypes.c_void_p), ('attribute', ctypes.c_void_p)]
+
+
+class _SigevUnion(ctypes.Union):
+    # struct sigevent is 64 bytes on Linux: sigval, two ints, then this union.
+    _fields_ = [('pad', ctypes.c_int * ((64 - ctypes.sizeof(ctypes.c_void_p) - 8) // 4)),
+                ('thread', _SigevThread)]
+
+
+class _Sigevent(ctypes.Structure):
+    _fields_ = [('value', ctypes.c_void_p), ('signo', ctypes.c_int), ('notify', ctypes.c_int),
+                ('un', _SigevUnion)]
+
+
+class TeardownWatchdog:
+    """
+    End the process with a given exit code if the teardown outlives a deadline.
+
+    rclpy calls ``rcl_node_fini`` (where Fast DDS deletes the participant) with
+    the GIL held, so a deadlock there would also stop a ``threading.Timer``.
+    This watchdog runs in C instead: three POSIX timers (``timer_create``
+    with ``SIGEV_THREAD``) call libc on threads of their own, without the GIL:
+    ``puts(message)``, ``fflush(NULL)``, then ``_exit(code)``. Where POSIX
+    timers are missing it falls back to a ``threading.Timer``.
+
+    Parameters
+    ----------
+    message : str
+        Line written to standard output when the watchdog fires.
+    code : int
+        Exit code to end with.
+    timeout : float
+        Seconds until it fires, s.
+
+    """
+
+    def __init__(self, message, code, timeout):
+        self._message = ctypes.create_string_buffer(message.encode('utf-8', 'replace'))
+        self._timers = []
+        self._fallback = None
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            self._timer_delete = libc.timer_delete
+            steps = ((_MESSAGE_DELAY, libc.puts, ctypes.addressof(self._message)),
+                     (_FLUSH_DELAY, libc.fflush, None),
+                     (_EXIT_DELAY, libc._exit, code))
+            for delay, function, argument in steps:
+                self._timers.append(_start_c_timer(libc, function, argument, timeout + delay))
+            _ARMED.add(self)
+        except (AttributeError, OSError):
+            self.cancel()
+            self._fallback = threading.Timer(timeout, _print_and_exit, (message, code))
+            self._fallback.daemon = True
+            self._fallback.start()
+
+    def cancel(self):
+        """Disarm the watchdog (idempotent)."""
+        while self._timers:
+            self._timer_delete(self._timers.pop())
+        _ARMED.discard(self)
+        if self._fallback is not None:
+            self._fallback.cancel()
+
+
+def _start_c_timer(libc, function, argument, delay):
+    """Arm a one-shot CLOCK_MONOTONIC timer that calls ``function(argument)``; return its id."""
+    event = _Sigevent()
+    event.value = argument
+    event.notify = _SIGEV_THREAD
+    event.un.thread.function = ctypes.cast(function, ctypes.c_void_p).value
+    timer = ctypes.c_void_p()
+    if libc.timer_create(_CLOCK_MONOTONIC, ctypes.byref(event), ctypes.byref(timer)) != 0:
+        raise OSError(ctypes.get_errno(), 'timer_create failed')
+    seconds = int(delay)
+    spec = _Itimerspec(_Timespec(0, 0), _Timespec(seconds, int((delay - seconds) * 1e9)))
+    if libc.timer_settime(timer, 0, ctypes.byref(spec), None) != 0:
+        libc.timer_delete(timer)
+        raise OSError(ctypes.get_errno(), 'timer_settime failed')
+    return timer
+
+
+def _print_and_exit(message, code):
+    print(message, flush=True)
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def exit_if_teardown_hangs(name, code, timeout=TEARDOWN_TIMEOUT):
     """
     Start a watchdog that ends the process with ``code`` if the teardown hangs.
@@ -56,9 +160,10 @@ def exit_if_teardown_hangs(name, code, timeout=TEARDOWN_TIMEOUT):
     Fast DDS 2.14 (the Jazzy wheels) can deadlock while it deletes a domain
     participant if a peer leaves at the same moment: the main thread spins
     in ``DomainParticipant::set_listener`` waiting for a discovery callback
-    that waits for a lock the main thread holds. Everything of value (a bag,
-    the summary line) is written before the teardown, so the watchdog exits
-    with the node's own exit code after ``timeout`` s and says why.
+    that waits for a lock the main thread holds, and it holds the GIL all the
+    while. Everything of value (a bag, the summary line) is written before the
+    teardown, so the watchdog exits with the node's own exit code after
+    ``timeout`` s and says why on standard output.
 
     Parameters
     ----------
@@ -71,17 +176,12 @@ def exit_if_teardown_hangs(name, code, timeout=TEARDOWN_TIMEOUT):
 
     Returns
     -------
-    threading.Timer
-        The started watchdog; ``cancel()`` it once the teardown returned.
+    TeardownWatchdog
+        The armed watchdog; ``cancel()`` it once the teardown returned.
 
     """
-    def force_exit():
-        print(f'[{name}] the middleware teardown hung for {timeout:g} s (a Fast DDS '
-              'participant-deletion deadlock); exiting anyway', file=sys.stderr, flush=True)
-        sys.stdout.flush()
-        os._exit(code)
-
-    watchdog = threading.Timer(timeout, force_exit)
-    watchdog.daemon = True
-    watchdog.start()
-    return watchdog
+    sys.stdout.flush()
+    sys.stderr.flush()
+    return TeardownWatchdog(
+        f'[{name}] the middleware teardown hung for {timeout:g} s (a Fast DDS '
+        'participant-deletion deadlock); exiting anyway', code, timeout)

@@ -228,8 +228,8 @@ def destroy_and_shut_down(node, name, code):
     """
     Destroy `node` (if any) and shut rclpy down, under the teardown watchdog.
 
-    If the middleware hangs in there, the process ends with `code` after
-    :data:`~dob_servo.exit_signals.TEARDOWN_TIMEOUT` s (see
+    If the middleware hangs in there (with the GIL held), the process still ends
+    with `code` after :data:`~dob_servo.exit_signals.TEARDOWN_TIMEOUT` s (see
     :func:`~dob_servo.exit_signals.exit_if_teardown_hangs`).
     """
     watchdog = exit_if_teardown_hangs(name, code)

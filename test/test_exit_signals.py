@@ -19,10 +19,13 @@ import sys
 import time
 
 HANGING_TEARDOWN = """
-import time
+import ctypes
 from dob_servo.exit_signals import exit_if_teardown_hangs
+print('summary line', flush=True)
 exit_if_teardown_hangs('probe', 3, timeout=0.2)
-time.sleep(30)  # stands in for a destroy_node() that never returns
+# Stands in for a destroy_node() that never returns: a C call that keeps the GIL
+# (PyDLL does not release it), as rclpy's rcl_node_fini does.
+ctypes.PyDLL(None).sleep(30)
 """
 
 QUICK_TEARDOWN = """
@@ -39,9 +42,11 @@ def test_watchdog_exits_a_hung_teardown_with_the_node_code():
                           text=True, timeout=20)
     elapsed = time.monotonic() - start
     assert done.returncode == 3, f'exit code {done.returncode}, expected 3: {done.stderr}'
-    assert elapsed < 15, f'the process lived {elapsed:.1f} s, the watchdog did not fire'
-    assert '[probe] the middleware teardown hung for 0.2 s' in done.stderr, \
-        f'no explanation on stderr: {done.stderr!r}'
+    assert elapsed < 10, f'the process lived {elapsed:.1f} s, the watchdog did not fire'
+    lines = done.stdout.splitlines()
+    assert lines[0] == 'summary line', f'the output before the teardown is lost: {lines!r}'
+    assert lines[1].startswith('[probe] the middleware teardown hung for 0.2 s'), \
+        f'no explanation on stdout: {done.stdout!r}'
 
 
 def test_cancelled_watchdog_leaves_the_exit_code_alone():
