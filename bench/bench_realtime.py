@@ -30,7 +30,11 @@ thread's time per step (it takes the inputs itself), ``host_steal_ms`` the
 steal time /proc/stat counted during the run (the hypervisor running other
 guests on these CPUs), sampled every 10 ms, and ``stalls_over_5_ms`` the
 plant's intervals longer than 5 ms with the largest steal time of one CPU
-during each (10-ms ticks, so +-10 ms). The controller's ``non_finite``
+during each (10-ms ticks, so +-10 ms). ``witness_gap_ms`` of a stall is, for
+each CPU, the longest gap its :mod:`stall_probe` (a SCHED_FIFO process pinned
+there, waking every 1 ms) saw during the stall: a stall every witness saw too
+(over half its length) is the host's, counted in
+``stalls_over_5_ms_every_witness_saw``. The controller's ``non_finite``
 fault count (diverged loop: reset and hold) comes from its closing summary.
 Targets: p99 period error < 0.2 ms, < 0.1 % missed, on the medians of
 ``--repeats`` runs of the full loop (stalls of the shared host make single runs
@@ -52,8 +56,11 @@ Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--domain N]
 
 import argparse
 import ast
+import json
 import os
 import re
+import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -136,15 +143,58 @@ class StealSampler(threading.Thread):
         return max(b - a for a, b in zip(inside[0][1:], inside[-1][1:]))
 
 
+class StallWitnesses:
+    """
+    One :mod:`stall_probe` process per CPU this process may use, for the length of a run.
+
+    Their gaps (intervals over 2 ms in which a SCHED_FIFO process on that CPU did
+    not run) tell a stall of the host from one of the plant's own.
+    """
+
+    def __init__(self, env):
+        probe = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'stall_probe.py')
+        self.procs = [subprocess.Popen([sys.executable, probe, '--cpu', str(cpu)], env=env,
+                                       stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                       text=True)
+                      for cpu in sorted(os.sched_getaffinity(0))]
+        self.gaps = {}
+        self.scheduling = {}
+
+    def stop(self):
+        """Stop every witness (SIGTERM, by PID) and collect its gaps."""
+        for proc in self.procs:
+            proc.send_signal(signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                out, _ = proc.communicate(timeout=10.0)
+                report = json.loads(out)
+            except (subprocess.TimeoutExpired, ValueError):
+                proc.kill()
+                proc.communicate()
+                continue
+            self.gaps[report['cpu']] = report['gaps']
+            self.scheduling[report['cpu']] = report['scheduling']
+
+    def longest_gap_ms(self, start_ns, end_ns):
+        """Return ``{cpu: the longest gap overlapping start_ns..end_ns (ms), 0 if none}``."""
+        return {cpu: max([ms for end, ms in gaps
+                          if end > start_ns and end - ms * 1e6 < end_ns], default=0.0)
+                for cpu, gaps in self.gaps.items()}
+
+
 def measure(duration, env, peers):
     """Run the realtime loop (or the plant alone) once; return the result dict."""
     workdir = tempfile.mkdtemp(prefix='bench_realtime_')
     sampler = StealSampler()
     sampler.start()
-    code, stats, log = run_loop(['mode:=realtime', f'duration:={duration}'], env, workdir,
-                                timeout=120.0 + 3.0 * duration, peers=peers)
-    sampler.stop.set()
-    sampler.join()
+    witnesses = StallWitnesses(env)
+    try:
+        code, stats, log = run_loop(['mode:=realtime', f'duration:={duration}'], env,
+                                    workdir, timeout=120.0 + 3.0 * duration, peers=peers)
+    finally:
+        witnesses.stop()
+        sampler.stop.set()
+        sampler.join()
     if code != 0 or 'period_error_p99_ms' not in stats:
         raise SystemExit(f'bench_realtime: plant exited with {code}:\n{log[-3000:]}')
     steps = stats['steps']
@@ -153,10 +203,19 @@ def measure(duration, env, peers):
     stalls = stats.get('longest_periods', [])
     for stall in stalls:
         end = stall['end_monotonic_ns']
-        stall['worst_cpu_steal_ms'] = sampler.worst_cpu_ms(end - stall['period_ms'] * 1e6, end)
+        start = end - stall['period_ms'] * 1e6
+        stall['worst_cpu_steal_ms'] = sampler.worst_cpu_ms(start, end)
+        stall['witness_gap_ms'] = witnesses.longest_gap_ms(start, end)
+    long_stalls = [s for s in stalls if s['period_ms'] > 5.0]
     result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone',
               'host_steal_ms': sampler.total_ms(),
-              'stalls_over_5_ms': [s for s in stalls if s['period_ms'] > 5.0]}
+              'stalls_over_5_ms': long_stalls,
+              'stalls_over_5_ms_every_witness_saw': sum(
+                  1 for s in long_stalls if witnesses.gaps and all(
+                      gap > 0.5 * s['period_ms'] for gap in s['witness_gap_ms'].values())),
+              'witness_scheduling': witnesses.scheduling,
+              'witness_gaps_over_5_ms': {cpu: [ms for _, ms in gaps if ms > 5.0]
+                                         for cpu, gaps in witnesses.gaps.items()}}
     result.update({key: stats[key] for key in PLANT_KEYS if key in stats})
     result.update({
         'missed_percent': missed_percent,
@@ -210,7 +269,8 @@ def main():
         'full_loop_repeats': [{key: run.get(key) for key in (
             'period_error_p99_ms', 'period_error_max_ms', 'missed_percent',
             'command_age_p99_periods', 'steps_command_older_than_1_period', 'step_work_p99_ms',
-            'host_steal_ms', 'stalls_over_5_ms')}
+            'host_steal_ms', 'stalls_over_5_ms', 'stalls_over_5_ms_every_witness_saw',
+            'witness_gaps_over_5_ms')}
             for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],
         'period_error_p50_ms': full['period_error_p50_ms'],

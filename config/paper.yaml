@@ -19,6 +19,10 @@
     # Realtime only: lock the plant's pages in RAM (mlockall; this machine runs
     # DAMON pageout). Skipped with a warning without the right.
     lock_memory: true
+    # Realtime only: -1 lets the plant's threads run on any CPU. Pinning them to one
+    # (realtime_cpu: N, best an isolated one) did not help on this shared VM, whose
+    # vCPUs stall in turn.
+    realtime_cpu: -1
 /controller:
   ros__parameters:
     use_sim_time: true

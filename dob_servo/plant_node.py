@@ -62,7 +62,7 @@ from .executor import poll_subscription, take_messages
 from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from .node_common import descriptor, first_value, joint_state, joint_value, NodeExit
 from .node_common import ns_to_stamp, run_node, SERVO_QOS, stamp_to_ns
-from .realtime import lock_memory, REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
+from .realtime import lock_memory, pin_to_cpu, REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
 from .realtime import realtime_scheduling, REALTIME_SPIN_NS, REALTIME_SWITCH_INTERVAL
 from .realtime import wait_for_deadline
 
@@ -129,6 +129,10 @@ class PlantNode(Node):
             'realtime: lock the pages of the process in RAM (mlockall) from the start of the '
             'run, so that no step waits for a page fault; needs root or RLIMIT_MEMLOCK',
             read_only=ro))
+        self.declare_parameter('realtime_cpu', -1, descriptor(
+            'realtime: pin every thread of the plant to this CPU from the start of the run '
+            '(-1 = any CPU); skipped with a warning if the CPU is not available',
+            None, -1, 4095, read_only=ro, integer=True))
         self.declare_parameter('stats_file', '', descriptor(
             'write timing statistics (JSON) here at the end', read_only=ro))
 
@@ -327,6 +331,11 @@ class PlantNode(Node):
         if self.get_parameter('lock_memory').value:
             locked, self.rt_memory = lock_memory()
             (self.get_logger().info if locked else self.get_logger().warn)(self.rt_memory)
+        self.rt_affinity = 'any CPU'
+        cpu = self.get_parameter('realtime_cpu').value
+        if cpu >= 0:
+            pinned, self.rt_affinity = pin_to_cpu(cpu)
+            (self.get_logger().info if pinned else self.get_logger().warn)(self.rt_affinity)
         self.rt_major_faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt
         self.rt_executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
         self.rt_periods = array('q')  # ns between successive steps
@@ -527,7 +536,8 @@ class PlantNode(Node):
         lost = max(0, int(round(wall / dt)) - self.k)
         faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt - self.rt_major_faults
         stats = {'scheduling': self.rt_policy, 'executor_scheduling': self.rt_executor_policy,
-                 'memory': self.rt_memory, 'major_page_faults': faults,
+                 'memory': self.rt_memory, 'cpu_affinity': self.rt_affinity,
+                 'major_page_faults': faults,
                  'spin_us': REALTIME_SPIN_NS / 1e3,
                  'periods': n, 'lost_periods': lost, 'skipped_deadlines': int(self.rt_skipped)}
         if n:

@@ -71,6 +71,41 @@ def lock_memory():
         return False, f'memory not locked: {error}'
 
 
+def pin_to_cpu(cpu):
+    """
+    Pin every thread of the process to one CPU; the threads it starts later inherit it.
+
+    Each vCPU of a shared VM stalls on its own now and then (the host runs something
+    else there); a thread that may run on any CPU, or waits for the GIL held by one
+    that may, suffers the stalls of all of them. On this machine CPU 0 also takes
+    every device interrupt.
+
+    Parameters
+    ----------
+    cpu : int
+        The CPU, one of ``os.sched_getaffinity(0)``.
+
+    Returns
+    -------
+    pinned : bool
+        Whether the threads are pinned.
+    status : str
+        What happened, for the log and the statistics.
+
+    """
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        return False, f'not pinned: CPU {cpu} is not available (allowed: {allowed})'
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setaffinity(int(tid), {cpu})
+        except ProcessLookupError:  # the thread ended meanwhile
+            pass
+        except OSError as error:
+            return False, f'not pinned: {error}'
+    return True, f'pinned to CPU {cpu}'
+
+
 def realtime_scheduling(priority, tid=0):
     """Make a thread (0: the calling one) SCHED_FIFO if permitted; return the policy's name."""
     try:

@@ -320,7 +320,11 @@ def test_source_lead_shorter_than_clock_every_stops_plant_with_a_hint(probe, loo
 
 def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_command(
         probe, tmp_path):
-    """Realtime: d stamped ahead waits for its step; u is held, then zeroed after the timeout."""
+    """
+    Realtime: d stamped ahead waits for its step; u is held, then zeroed after the timeout.
+
+    Also: bad commands are counted, never applied; realtime_cpu pins every plant thread.
+    """
     import json
     from dob_servo.interface import COMMAND, DISTURBANCE, PLANT_STATE, PLANT_STATE_FIELDS
     from dob_servo.node_common import joint_state, SERVO_QOS
@@ -329,10 +333,12 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
 
     stats = tmp_path / 'stats.json'
     timeout = 0.05
+    cpu = max(os.sched_getaffinity(0))
     plant = NodeProcess('plant', ros_helpers.BIN / 'plant', sine_disturbance_args([
         '-p', 'mode:=realtime', '-p', 'duration:=0.4', '-p', f'command_timeout:={timeout}',
         '-p', 'wait_for_subscribers:=0', '-p', 'wait_for_clock_subscribers:=0',
-        '-p', 'wait_for_state_subscribers:=1', '-p', f'stats_file:={stats}']), tmp_path)
+        '-p', 'wait_for_state_subscribers:=1', '-p', f'stats_file:={stats}',
+        '-p', f'realtime_cpu:={cpu}']), tmp_path)
     node = probe.node
     rows = []
     cmd_pub = node.create_publisher(JointState, COMMAND, SERVO_QOS)
@@ -345,6 +351,7 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
         sub = node.create_subscription(Float64MultiArray, PLANT_STATE,
                                        lambda m: rows.append(list(m.data)), SERVO_QOS)
         probe.wait_for(lambda: len(rows) >= 50, 30.0, '50 realtime steps', [plant])
+        affinity = thread_cpus(plant.pid)
         cmd_pub.publish(joint_state('servo', 0, effort=[float('nan')]))  # counted, not applied
         cmd_pub.publish(joint_state('other_joint', 0, effort=[5.0]))
         cmd_pub.publish(b'\x00\x01\x00\x00\x07\x00')  # truncated CDR, published raw
@@ -368,8 +375,11 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
     assert held.size <= round(timeout / 1e-3) + 5, \
         f'u held for {held.size} steps; command_timeout is {timeout} s'
     assert np.all(np.isin(u, (0.0, 2.0))), f'a bad command reached the plant: {u.tolist()}'
-    faults = json.loads(stats.read_text())['faults']
+    plant_stats = json.loads(stats.read_text())
+    faults = plant_stats['faults']
     assert faults['watchdog'] > 0, f'the watchdog never zeroed the command: {faults}'
+    assert plant_stats['cpu_affinity'] == f'pinned to CPU {cpu}', plant_stats['cpu_affinity']
+    assert set(affinity.values()) == {str(cpu)}, f'threads not all on CPU {cpu}: {affinity}'
     assert faults['bad_command'] == 3, \
         f'expected the NaN, the wrong joint and the truncated bytes counted: {faults}'
 
@@ -427,6 +437,16 @@ def wired(probe, process, publish, subscribe, callback):
         node.destroy_publisher(pub)
         node.destroy_subscription(sub)
         process.close()
+
+
+def thread_cpus(pid):
+    """Return ``{thread id: Cpus_allowed_list}`` of every thread of process `pid`."""
+    cpus = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        for line in (task / 'status').read_text(encoding='ascii').splitlines():
+            if line.startswith('Cpus_allowed_list:'):
+                cpus[task.name] = line.split(':', 1)[1].strip()
+    return cpus
 
 
 def sine_disturbance_args(extra=()):

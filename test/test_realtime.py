@@ -78,3 +78,43 @@ def test_lock_memory_locks_pages_or_says_why_not():
     else:
         assert status.startswith('memory not locked: '), f'unexpected status {status!r}'
         assert locked_kb in ('none', '0'), f'not locked, yet VmLck is {locked_kb} kB'
+
+
+PIN_AND_REPORT = """
+import json, os, threading
+from dob_servo.realtime import pin_to_cpu
+cpu = max(os.sched_getaffinity(0))
+before = sorted(os.sched_getaffinity(0))
+refused = pin_to_cpu(4095)
+after_refusal = sorted(os.sched_getaffinity(0))
+release = threading.Event()
+early = threading.Thread(target=release.wait)
+early.start()
+pinned = pin_to_cpu(cpu)
+late = threading.Thread(target=release.wait)
+late.start()
+threads = {tid: sorted(os.sched_getaffinity(int(tid))) for tid in os.listdir('/proc/self/task')}
+release.set()
+print(json.dumps({'cpu': cpu, 'before': before, 'refused': refused,
+                  'after_refusal': after_refusal, 'pinned': pinned, 'threads': threads}))
+"""
+
+
+def test_pin_to_cpu_pins_every_thread_and_refuses_a_missing_cpu():
+    """pin_to_cpu: all threads, those started before and after, on the CPU; 4095 refused."""
+    import json
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', PIN_AND_REPORT], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, f'pin_to_cpu raised: {done.stderr}'
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    refused, cpu, threads = report['refused'], report['cpu'], report['threads']
+    assert refused[0] is False, f'CPU 4095 was accepted: {refused}'
+    assert refused[1].startswith('not pinned: CPU 4095 is not available'), \
+        f'unclear refusal: {refused[1]!r}'
+    assert report['after_refusal'] == report['before'], 'a refused pin changed the affinity'
+    assert report['pinned'] == [True, f'pinned to CPU {cpu}'], report['pinned']
+    assert len(threads) >= 3, f'expected main, early and late: {threads}'
+    assert all(cpus == [cpu] for cpus in threads.values()), \
+        f'a thread is not on CPU {cpu}: {threads}'

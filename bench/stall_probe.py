@@ -1,0 +1,71 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A witness of CPU stalls: one process pinned to one CPU, waking every millisecond.
+
+It runs at SCHED_FIFO (just under the plant's stepping thread) when permitted, so
+no ordinary process can hold it off: an interval longer than ``--threshold-ms``
+means that this CPU ran nothing of this guest's user space (the hypervisor
+descheduled the vCPU, or the kernel was busy there). ``bench_realtime`` starts one
+per CPU next to the nodes and compares the plant's stalls with these gaps: a stall
+that both witnesses saw too is the host's; one that they did not see is the
+plant's own.
+
+Run: ``python bench/stall_probe.py --cpu 0`` (inside the .venv); on SIGTERM or
+SIGINT it prints ``{"cpu": ..., "scheduling": ..., "gaps": [[end_ns, ms], ...]}``
+(CLOCK_MONOTONIC ends) as one JSON line and exits 0.
+"""
+
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from dob_servo.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
+
+#: Below the plant's stepping thread, above every other thread of the nodes.
+PROBE_PRIORITY = REALTIME_PRIORITY - 1
+
+
+def main(argv=None):
+    """Watch one CPU until SIGTERM or SIGINT, then print the gaps as JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--cpu', type=int, required=True, help='CPU to pin to')
+    parser.add_argument('--threshold-ms', type=float, default=2.0,
+                        help='record intervals longer than this (ms)')
+    opts = parser.parse_args(argv)
+    stop = []
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: stop.append(True))
+    os.sched_setaffinity(0, {opts.cpu})
+    scheduling = realtime_scheduling(PROBE_PRIORITY)
+    threshold_ns = int(opts.threshold_ms * 1e6)
+    gaps = []
+    last = time.monotonic_ns()
+    while not stop:
+        time.sleep(0.001)
+        now = time.monotonic_ns()
+        if now - last > threshold_ns:
+            gaps.append([now, (now - last) / 1e6])
+        last = now
+    print(json.dumps({'cpu': opts.cpu, 'scheduling': scheduling, 'gaps': gaps}), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
