@@ -34,7 +34,11 @@ during each (10-ms ticks, so +-10 ms). ``witness_gap_ms`` of a stall is, for
 each CPU, the longest gap its :mod:`stall_probe` (a SCHED_FIFO process pinned
 there, waking every 1 ms) saw during the stall: a stall every witness saw too
 (over half its length) is the host's, counted in
-``stalls_over_5_ms_every_witness_saw``. The controller's ``non_finite``
+``stalls_over_5_ms_every_witness_saw``; ``missed_in_witness_gaps`` counts the
+missed periods of the late intervals (over 1.5 dt) that overlap a gap of some
+witness, against ``missed_in_late_intervals`` of them all, and
+``witness_gap_time_percent`` is the share of the run each witness spent in gaps
+(what chance alone would give). The controller's ``non_finite``
 fault count (diverged loop: reset and hold) comes from its closing summary.
 Targets: p99 period error < 0.2 ms, < 0.1 % missed, on the medians of
 ``--repeats`` runs of the full loop (stalls of the shared host make single runs
@@ -182,6 +186,11 @@ class StallWitnesses:
                 for cpu, gaps in self.gaps.items()}
 
 
+def missed_in(interval):
+    """Return the periods a late interval (``{'period_ms': ...}``) missed."""
+    return max(round(interval['period_ms'] / (DT * 1e3)) - 1, 0)
+
+
 def measure(duration, env, peers):
     """Run the realtime loop (or the plant alone) once; return the result dict."""
     workdir = tempfile.mkdtemp(prefix='bench_realtime_')
@@ -207,12 +216,18 @@ def measure(duration, env, peers):
         stall['worst_cpu_steal_ms'] = sampler.worst_cpu_ms(start, end)
         stall['witness_gap_ms'] = witnesses.longest_gap_ms(start, end)
     long_stalls = [s for s in stalls if s['period_ms'] > 5.0]
+    witnessed = [s for s in stalls if any(s['witness_gap_ms'].values())]
     result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone',
               'host_steal_ms': sampler.total_ms(),
               'stalls_over_5_ms': long_stalls,
               'stalls_over_5_ms_every_witness_saw': sum(
                   1 for s in long_stalls if witnesses.gaps and all(
                       gap > 0.5 * s['period_ms'] for gap in s['witness_gap_ms'].values())),
+              'missed_in_late_intervals': sum(map(missed_in, stalls)),
+              'missed_in_witness_gaps': sum(map(missed_in, witnessed)),
+              'witness_gap_time_percent': {
+                  cpu: 100.0 * sum(ms for _, ms in gaps) / (1e3 * duration)
+                  for cpu, gaps in witnesses.gaps.items()},
               'witness_scheduling': witnesses.scheduling,
               'witness_gaps_over_5_ms': {cpu: [ms for _, ms in gaps if ms > 5.0]
                                          for cpu, gaps in witnesses.gaps.items()}}
@@ -270,6 +285,7 @@ def main():
             'period_error_p99_ms', 'period_error_max_ms', 'missed_percent',
             'command_age_p99_periods', 'steps_command_older_than_1_period', 'step_work_p99_ms',
             'host_steal_ms', 'stalls_over_5_ms', 'stalls_over_5_ms_every_witness_saw',
+            'missed_in_late_intervals', 'missed_in_witness_gaps', 'witness_gap_time_percent',
             'witness_gaps_over_5_ms')}
             for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],

@@ -67,8 +67,9 @@ from .realtime import realtime_scheduling, REALTIME_SPIN_NS, REALTIME_SWITCH_INT
 from .realtime import wait_for_deadline
 
 
-#: Realtime statistics keep this many of the longest step intervals.
-STALLS_KEPT = 20
+#: Realtime statistics keep this many of the longest step intervals (longer than
+#: 1.5 periods): every late one in an ordinary run.
+STALLS_KEPT = 1000
 
 
 class PlantNode(Node):
