@@ -49,6 +49,29 @@ def test_watchdog_exits_a_hung_teardown_with_the_node_code():
         f'no explanation on stdout: {done.stdout!r}'
 
 
+NO_POSIX_TIMERS = """
+import ctypes, time
+def no_libc(*args, **kwargs):
+    raise OSError('no libc here')
+ctypes.CDLL = no_libc  # as on a platform without timer_create
+from dob_servo.exit_signals import exit_if_teardown_hangs
+exit_if_teardown_hangs('probe', 4, timeout=0.2)
+time.sleep(30)  # a hang that releases the GIL: the fallback thread can end it
+"""
+
+
+def test_watchdog_falls_back_to_a_thread_without_posix_timers():
+    """Without POSIX timers a threading.Timer still ends a GIL-free hang with the code."""
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, '-c', NO_POSIX_TIMERS], capture_output=True,
+                          text=True, timeout=20)
+    elapsed = time.monotonic() - start
+    assert done.returncode == 4, f'exit code {done.returncode}, expected 4: {done.stderr}'
+    assert elapsed < 10, f'the process lived {elapsed:.1f} s, the fallback did not fire'
+    assert done.stdout.startswith('[probe] the middleware teardown hung for 0.2 s'), \
+        f'no explanation on stdout: {done.stdout!r}'
+
+
 def test_cancelled_watchdog_leaves_the_exit_code_alone():
     """A teardown that returns in time cancels the watchdog: exit 0, nothing printed."""
     done = subprocess.run([sys.executable, '-c', QUICK_TEARDOWN + 'import time\n'
