@@ -35,18 +35,25 @@ watchdog.cancel()
 """
 
 
+def run_hung(script, code):
+    """Run `script`; assert it ended with `code` well before its hang would; return stdout."""
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                          timeout=20)
+    elapsed = time.monotonic() - start
+    assert done.returncode == code, \
+        f'exit code {done.returncode}, expected {code}: {done.stderr}'
+    assert elapsed < 10, f'the process lived {elapsed:.1f} s, the watchdog did not fire'
+    return done.stdout
+
+
 def test_watchdog_exits_a_hung_teardown_with_the_node_code():
     """A teardown stuck past the timeout ends with the given code and says why."""
-    start = time.monotonic()
-    done = subprocess.run([sys.executable, '-c', HANGING_TEARDOWN], capture_output=True,
-                          text=True, timeout=20)
-    elapsed = time.monotonic() - start
-    assert done.returncode == 3, f'exit code {done.returncode}, expected 3: {done.stderr}'
-    assert elapsed < 10, f'the process lived {elapsed:.1f} s, the watchdog did not fire'
-    lines = done.stdout.splitlines()
+    stdout = run_hung(HANGING_TEARDOWN, 3)
+    lines = stdout.splitlines()
     assert lines[0] == 'summary line', f'the output before the teardown is lost: {lines!r}'
     assert lines[1].startswith('[probe] the middleware teardown hung for 0.2 s'), \
-        f'no explanation on stdout: {done.stdout!r}'
+        f'no explanation on stdout: {stdout!r}'
 
 
 NO_POSIX_TIMERS = """
@@ -62,14 +69,9 @@ time.sleep(30)  # a hang that releases the GIL: the fallback thread can end it
 
 def test_watchdog_falls_back_to_a_thread_without_posix_timers():
     """Without POSIX timers a threading.Timer still ends a GIL-free hang with the code."""
-    start = time.monotonic()
-    done = subprocess.run([sys.executable, '-c', NO_POSIX_TIMERS], capture_output=True,
-                          text=True, timeout=20)
-    elapsed = time.monotonic() - start
-    assert done.returncode == 4, f'exit code {done.returncode}, expected 4: {done.stderr}'
-    assert elapsed < 10, f'the process lived {elapsed:.1f} s, the fallback did not fire'
-    assert done.stdout.startswith('[probe] the middleware teardown hung for 0.2 s'), \
-        f'no explanation on stdout: {done.stdout!r}'
+    stdout = run_hung(NO_POSIX_TIMERS, 4)
+    assert stdout.startswith('[probe] the middleware teardown hung for 0.2 s'), \
+        f'no explanation on stdout: {stdout!r}'
 
 
 def test_cancelled_watchdog_leaves_the_exit_code_alone():
