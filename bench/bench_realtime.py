@@ -60,7 +60,9 @@ Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--domain N]
 
 import argparse
 import ast
+import bisect
 import json
+from operator import itemgetter
 import os
 import re
 import signal
@@ -140,8 +142,10 @@ class StealSampler(threading.Thread):
 
     def worst_cpu_ms(self, start_ns, end_ns):
         """Return the largest steal of one CPU from `start_ns` to `end_ns` (ms, +-1 sample)."""
-        inside = [steal for stamp, steal in self.samples
-                  if start_ns - self.interval * 1e9 <= stamp <= end_ns + self.interval * 1e9]
+        margin = self.interval * 1e9
+        first = bisect.bisect_left(self.samples, start_ns - margin, key=itemgetter(0))
+        last = bisect.bisect_right(self.samples, end_ns + margin, key=itemgetter(0))
+        inside = [steal for _, steal in self.samples[first:last]]
         if len(inside) < 2:
             return None
         return max(b - a for a, b in zip(inside[0][1:], inside[-1][1:]))

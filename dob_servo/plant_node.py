@@ -184,8 +184,7 @@ class PlantNode(Node):
             poll_subscription(self.dist_sub)
         self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
         if self.cpu_latency.microseconds >= 0:
-            log = self.get_logger().info if self.cpu_latency.held else self.get_logger().warn
-            log(self.cpu_latency.status)
+            self.log_outcome(self.cpu_latency.held, self.cpu_latency.status)
         self.created = time.monotonic()
         self.last_progress = self.created
         # Wall-clock timers, also when this node is given use_sim_time.
@@ -232,6 +231,11 @@ class PlantNode(Node):
         else:
             self.publish_step()
             self.start_realtime()
+
+    def log_outcome(self, ok, status):
+        """Log the status of a start-up request: info if `ok`, else a warning; return it."""
+        (self.get_logger().info if ok else self.get_logger().warn)(status)
+        return status
 
     # -- inputs -------------------------------------------------------------
     def read_input(self, msg, fault):
@@ -330,13 +334,11 @@ class PlantNode(Node):
         gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
         self.rt_memory = 'not asked'
         if self.get_parameter('lock_memory').value:
-            locked, self.rt_memory = lock_memory()
-            (self.get_logger().info if locked else self.get_logger().warn)(self.rt_memory)
+            self.rt_memory = self.log_outcome(*lock_memory())
         self.rt_affinity = 'any CPU'
         cpu = self.get_parameter('realtime_cpu').value
         if cpu >= 0:
-            pinned, self.rt_affinity = pin_to_cpu(cpu)
-            (self.get_logger().info if pinned else self.get_logger().warn)(self.rt_affinity)
+            self.rt_affinity = self.log_outcome(*pin_to_cpu(cpu))
         self.rt_major_faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt
         self.rt_executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
         self.rt_periods = array('q')  # ns between successive steps
