@@ -1,7 +1,8 @@
 # The paper's system as ROS 2 parameters (params-file format, one section per node):
 # actual plant P(s), nominal model Pn(s), PID C(s) = 10 + 40/s + 0.2 s and
 # Q(s) = 1 / (1e-6 s^2 + 0.002 s + 1) (eq. 13, tau = 1 ms), at a 1 kHz control rate.
-# The offline simulator (`dob-servo simulate`) reads this same file.
+# The offline simulator (`dob-servo simulate`) reads this same file; the values are
+# those of dob_servo/core/paper.py (test/test_paper_config.py checks them).
 /plant:
   ros__parameters:
     # P(s) = (15.985 s + 18.75) / (0.239 s^3 + 10.107 s^2 + 0.634 s + 0.00677), rad/V
@@ -16,12 +17,11 @@
     # (Linux PM QoS, needs root; skipped with a warning otherwise).
     clock_every: 10
     cpu_latency_us: 0
-    # Realtime only: lock the plant's pages in RAM (mlockall; this machine runs
-    # DAMON pageout). Skipped with a warning without the right.
+    # Realtime only: lock the plant's pages in RAM (mlockall) so that reclaimed
+    # pages cannot cost a step a page fault. Skipped with a warning without the right.
     lock_memory: true
-    # Realtime only: -1 lets the plant's threads run on any CPU. Pinning them to one
-    # (realtime_cpu: N, best an isolated one) did not help on this shared VM, whose
-    # vCPUs stall in turn.
+    # Realtime only: -1 lets the plant's threads run on any CPU; N pins them to CPU N
+    # (best an isolated one).
     realtime_cpu: -1
 /controller:
   ros__parameters:

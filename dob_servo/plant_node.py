@@ -53,8 +53,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from .bag.cdr import decode_joint_state
 from .bag.errors import BagError
-from .core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
+from .core.config import PlantConfig
 from .core.errors import ConfigError
+from .core.paper import PAPER_PLANT_DEN, PAPER_PLANT_NUM
 from .core.plant import MeasurementNoise, Plant
 from .core.timebase import dt_to_ns
 from .cpu_latency import CpuLatencyRequest

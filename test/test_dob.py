@@ -19,20 +19,21 @@ With P = Pn the continuous estimate is delta = Q d, so a constant input
 disturbance is recovered exactly in steady state. The discrete estimate is
 checked against filters discretised independently with
 :func:`scipy.signal.cont2discrete` (bilinear), and the closed-loop d -> y
-response against the continuous prediction of dob_servo.core.analysis.
+response against the continuous prediction of dob_servo.core.loops.
 """
 
 import math
 
-from dob_servo.core import analysis
+from dob_servo.core import loops, paper
 from dob_servo.core.config import ExperimentConfig, PlantConfig
 from dob_servo.core.controller import ControllerConfig, ServoController
 from dob_servo.core.dob import DisturbanceObserver
 from dob_servo.core.errors import ConfigError
-from dob_servo.core.lti import TransferFunction
+from dob_servo.core.paper import paper_q
 from dob_servo.core.plant import Plant
-from dob_servo.core.qfilter import paper_q, umeno_hori
+from dob_servo.core.qfilter import umeno_hori
 from dob_servo.core.simulate import simulate
+from dob_servo.core.xferfcn import TransferFunction
 import numpy as np
 import pytest
 from scipy import signal
@@ -170,15 +171,15 @@ def test_closed_loop_disturbance_response_matches_continuous(frequency_hz):
     """
     Y/D at 1 Hz and 10 Hz of the 1 kHz loop within 1 % (magnitude) and 5 mrad of T_yd(jw).
 
-    The prediction is analysis.closed_loop with the same Tf = 0.1 ms; the
+    The prediction is loops.closed_loop with the same Tf = 0.1 ms; the
     slowest closed-loop pole is -1.17 1/s, so the fit starts at 6 s.
     """
     d = {'profile': 'sine', 'amplitude': 1.0, 'frequency_hz': frequency_hz}
     run = run_loop(10000, disturbance=d)
     measured = (steady_phasor(run.t, run.y, frequency_hz, 6.0)
                 / steady_phasor(run.t, run.d, frequency_hz, 6.0))
-    models = analysis.paper_models(tau=TAU, derivative_tf=1e-4)
-    loop = analysis.closed_loop(models.plant, models.controller, models.nominal, models.q)
+    models = paper.paper_models(tau=TAU, derivative_tf=1e-4)
+    loop = loops.closed_loop(models.plant, models.controller, models.nominal, models.q)
     predicted = complex(loop.t_yd.evaluate(2j * math.pi * frequency_hz))
     assert abs(measured) == pytest.approx(abs(predicted), rel=0.01), \
         f'{frequency_hz} Hz: |Y/D| {abs(measured):.5g} vs continuous {abs(predicted):.5g}'

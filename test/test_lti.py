@@ -24,7 +24,8 @@ Continuous step responses come from closed forms (partial fractions).
 import math
 
 from dob_servo.core.errors import ModelError
-from dob_servo.core.lti import DiscreteStateSpace, StateSpaceFilter, TransferFunction
+from dob_servo.core.lti import DiscreteStateSpace, StateSpaceFilter
+from dob_servo.core.xferfcn import TransferFunction
 import numpy as np
 import pytest
 from scipy import signal

@@ -24,8 +24,8 @@ import math
 
 from dob_servo.core.config import PlantConfig
 from dob_servo.core.errors import ConfigError, ModelError
-from dob_servo.core.lti import TransferFunction
 from dob_servo.core.plant import MeasurementNoise, Plant
+from dob_servo.core.xferfcn import TransferFunction
 import numpy as np
 import pytest
 from scipy import signal

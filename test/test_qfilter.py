@@ -23,9 +23,10 @@ the numerator is its truncation to the powers 0..N-r.
 import math
 
 from dob_servo.core.errors import ConfigError
-from dob_servo.core.lti import TransferFunction
+from dob_servo.core.paper import paper_q
 from dob_servo.core.qfilter import (balanced_relative_degree, check_realizable, kim_chung_first,
-                                    kim_chung_second, paper_q, umeno_hori)
+                                    kim_chung_second, umeno_hori)
+from dob_servo.core.xferfcn import TransferFunction
 import numpy as np
 import pytest
 

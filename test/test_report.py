@@ -32,8 +32,8 @@ import sys
 
 from dob_servo import interface
 from dob_servo.bag.writer import BagWriter
-from dob_servo.core import analysis
-from dob_servo.core.lti import TransferFunction
+from dob_servo.core import loops, paper, timeresp
+from dob_servo.core.xferfcn import TransferFunction
 from dob_servo.report import synthetic
 import numpy as np
 import pytest
@@ -224,17 +224,17 @@ def test_tracking_and_distortion_match_simulator_arrays(paper_report):
 
 
 def test_predictions_are_the_continuous_loop(paper_report):
-    """Predicted step peak (before 4 s) within 0.5 % of analysis.step_peak of the same loop."""
+    """Predicted step peak (before 4 s) within 0.5 % of timeresp.step_peak of the same loop."""
     _, data, _, _ = paper_report
     m = data['models']
     pid = m['pid']
     plant = TransferFunction(m['plant']['num'], m['plant']['den'])
     nominal = TransferFunction(m['nominal']['num'], m['nominal']['den'])
     q = TransferFunction(m['q']['num'], m['q']['den'])
-    c = analysis.pid_controller(pid['kp'], pid['ki'], pid['kd'], pid['derivative_filter_time'])
-    for variant, loop in (('pid', analysis.closed_loop(plant, c)),
-                          ('pid_dob', analysis.closed_loop(plant, c, nominal, q))):
-        expected = analysis.step_peak(loop.t_ry).peak
+    c = loops.pid_controller(pid['kp'], pid['ki'], pid['kd'], pid['derivative_filter_time'])
+    for variant, loop in (('pid', loops.closed_loop(plant, c)),
+                          ('pid_dob', loops.closed_loop(plant, c, nominal, q))):
+        expected = timeresp.step_peak(loop.t_ry).peak
         got = run_by_label(data, f'step_disturbance/{variant}')['predicted']['step']['peak']
         assert got == pytest.approx(expected, rel=5e-3), \
             f'{variant}: predicted peak {got}, step_peak {expected}'
@@ -380,16 +380,16 @@ def test_signal_recognition():
 
 
 def test_foh_response_equals_lsim():
-    """The fast prediction path gives the samples of analysis.lsim (scipy) to round-off."""
+    """The fast prediction path gives the samples of timeresp.lsim (scipy) to round-off."""
     from dob_servo.report.compute import foh_response
-    pid = analysis.pid_controller(10.0, 40.0, 0.2, 1e-4)
-    m = analysis.paper_models()
-    loop = analysis.closed_loop(m.plant, pid, m.nominal, m.q)
+    pid = loops.pid_controller(10.0, 40.0, 0.2, 1e-4)
+    m = paper.paper_models()
+    loop = loops.closed_loop(m.plant, pid, m.nominal, m.q)
     t = np.arange(3000) * 1e-3
     for name, model, u in (('step r', loop.t_ry, np.ones_like(t)),
                            ('sine d', loop.t_yd, 3.0 * np.sin(2 * np.pi * t)),
                            ('late step d', loop.t_yd, np.where(t >= 1.0, 0.5, 0.0))):
-        expected = analysis.lsim(model, t, u)
+        expected = timeresp.lsim(model, t, u)
         got = foh_response(model, 1e-3, u)
         scale = np.max(np.abs(expected))
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9 * scale,

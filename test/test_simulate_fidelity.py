@@ -21,7 +21,7 @@ the simulated controller (``derivative_filter_time`` of config/paper.yaml,
 paper's experiments are run from the same params files as the nodes.
 """
 
-from dob_servo.core import analysis, metrics
+from dob_servo.core import loops, metrics, paper, timeresp
 from dob_servo.core.config import paper_experiment
 from dob_servo.core.simulate import simulate
 import pytest
@@ -32,11 +32,11 @@ VARIANTS = ('pid', 'pid_dob')
 def prediction_loop(experiment):
     """Continuous closed loop with the experiment's Tf, with the DOB iff it is enabled."""
     c = experiment.controller
-    models = analysis.paper_models(tau=c.dob_tau, derivative_tf=c.derivative_filter_time)
-    controller = analysis.pid_controller(c.kp, c.ki, c.kd, c.derivative_filter_time)
+    models = paper.paper_models(tau=c.dob_tau, derivative_tf=c.derivative_filter_time)
+    controller = loops.pid_controller(c.kp, c.ki, c.kd, c.derivative_filter_time)
     if c.dob_enabled:
-        return analysis.closed_loop(models.plant, controller, models.nominal, models.q)
-    return analysis.closed_loop(models.plant, controller)
+        return loops.closed_loop(models.plant, controller, models.nominal, models.q)
+    return loops.closed_loop(models.plant, controller)
 
 
 @pytest.fixture(scope='module')
@@ -64,7 +64,7 @@ def test_sine_amplitudes_match_continuous_prediction(sine_runs):
     """Each steady amplitude is within 1 % of 3 |T_yd(j 2 pi)| (same Tf)."""
     for variant, (experiment, run) in sine_runs.items():
         d = experiment.disturbance
-        predicted = analysis.sine_amplitude(prediction_loop(experiment).t_yd, d['amplitude'],
+        predicted = timeresp.sine_amplitude(prediction_loop(experiment).t_yd, d['amplitude'],
                                             d['frequency_hz'])
         fit = metrics.fit_sine(run.t, run.y, d['frequency_hz'], t_min=4.0)
         assert fit.amplitude == pytest.approx(predicted, rel=0.01), \
@@ -76,7 +76,7 @@ def test_step_peak_within_1_percent_of_prediction(variant):
     """Step peak (Fig. 4 run, before the 4 s disturbance) within 1 % of the continuous peak."""
     experiment = paper_experiment('step_disturbance', variant)
     run = simulate(experiment)
-    predicted = analysis.step_peak(prediction_loop(experiment).t_ry)
+    predicted = timeresp.step_peak(prediction_loop(experiment).t_ry)
     peak, peak_time = metrics.peak(run.t, run.y, t_end=3.9, initial=0.0, final=1.0)
     assert peak == pytest.approx(predicted.peak, rel=0.01), \
         f'{variant}: simulated peak {peak}, continuous {predicted.peak}'

@@ -24,16 +24,28 @@ A params file maps node names (``/plant``, ``plant`` or ``/**``) to
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
+from typing import Any, Dict, Iterable, List, Optional, Tuple, Union
 
 import yaml
 
 from .controller import ControllerConfig
 from .errors import ConfigError
-from .lti import TransferFunction
+from .paper import (PAPER_CONTROLLERS, PAPER_DURATION, PAPER_EXPERIMENTS, PAPER_PLANT_DEN,
+                    PAPER_PLANT_NUM, PAPER_SAMPLE_TIME)
+from .xferfcn import TransferFunction
+
+__all__ = ['config_dir', 'CONTROLLER_PARAMETERS', 'controller_config_from_params',
+           'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
+           'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
+           'paper_experiment', 'PlantConfig', 'PROFILE_PARAMETERS', 'profile_spec']
+
+#: Parameters of one node, flattened to dotted names.
+Params = Dict[str, Any]
+PathLike = Union[str, Path]
 
 NODE_NAMES = ('plant', 'controller', 'reference', 'disturbance')
-EXPERIMENTS = ('step_disturbance', 'sine_disturbance', 'sine_tracking')
-CONTROLLER_VARIANTS = ('pid', 'pid_dob')
+EXPERIMENTS = tuple(PAPER_EXPERIMENTS)
+CONTROLLER_VARIANTS = tuple(PAPER_CONTROLLERS)
 
 #: ROS parameter name -> ControllerConfig field.
 CONTROLLER_PARAMETERS = {
@@ -51,11 +63,8 @@ CONTROLLER_PARAMETERS = {
 PROFILE_PARAMETERS = ('profile', 'amplitude', 'frequency_hz', 'start_time', 'offset', 'seed',
                       'phase', 'end_frequency_hz', 'duration', 'hold_time', 'components')
 
-PAPER_PLANT_NUM = (15.985, 18.75)
-PAPER_PLANT_DEN = (0.239, 10.107, 0.634, 0.00677)
 
-
-def config_dir():
+def config_dir() -> Path:
     """Return the directory of the package's params files (source tree or install share)."""
     here = Path(__file__).resolve().parents[2] / 'config'
     if (here / 'paper.yaml').is_file():
@@ -67,7 +76,7 @@ def config_dir():
         raise ConfigError(f'cannot find the dob_servo config directory: {error}') from None
 
 
-def _flatten(prefix, value, out):
+def _flatten(prefix: str, value: Any, out: Params) -> None:
     if isinstance(value, dict):
         for key, item in value.items():
             _flatten(f'{prefix}.{key}' if prefix else str(key), item, out)
@@ -75,7 +84,7 @@ def _flatten(prefix, value, out):
         out[prefix] = value
 
 
-def load_params_file(path):
+def load_params_file(path: PathLike) -> Dict[str, Params]:
     """
     Read one ROS 2 params file.
 
@@ -106,17 +115,17 @@ def load_params_file(path):
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f'{path}: a params file must map node names to ros__parameters')
-    result = {}
+    result: Dict[str, Params] = {}
     for node, section in data.items():
         if not isinstance(section, dict) or 'ros__parameters' not in section:
             raise ConfigError(f'{path}: section {node!r} has no ros__parameters')
-        params = {}
+        params: Params = {}
         _flatten('', section['ros__parameters'] or {}, params)
         result.setdefault(str(node).lstrip('/'), {}).update(params)
     return result
 
 
-def merge_params_files(paths):
+def merge_params_files(paths: Iterable[PathLike]) -> Dict[str, Params]:
     """
     Merge params files in order; returns ``{node: params}`` for NODE_NAMES with '**' applied.
 
@@ -124,18 +133,19 @@ def merge_params_files(paths):
     the sections apply in the order they first appear, so a '/**' section that
     comes after a node's own section overrides it.
     """
-    merged = {}
+    merged: Dict[str, Params] = {}
     for path in paths:
         for node, params in load_params_file(path).items():
             merged.setdefault(node, {}).update(params)
-    result = {node: {} for node in NODE_NAMES}
+    result: Dict[str, Params] = {node: {} for node in NODE_NAMES}
     for node, params in merged.items():
         for target in NODE_NAMES if node == '**' else (node,) if node in result else ():
             result[target].update(params)
     return result
 
 
-def controller_config_from_params(params, base=None):
+def controller_config_from_params(params: Params,
+                                  base: Optional[ControllerConfig] = None) -> ControllerConfig:
     """Return a validated ControllerConfig from controller node parameters."""
     changes = {}
     for name, field_name in CONTROLLER_PARAMETERS.items():
@@ -169,37 +179,37 @@ class PlantConfig:
 
     """
 
-    num: tuple = PAPER_PLANT_NUM
-    den: tuple = PAPER_PLANT_DEN
-    sample_time: float = 1e-3
+    num: Tuple[float, ...] = PAPER_PLANT_NUM
+    den: Tuple[float, ...] = PAPER_PLANT_DEN
+    sample_time: float = PAPER_SAMPLE_TIME
     substeps: int = 1
-    initial_state: tuple = ()
+    initial_state: Tuple[float, ...] = ()
     noise_stddev: float = 0.0
     noise_seed: int = 0
-    duration: float = 8.0
+    duration: float = PAPER_DURATION
 
-    def model(self):
+    def model(self) -> TransferFunction:
         """Return P(s)."""
         return TransferFunction(self.num, self.den, name='plant model P')
 
-    def steps(self):
+    def steps(self) -> int:
         """Return the number of steps of the run."""
         return int(round(self.duration / self.sample_time))
 
     @classmethod
-    def from_params(cls, params):
+    def from_params(cls, params: Params) -> 'PlantConfig':
         """Build from plant node parameters."""
-        def get(name, default):
+        def get(name: str, default: Any) -> Any:
             return params.get(name, default)
         config = cls(
             num=tuple(float(v) for v in get('model.num', PAPER_PLANT_NUM)),
             den=tuple(float(v) for v in get('model.den', PAPER_PLANT_DEN)),
-            sample_time=float(get('sample_time', 1e-3)),
+            sample_time=float(get('sample_time', PAPER_SAMPLE_TIME)),
             substeps=int(get('substeps', 1)),
             initial_state=tuple(float(v) for v in get('initial_state', ())),
             noise_stddev=float(get('noise.stddev', 0.0)),
             noise_seed=int(get('noise.seed', 0)),
-            duration=float(get('duration', 8.0)),
+            duration=float(get('duration', PAPER_DURATION)),
         )
         config.model()
         if not (config.duration >= 0.0 and math.isfinite(config.duration)):
@@ -207,7 +217,7 @@ class PlantConfig:
         return config
 
 
-def profile_spec(params):
+def profile_spec(params: Params) -> Params:
     """Return the profile settings of a reference/disturbance parameter dict."""
     return {key: params[key] for key in PROFILE_PARAMETERS if key in params}
 
@@ -219,11 +229,11 @@ class ExperimentConfig:
     name: str = 'custom'
     plant: PlantConfig = field(default_factory=PlantConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
-    reference: dict = field(default_factory=lambda: {'profile': 'none'})
-    disturbance: dict = field(default_factory=lambda: {'profile': 'none'})
+    reference: Params = field(default_factory=lambda: {'profile': 'none'})
+    disturbance: Params = field(default_factory=lambda: {'profile': 'none'})
 
 
-def experiment_from_files(paths, name='custom'):
+def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> ExperimentConfig:
     """Build an ExperimentConfig from params files (the same ones the nodes get)."""
     params = merge_params_files(paths)
     return ExperimentConfig(
@@ -235,7 +245,8 @@ def experiment_from_files(paths, name='custom'):
     )
 
 
-def experiment_files(experiment, variant, directory=None):
+def experiment_files(experiment: str, variant: str,
+                     directory: Optional[PathLike] = None) -> List[Path]:
     """
     Return the params files of one paper experiment and controller variant.
 
@@ -252,7 +263,7 @@ def experiment_files(experiment, variant, directory=None):
     return files
 
 
-def paper_experiment(experiment, variant):
+def paper_experiment(experiment: str, variant: str) -> ExperimentConfig:
     """Return the ExperimentConfig of a paper experiment for `variant` (pid or pid_dob)."""
     return experiment_from_files(experiment_files(experiment, variant),
                                  name=f'{experiment}/{variant}')

@@ -23,15 +23,19 @@ by integral re-initialisation).
 
 from dataclasses import asdict, dataclass, field, replace
 import math
+from typing import Any, Optional, Tuple
 
 from .dob import DisturbanceObserver
 from .errors import ConfigError
-from .lti import DISCRETISATION_METHODS, TransferFunction
+from .lti import DISCRETISATION_METHODS
+from .paper import (PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN, PAPER_NOMINAL_NUM,
+                    PAPER_ORDER, PAPER_RELATIVE_DEGREE, PAPER_SAMPLE_TIME, PAPER_TAU,
+                    SERVO_DERIVATIVE_FILTER_TIME)
 from .pid import AntiWindup, Pid, PidGains
 from .qfilter import check_realizable, umeno_hori
+from .xferfcn import TransferFunction
 
-PAPER_NOMINAL_NUM = (1.53,)
-PAPER_NOMINAL_DEN = (0.0254, 1.0, 0.0)
+__all__ = ['ControllerConfig', 'ControllerOutput', 'ServoController']
 
 
 @dataclass(frozen=True)
@@ -67,37 +71,37 @@ class ControllerConfig:
 
     """
 
-    kp: float = 10.0
-    ki: float = 40.0
-    kd: float = 0.2
-    derivative_filter_time: float = 1e-4
+    kp: float = PAPER_KP
+    ki: float = PAPER_KI
+    kd: float = PAPER_KD
+    derivative_filter_time: float = SERVO_DERIVATIVE_FILTER_TIME
     derivative_on: str = 'error'
     u_min: float = -math.inf
     u_max: float = math.inf
     anti_windup: str = 'none'
     tracking_time: float = 0.0
     dob_enabled: bool = True
-    dob_tau: float = 1e-3
-    dob_order: int = 2
-    dob_relative_degree: int = 2
+    dob_tau: float = PAPER_TAU
+    dob_order: int = PAPER_ORDER
+    dob_relative_degree: int = PAPER_RELATIVE_DEGREE
     dob_method: str = 'tustin'
-    nominal_num: tuple = field(default=PAPER_NOMINAL_NUM)
-    nominal_den: tuple = field(default=PAPER_NOMINAL_DEN)
-    sample_time: float = 1e-3
+    nominal_num: Tuple[float, ...] = field(default=PAPER_NOMINAL_NUM)
+    nominal_den: Tuple[float, ...] = field(default=PAPER_NOMINAL_DEN)
+    sample_time: float = PAPER_SAMPLE_TIME
 
-    def gains(self):
+    def gains(self) -> PidGains:
         """Build the validated PID gains."""
         return PidGains(self.kp, self.ki, self.kd, self.derivative_filter_time)
 
-    def nominal(self):
+    def nominal(self) -> TransferFunction:
         """Return Pn(s)."""
         return TransferFunction(self.nominal_num, self.nominal_den, name='nominal model Pn')
 
-    def q_filter(self):
+    def q_filter(self) -> TransferFunction:
         """Return Q(s) of eq. (5)."""
         return umeno_hori(self.dob_order, self.dob_relative_degree, self.dob_tau)
 
-    def validate(self):
+    def validate(self) -> 'ControllerConfig':
         """
         Check every rule, including the ones that tie settings together.
 
@@ -136,7 +140,7 @@ class ControllerConfig:
         check_realizable(self.q_filter(), self.nominal())
         return self
 
-    def with_changes(self, **changes):
+    def with_changes(self, **changes: Any) -> 'ControllerConfig':
         """Return a validated copy with `changes` applied."""
         unknown = set(changes) - set(asdict(self))
         if unknown:
@@ -165,7 +169,7 @@ class ControllerOutput:
     dob_enabled: bool
     saturated: bool
 
-    def as_row(self, t):
+    def as_row(self, t: float) -> Tuple[float, ...]:
         """Return the row ``(t, r, y, error, u_r, p, i, d, delta, u, dob_enabled, saturated)``."""
         return (float(t), self.r, self.y, self.error, self.u_r, self.p, self.i, self.d,
                 self.delta, self.u, float(self.dob_enabled), float(self.saturated))
@@ -181,16 +185,16 @@ class ServoController:
 
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config: Optional[ControllerConfig] = None) -> None:
         self.config = (config or ControllerConfig()).validate()
         c = self.config
         self.pid = Pid(c.gains(), c.sample_time, c.u_min, c.u_max, c.anti_windup,
                        c.tracking_time, c.derivative_on)
         self.dob = DisturbanceObserver(c.nominal(), c.q_filter(), c.sample_time, c.dob_method)
-        self._last_inputs = None
+        self._last_inputs: Optional[Tuple[float, float]] = None
         self.steps = 0
 
-    def step(self, r, y):
+    def step(self, r: float, y: float) -> ControllerOutput:
         """
         Compute the command for set-point `r` and measured position `y` (rad).
 
@@ -210,12 +214,12 @@ class ServoController:
         return ControllerOutput(r, y, terms.error, terms.u_r, terms.p, terms.i, terms.d,
                                 delta, u, enabled, u != u_unsat)
 
-    def peek(self, r, y):
+    def peek(self, r: float, y: float) -> float:
         """Return the unsaturated command for (r, y) without changing any state (V)."""
         terms = self.pid.compute(r, y)
         return self.dob.solve(terms.u_r, y, self.config.dob_enabled)
 
-    def reconfigure(self, config):
+    def reconfigure(self, config: ControllerConfig) -> None:
         """
         Switch to `config` between two steps, bumplessly.
 
@@ -232,7 +236,7 @@ class ServoController:
                 f'sample_time cannot change at runtime '
                 f'({old.sample_time} -> {config.sample_time})')
 
-        def applied_u_r():
+        def applied_u_r() -> float:
             # u_r of the last step under the current gains: its error and its filtered
             # rate. (compute() at the held inputs would give the derivative pole * rate,
             # -0.67 rate for Tf = 0.1 ms, dt = 1 ms, and a bump on any change of Kd or Tf.)
@@ -260,7 +264,7 @@ class ServoController:
             delta_after = self.dob.estimate if config.dob_enabled else 0.0
             self.pid.integral += (pid_before - pid_after) + (delta_after - delta_before)
 
-    def reset(self):
+    def reset(self) -> None:
         """Return to the initial state (zero integral, filters and history)."""
         self.pid.reset()
         self.dob.reset()

@@ -13,155 +13,29 @@
 # limitations under the License.
 
 """
-Linear time-invariant models: transfer functions, discretisation, runtime filters.
+Discrete-time state-space models: discretisation and runtime filters.
 
-A :class:`TransferFunction` is validated on construction; :class:`DiscreteStateSpace`
-discretises it exactly (``zoh``) or with ``tustin``/``foh`` through
-:func:`scipy.signal.cont2discrete`; :class:`StateSpaceFilter` runs a discrete
-SISO model one sample at a time with plain floats (fast for the low orders here).
+:class:`DiscreteStateSpace` discretises a
+:class:`~dob_servo.core.xferfcn.TransferFunction` exactly (``zoh``) or with
+``tustin``/``foh`` through :func:`scipy.signal.cont2discrete`;
+:class:`StateSpaceFilter` runs a discrete SISO model one sample at a time with
+plain floats (fast for the low orders here).
 """
 
 from dataclasses import dataclass
 import math
+from typing import Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from .errors import ModelError
+from .xferfcn import TransferFunction
+
+__all__ = ['DISCRETISATION_METHODS', 'DiscreteStateSpace', 'StateSpaceFilter']
 
 DISCRETISATION_METHODS = ('zoh', 'tustin', 'foh')
-
-
-def coefficients_array(values, what):
-    """
-    Return polynomial coefficients as a finite float array, shape (n,).
-
-    Raises
-    ------
-    ModelError
-        Naming `what`, for non-numbers, an empty list or non-finite values.
-
-    """
-    try:
-        array = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
-    except (TypeError, ValueError):
-        raise ModelError(f'{what} coefficients must be numbers, got {values!r}') from None
-    if array.size == 0:
-        raise ModelError(f'{what} has no coefficients')
-    if not np.all(np.isfinite(array)):
-        raise ModelError(f'{what} coefficients must be finite, got {array.tolist()}')
-    return array
-
-
-class TransferFunction:
-    """
-    Continuous-time SISO transfer function num(s)/den(s).
-
-    Parameters
-    ----------
-    num, den : array_like, shape (m+1,), (n+1,)
-        Polynomial coefficients in descending powers of s.
-    name : str, optional
-        Used in error messages.
-
-    Raises
-    ------
-    ModelError
-        Non-finite coefficients, a zero leading denominator coefficient, an
-        all-zero numerator, or an improper model (deg num > deg den).
-
-    """
-
-    def __init__(self, num, den, name='model'):
-        self.name = name
-        num = coefficients_array(num, f'{name} numerator')
-        den = coefficients_array(den, f'{name} denominator')
-        if den[0] == 0.0:
-            raise ModelError(
-                f'{name}: leading denominator coefficient is zero ({den.tolist()}); '
-                'write the polynomial without leading zeros')
-        nonzero = np.flatnonzero(num)
-        if nonzero.size == 0:
-            raise ModelError(f'{name}: numerator is identically zero')
-        num = num[nonzero[0]:]
-        if num.size > den.size:
-            raise ModelError(
-                f'{name} is improper: numerator degree {num.size - 1} exceeds '
-                f'denominator degree {den.size - 1}')
-        self.num = num
-        self.den = den
-
-    @property
-    def order(self):
-        """Denominator degree n."""
-        return self.den.size - 1
-
-    @property
-    def relative_degree(self):
-        """Denominator degree minus numerator degree."""
-        return self.den.size - self.num.size
-
-    def evaluate(self, s):
-        """
-        Evaluate the transfer function at complex frequencies.
-
-        Parameters
-        ----------
-        s : complex or array_like of complex, shape (k,)
-            Laplace variable (rad/s).
-
-        Returns
-        -------
-        complex or ndarray of complex, shape (k,)
-
-        """
-        return np.polyval(self.num, s) / np.polyval(self.den, s)
-
-    def frequency_response(self, omega):
-        """Return G(j omega) for angular frequencies `omega` (rad/s), shape (k,)."""
-        return self.evaluate(1j * np.asarray(omega, dtype=float))
-
-    def dc_gain(self):
-        """Return G(0); ``inf`` for a model with a pole at s = 0."""
-        if self.den[-1] == 0.0:
-            return math.inf
-        return float(self.num[-1] / self.den[-1])
-
-    def poles(self):
-        """Return the roots of the denominator, shape (n,)."""
-        return np.roots(self.den)
-
-    def zeros(self):
-        """Return the roots of the numerator, shape (m,)."""
-        return np.roots(self.num)
-
-    def to_state_space(self):
-        """
-        Return a controllable-canonical realisation (A, B, C, D).
-
-        Returns
-        -------
-        tuple of ndarray
-            A (n, n), B (n, 1), C (1, n), D (1, 1).
-
-        """
-        return signal.tf2ss(self.num, self.den)
-
-    def __mul__(self, other):
-        """Series connection ``self * other``."""
-        return TransferFunction(np.polymul(self.num, other.num),
-                                np.polymul(self.den, other.den),
-                                name=f'{self.name}*{other.name}')
-
-    def inverse_times(self, other):
-        """Return ``other / self`` (for example Q * Pn^-1), checked for properness."""
-        return TransferFunction(np.polymul(other.num, self.den),
-                                np.polymul(other.den, self.num),
-                                name=f'{other.name}/{self.name}')
-
-    def __repr__(self):
-        """Short text form."""
-        return f'TransferFunction(num={self.num.tolist()}, den={self.den.tolist()})'
 
 
 @dataclass(frozen=True)
@@ -182,15 +56,16 @@ class DiscreteStateSpace:
 
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    D: NDArray[np.float64]
     dt: float
     method: str
 
     @classmethod
-    def from_tf(cls, tf, dt, method='zoh'):
+    def from_tf(cls, tf: TransferFunction, dt: float,
+                method: str = 'zoh') -> 'DiscreteStateSpace':
         """
         Discretise a transfer function.
 
@@ -216,7 +91,7 @@ class DiscreteStateSpace:
                    float(dt), method)
 
     @property
-    def order(self):
+    def order(self) -> int:
         """Return the number of states n."""
         return self.A.shape[0]
 
@@ -237,7 +112,7 @@ class StateSpaceFilter:
 
     """
 
-    def __init__(self, model, x0=None):
+    def __init__(self, model: DiscreteStateSpace, x0: Optional[ArrayLike] = None) -> None:
         self.model = model
         n = model.order
         self._a = [[float(v) for v in row] for row in model.A]
@@ -247,7 +122,7 @@ class StateSpaceFilter:
         self._n = n
         self.reset(x0)
 
-    def reset(self, x0=None):
+    def reset(self, x0: Optional[ArrayLike] = None) -> None:
         """Set the state to `x0` (zeros if None)."""
         if x0 is None:
             self._x = [0.0] * self._n
@@ -258,25 +133,25 @@ class StateSpaceFilter:
             self._x = [float(v) for v in x0]
 
     @property
-    def state(self):
+    def state(self) -> NDArray[np.float64]:
         """Return the current state, shape (n,)."""
         return np.array(self._x)
 
-    def free_output(self):
+    def free_output(self) -> float:
         """Return C x, the output without the input's feed-through."""
         return sum(c * x for c, x in zip(self._c, self._x))
 
-    def output(self, u):
+    def output(self, u: float) -> float:
         """Return y = C x + D u without changing the state."""
         return self.free_output() + self.feedthrough * u
 
-    def advance(self, u):
+    def advance(self, u: float) -> None:
         """Move the state one sample forward with input `u`."""
         x = self._x
         b = self._b
         self._x = [sum(a * xj for a, xj in zip(row, x)) + bi * u for row, bi in zip(self._a, b)]
 
-    def step(self, u):
+    def step(self, u: float) -> float:
         """Return the output for input `u`, then advance the state."""
         y = self.output(u)
         self.advance(u)

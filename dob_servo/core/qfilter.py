@@ -20,28 +20,31 @@ The general low-pass form of Umeno and Hori, eq. (5) of the paper::
     Q(s) = (1 + sum_{k=1}^{N-r} a_k (tau s)^k) / (1 + sum_{k=1}^{N} a_k (tau s)^k)
 
 with binomial coefficients a_k = C(N, k) by default; Kim and Chung's minimal
-filters, eqs. (9) and (10); and the paper's eq. (13), N = r = 2, tau = 1 ms.
+filters, eqs. (9) and (10). The paper's eq. (13) is
+:func:`dob_servo.core.paper.paper_q`.
 """
 
 import math
+from typing import Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .checks import positive_number
 from .errors import ConfigError
-from .lti import TransferFunction
+from .xferfcn import TransferFunction
 
-PAPER_TAU = 1e-3
-PAPER_ORDER = 2
-PAPER_RELATIVE_DEGREE = 2
+__all__ = ['balanced_relative_degree', 'binomial_coefficients', 'check_realizable',
+           'kim_chung_first', 'kim_chung_second', 'umeno_hori']
 
 
-def binomial_coefficients(order):
+def binomial_coefficients(order: int) -> NDArray[np.float64]:
     """Return a_1..a_N = C(N, k), shape (N,)."""
     return np.array([math.comb(order, k) for k in range(1, order + 1)], dtype=float)
 
 
-def umeno_hori(order, relative_degree, tau, coefficients=None):
+def umeno_hori(order: int, relative_degree: int, tau: float,
+               coefficients: Optional[ArrayLike] = None) -> TransferFunction:
     """
     Build the Umeno-Hori low-pass Q filter, eq. (5).
 
@@ -91,22 +94,17 @@ def umeno_hori(order, relative_degree, tau, coefficients=None):
     return TransferFunction(num_ascending[::-1], den_ascending[::-1], name='Q')
 
 
-def kim_chung_first(tau):
+def kim_chung_first(tau: float) -> TransferFunction:
     """Return eq. (9): Q(s) = 1 / (tau s + 1), the smallest filter for a first-order plant."""
     return umeno_hori(1, 1, tau)
 
 
-def kim_chung_second(tau):
+def kim_chung_second(tau: float) -> TransferFunction:
     """Return eq. (10): Q(s) = (3 tau s + 1) / ((tau s)^3 + 3 (tau s)^2 + 3 tau s + 1)."""
     return umeno_hori(3, 2, tau)
 
 
-def paper_q(tau=PAPER_TAU):
-    """Return eq. (13), Q(s) = 1 / (tau^2 s^2 + 2 tau s + 1); tau = 1 ms by default."""
-    return umeno_hori(PAPER_ORDER, PAPER_RELATIVE_DEGREE, tau)
-
-
-def balanced_relative_degree(order):
+def balanced_relative_degree(order: int) -> float:
     """
     Return r = (N + 1) / 2, eq. (8).
 
@@ -119,7 +117,7 @@ def balanced_relative_degree(order):
     return (order + 1) / 2
 
 
-def check_realizable(q, nominal):
+def check_realizable(q: TransferFunction, nominal: TransferFunction) -> None:
     """
     Check that Q Pn^-1 is proper, i.e. r(Q) >= r(Pn).
 

@@ -40,10 +40,11 @@ from dob_servo.bag import cdr
 from dob_servo.bag import series
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
-from dob_servo.core import analysis, metrics
+from dob_servo.core import freqresp, loops, metrics, robust, timeresp
 from dob_servo.core.config import (config_dir, controller_config_from_params,
                                    merge_params_files, PlantConfig)
 from dob_servo.core.errors import ConfigError
+from dob_servo.core.xferfcn import TransferFunction
 import numpy as np
 from scipy import linalg, optimize, signal
 
@@ -387,7 +388,7 @@ class Models:
         True when they are the package default (config/paper.yaml).
     plant, nominal, q : TransferFunction
         P(s), Pn(s), Q(s).
-    controller : analysis.Rational
+    controller : TransferFunction
         C(s).
     config : ControllerConfig
         The controller settings.
@@ -418,17 +419,17 @@ class Models:
         params = merge_params_files(files)
         plant = PlantConfig.from_params(params['plant'])
         config = controller_config_from_params(params['controller'])
-        controller = analysis.pid_controller(config.kp, config.ki, config.kd,
-                                             config.derivative_filter_time)
+        controller = loops.pid_controller(config.kp, config.ki, config.kd,
+                                          config.derivative_filter_time)
         return cls(source=[str(f) for f in files], default=default, plant=plant.model(),
                    nominal=config.nominal(), q=config.q_filter(), controller=controller,
                    config=config)
 
     def loop(self, dob):
-        """Return the continuous :class:`analysis.ClosedLoop` with or without the DOB."""
+        """Return the continuous :class:`loops.ClosedLoop` with or without the DOB."""
         if dob:
-            return analysis.closed_loop(self.plant, self.controller, self.nominal, self.q)
-        return analysis.closed_loop(self.plant, self.controller)
+            return loops.closed_loop(self.plant, self.controller, self.nominal, self.q)
+        return loops.closed_loop(self.plant, self.controller)
 
     def describe(self):
         """Return the models as a dict of coefficient lists and settings."""
@@ -629,15 +630,15 @@ def predict_output(run, models):
     Continuous-time prediction of y on the run's time grid (recorded r and d as inputs).
 
     The loop (with the DOB iff the run had it enabled) is
-    :func:`analysis.closed_loop` of the configured models, driven by r and d
-    interpolated linearly between samples, as :func:`analysis.simulate_closed_loop`
+    :func:`loops.closed_loop` of the configured models, driven by r and d
+    interpolated linearly between samples, as :func:`timeresp.simulate_closed_loop`
     (scipy ``lsim``) does; on a uniform grid :func:`foh_response` gives the
     same samples (to round-off) several times faster.
     """
     loop = models.loop(run.dob)
     steps = np.diff(run.t)
     if not np.allclose(steps, run.dt, rtol=1e-6, atol=0.0):
-        return analysis.simulate_closed_loop(loop, run.t, r=run.r, d=run.d)
+        return timeresp.simulate_closed_loop(loop, run.t, r=run.r, d=run.d)
     y = np.zeros_like(run.t)
     for model, u in ((loop.t_ry, run.r), (loop.t_yd, run.d)):
         if np.any(u):
@@ -777,10 +778,10 @@ def frequency_domain_attenuation(models, frequency_hz):
 
     """
     without, with_ = models.loop(False).t_yd, models.loop(True).t_yd
-    ratio, ratio_db = analysis.attenuation_ratio(without, with_, frequency_hz)
+    ratio, ratio_db = timeresp.attenuation_ratio(without, with_, frequency_hz)
     return {'frequency_hz': float(frequency_hz),
-            'gain_without': analysis.sine_amplitude(without, 1.0, frequency_hz),
-            'gain_with': analysis.sine_amplitude(with_, 1.0, frequency_hz),
+            'gain_without': timeresp.sine_amplitude(without, 1.0, frequency_hz),
+            'gain_with': timeresp.sine_amplitude(with_, 1.0, frequency_hz),
             'ratio': ratio, 'ratio_db': ratio_db}
 
 
@@ -830,7 +831,7 @@ def compare(sections, models):
 
 def bode_grid(f_min_hz=1e-4, f_max_hz=1e4, points_per_decade=60):
     """Return the angular frequency grid (rad/s) of the Bode figure."""
-    return analysis.log_frequency_grid(f_min_hz, f_max_hz, points_per_decade)
+    return freqresp.log_frequency_grid(f_min_hz, f_max_hz, points_per_decade)
 
 
 def robust_stability(models):
@@ -846,13 +847,13 @@ def robust_stability(models):
         inner DOB loop, and whether each loop is stable.
 
     """
-    delta = analysis.multiplicative_uncertainty(models.plant, models.nominal)
-    dq = analysis.hinf_norm_delta_q(models.plant, models.nominal, models.q)
-    peak = analysis.hinf_norm(delta)
+    delta = robust.multiplicative_uncertainty(models.plant, models.nominal)
+    dq = robust.hinf_norm_delta_q(models.plant, models.nominal, models.q)
+    peak = robust.hinf_norm(delta)
     c = models.config
-    search = analysis.smallest_tau(models.plant, models.nominal, c.dob_order,
-                                   c.dob_relative_degree)
-    inner = analysis.dob_loop(models.plant, models.nominal, models.q)
+    search = robust.smallest_tau(models.plant, models.nominal, c.dob_order,
+                                 c.dob_relative_degree)
+    inner = loops.dob_loop(models.plant, models.nominal, models.q)
     out = {
         'delta_q_hinf': dq.norm, 'delta_q_peak_rad_s': dq.omega,
         'delta_q_peak_hz': dq.omega / (2.0 * math.pi),
@@ -887,18 +888,18 @@ def bode_data(models, omega=None):
 
     """
     omega = bode_grid() if omega is None else omega
-    inner = analysis.dob_loop(models.plant, models.nominal, models.q)
-    delta = analysis.multiplicative_uncertainty(models.plant, models.nominal)
-    q = analysis.Rational.of(models.q)
+    inner = loops.dob_loop(models.plant, models.nominal, models.q)
+    delta = robust.multiplicative_uncertainty(models.plant, models.nominal)
+    q = TransferFunction.of(models.q)
     mag = {
         'Q': np.abs(q.frequency_response(omega)),
         '1 - Q': np.abs(1.0 - q.frequency_response(omega)),
-        'S_DOB': np.abs(analysis.Rational.of(inner.s_dob).frequency_response(omega)),
-        'T_DOB': np.abs(analysis.Rational.of(inner.t_dob).frequency_response(omega)),
+        'S_DOB': np.abs(TransferFunction.of(inner.s_dob).frequency_response(omega)),
+        'T_DOB': np.abs(TransferFunction.of(inner.t_dob).frequency_response(omega)),
         'Delta Q': np.abs((delta * q).frequency_response(omega)),
     }
     mag['1/|Delta|'] = 1.0 / np.abs(delta.frequency_response(omega))
-    return {'frequency_hz': analysis.rad_s_to_hz(omega), 'magnitude': mag}
+    return {'frequency_hz': freqresp.rad_s_to_hz(omega), 'magnitude': mag}
 
 
 # -- the whole report -------------------------------------------------------------------------

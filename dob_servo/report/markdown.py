@@ -269,7 +269,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     lines += models_text(report['models'], params_files)
     lines += [
         '**Predictions.** "predicted" values are the same metrics computed on the '
-        'continuous-time closed loop of `dob_servo.core.analysis` (eq. 1 with the PID, the '
+        'continuous-time closed loop of `dob_servo.core.loops` (eq. 1 with the PID, the '
         "configured models), driven on the run's time grid by the recorded r and d joined by "
         'straight lines (the response `scipy.signal.lsim` gives, computed by an exact '
         'first-order-hold discretisation), with the DOB when the run had it enabled. Where a '

@@ -16,7 +16,7 @@
 The paper's claims, checked against the continuous prediction and the bags.
 
 Every claim has an explicit criterion, evaluated twice: on the continuous-time
-prediction of :mod:`dob_servo.core.analysis` (the same metrics computed on the
+prediction of :mod:`dob_servo.core.loops` (the same metrics computed on the
 simulated continuous loop) and on the recorded runs. The verdict follows the
 measured value only: ``supported`` or ``not supported``. Nothing is tuned to
 make a claim pass; a claim the numbers do not support is reported so.
