@@ -13,8 +13,10 @@
 # limitations under the License.
 
 """
-Pure numeric core of dob_servo: models, PID, Q filter, DOB, signals, analysis.
+Pure numeric core of dob_servo: models, PID, Q filter, DOB, signals, analysis, the paper.
 
 Nothing in this package imports rclpy; the offline simulator and the ROS nodes
 run the same objects.
 """
+
+__all__: list[str] = []

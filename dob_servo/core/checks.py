@@ -15,11 +15,14 @@
 """Validation of user-supplied numbers, shared by the core modules."""
 
 import math
+from typing import Any, Optional
 
 from .errors import ConfigError
 
+__all__ = ['finite_number', 'positive_number']
 
-def finite_number(name, value, minimum=None):
+
+def finite_number(name: str, value: Any, minimum: Optional[float] = None) -> float:
     """
     Return `value` as a finite float, at least `minimum` if given.
 
@@ -42,7 +45,7 @@ def finite_number(name, value, minimum=None):
     return value
 
 
-def positive_number(name, value, unit=''):
+def positive_number(name: str, value: Any, unit: str = '') -> float:
     """
     Return `value` as a positive finite float.
 

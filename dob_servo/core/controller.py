@@ -240,6 +240,7 @@ class ServoController:
             # u_r of the last step under the current gains: its error and its filtered
             # rate. (compute() at the held inputs would give the derivative pole * rate,
             # -0.67 rate for Tf = 0.1 ms, dt = 1 ms, and a bump on any change of Kd or Tf.)
+            assert self._last_inputs is not None, 'called only after a step'
             r, y = self._last_inputs
             gains = self.pid.gains
             return gains.kp * (r - y) + self.pid.integral + gains.kd * self.pid.last_rate()

@@ -32,11 +32,15 @@ measured position).
 
 import collections
 import math
+from typing import Deque, Optional, Tuple
 
 import numpy as np
 
 from .lti import DiscreteStateSpace, StateSpaceFilter
 from .qfilter import check_realizable
+from .xferfcn import TransferFunction
+
+__all__ = ['DisturbanceObserver', 'MAX_HISTORY', 'MIN_HISTORY']
 
 #: Samples kept to warm-start new filters after a change of Q or Pn.
 MIN_HISTORY = 200
@@ -66,14 +70,15 @@ class DisturbanceObserver:
 
     """
 
-    def __init__(self, nominal, q, dt, method='tustin'):
+    def __init__(self, nominal: TransferFunction, q: TransferFunction, dt: float,
+                 method: str = 'tustin') -> None:
         self.dt = float(dt)
         self.method = method
         self.estimate = 0.0
-        self._history = collections.deque(maxlen=MIN_HISTORY)
+        self._history: Deque[Tuple[float, float]] = collections.deque(maxlen=MIN_HISTORY)
         self._build(nominal, q)
 
-    def _build(self, nominal, q):
+    def _build(self, nominal: TransferFunction, q: TransferFunction) -> None:
         check_realizable(q, nominal)
         self.nominal = nominal
         self.q = q
@@ -85,7 +90,8 @@ class DisturbanceObserver:
         length = min(max(MIN_HISTORY, wanted), MAX_HISTORY)
         self._history = collections.deque(self._history, maxlen=length)
 
-    def set_filter(self, q=None, nominal=None):
+    def set_filter(self, q: Optional[TransferFunction] = None,
+                   nominal: Optional[TransferFunction] = None) -> float:
         """
         Replace Q and/or Pn mid-run.
 
@@ -111,7 +117,7 @@ class DisturbanceObserver:
         self.estimate = delta
         return delta
 
-    def solve(self, u_r, y, enabled=True):
+    def solve(self, u_r: float, y: float, enabled: bool = True) -> float:
         """
         Return the unsaturated command u (V) for PID output `u_r` and position `y`.
 
@@ -122,7 +128,7 @@ class DisturbanceObserver:
         dy = self._y_path.output(y)
         return (u_r - dy + self._u_path.free_output()) / (1.0 - self._u_path.feedthrough)
 
-    def commit(self, y, u_applied):
+    def commit(self, y: float, u_applied: float) -> float:
         """
         Advance the filters with the measured `y` and the applied command `u_applied`.
 
@@ -139,7 +145,7 @@ class DisturbanceObserver:
         self.estimate = delta
         return delta
 
-    def reset(self):
+    def reset(self) -> None:
         """Zero the filter states and the history."""
         self._y_path.reset()
         self._u_path.reset()

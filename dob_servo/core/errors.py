@@ -14,6 +14,8 @@
 
 """Exceptions of the dob_servo package."""
 
+__all__ = ['ConfigError', 'DobServoError', 'ModelError']
+
 
 class DobServoError(Exception):
     """Base class of every error raised on purpose by dob_servo."""

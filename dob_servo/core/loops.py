@@ -131,7 +131,7 @@ class DobLoop:
     t_dob: TransferFunction
     characteristic: NDArray[np.float64]
 
-    def poles(self) -> NDArray[np.complex128]:
+    def poles(self) -> NDArray[Any]:
         """Roots of the inner-loop characteristic polynomial, shape (n,)."""
         return np.roots(self.characteristic)
 
@@ -222,7 +222,8 @@ class ClosedLoop:
 
     def poles(self) -> NDArray[np.complex128]:
         """Return the closed-loop poles, shape (n,), in rad/s, sorted by real part."""
-        return np.sort_complex(np.roots(self.characteristic))
+        roots: NDArray[Any] = np.roots(self.characteristic)
+        return np.sort_complex(roots)
 
     def is_stable(self, margin: float = 0.0) -> bool:
         """Tell whether every pole has a real part below ``-margin`` (rad/s)."""

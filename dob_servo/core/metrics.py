@@ -25,16 +25,23 @@ empty, mismatched or non-finite input raises :class:`ConfigError`.
 
 from dataclasses import asdict, dataclass
 import math
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .checks import positive_number
 from .errors import ConfigError
 
+__all__ = ['attenuation', 'control_effort', 'deviation_after', 'disturbance_metrics',
+           'DisturbanceMetrics', 'fit_sine', 'iae', 'ise', 'itae', 'overshoot', 'peak',
+           'rise_time', 'rms', 'settling_time', 'SineFit', 'steady_state_error', 'step_metrics',
+           'StepMetrics', 'time_in_saturation', 'tracking_metrics', 'TrackingMetrics']
+
 
 # -- input checks -----------------------------------------------------------------------------
 
-def _array(values, what):
+def _array(values: ArrayLike, what: str) -> NDArray[np.float64]:
     try:
         array = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
@@ -51,7 +58,8 @@ def _array(values, what):
     return array
 
 
-def _series(t, y, what='y', minimum=2):
+def _series(t: ArrayLike, y: ArrayLike, what: str = 'y',
+            minimum: int = 2) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
     t = _array(t, 't')
     y = _array(y, what)
     if t.shape != y.shape:
@@ -63,7 +71,8 @@ def _series(t, y, what='y', minimum=2):
     return t, y
 
 
-def _window(t, y, start, end, what):
+def _window(t: NDArray[np.float64], y: NDArray[np.float64], start: Optional[float],
+            end: Optional[float], what: str) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
     start = t[0] if start is None else float(start)
     end = t[-1] if end is None else float(end)
     mask = (t >= start) & (t <= end)
@@ -74,7 +83,8 @@ def _window(t, y, start, end, what):
     return t[mask], y[mask]
 
 
-def _crossing(t, z, level, start=0):
+def _crossing(t: NDArray[np.float64], z: NDArray[np.float64], level: float,
+              start: int = 0) -> Tuple[float, Optional[int]]:
     """First time at or after index `start` at which z rises to `level`, interpolated."""
     above = np.flatnonzero(z[start:] >= level)
     if above.size == 0:
@@ -89,33 +99,33 @@ def _crossing(t, z, level, start=0):
 class _Record:
     """Mixin of the result dataclasses."""
 
-    def as_dict(self):
+    def as_dict(self) -> Dict[str, Any]:
         """Return the fields as a dict of floats (nested results as dicts, None kept)."""
-        return asdict(self)
+        return asdict(self)  # type: ignore[call-overload]  # every subclass is a dataclass
 
 
 # -- integrals --------------------------------------------------------------------------------
 
-def iae(t, e):
+def iae(t: ArrayLike, e: ArrayLike) -> float:
     """Integral of |e| dt (units of e times s), trapezoid rule."""
     t, e = _series(t, e, 'e')
     return float(np.trapezoid(np.abs(e), t))
 
 
-def ise(t, e):
+def ise(t: ArrayLike, e: ArrayLike) -> float:
     """Integral of e^2 dt (units of e squared times s), trapezoid rule."""
     t, e = _series(t, e, 'e')
     return float(np.trapezoid(e * e, t))
 
 
-def itae(t, e, t0=None):
+def itae(t: ArrayLike, e: ArrayLike, t0: Optional[float] = None) -> float:
     """Integral of (t - t0) |e| dt (units of e times s^2); `t0` defaults to t[0]."""
     t, e = _series(t, e, 'e')
     t0 = t[0] if t0 is None else float(t0)
     return float(np.trapezoid((t - t0) * np.abs(e), t))
 
 
-def rms(t, x):
+def rms(t: ArrayLike, x: ArrayLike) -> float:
     """Time-weighted RMS sqrt(integral x^2 dt / duration) (units of x)."""
     t, x = _series(t, x, 'x')
     return math.sqrt(np.trapezoid(x * x, t) / (t[-1] - t[0]))
@@ -123,7 +133,9 @@ def rms(t, x):
 
 # -- step response ----------------------------------------------------------------------------
 
-def _normalised_step(t, y, t_step, t_end, initial, final):
+def _normalised_step(t: ArrayLike, y: ArrayLike, t_step: Optional[float], t_end: Optional[float],
+                     initial: Optional[float], final: Optional[float]
+                     ) -> Tuple[NDArray[np.float64], NDArray[np.float64], float, float]:
     t, y = _series(t, y)
     t, y = _window(t, y, t_step, t_end, 'step metrics')
     initial = float(y[0]) if initial is None else float(initial)
@@ -135,7 +147,9 @@ def _normalised_step(t, y, t_step, t_end, initial, final):
     return t, (y - initial) / size, initial, final
 
 
-def rise_time(t, y, t_step=0.0, t_end=None, initial=None, final=None, low=0.1, high=0.9):
+def rise_time(t: ArrayLike, y: ArrayLike, t_step: float = 0.0, t_end: Optional[float] = None,
+              initial: Optional[float] = None, final: Optional[float] = None, low: float = 0.1,
+              high: float = 0.9) -> float:
     """
     Rise time from `low` to `high` of the step (s), default 10-90 %.
 
@@ -166,7 +180,8 @@ def rise_time(t, y, t_step=0.0, t_end=None, initial=None, final=None, low=0.1, h
     return t_high - t_low
 
 
-def peak(t, y, t_step=0.0, t_end=None, initial=None, final=None):
+def peak(t: ArrayLike, y: ArrayLike, t_step: float = 0.0, t_end: Optional[float] = None,
+         initial: Optional[float] = None, final: Optional[float] = None) -> Tuple[float, float]:
     """
     Extreme value in the direction of the step and its time since `t_step`.
 
@@ -183,13 +198,16 @@ def peak(t, y, t_step=0.0, t_end=None, initial=None, final=None):
     return float(initial + z[k] * (final - initial)), float(t[k] - t[0])
 
 
-def overshoot(t, y, t_step=0.0, t_end=None, initial=None, final=None):
+def overshoot(t: ArrayLike, y: ArrayLike, t_step: float = 0.0, t_end: Optional[float] = None,
+              initial: Optional[float] = None, final: Optional[float] = None) -> float:
     """Overshoot ``100 max(0, (peak - final) / (final - initial))`` (%)."""
     t, z, _, _ = _normalised_step(t, y, t_step, t_end, initial, final)
     return float(100.0 * max(0.0, np.max(z) - 1.0))
 
 
-def settling_time(t, y, t_step=0.0, t_end=None, initial=None, final=None, band=0.02):
+def settling_time(t: ArrayLike, y: ArrayLike, t_step: float = 0.0, t_end: Optional[float] = None,
+                  initial: Optional[float] = None, final: Optional[float] = None,
+                  band: float = 0.02) -> float:
     """
     Time since `t_step` after which y stays within ``band`` of the step around `final` (s).
 
@@ -215,7 +233,8 @@ def settling_time(t, y, t_step=0.0, t_end=None, initial=None, final=None, band=0
     return float(t[k] + frac * (t[k + 1] - t[k]) - t[0])
 
 
-def steady_state_error(t, y, reference, window=None, t_end=None):
+def steady_state_error(t: ArrayLike, y: ArrayLike, reference: ArrayLike,
+                       window: Optional[float] = None, t_end: Optional[float] = None) -> float:
     """
     Mean of reference - y over the last `window` seconds before `t_end`.
 
@@ -279,7 +298,9 @@ class StepMetrics(_Record):
     band: float
 
 
-def step_metrics(t, y, reference=1.0, t_step=0.0, t_end=None, initial=0.0, band=0.02):
+def step_metrics(t: ArrayLike, y: ArrayLike, reference: float = 1.0, t_step: float = 0.0,
+                 t_end: Optional[float] = None, initial: float = 0.0,
+                 band: float = 0.02) -> 'StepMetrics':
     """
     Compute the :class:`StepMetrics` of a step of size `reference` applied at `t_step`.
 
@@ -299,7 +320,8 @@ def step_metrics(t, y, reference=1.0, t_step=0.0, t_end=None, initial=0.0, band=
     """
     t, y = _series(t, y)
     tw, yw = _window(t, y, t_step, t_end, 'step metrics')
-    common = {'t_step': t_step, 't_end': t_end, 'initial': initial, 'final': reference}
+    common: Dict[str, Any] = {'t_step': t_step, 't_end': t_end, 'initial': initial,
+                              'final': reference}
     e = reference - yw
     value, time = peak(t, y, **common)
     return StepMetrics(
@@ -312,7 +334,9 @@ def step_metrics(t, y, reference=1.0, t_step=0.0, t_end=None, initial=0.0, band=
 
 # -- disturbance response ---------------------------------------------------------------------
 
-def deviation_after(t, y, t_d, window, baseline=None, pre_window=None):
+def deviation_after(t: ArrayLike, y: ArrayLike, t_d: float, window: float,
+                    baseline: Optional[float] = None,
+                    pre_window: Optional[float] = None) -> Tuple[float, float, float]:
     """
     Peak and RMS deviation of y in ``[t_d, t_d + window]`` from a baseline.
 
@@ -387,7 +411,8 @@ class SineFit(_Record):
     end: float
 
 
-def fit_sine(t, y, frequency_hz, periods=None, t_min=None):
+def fit_sine(t: ArrayLike, y: ArrayLike, frequency_hz: float, periods: Optional[float] = None,
+             t_min: Optional[float] = None) -> 'SineFit':
     """
     Fit a sinusoid of known frequency over the last whole periods of a record.
 
@@ -437,7 +462,7 @@ def fit_sine(t, y, frequency_hz, periods=None, t_min=None):
         frequency_hz=frequency_hz, start=float(tw[0]), end=float(tw[-1]))
 
 
-def attenuation(amplitude_without, amplitude_with):
+def attenuation(amplitude_without: float, amplitude_with: float) -> Tuple[float, float]:
     """
     Attenuation between two amplitudes.
 
@@ -485,7 +510,9 @@ class DisturbanceMetrics(_Record):
     sine: object = None
 
 
-def disturbance_metrics(t, y, t_d, window, baseline=None, frequency_hz=None, band=0.02):
+def disturbance_metrics(t: ArrayLike, y: ArrayLike, t_d: float, window: float,
+                        baseline: Optional[float] = None, frequency_hz: Optional[float] = None,
+                        band: float = 0.02) -> 'DisturbanceMetrics':
     """
     Compute the :class:`DisturbanceMetrics` of the window ``[t_d, t_d + window]``.
 
@@ -550,7 +577,8 @@ class TrackingMetrics(_Record):
     itae: float
 
 
-def tracking_metrics(t, r, y, t_start=None, t_end=None):
+def tracking_metrics(t: ArrayLike, r: ArrayLike, y: ArrayLike, t_start: Optional[float] = None,
+                     t_end: Optional[float] = None) -> 'TrackingMetrics':
     """
     Compute the :class:`TrackingMetrics` of y following r in ``[t_start, t_end]``.
 
@@ -569,7 +597,7 @@ def tracking_metrics(t, r, y, t_start=None, t_end=None):
                            iae=iae(tw, e), ise=ise(tw, e), itae=itae(tw, e))
 
 
-def control_effort(t, u):
+def control_effort(t: ArrayLike, u: ArrayLike) -> Tuple[float, float]:
     """
     Peak and RMS of a control signal.
 
@@ -585,7 +613,7 @@ def control_effort(t, u):
     return float(np.max(np.abs(u))), rms(t, u)
 
 
-def time_in_saturation(t, saturated):
+def time_in_saturation(t: ArrayLike, saturated: ArrayLike) -> Tuple[float, float]:
     """
     Time spent saturated, each flagged sample holding until the next one.
 

@@ -29,9 +29,12 @@ The algorithm lives here; the ROS wrapper is ``dob_servo.controller_node``
 from dataclasses import dataclass
 import enum
 import math
+from typing import Union
 
 from .checks import finite_number
 from .errors import ConfigError
+
+__all__ = ['AntiWindup', 'Pid', 'PidGains', 'PidTerms']
 
 
 class AntiWindup(enum.Enum):
@@ -54,7 +57,7 @@ class AntiWindup(enum.Enum):
     CONDITIONAL_INTEGRATION = 'conditional_integration'
 
     @classmethod
-    def parse(cls, value):
+    def parse(cls, value: Union['AntiWindup', str]) -> 'AntiWindup':
         """Return the strategy named `value` (a member or its string value)."""
         if isinstance(value, cls):
             return value
@@ -89,7 +92,7 @@ class PidGains:
     kd: float
     derivative_filter_time: float = 1e-4
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         """Validate: finite and non-negative."""
         for name in ('kp', 'ki', 'kd', 'derivative_filter_time'):
             object.__setattr__(self, name, finite_number(name, getattr(self, name), 0.0))
@@ -136,8 +139,9 @@ class Pid:
 
     """
 
-    def __init__(self, gains, dt, u_min=-math.inf, u_max=math.inf,
-                 anti_windup=AntiWindup.NONE, tracking_time=0.0, derivative_on='error'):
+    def __init__(self, gains: 'PidGains', dt: float, u_min: float = -math.inf,
+                 u_max: float = math.inf, anti_windup: Union[AntiWindup, str] = AntiWindup.NONE,
+                 tracking_time: float = 0.0, derivative_on: str = 'error') -> None:
         self.dt = finite_number('sample time', dt, 0.0)
         if self.dt <= 0.0:
             raise ConfigError(f'sample time must be positive, got {dt!r}')
@@ -153,7 +157,7 @@ class Pid:
                 f"derivative_on must be 'error' or 'measurement', got {derivative_on!r}")
         self.derivative_on = derivative_on
 
-    def set_gains(self, gains):
+    def set_gains(self, gains: 'PidGains') -> None:
         """Replace the gains (the caller keeps the output continuous, see ServoController)."""
         self.gains = gains
         tf, dt = gains.derivative_filter_time, self.dt
@@ -164,14 +168,14 @@ class Pid:
             self._d_pole = 0.0
             self._d_gain = 1.0 / dt
 
-    def set_limits(self, u_min, u_max):
+    def set_limits(self, u_min: float, u_max: float) -> None:
         """Set the output limits (V); u_min < u_max, either may be infinite."""
         u_min, u_max = float(u_min), float(u_max)
         if math.isnan(u_min) or math.isnan(u_max) or not u_min < u_max:
             raise ConfigError(f'u_min must be < u_max, got u_min={u_min}, u_max={u_max}')
         self.u_min, self.u_max = u_min, u_max
 
-    def effective_tracking_time(self):
+    def effective_tracking_time(self) -> float:
         """Return Tt (s) of back-calculation."""
         if self.tracking_time > 0.0:
             return self.tracking_time
@@ -182,7 +186,7 @@ class Pid:
             return g.kp / g.ki
         return self.dt
 
-    def compute(self, r, y):
+    def compute(self, r: float, y: float) -> 'PidTerms':
         """
         Evaluate the PID for set-point `r` and measurement `y` (rad), state unchanged.
 
@@ -202,11 +206,11 @@ class Pid:
         return PidTerms(error, p, self.integral, d, p + self.integral + d, signals[active],
                         rates[active], rates, signals)
 
-    def saturate(self, u):
+    def saturate(self, u: float) -> float:
         """Clip `u` to [u_min, u_max]."""
         return min(max(u, self.u_min), self.u_max)
 
-    def advance(self, terms, u_unsat, u_sat):
+    def advance(self, terms: 'PidTerms', u_unsat: float, u_sat: float) -> float:
         """
         Move to the next step after `terms` were applied.
 
@@ -231,11 +235,11 @@ class Pid:
         self._last_signals = terms.signals
         return self.integral
 
-    def last_rate(self):
+    def last_rate(self) -> float:
         """Return the filtered rate (rad/s) of the last step in the active derivative mode."""
         return self._d_states[0 if self.derivative_on == 'error' else 1]
 
-    def reset(self):
+    def reset(self) -> None:
         """Zero the integral and the derivative state."""
         self.integral = 0.0
         self._d_states = (0.0, 0.0)

@@ -21,11 +21,16 @@ to sample the state inside a step).
 """
 
 import math
+from typing import Any, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConfigError
 from .lti import DiscreteStateSpace, StateSpaceFilter
+from .xferfcn import TransferFunction
+
+__all__ = ['MeasurementNoise', 'Plant']
 
 
 class Plant:
@@ -46,7 +51,8 @@ class Plant:
 
     """
 
-    def __init__(self, model, dt, substeps=1, x0=None):
+    def __init__(self, model: TransferFunction, dt: float, substeps: int = 1,
+                 x0: Optional[ArrayLike] = None) -> None:
         if model.relative_degree < 1:
             raise ConfigError(
                 f'the plant must be strictly proper (relative degree {model.relative_degree})')
@@ -62,25 +68,25 @@ class Plant:
         self._c_b = float((c @ b).ravel()[0])
         self.last_input = 0.0
 
-    def reset(self, x0=None):
+    def reset(self, x0: Optional[ArrayLike] = None) -> None:
         """Return to the initial state `x0` (zeros if None)."""
         self._filter.reset(x0)
         self.last_input = 0.0
 
     @property
-    def state(self):
+    def state(self) -> NDArray[np.float64]:
         """Return the current state, shape (n,)."""
         return self._filter.state
 
-    def position(self):
+    def position(self) -> float:
         """Return the output y = C x (rad) at the current sample."""
         return self._filter.free_output()
 
-    def velocity(self):
+    def velocity(self) -> float:
         """Return dy/dt = C (A x + B u) (rad/s) with the last applied input."""
         return float(self._c_a @ self._filter.state) + self._c_b * self.last_input
 
-    def step(self, u_total):
+    def step(self, u_total: float) -> float:
         """
         Advance one step `dt` with the input held at `u_total` (V).
 
@@ -117,16 +123,16 @@ class MeasurementNoise:
 
     BLOCK = 4096
 
-    def __init__(self, stddev=0.0, seed=0):
+    def __init__(self, stddev: float = 0.0, seed: int = 0) -> None:
         stddev = float(stddev)
         if not (stddev >= 0.0 and math.isfinite(stddev)):
             raise ConfigError(f'noise standard deviation must be >= 0 and finite, got {stddev!r}')
         self.stddev = stddev
         self.seed = int(seed)
-        self._block_index = None
-        self._block = None
+        self._block_index: Optional[int] = None
+        self._block: Any = None
 
-    def sample(self, k):
+    def sample(self, k: int) -> float:
         """Return the noise of sample `k` (rad)."""
         if self.stddev == 0.0:
             return 0.0

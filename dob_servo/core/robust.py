@@ -276,6 +276,7 @@ def smallest_tau(plant: Any, nominal: Any, order: int = PAPER_ORDER,
             return SmallGainResult(tau_found, found.norm, found.omega, tau_found, delta_stable,
                                    delta_dc, reason)
         previous = tau
+    assert best is not None, 'the scan has at least two points'
     tau_best, result = best
     reason = (f'no tau in [{tau_min:g}, {tau_max:g}] s gives ||Delta Q||_inf <= 1; the smallest '
               f'norm seen is {result.norm:.6g} at tau = {tau_best:.6g} s '

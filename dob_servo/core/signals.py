@@ -22,11 +22,16 @@ flat settings that the reference and disturbance nodes take as parameters.
 
 import json
 import math
+from typing import Any, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .checks import finite_number
 from .errors import ConfigError
+
+__all__ = ['Chirp', 'make_profile', 'Noise', 'Profile', 'PROFILE_KINDS', 'Ramp', 'Sine', 'Square',
+           'Step', 'Sum']
 
 PROFILE_KINDS = ('none', 'constant', 'step', 'sine', 'square', 'chirp', 'ramp', 'noise', 'sum')
 
@@ -49,26 +54,27 @@ class Profile:
 
     kind = 'constant'
 
-    def __init__(self, amplitude=0.0, start_time=0.0, offset=0.0):
+    def __init__(self, amplitude: float = 0.0, start_time: float = 0.0,
+                 offset: float = 0.0) -> None:
         self.amplitude = finite_number('amplitude', amplitude)
         self.start_time = finite_number('start_time', start_time, minimum=0.0)
         self.offset = finite_number('offset', offset)
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return the shape at time `tau` = t - start_time >= 0."""
         return 0.0
 
-    def __call__(self, t):
+    def __call__(self, t: float) -> float:
         """Return the value at time `t` (s)."""
         if t < self.start_time:
             return self.offset
         return self.offset + self.shape(t - self.start_time)
 
-    def derivative(self, t, h=1e-6):
+    def derivative(self, t: float, h: float = 1e-6) -> float:
         """Return the time derivative at `t` (central difference, signal units per s)."""
         return (self(t + h) - self(t - h)) / (2.0 * h) if t - h >= self.start_time else 0.0
 
-    def sample(self, times):
+    def sample(self, times: ArrayLike) -> NDArray[np.float64]:
         """Return the values at `times`, shape (n,)."""
         return np.array([self(float(t)) for t in np.asarray(times, dtype=float).ravel()])
 
@@ -78,7 +84,7 @@ class Step(Profile):
 
     kind = 'step'
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return the amplitude."""
         return self.amplitude
 
@@ -88,13 +94,14 @@ class Sine(Profile):
 
     kind = 'sine'
 
-    def __init__(self, amplitude=1.0, frequency_hz=1.0, start_time=0.0, offset=0.0, phase=0.0):
+    def __init__(self, amplitude: float = 1.0, frequency_hz: float = 1.0,
+                 start_time: float = 0.0, offset: float = 0.0, phase: float = 0.0) -> None:
         super().__init__(amplitude, start_time, offset)
         self.frequency_hz = finite_number('frequency_hz', frequency_hz, minimum=0.0)
         self.phase = finite_number('phase', phase)
         self._omega = 2.0 * math.pi * self.frequency_hz
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return the sine."""
         return self.amplitude * math.sin(self._omega * tau + self.phase)
 
@@ -104,7 +111,7 @@ class Square(Sine):
 
     kind = 'square'
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return +-amplitude."""
         return self.amplitude if math.sin(self._omega * tau + self.phase) >= 0.0 \
             else -self.amplitude
@@ -115,8 +122,9 @@ class Chirp(Profile):
 
     kind = 'chirp'
 
-    def __init__(self, amplitude=1.0, frequency_hz=0.1, end_frequency_hz=10.0, duration=10.0,
-                 start_time=0.0, offset=0.0):
+    def __init__(self, amplitude: float = 1.0, frequency_hz: float = 0.1,
+                 end_frequency_hz: float = 10.0, duration: float = 10.0,
+                 start_time: float = 0.0, offset: float = 0.0) -> None:
         super().__init__(amplitude, start_time, offset)
         self.frequency_hz = finite_number('frequency_hz', frequency_hz, minimum=0.0)
         self.end_frequency_hz = finite_number('end_frequency_hz', end_frequency_hz, minimum=0.0)
@@ -124,7 +132,7 @@ class Chirp(Profile):
         if self.duration <= 0.0:
             raise ConfigError(f'chirp duration must be positive, got {duration!r} s')
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return the sweep."""
         f0, f1, span = self.frequency_hz, self.end_frequency_hz, self.duration
         if tau <= span:
@@ -139,7 +147,7 @@ class Ramp(Profile):
 
     kind = 'ramp'
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return the ramp."""
         return self.amplitude * tau
 
@@ -155,7 +163,8 @@ class Noise(Profile):
     kind = 'noise'
     BLOCK = 4096
 
-    def __init__(self, amplitude=1.0, seed=0, hold_time=1e-3, start_time=0.0, offset=0.0):
+    def __init__(self, amplitude: float = 1.0, seed: int = 0, hold_time: float = 1e-3,
+                 start_time: float = 0.0, offset: float = 0.0) -> None:
         super().__init__(amplitude, start_time, offset)
         try:
             valid = not isinstance(seed, (bool, str)) and int(seed) == seed and seed >= 0
@@ -167,9 +176,10 @@ class Noise(Profile):
         self.hold_time = finite_number('hold_time', hold_time)
         if self.hold_time <= 0.0:
             raise ConfigError(f'noise hold_time must be positive, got {hold_time!r} s')
-        self._cache = (None, None)
+        # (block index, its samples) of the last block drawn.
+        self._cache: Tuple[Optional[int], Any] = (None, None)
 
-    def shape(self, tau):
+    def shape(self, tau: float) -> float:
         """Return the noise sample covering `tau`."""
         k = int(math.floor(tau / self.hold_time + 1e-9))
         block, index = divmod(k, self.BLOCK)
@@ -178,7 +188,7 @@ class Noise(Profile):
             self._cache = (block, values)
         return self.amplitude * float(self._cache[1][index])
 
-    def derivative(self, t, h=1e-6):
+    def derivative(self, t: float, h: float = 1e-6) -> float:
         """Return 0: noise has no meaningful derivative."""
         return 0.0
 
@@ -188,18 +198,18 @@ class Sum(Profile):
 
     kind = 'sum'
 
-    def __init__(self, components, offset=0.0):
+    def __init__(self, components: Sequence['Profile'], offset: float = 0.0) -> None:
         super().__init__(0.0, 0.0, offset)
         if not components:
             raise ConfigError('a sum profile needs at least one component')
         self.components = list(components)
 
-    def __call__(self, t):
+    def __call__(self, t: float) -> float:
         """Return the sum at time `t`."""
         return self.offset + sum(component(t) for component in self.components)
 
 
-def make_profile(spec):
+def make_profile(spec: Mapping[str, Any]) -> 'Profile':
     """
     Build a profile from flat settings.
 

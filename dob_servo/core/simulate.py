@@ -21,13 +21,17 @@ u_k + d_k held for dt. The nodes run the same sequence in lockstep mode.
 """
 
 from dataclasses import dataclass
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 
+from .config import ExperimentConfig
 from .controller import ServoController
 from .plant import MeasurementNoise, Plant
 from .signals import make_profile
 from .timebase import step_time
+
+__all__ = ['ClosedLoop', 'RESULT_FIELDS', 'simulate', 'SimResult']
 
 RESULT_FIELDS = ('t', 'r', 'y', 'y_true', 'error', 'u_r', 'p', 'i', 'd_term', 'delta', 'u', 'd',
                  'dob_enabled', 'saturated')
@@ -74,7 +78,7 @@ class ClosedLoop:
 
     """
 
-    def __init__(self, experiment):
+    def __init__(self, experiment: ExperimentConfig) -> None:
         self.experiment = experiment
         plant_config = experiment.plant
         self.dt = plant_config.sample_time
@@ -86,7 +90,7 @@ class ClosedLoop:
         self.disturbance = make_profile(experiment.disturbance)
         self.k = 0
 
-    def step(self):
+    def step(self) -> Tuple[float, ...]:
         """Run step k and return its row, in the order of RESULT_FIELDS."""
         k = self.k
         t = step_time(k, self.dt)
@@ -101,7 +105,8 @@ class ClosedLoop:
                 float(out.dob_enabled), float(out.saturated))
 
 
-def simulate(experiment, steps=None, on_step=None):
+def simulate(experiment: ExperimentConfig, steps: Optional[int] = None,
+             on_step: Optional[Callable[[int, 'ClosedLoop'], None]] = None) -> SimResult:
     """
     Run an experiment offline.
 

@@ -21,8 +21,10 @@ to the very same float for the same step.
 
 from .errors import ConfigError
 
+__all__ = ['dt_to_ns', 'ns_to_step', 'ns_to_time', 'step_ns', 'step_time']
 
-def dt_to_ns(dt):
+
+def dt_to_ns(dt: float) -> int:
     """
     Return the step `dt` (s) as whole nanoseconds.
 
@@ -44,22 +46,22 @@ def dt_to_ns(dt):
     return dt_ns
 
 
-def step_ns(k, dt):
+def step_ns(k: int, dt: float) -> int:
     """Return the time of sample `k` in integer nanoseconds."""
     return int(k) * dt_to_ns(dt)
 
 
-def step_time(k, dt):
+def step_time(k: int, dt: float) -> float:
     """Return the time (s) of sample `k` for step `dt` (s): ``k * dt_ns / 1e9``."""
     return ns_to_time(step_ns(k, dt))
 
 
-def ns_to_time(ns):
+def ns_to_time(ns: int) -> float:
     """Return integer nanoseconds as seconds (float)."""
     return int(ns) / 1e9
 
 
-def ns_to_step(ns, dt):
+def ns_to_step(ns: int, dt: float) -> int:
     """Return the sample index of a time in nanoseconds (nearest step)."""
     dt_ns = dt_to_ns(dt)
     return (int(ns) + dt_ns // 2) // dt_ns

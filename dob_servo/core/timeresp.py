@@ -238,7 +238,7 @@ def step_peak(model: Any, t_final: Optional[float] = None,
         if f_lo > 0.0 > f_hi:
             peak_time = optimize.brentq(lambda x: _impulse_value(a, b, c, x), lo, hi,
                                         xtol=1e-13, rtol=1e-13)
-    peak = step_value(tf, peak_time)
+    peak = float(step_value(tf, peak_time))
     final = float(np.polyval(tf.num, 0.0) / np.polyval(tf.den, 0.0)) if tf.den[-1] else math.inf
     if math.isfinite(final) and final != 0.0:
         overshoot = max(0.0, 100.0 * (peak - final) / abs(final))

@@ -26,7 +26,7 @@ descending powers of s; nothing cancels common factors except
 """
 
 import math
-from typing import Any, Optional, Tuple, Union
+from typing import Any, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,9 +38,6 @@ __all__ = ['cancel_origin', 'coefficients_array', 'degree', 'poly_add', 'poly_mu
            'TransferFunction']
 
 _EPS = np.finfo(float).eps
-
-#: Anything :meth:`TransferFunction.of` accepts.
-ModelLike = Union['TransferFunction', Tuple[ArrayLike, ArrayLike], float]
 
 
 def coefficients_array(values: ArrayLike, what: str) -> NDArray[np.float64]:
@@ -213,7 +210,7 @@ class TransferFunction:
         if isinstance(model, TransferFunction):
             return model
         if hasattr(model, 'num') and hasattr(model, 'den'):
-            return cls(model.num, model.den, name or getattr(model, 'name', 'model'),
+            return cls(model.num, model.den, str(name or getattr(model, 'name', 'model')),
                        strict=False)
         if isinstance(model, tuple) and len(model) == 2:
             return cls(model[0], model[1], name or 'model', strict=False)
@@ -264,12 +261,12 @@ class TransferFunction:
             return math.inf
         return float(self.num[-1] / self.den[-1])
 
-    def poles(self) -> NDArray[np.complex128]:
-        """Return the roots of the denominator, shape (n,)."""
+    def poles(self) -> NDArray[Any]:
+        """Return the roots of the denominator (rad/s), shape (n,), real or complex."""
         return np.roots(self.den)
 
-    def zeros(self) -> NDArray[np.complex128]:
-        """Return the roots of the numerator, shape (m,)."""
+    def zeros(self) -> NDArray[Any]:
+        """Return the roots of the numerator (rad/s), shape (m,), real or complex."""
         return np.roots(self.num)
 
     def to_state_space(self) -> Tuple[NDArray[np.float64], ...]:
