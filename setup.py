@@ -44,12 +44,12 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = dob_servo.plant_node:main',
-            'controller = dob_servo.controller_node:main',
-            'disturbance = dob_servo.disturbance_node:main',
-            'reference = dob_servo.reference_node:main',
-            'recorder = dob_servo.recorder_node:main',
-            'player = dob_servo.player_node:main',
+            'plant = dob_servo.nodes.plant:main',
+            'controller = dob_servo.nodes.controller:main',
+            'disturbance = dob_servo.nodes.disturbance:main',
+            'reference = dob_servo.nodes.reference:main',
+            'recorder = dob_servo.nodes.recorder:main',
+            'player = dob_servo.nodes.player:main',
             'report = dob_servo.report.cli:main',
             'dob-servo = dob_servo.cli:main',
         ],

@@ -31,7 +31,7 @@ over the mean of the round trips measured just before and after it (the machine
 is shared and drifts; target <= 1.5); the median step over the mean of all round
 trips is reported as well. Each repeat also runs the
 plant and the controller alone (no sources: the floor of the loop). The nodes run on
-``dob_servo.executor.LeanExecutor`` (``run_node``'s default); with
+``dob_servo.runtime.executor.LeanExecutor`` (``run_node``'s default); with
 ``--compare-stock`` each repeat also runs the loop on the stock executor
 (``DOB_SERVO_EXECUTOR=SingleThreadedExecutor``), interleaved, so both are
 measured under the same load. Results go to ``bench/results/lockstep.json``.
@@ -50,7 +50,7 @@ import sys
 import tempfile
 import time
 
-from dob_servo.realtime import REALTIME_CONTROLLER_PRIORITY
+from dob_servo.runtime.realtime import REALTIME_CONTROLLER_PRIORITY
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
@@ -186,7 +186,7 @@ def ping_pong(env, workdir, count, warmup=200, cpu_latency_us=-1):
     While it runs, this process holds the CPU latency request `cpu_latency_us`
     (as the plant does during the loop), so both run under the same power management.
     """
-    from dob_servo.cpu_latency import CpuLatencyRequest
+    from dob_servo.runtime.cpu_latency import CpuLatencyRequest
     with open(os.path.join(workdir, 'pingpong.log'), 'a', encoding='utf-8') as log, \
             CpuLatencyRequest(cpu_latency_us) as request:
         pong = start([sys.executable, os.path.join(HERE, 'pong.py')], env, log)

@@ -74,7 +74,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
-from dob_servo.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
+from dob_servo.runtime.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
 
 TARGET_P99_MS = 0.2
 TARGET_MISSED_PERCENT = 0.1

@@ -79,7 +79,7 @@ def run_once(total_rate, publishers, count, depth, compression, env):
     bag = os.path.join(tmp, 'bag')
     topics = [f'/bench/t{i}' for i in range(publishers)]
     rec = subprocess.Popen(
-        [sys.executable, '-m', 'dob_servo.recorder_node', '--ros-args',
+        [sys.executable, '-m', 'dob_servo.nodes.recorder', '--ros-args',
          '-p', f'output:={bag}', '-p', f'compression:={compression}',
          '-p', 'topics:=[' + ','.join(topics) + ']', '-p', 'discovery_period:=0.1'],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

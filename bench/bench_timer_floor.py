@@ -16,10 +16,10 @@
 The machine's floor for realtime mode: a bare 1-kHz loop, no ROS, with and without PM QoS.
 
 One thread steps at absolute deadlines with the plant's own
-``dob_servo.realtime.wait_for_deadline`` (sleep until ``REALTIME_SPIN_NS`` before
+``dob_servo.runtime.realtime.wait_for_deadline`` (sleep until ``REALTIME_SPIN_NS`` before
 each deadline, then spin; SCHED_FIFO 80 when permitted) and does nothing else.
 It runs once with no CPU latency request and once holding ``/dev/cpu_dma_latency`` at 0 us
-(``dob_servo.cpu_latency``). Same statistics as ``bench_realtime``: the error
+(``dob_servo.runtime.cpu_latency``). Same statistics as ``bench_realtime``: the error
 |period - dt| (p50, p99, max) and the missed periods,
 sum(max(round(period / dt) - 1, 0)).
 Results go to ``bench/results/timer_floor.json``.
@@ -34,9 +34,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import RESULTS, write_result  # noqa: E402, I100
-from dob_servo.cpu_latency import CpuLatencyRequest  # noqa: E402
-from dob_servo.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
-from dob_servo.realtime import wait_for_deadline  # noqa: E402
+from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
+from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
+from dob_servo.runtime.realtime import wait_for_deadline  # noqa: E402
 import numpy as np  # noqa: E402
 
 DT_NS = 1_000_000

@@ -25,7 +25,7 @@ import json
 import sys
 import time
 
-from dob_servo.node_common import joint_state, SERVO_QOS
+from dob_servo.runtime.messages import joint_state, SERVO_QOS
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState

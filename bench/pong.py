@@ -20,7 +20,7 @@ executor (``SingleThreadedExecutor``) as the servo nodes, with no work in the
 callback: the floor under one lockstep step. Runs until SIGINT/SIGTERM.
 """
 
-from dob_servo.node_common import SERVO_QOS
+from dob_servo.runtime.messages import SERVO_QOS
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from sensor_msgs.msg import JointState

@@ -36,7 +36,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from dob_servo.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
+from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
 
 #: Below the plant's stepping thread, above every other thread of the nodes.
 PROBE_PRIORITY = REALTIME_PRIORITY - 1

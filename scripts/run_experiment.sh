@@ -76,7 +76,7 @@ if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
   recording=1
 fi
 # In realtime the controller's executor thread goes SCHED_FIFO 60 (below the
-# plant's threads; dob_servo.realtime.REALTIME_CONTROLLER_PRIORITY) once the loop
+# plant's threads; dob_servo.runtime.realtime.REALTIME_CONTROLLER_PRIORITY) once the loop
 # runs: the commands' age p99 was 4-8 periods, against 94-255 at ordinary priority.
 controller_args=()
 [ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60)

@@ -142,7 +142,7 @@ class Probe:
         from rclpy.parameter_client import AsyncParameterClient
         from std_msgs.msg import Float64MultiArray
 
-        from dob_servo.node_common import SERVO_QOS
+        from dob_servo.runtime.messages import SERVO_QOS
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=DOMAIN)

@@ -17,7 +17,7 @@
 import os
 import struct
 
-from dob_servo.cpu_latency import CPU_DMA_LATENCY, CpuLatencyRequest
+from dob_servo.runtime.cpu_latency import CPU_DMA_LATENCY, CpuLatencyRequest
 
 
 def test_request_writes_int32_and_holds_until_closed(tmp_path):

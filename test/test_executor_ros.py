@@ -29,8 +29,8 @@ POLLED = """
 import json, time
 import rclpy
 from sensor_msgs.msg import JointState
-from dob_servo.executor import LeanExecutor, poll_subscription, take_messages
-from dob_servo.node_common import joint_state, SERVO_QOS
+from dob_servo.runtime.executor import LeanExecutor, poll_subscription, take_messages
+from dob_servo.runtime.messages import joint_state, SERVO_QOS
 
 rclpy.init()
 node = rclpy.create_node('polled_probe')

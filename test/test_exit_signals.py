@@ -20,7 +20,7 @@ import time
 
 HANGING_TEARDOWN = """
 import ctypes
-from dob_servo.exit_signals import exit_if_teardown_hangs
+from dob_servo.runtime.exit_signals import exit_if_teardown_hangs
 print('summary line', flush=True)
 exit_if_teardown_hangs('probe', 3, timeout=0.2)
 # Stands in for a destroy_node() that never returns: a C call that keeps the GIL
@@ -29,7 +29,7 @@ ctypes.PyDLL(None).sleep(30)
 """
 
 QUICK_TEARDOWN = """
-from dob_servo.exit_signals import exit_if_teardown_hangs
+from dob_servo.runtime.exit_signals import exit_if_teardown_hangs
 watchdog = exit_if_teardown_hangs('probe', 3, timeout=0.2)
 watchdog.cancel()
 """
@@ -61,7 +61,7 @@ import ctypes, time
 def no_libc(*args, **kwargs):
     raise OSError('no libc here')
 ctypes.CDLL = no_libc  # as on a platform without timer_create
-from dob_servo.exit_signals import exit_if_teardown_hangs
+from dob_servo.runtime.exit_signals import exit_if_teardown_hangs
 exit_if_teardown_hangs('probe', 4, timeout=0.2)
 time.sleep(30)  # a hang that releases the GIL: the fallback thread can end it
 """
@@ -84,7 +84,7 @@ def test_cancelled_watchdog_leaves_the_exit_code_alone():
 
 SIGINT_DURING_WORK = """
 import os, signal
-from dob_servo.exit_signals import sigint_without_keyboard_interrupt
+from dob_servo.runtime.exit_signals import sigint_without_keyboard_interrupt
 sigint_without_keyboard_interrupt()
 os.kill(os.getpid(), signal.SIGINT)
 total = sum(range(100_000))  # bytecodes run after the signal: no KeyboardInterrupt here

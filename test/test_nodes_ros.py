@@ -327,7 +327,7 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
     """
     import json
     from dob_servo.interface import COMMAND, DISTURBANCE, PLANT_STATE, PLANT_STATE_FIELDS
-    from dob_servo.node_common import joint_state, SERVO_QOS
+    from dob_servo.runtime.messages import joint_state, SERVO_QOS
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -425,7 +425,7 @@ def wired(probe, process, publish, subscribe, callback):
     ``publish`` and ``subscribe`` are ``(type, topic)``; ``callback`` gets each
     message the node sends. Everything is torn down (the process closed) on exit.
     """
-    from dob_servo.node_common import SERVO_QOS
+    from dob_servo.runtime.messages import SERVO_QOS
     node = probe.node
     pub = node.create_publisher(*publish, SERVO_QOS)
     sub = node.create_subscription(*subscribe, callback, SERVO_QOS)
@@ -466,7 +466,7 @@ def clock_driven_disturbance(probe, tmp_path, lead, on_message):
     the start-up steps 0..lead have arrived when the block starts.
     """
     from dob_servo.interface import DISTURBANCE
-    from dob_servo.node_common import ns_to_stamp, stamp_to_ns
+    from dob_servo.runtime.messages import ns_to_stamp, stamp_to_ns
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
@@ -496,7 +496,7 @@ def clock_driven_disturbance(probe, tmp_path, lead, on_message):
 def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     from dob_servo.core.config import paper_experiment
     from dob_servo.interface import COMMAND, JOINT_STATES
-    from dob_servo.node_common import joint_state
+    from dob_servo.runtime.messages import joint_state
     from sensor_msgs.msg import JointState
 
     controller = NodeProcess('controller', ros_helpers.BIN / 'controller',
@@ -531,7 +531,7 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
 def test_controller_realtime_priority_from_first_joint_state(probe, tmp_path):
     """realtime_priority: ordinary scheduling until the first joint state, then SCHED_FIFO."""
     from dob_servo.interface import COMMAND, JOINT_STATES
-    from dob_servo.node_common import joint_state
+    from dob_servo.runtime.messages import joint_state
     from sensor_msgs.msg import JointState
 
     controller = NodeProcess('controller', ros_helpers.BIN / 'controller', sine_disturbance_args(
@@ -556,7 +556,7 @@ def test_controller_realtime_priority_from_first_joint_state(probe, tmp_path):
 
 def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
     """Under use_sim_time the source answers /clock t_k with every step through k + lead."""
-    from dob_servo.node_common import stamp_to_ns
+    from dob_servo.runtime.messages import stamp_to_ns
 
     lead = 3
     got = {}
@@ -582,7 +582,7 @@ def test_clock_triggered_source_fills_skipped_steps(probe, tmp_path):
 
 def test_source_amplitude_and_frequency_change_at_next_unpublished_step(probe, tmp_path):
     """ros2 param set on the disturbance: new amplitude, then new frequency without a jump."""
-    from dob_servo.node_common import stamp_to_ns
+    from dob_servo.runtime.messages import stamp_to_ns
 
     got = {}
     with clock_driven_disturbance(
@@ -613,7 +613,7 @@ def test_source_amplitude_and_frequency_change_at_next_unpublished_step(probe, t
 def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
     """Trigger joint_states: state k brings the steps through k + lead; going back restarts."""
     from dob_servo.interface import DISTURBANCE, JOINT_STATES
-    from dob_servo.node_common import joint_state
+    from dob_servo.runtime.messages import joint_state
     from sensor_msgs.msg import JointState
 
     source = NodeProcess('disturbance', ros_helpers.BIN / 'disturbance', sine_disturbance_args(

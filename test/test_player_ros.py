@@ -74,7 +74,7 @@ def make_bag(path, n):
 def start_player(*params):
     env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_DOMAIN_ID=DOMAIN,
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    args = [sys.executable, '-m', 'dob_servo.player_node', '--ros-args']
+    args = [sys.executable, '-m', 'dob_servo.nodes.player', '--ros-args']
     for param in params:
         args += ['-p', param]
     return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -16,7 +16,7 @@
 
 import time
 
-from dob_servo.realtime import wait_for_deadline
+from dob_servo.runtime.realtime import wait_for_deadline
 import pytest
 
 
@@ -53,7 +53,7 @@ def test_real_clock_never_wakes_early():
 
 
 LOCK_AND_REPORT = """
-from dob_servo.realtime import lock_memory
+from dob_servo.runtime.realtime import lock_memory
 locked, status = lock_memory()
 locked_kb = [line.split()[1] for line in open('/proc/self/status') if line.startswith('VmLck')]
 print(locked)
@@ -82,7 +82,7 @@ def test_lock_memory_locks_pages_or_says_why_not():
 
 PIN_AND_REPORT = """
 import json, os, threading
-from dob_servo.realtime import pin_to_cpu
+from dob_servo.runtime.realtime import pin_to_cpu
 cpu = max(os.sched_getaffinity(0))
 before = sorted(os.sched_getaffinity(0))
 refused = pin_to_cpu(4095)

@@ -15,7 +15,7 @@
 """
 Recorder over real DDS: exact message counts, signals, kill + recover, readers agree.
 
-The recorder runs as its own process (``python -m dob_servo.recorder_node``);
+The recorder runs as its own process (``python -m dob_servo.nodes.recorder``);
 this test process publishes with rclpy on a private domain.
 """
 
@@ -59,7 +59,7 @@ _STARTED = []
 
 
 def start_recorder(output, *params):
-    args = [sys.executable, '-m', 'dob_servo.recorder_node', '--ros-args',
+    args = [sys.executable, '-m', 'dob_servo.nodes.recorder', '--ros-args',
             '-p', f'output:={output}']
     for param in params:
         args += ['-p', param]

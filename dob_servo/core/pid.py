@@ -22,7 +22,7 @@ Continuous law::
 Discretisation at step dt: the integral by forward Euler, the filtered
 derivative by Tustin (backward difference when Tf = 0). The integral is stored
 as a voltage (the I term itself), so a change of Ki does not move the output.
-The algorithm lives here; the ROS wrapper is ``dob_servo.controller_node``
+The algorithm lives here; the ROS wrapper is ``dob_servo.nodes.controller``
 (the split of control_toolbox's ``pid.cpp`` / ``pid_ros.cpp``).
 """
 

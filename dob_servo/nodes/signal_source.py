@@ -49,13 +49,13 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .core.config import profile_spec
-from .core.errors import DobServoError
-from .core.signals import make_profile, PROFILE_KINDS
-from .core.timebase import dt_to_ns
-from .interface import CLOCK, JOINT_STATES
-from .node_common import check_parameters, descriptor, joint_state, parameter_value
-from .node_common import SERVO_QOS, stamp_to_ns
+from ..core.config import profile_spec
+from ..core.errors import DobServoError
+from ..core.signals import make_profile, PROFILE_KINDS
+from ..core.timebase import dt_to_ns
+from ..interface import CLOCK, JOINT_STATES
+from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
+from ..runtime.params import check_parameters, descriptor, parameter_value
 
 #: Most steps a clock-triggered source publishes at once to catch up with the clock.
 MAX_CATCH_UP = 1000

@@ -12,24 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Disturbance injector: the input disturbance d on /servo/disturbance (effort[0], V)."""
+"""
+The ROS nodes of dob_servo: plant, controller, reference, disturbance, bag I/O.
 
-from .interface import DISTURBANCE
-from .node_common import run_node
-from .signal_source import SignalSourceNode
+Each module is one console script (``main``): ``plant`` (with its realtime
+stepping in ``plant_realtime``), ``controller``, ``reference`` and
+``disturbance`` (both on ``signal_source``), ``recorder`` and ``player``.
+Nodes are thin: they map parameters, messages and timers onto the core
+objects and run through :func:`dob_servo.runtime.node.run_node`.
+"""
 
-
-class DisturbanceNode(SignalSourceNode):
-    """Publish d(t_k) in ``effort[0]`` (V); the plant adds it to u at its input."""
-
-    NODE_NAME = 'disturbance'
-    TOPIC = DISTURBANCE
-
-
-def main(args=None):
-    """Run the disturbance node."""
-    return run_node(DisturbanceNode, args)
-
-
-if __name__ == '__main__':
-    raise SystemExit(main())
+__all__ = []

@@ -12,28 +12,23 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Reference node: the set-point r on /servo/reference (position[0], rad)."""
+"""Disturbance injector: the input disturbance d on /servo/disturbance (effort[0], V)."""
 
-from .interface import REFERENCE
-from .node_common import joint_state, run_node
 from .signal_source import SignalSourceNode
+from ..interface import DISTURBANCE
+from ..runtime.node import run_node
 
 
-class ReferenceNode(SignalSourceNode):
-    """Publish r(t_k) in ``position[0]`` (rad) and dr/dt in ``velocity[0]`` (rad/s)."""
+class DisturbanceNode(SignalSourceNode):
+    """Publish d(t_k) in ``effort[0]`` (V); the plant adds it to u at its input."""
 
-    NODE_NAME = 'reference'
-    TOPIC = REFERENCE
-
-    def message(self, ns, t, value):
-        """Return the reference JointState."""
-        return joint_state(self.joint, ns, position=[value],
-                           velocity=[self.profile.derivative(t)], effort=[0.0])
+    NODE_NAME = 'disturbance'
+    TOPIC = DISTURBANCE
 
 
 def main(args=None):
-    """Run the reference node."""
-    return run_node(ReferenceNode, args)
+    """Run the disturbance node."""
+    return run_node(DisturbanceNode, args)
 
 
 if __name__ == '__main__':

@@ -30,14 +30,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from .core.config import controller_config_from_params, CONTROLLER_PARAMETERS
-from .core.controller import ControllerConfig
-from .interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
-from .interface import REFERENCE
-from .node_common import check_parameters, descriptor, first_value, joint_state
-from .node_common import parameter_value, run_node
-from .node_common import SERVO_QOS, stamp_to_ns
-from .realtime import realtime_scheduling
+from ..core.config import controller_config_from_params, CONTROLLER_PARAMETERS
+from ..core.controller import ControllerConfig
+from ..interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
+from ..interface import REFERENCE
+from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
+from ..runtime.node import run_node
+from ..runtime.params import check_parameters, descriptor, parameter_value
+from ..runtime.realtime import realtime_scheduling
 
 _DEFAULTS = ControllerConfig()
 

@@ -39,10 +39,12 @@ import threading
 import time
 
 from dob_servo import interface
-from dob_servo.bag import node_support
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
+from dob_servo.runtime.messages import get_message, type_hash_string
+from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
+from dob_servo.runtime.params import descriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
@@ -152,32 +154,36 @@ class RecorderNode(Node):
 
     """
 
+    NODE_NAME = 'recorder'
+
     def __init__(self):
-        super().__init__('recorder')
+        super().__init__(self.NODE_NAME)
         stamp = datetime.datetime.now().strftime('%Y_%m_%d-%H_%M_%S')
-        self.output = node_support.declare(
-            self, 'output', f'bag_{stamp}', 'Bag directory to create (rosbag2 layout)')
-        selected = node_support.declare(
-            self, 'topics', [''], 'Topics to record; empty: every servo topic incl. /clock')
-        self.compression = node_support.declare(
-            self, 'compression', 'zstd', 'Chunk compression: zstd, lz4 or none')
-        chunk_size = node_support.declare(
-            self, 'chunk_size', 1024 * 1024, 'Uncompressed size at which a chunk is written',
-            units='bytes')
-        overwrite = node_support.declare(
-            self, 'overwrite', False, 'Replace an existing bag directory')
-        storage_id = node_support.declare(
-            self, 'storage_id', 'mcap', 'Storage plugin (only mcap)')
-        self.queue_depth = node_support.declare(
-            self, 'queue_depth', 1000, 'Keep-last depth of each subscription', units='messages')
-        period = node_support.declare(
-            self, 'discovery_period', 0.5, 'Period of topic discovery (types, offered QoS)',
-            units='s')
-        self.ready_file = node_support.declare(
-            self, 'ready_file', '', 'Create this file once ready_publishers publishers are '
-            'matched (summed over the recorded topics), for scripts to wait on')
-        self.ready_publishers = node_support.declare(
-            self, 'ready_publishers', 0, 'Matched publishers that make the recorder ready')
+        self.output = self.declare_parameter('output', f'bag_{stamp}', descriptor(
+            'Bag directory to create (rosbag2 layout)', read_only=True)).value
+        selected = self.declare_parameter('topics', [''], descriptor(
+            'Topics to record; empty: every servo topic incl. /clock', read_only=True)).value
+        self.compression = self.declare_parameter('compression', 'zstd', descriptor(
+            'Chunk compression', read_only=True, additional='one of: zstd, lz4, none')).value
+        chunk_size = self.declare_parameter('chunk_size', 1024 * 1024, descriptor(
+            'Uncompressed size at which a chunk is written', 'bytes', 1, None, read_only=True,
+            integer=True)).value
+        overwrite = self.declare_parameter('overwrite', False, descriptor(
+            'Replace an existing bag directory', read_only=True)).value
+        storage_id = self.declare_parameter('storage_id', 'mcap', descriptor(
+            'Storage plugin', read_only=True, additional='only mcap')).value
+        self.queue_depth = self.declare_parameter('queue_depth', 1000, descriptor(
+            'Keep-last depth of each subscription', 'messages', 1, None, read_only=True,
+            integer=True)).value
+        period = self.declare_parameter('discovery_period', 0.5, descriptor(
+            'Period of topic discovery (types, offered QoS), > 0', 's', 0.0, None,
+            read_only=True)).value
+        self.ready_file = self.declare_parameter('ready_file', '', descriptor(
+            'Create this file once ready_publishers publishers are matched (summed over the '
+            'recorded topics), for scripts to wait on', read_only=True)).value
+        self.ready_publishers = self.declare_parameter('ready_publishers', 0, descriptor(
+            'Matched publishers that make the recorder ready', 'publishers', 0, None,
+            read_only=True, integer=True)).value
         if storage_id != 'mcap':
             raise BagError(f'{self.output}: storage_id {storage_id!r} not supported (only mcap)')
         if self.compression not in COMPRESSIONS:
@@ -226,7 +232,7 @@ class RecorderNode(Node):
         topic = topic or _Topic(name, type_name)
         offers = self._offers(topic)
         try:
-            msg_type = node_support.get_message(type_name)
+            msg_type = get_message(type_name)
         except ValueError as error:
             self.get_logger().warning(f'cannot record {name}: type {type_name} ({error})')
             return
@@ -269,7 +275,7 @@ class RecorderNode(Node):
         if not endpoints:
             return []
         topic.offers = [qos_mod.profile_to_dict(e.qos_profile) for e in endpoints]
-        hashes = {node_support.type_hash_string(e) for e in endpoints} - {''}
+        hashes = {type_hash_string(e) for e in endpoints} - {''}
         if len(hashes) == 1:
             topic.type_hash = hashes.pop()
         return topic.offers
@@ -316,9 +322,9 @@ class RecorderNode(Node):
             f'({wanted.reliability.name.lower()}, {wanted.durability.name.lower()})')
 
     # -- loop and end --------------------------------------------------------
-    def step(self, executor):
+    def run_once(self, executor):
         """
-        Spin once; stop on a disk error.
+        Spin once; stop with a runtime fault on a disk error.
 
         Parameters
         ----------
@@ -328,7 +334,8 @@ class RecorderNode(Node):
         """
         executor.spin_once(timeout_sec=0.05)
         if self.disk.error is not None:
-            raise BagError(f'{self.output}: cannot write bag ({self.disk.error})')
+            raise NodeExit(EXIT_FAULT,
+                           f'error: {self.output}: cannot write bag ({self.disk.error})')
 
     def drain(self, quiet=0.05, limit=2.0):
         """
@@ -354,7 +361,7 @@ class RecorderNode(Node):
                 if topic.msgs != before:
                     last = time.monotonic()
 
-    def finish(self):
+    def on_shutdown(self):
         """Take what is left, finalise the bag (summary, indexes, metadata.yaml)."""
         if self.writer is None:
             return
@@ -388,11 +395,12 @@ def main(args=None):
     Returns
     -------
     int
-        Exit code: 0 after SIGINT/SIGTERM with the bag finalised, 1 for a user
-        error (e.g. the bag exists).
+        Exit code (:mod:`dob_servo.runtime.node`): 0 after SIGINT/SIGTERM with
+        the bag finalised, 2 for a user error (e.g. the bag exists), 1 if the
+        bag cannot be written.
 
     """
-    return node_support.run_node('recorder', RecorderNode, args)
+    return run_node(RecorderNode, args)
 
 
 if __name__ == '__main__':

@@ -35,14 +35,9 @@ realtime
 """
 
 from array import array
-from collections import deque
-import gc
 import json
 import math
-import resource
 import struct
-import sys
-import threading
 import time
 
 from rclpy.clock import Clock as RclpyClock, ClockType
@@ -51,25 +46,21 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from .bag.cdr import decode_joint_state
-from .bag.errors import BagError
-from .core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
-from .core.errors import ConfigError
-from .core.plant import MeasurementNoise, Plant
-from .core.timebase import dt_to_ns
-from .cpu_latency import CpuLatencyRequest
-from .executor import poll_subscription, take_messages
-from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
-from .node_common import descriptor, first_value, joint_state, joint_value, NodeExit
-from .node_common import ns_to_stamp, run_node, SERVO_QOS, stamp_to_ns
-from .realtime import lock_memory, pin_to_cpu, REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
-from .realtime import realtime_scheduling, REALTIME_SPIN_NS, REALTIME_SWITCH_INTERVAL
-from .realtime import wait_for_deadline
+from .plant_realtime import RealtimeStepper
+from ..bag.cdr import decode_joint_state
+from ..bag.errors import BagError
+from ..core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
+from ..core.errors import ConfigError
+from ..core.plant import MeasurementNoise, Plant
+from ..core.timebase import dt_to_ns
+from ..interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
+from ..runtime.cpu_latency import CpuLatencyRequest
+from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
+from ..runtime.messages import SERVO_QOS, stamp_to_ns
+from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
+from ..runtime.params import descriptor
 
-
-#: Realtime statistics keep this many of the longest step intervals (longer than
-#: 1.5 periods): every late one in an ordinary run.
-STALLS_KEPT = 1000
+__all__ = ['main', 'PlantNode']
 
 
 class PlantNode(Node):
@@ -159,9 +150,6 @@ class PlantNode(Node):
         self.faults = {'bad_command': 0, 'bad_disturbance': 0, 'watchdog': 0, 'stale': 0}
         self.commands = {}
         self.disturbances = {}
-        self.held_command = (0.0, None, None)  # realtime: (u, received ns, stamp ns)
-        self.held_disturbance = 0.0
-        self.early_disturbances = deque(maxlen=10_000)  # realtime: (stamp ns, d) not yet due
         self.applied = None
         # Lockstep hot path: the read-only wait_for_disturbance and the plant state layout.
         self.wait_disturbance = self.get_parameter('wait_for_disturbance').value
@@ -173,15 +161,13 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
-        # Realtime: the stepping thread takes the inputs as CDR bytes (take_inputs).
+        # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper).
         realtime = self.mode == 'realtime'
         self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command, SERVO_QOS,
                                                 raw=realtime)
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
                                                  SERVO_QOS, raw=realtime)
-        if realtime:
-            poll_subscription(self.cmd_sub)
-            poll_subscription(self.dist_sub)
+        self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None
         self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
         if self.cpu_latency.microseconds >= 0:
             self.log_outcome(self.cpu_latency.held, self.cpu_latency.status)
@@ -219,7 +205,8 @@ class PlantNode(Node):
         ready, missing = self.peers_ready()
         if not ready:
             if time.monotonic() - self.created > self.get_parameter('start_timeout').value:
-                raise NodeExit(3, 'error: peers did not appear: missing ' + '; '.join(missing))
+                raise NodeExit(EXIT_PEER_TIMEOUT,
+                               'error: peers did not appear: missing ' + '; '.join(missing))
             return
         self.wait_timer.cancel()
         self.started = True
@@ -230,7 +217,9 @@ class PlantNode(Node):
             self.publish_step()
         else:
             self.publish_step()
-            self.start_realtime()
+            self.stepper.start(self.get_parameter('lock_memory').value,
+                               self.get_parameter('realtime_cpu').value, self.on_realtime_done)
+            self.t_start = self.stepper.start_ns / 1e9
 
     def log_outcome(self, ok, status):
         """Log the status of a start-up request: info if `ok`, else a warning; return it."""
@@ -285,25 +274,6 @@ class PlantNode(Node):
         self.disturbances[ns] = d
         self.try_advance()
 
-    def take_inputs(self, now):
-        """
-        Realtime: take the commands and disturbances queued since the last step.
-
-        The stepping thread takes them itself, as CDR bytes (the executor leaves
-        these two subscriptions alone), so no other thread holds the GIL at a
-        deadline, and decodes only what it needs. The newest command is held,
-        received at `now` (the watchdog's clock, within a period of its
-        arrival); each disturbance waits for its step.
-        """
-        for data in take_messages(self.cmd_sub):
-            entry = self.read_raw_input(data, 'bad_command')
-            if entry is not None:
-                self.held_command = (entry[0], now, entry[1])
-        for data in take_messages(self.dist_sub):
-            entry = self.read_raw_input(data, 'bad_disturbance')
-            if entry is not None:
-                self.early_disturbances.append((entry[1], entry[0]))
-
     # -- stepping -----------------------------------------------------------
     def try_advance(self):
         """Lockstep: apply step k once its command and disturbance are in."""
@@ -327,99 +297,13 @@ class PlantNode(Node):
             return
         self.publish_step()
 
-    # -- realtime stepping ----------------------------------------------------
-    def start_realtime(self):
-        """Realtime: start the stepping thread; the executor keeps serving the parameters."""
-        sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
-        gc.freeze()  # start-up objects out of the collector's way (shorter pauses)
-        self.rt_memory = 'not asked'
-        if self.get_parameter('lock_memory').value:
-            self.rt_memory = self.log_outcome(*lock_memory())
-        self.rt_affinity = 'any CPU'
-        cpu = self.get_parameter('realtime_cpu').value
-        if cpu >= 0:
-            self.rt_affinity = self.log_outcome(*pin_to_cpu(cpu))
-        self.rt_major_faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt
-        self.rt_executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
-        self.rt_periods = array('q')  # ns between successive steps
-        self.rt_lateness = array('q')  # ns after the step's deadline
-        self.rt_ages = array('q')  # command age at each step (periods)
-        self.rt_work = array('q')  # ns from waking to the end of the step's work
-        self.rt_no_command = 0
-        self.rt_skipped = 0
-        self.rt_error = None
-        self.rt_policy = None
-        self.rt_stop = threading.Event()
-        self.rt_done = self.create_guard_condition(self.on_realtime_done)
-        self.rt_start_ns = time.monotonic_ns()
-        self.rt_last_ns = self.rt_start_ns
-        self.t_start = self.rt_start_ns / 1e9
-        self.rt_thread = threading.Thread(target=self.realtime_loop, name='plant_realtime',
-                                          daemon=True)
-        self.rt_thread.start()
-
-    def realtime_loop(self):
-        """
-        Step the plant at the absolute deadlines start + k dt (the stepping thread).
-
-        Sleeps until ``REALTIME_SPIN_NS`` before each deadline and spins the rest.
-        A deadline missed by more than a period is counted (``rt_skipped``) and
-        the grid moves on to the next deadline after now: one late step, no burst.
-        """
-        try:
-            self.rt_policy = realtime_scheduling(REALTIME_PRIORITY)
-            dt = self.dt_ns
-            deadline = self.rt_start_ns
-            last = self.rt_start_ns
-            while not self.rt_stop.is_set():
-                now, deadline, skipped = wait_for_deadline(deadline + dt, dt)
-                self.rt_skipped += skipped
-                self.rt_periods.append(now - last)
-                self.rt_lateness.append(now - deadline)
-                last = now
-                self.rt_last_ns = now
-                self.realtime_step(now)
-                self.rt_work.append(time.monotonic_ns() - now)
-                if self.k >= self.steps:
-                    break
-        except Exception as error:  # noqa: BLE001 - handed to the executor thread
-            self.rt_error = error
-        try:
-            self.rt_done.trigger()
-        except Exception:  # noqa: BLE001 - context already shut down (SIGINT/SIGTERM)
-            pass
-
-    def realtime_step(self, now):
-        """Apply step k with the held command (watchdog-zeroed when stale) and publish."""
-        self.take_inputs(now)
-        u, received, stamp = self.held_command
-        if received is None:
-            self.rt_no_command += 1
-            u = 0.0
-        else:
-            # Command age in periods: 0 = the answer to the joint state of this step.
-            self.rt_ages.append(self.k - stamp // self.dt_ns)
-            if now - received > self.get_parameter('command_timeout').value * 1e9:
-                self.faults['watchdog'] += 1
-                u = 0.0
-        # The disturbance of this step: the newest one stamped at or before t_k
-        # (a source publishing ahead sends some early).
-        due = self.k * self.dt_ns
-        early = self.early_disturbances
-        while early and early[0][0] <= due:
-            self.held_disturbance = early.popleft()[1]
-        self.apply(u, self.held_disturbance)
-        if self.k >= self.steps:
-            self.publish_applied()
-            return
-        self.publish_step()
-
     def on_realtime_done(self):
         """Executor thread: the stepping thread ended (run complete or failed)."""
         if not self.started:
             return
-        if self.rt_error is not None:
-            raise NodeExit(1, f'error: realtime stepping failed: {self.rt_error!r}')
+        if self.stepper.error is not None:
+            raise NodeExit(EXIT_FAULT,
+                           f'error: realtime stepping failed: {self.stepper.error!r}')
         self.finish()
 
     def apply(self, u, d):
@@ -477,16 +361,16 @@ class PlantNode(Node):
                 hint = (f' (with clock_every={self.clock_every} the sources need '
                         f'lookahead_steps >= {self.clock_every}, a player sync_lookahead >= '
                         f'{self.clock_every * self.config.sample_time:g} s)')
-            raise NodeExit(3, f'error: no {what} for step {self.k} '
-                              f'(t={ns / 1e9:.3f} s) within {silent:.1f} s; is a peer dead?'
-                              + hint)
+            raise NodeExit(EXIT_PEER_TIMEOUT,
+                           f'error: no {what} for step {self.k} (t={ns / 1e9:.3f} s) '
+                           f'within {silent:.1f} s; is a peer dead?' + hint)
 
     def finish(self):
         """End of the run: stop stepping, let the last samples reach the readers, exit."""
         wall = time.monotonic() - self.t_start
-        if self.mode == 'realtime':
-            self.rt_stop.set()
-            wall = (self.rt_last_ns - self.rt_start_ns) / 1e9  # start to the last step
+        if self.stepper is not None:
+            self.stepper.stop()
+            wall = self.stepper.wall()  # start to the last step
         self.started = False
         for timer in (getattr(self, 'timer', None), getattr(self, 'watchdog', None)):
             if timer is not None:
@@ -498,7 +382,7 @@ class PlantNode(Node):
 
     def exit_done(self):
         """Leave the executor with exit code 0."""
-        raise NodeExit(0, self.summary)
+        raise NodeExit(EXIT_OK, self.summary)
 
     def on_shutdown(self):
         """Drop the CPU latency request; write the timing statistics, if asked."""
@@ -509,80 +393,12 @@ class PlantNode(Node):
         stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
                  'wall_s': getattr(self, 'wall', None),
                  'clock_every': self.clock_every, 'cpu_latency': self.cpu_latency.status}
-        if self.mode == 'realtime' and getattr(self, 'rt_thread', None) is not None:
-            self.rt_stop.set()
-            self.rt_thread.join(timeout=2.0)
-            stats.update(self.realtime_stats())
+        if self.stepper is not None and self.stepper.thread is not None:
+            self.stepper.stop(timeout=2.0)
+            stats.update(self.stepper.stats(self.config.sample_time, self.k,
+                                            getattr(self, 'wall', None)))
         with open(path, 'w', encoding='utf-8') as handle:
             json.dump(stats, handle, indent=2)
-
-    def realtime_stats(self):
-        """
-        Return the realtime timing and command-age statistics (a JSON-able dict).
-
-        Period error is |period - dt| of the intervals between steps (ms).
-        ``missed_periods`` counts the periods an interval spans beyond its own,
-        sum(max(round(period / dt) - 1, 0)); ``late_periods`` the intervals longer
-        than 1.5 dt; ``lost_periods`` round(wall / dt) - steps. ``step_work`` is
-        the stepping thread's time from waking to the end of the step (taking the
-        inputs, stepping, publishing). The command age of a step is k minus the
-        step its command answers (0: no delay).
-        """
-        import numpy as np
-        dt = self.config.sample_time
-        period_ns = np.frombuffer(self.rt_periods, dtype=np.int64)
-        periods = period_ns / 1e9
-        n = len(periods)
-        wall = getattr(self, 'wall', None)
-        if wall is None:
-            wall = (self.rt_last_ns - self.rt_start_ns) / 1e9
-        lost = max(0, int(round(wall / dt)) - self.k)
-        faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt - self.rt_major_faults
-        stats = {'scheduling': self.rt_policy, 'executor_scheduling': self.rt_executor_policy,
-                 'memory': self.rt_memory, 'cpu_affinity': self.rt_affinity,
-                 'major_page_faults': faults,
-                 'spin_us': REALTIME_SPIN_NS / 1e3,
-                 'periods': n, 'lost_periods': lost, 'skipped_deadlines': int(self.rt_skipped)}
-        if n:
-            err = np.abs(periods - dt)
-            late = np.frombuffer(self.rt_lateness, dtype=np.int64) / 1e6
-            missed = int(np.maximum(np.rint(periods / dt) - 1, 0).sum())
-            stats.update({
-                'period_error_p50_ms': float(np.percentile(err, 50) * 1e3),
-                'period_error_p99_ms': float(np.percentile(err, 99) * 1e3),
-                'period_error_max_ms': float(err.max() * 1e3),
-                'deadline_lateness_p50_ms': float(np.percentile(late, 50)),
-                'deadline_lateness_p99_ms': float(np.percentile(late, 99)),
-                'deadline_lateness_max_ms': float(late.max()),
-                'late_periods': int(np.sum(periods > 1.5 * dt)),
-                'missed_periods': missed,
-                'missed_percent': 100.0 * max(missed, lost) / (self.k + lost)})
-            # The longest intervals, where they ended (CLOCK_MONOTONIC, comparable
-            # across processes, e.g. with the host's steal time).
-            ends = self.rt_start_ns + np.cumsum(period_ns)
-            longest = np.argsort(periods)[::-1][:STALLS_KEPT]
-            stats['longest_periods'] = [
-                {'end_monotonic_ns': int(ends[i]), 'period_ms': float(periods[i] * 1e3)}
-                for i in sorted(longest) if periods[i] > 1.5 * dt]
-        work = np.frombuffer(self.rt_work, dtype=np.int64) / 1e6
-        if work.size:  # the stepping thread's own time per step
-            stats.update({'step_work_p50_ms': float(np.percentile(work, 50)),
-                          'step_work_p99_ms': float(np.percentile(work, 99)),
-                          'step_work_max_ms': float(work.max())})
-        ages = np.frombuffer(self.rt_ages, dtype=np.int64)
-        stats['steps_without_command'] = int(self.rt_no_command)
-        if ages.size:
-            counts = {str(a): int(c) for a, c in zip(*np.unique(np.minimum(ages, 10),
-                                                                return_counts=True))}
-            if '10' in counts:
-                counts['10+'] = counts.pop('10')
-            stats.update({
-                'command_age_p50_periods': float(np.percentile(ages, 50)),
-                'command_age_p99_periods': float(np.percentile(ages, 99)),
-                'command_age_max_periods': int(ages.max()),
-                'command_age_counts': counts,
-                'steps_command_older_than_1_period': int(np.sum(ages > 1))})
-        return stats
 
 
 def main(args=None):

@@ -40,12 +40,14 @@ import sys
 import time
 
 from dob_servo import interface
-from dob_servo.bag import node_support
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag import typedefs
 from dob_servo.bag.cdr import decode_clock
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
+from dob_servo.runtime.messages import get_message
+from dob_servo.runtime.node import run_node
+from dob_servo.runtime.params import descriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -106,37 +108,42 @@ def parse_remaps(bag_dir, remaps, topics):
 class PlayerNode(Node):
     """Replay a bag (see the module docstring for the two modes)."""
 
+    NODE_NAME = 'player'
+
     def __init__(self):
-        super().__init__('player')
-        path = node_support.declare(self, 'bag', '', 'Bag directory to play')
-        selected = node_support.declare(
-            self, 'topics', [''], 'Topics to play; empty: all topics of the bag')
-        remaps = node_support.declare(
-            self, 'remap', [''], 'Topic remappings, each /from:=/to')
-        self.rate = node_support.declare(
-            self, 'rate', 1.0, 'Playback speed factor (paced mode), > 0')
-        self.clock = node_support.declare(
-            self, 'clock', False, 'Publish /clock with the log time of each message (paced)')
-        self.loop = node_support.declare(self, 'loop', False, 'Start over at the end (paced)')
-        self.paused = node_support.declare(
-            self, 'start_paused', False, 'Wait with the first message until the parameter '
-            'start_paused is set false')
-        self.wait_count = node_support.declare(
-            self, 'wait_for_subscribers', 0,
+        super().__init__(self.NODE_NAME)
+        path = self.declare_parameter('bag', '', descriptor(
+            'Bag directory to play', read_only=True)).value
+        selected = self.declare_parameter('topics', [''], descriptor(
+            'Topics to play; empty: all topics of the bag', read_only=True)).value
+        remaps = self.declare_parameter('remap', [''], descriptor(
+            'Topic remappings, each /from:=/to', read_only=True)).value
+        self.rate = self.declare_parameter('rate', 1.0, descriptor(
+            'Playback speed factor (paced mode), > 0', None, 0.0, None, read_only=True)).value
+        self.clock = self.declare_parameter('clock', False, descriptor(
+            'Publish /clock with the log time of each message (paced)', read_only=True)).value
+        self.loop = self.declare_parameter('loop', False, descriptor(
+            'Start over at the end (paced)', read_only=True)).value
+        # Not read-only: a player started paused is started by setting this false.
+        self.paused = self.declare_parameter('start_paused', False, descriptor(
+            'Wait with the first message until the parameter start_paused is set '
+            'false')).value
+        self.wait_count = self.declare_parameter('wait_for_subscribers', 0, descriptor(
             'Before starting, wait until every played topic has this many subscribers',
-            units='subscriptions')
-        self.sync = node_support.declare(
-            self, 'sync_to_clock', False,
-            'Publish each message when the live /clock reaches its stamp (lockstep source)')
-        lookahead = node_support.declare(
-            self, 'sync_lookahead', 0.0, 'sync_to_clock: also publish the messages stamped up '
-            'to this long after the live /clock (>= clock_every * sample_time of the plant)',
-            units='s')
-        depth = node_support.declare(self, 'queue_depth', 1000, 'Publisher keep-last depth',
-                                     units='messages')
+            'subscriptions', 0, None, read_only=True, integer=True)).value
+        self.sync = self.declare_parameter('sync_to_clock', False, descriptor(
+            'Publish each message when the live /clock reaches its stamp (lockstep source)',
+            read_only=True)).value
+        lookahead = self.declare_parameter('sync_lookahead', 0.0, descriptor(
+            'sync_to_clock: also publish the messages stamped up to this long after the live '
+            '/clock (>= clock_every * sample_time of the plant)', 's', 0.0, None,
+            read_only=True)).value
+        depth = self.declare_parameter('queue_depth', 1000, descriptor(
+            'Publisher keep-last depth', 'messages', 1, None, read_only=True,
+            integer=True)).value
         self.set_parameters_callback = self.add_on_set_parameters_callback(self._on_set)
         if not path:
-            raise BagError('player: parameter bag (bag directory) is required')
+            raise BagError('parameter bag (bag directory) is required')
         if not self.rate > 0.0:
             raise BagError(f'{path}: rate must be > 0, got {self.rate}')
         if not 0.0 <= lookahead < 1e9:
@@ -153,7 +160,10 @@ class PlayerNode(Node):
         self.header_topics = set()
         for name in self.selection:
             info = self.bag.topics[name]
-            msg_type = node_support.get_message(info.type)
+            try:
+                msg_type = get_message(info.type)
+            except ValueError as error:
+                raise BagError(f'{path}: cannot play {name}: {error}') from None
             offer = qos_mod.offer_for_recorded(info.offered_qos_profiles, depth)
             self.publishers_by_topic[name] = self.create_publisher(
                 msg_type, remap.get(name, name), offer)
@@ -213,7 +223,7 @@ class PlayerNode(Node):
                        for p in self.publishers_by_topic.values())
         return True
 
-    def step(self, executor):
+    def run_once(self, executor):
         """
         Publish what is due, then spin briefly.
 
@@ -276,7 +286,7 @@ class PlayerNode(Node):
             self._publish(item)
         executor.spin_once(timeout_sec=0.0)
 
-    def finish(self):
+    def on_shutdown(self):
         """Let reliable subscribers receive the last messages, then close the bag."""
         from rclpy.duration import Duration
         for pub in list(self.publishers_by_topic.values()) + [self.clock_pub]:
@@ -298,11 +308,12 @@ def main(args=None):
     Returns
     -------
     int
-        0 when the bag has been played (or on SIGINT/SIGTERM), 1 for a user
-        error (missing or bad bag, unknown topic).
+        Exit code (:mod:`dob_servo.runtime.node`): 0 when the bag has been
+        played (or on SIGINT/SIGTERM), 2 for a user error (missing or bad bag,
+        unknown topic).
 
     """
-    return node_support.run_node('player', PlayerNode, args)
+    return run_node(PlayerNode, args)
 
 
 if __name__ == '__main__':

@@ -194,7 +194,7 @@ class LeanExecutor(SingleThreadedExecutor):
     """
     Single-threaded executor with a cached wait set and direct callback calls.
 
-    A drop-in for ``SingleThreadedExecutor`` in :func:`node_common.run_node`:
+    A drop-in for ``SingleThreadedExecutor`` in :func:`~dob_servo.runtime.node.run_node`:
     ``spin()`` ends on executor shutdown and raises
     ``ExternalShutdownException`` when the context is shut down (SIGINT,
     SIGTERM), and exceptions from callbacks propagate out of ``spin()``.

@@ -1,0 +1,157 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Message helpers of the nodes: the servo QoS, stamps, JointState, message types.
+
+Also what the recorder and player need to know about a message type on the
+graph: its Python class (:func:`get_message`) and its type hash
+(:func:`type_hash_string`).
+"""
+
+from array import array
+import importlib
+import math
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+__all__ = ['first_value', 'get_message', 'joint_state', 'joint_value', 'ns_to_stamp',
+           'SERVO_QOS', 'stamp_to_ns', 'type_hash_string']
+
+
+#: QoS of every servo topic: reliable, and transient-local with a deep history
+#: so a subscriber (the recorder) that matches a little late still gets every sample.
+SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stamp_to_ns(stamp):
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns, stamp):
+    """Fill `stamp` (builtin_interfaces/Time) from integer nanoseconds and return it."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    return stamp
+
+
+def joint_state(joint, ns, position=(), velocity=(), effort=()):
+    """Return a JointState for one joint stamped `ns`."""
+    msg = JointState()
+    ns_to_stamp(ns, msg.header.stamp)
+    msg.name = [joint]
+    # array('d') takes the setters' fast path (no per-element checks).
+    msg.position = array('d', position)
+    msg.velocity = array('d', velocity)
+    msg.effort = array('d', effort)
+    return msg
+
+
+def first_value(msg, field, joint):
+    """
+    Return ``msg.<field>[index of joint]`` as a float, or None with a reason.
+
+    Returns
+    -------
+    tuple
+        ``(value, None)`` or ``(None, reason)`` for a wrong joint name, a
+        missing entry or a non-finite value.
+
+    """
+    return joint_value(list(msg.name), getattr(msg, field), field, joint)
+
+
+def joint_value(names, values, field, joint):
+    """
+    Return ``values[names.index(joint)]`` as a float, or None with a reason.
+
+    Parameters
+    ----------
+    names : list of str
+        The message's joint names.
+    values : sequence of float
+        One of its ``position``, ``velocity``, ``effort`` arrays.
+    field : str
+        That array's name (for the reason).
+    joint : str
+        The joint wanted.
+
+    Returns
+    -------
+    tuple
+        ``(value, None)`` or ``(None, reason)``, as :func:`first_value`.
+
+    """
+    if joint not in names:
+        return None, f'joint {joint!r} not in {names}'
+    index = names.index(joint)
+    if index >= len(values):
+        return None, f'{field} has no entry for joint {joint!r}'
+    value = float(values[index])
+    if not math.isfinite(value):
+        return None, f'non-finite {field} {value!r} for joint {joint!r}'
+    return value, None
+
+
+def get_message(type_name):
+    """
+    Import the Python class of a message type.
+
+    Parameters
+    ----------
+    type_name : str
+        ``pkg/msg/Type``.
+
+    Returns
+    -------
+    type
+        The rosidl message class.
+
+    Raises
+    ------
+    ValueError
+        If the type cannot be imported.
+
+    """
+    parts = type_name.split('/')
+    if len(parts) != 3 or parts[1] != 'msg':
+        raise ValueError(f'message type name not understood: {type_name!r}')
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.msg'), parts[2])
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f'message type {type_name} is not installed ({error})') from None
+
+
+def type_hash_string(endpoint):
+    """
+    Return an endpoint's type hash as ``RIHS01_<hex>``, or ``''``.
+
+    Parameters
+    ----------
+    endpoint : rclpy.topic_endpoint_info.TopicEndpointInfo
+        A publisher's endpoint info.
+
+    Returns
+    -------
+    str
+        The stringified hash (as ``rosidl_stringify_type_hash``).
+
+    """
+    type_hash = getattr(endpoint, 'topic_type_hash', None)
+    if type_hash is None or getattr(type_hash, 'version', 0) != 1:
+        return ''
+    return 'RIHS01_' + bytes(type_hash.value).hex()

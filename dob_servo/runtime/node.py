@@ -1,0 +1,229 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The main of every dob_servo node: init, spin, shut down, exit code.
+
+Every console script (``plant``, ``controller``, ``reference``,
+``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``.
+
+Exit codes
+----------
+====  ==================  ====================================================
+code  name                meaning
+====  ==================  ====================================================
+0     EXIT_OK             a clean stop: done, or SIGINT/SIGTERM
+1     EXIT_FAULT          a runtime fault (an unexpected exception, with its
+                          traceback; the realtime stepping thread failed; the
+                          recorder cannot write its bag)
+2     EXIT_USER_ERROR     bad settings: ROS arguments, a parameter outside its
+                          descriptor, a DobServoError (e.g. a missing bag);
+                          one line on stderr, no traceback
+3     EXIT_PEER_TIMEOUT   lockstep: a peer did not appear or fell silent
+====  ==================  ====================================================
+"""
+
+import os
+import signal
+import sys
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from .executor import LeanExecutor
+from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
+from .exit_signals import sigint_without_keyboard_interrupt
+from ..core.errors import DobServoError
+
+__all__ = ['destroy_and_shut_down', 'EXIT_FAULT', 'EXIT_OK', 'EXIT_PEER_TIMEOUT',
+           'EXIT_USER_ERROR', 'init_ros', 'make_executor', 'NodeExit', 'run_node']
+
+#: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
+EXIT_OK = 0
+#: A runtime fault: an unexpected exception, a failed stepping thread, a bag not written.
+EXIT_FAULT = 1
+#: Bad settings (ROS arguments, parameters, a DobServoError): one line, no traceback.
+EXIT_USER_ERROR = 2
+#: Lockstep: a peer did not appear, or sent nothing for a step within its timeout.
+EXIT_PEER_TIMEOUT = 3
+
+
+def make_executor(stepped=False):
+    """
+    Return the executor of a node process.
+
+    A node that spins itself (``run_once``) gets rclpy's
+    ``SingleThreadedExecutor``. The others get
+    :class:`~dob_servo.runtime.executor.LeanExecutor` (a cached wait set,
+    direct callback calls), unless the environment variable
+    ``DOB_SERVO_EXECUTOR`` is ``SingleThreadedExecutor`` (rclpy's stock one,
+    for comparison).
+    """
+    if stepped or os.environ.get('DOB_SERVO_EXECUTOR',
+                                 'LeanExecutor') == 'SingleThreadedExecutor':
+        return SingleThreadedExecutor()
+    return LeanExecutor()
+
+
+class NodeExit(Exception):
+    """Raised inside a node to stop it with an exit code and a message."""
+
+    def __init__(self, code, message=''):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+def run_node(node_class, args=None):
+    """
+    Create, spin and tear down a node; the body of every ``main``.
+
+    ``node_class`` has a ``NODE_NAME`` (the prefix of its messages) and may
+    define ``on_shutdown()`` (called once before the teardown; a string it
+    returns is printed as the closing summary). A node that drives its own
+    loop (the recorder, the player) defines ``run_once(executor)`` and a
+    ``done`` attribute: it is called until ``done`` or a stop signal, and a
+    stop signal leaves the ROS context up until ``on_shutdown`` has run (to
+    drain subscriptions, wait for acknowledgements). The others spin until a
+    stop signal shuts the context down (rclpy's handlers) or a
+    :class:`NodeExit`.
+
+    Returns
+    -------
+    int
+        The exit code (see the module docstring): 0 after a clean stop
+        (SIGINT and SIGTERM included), a :class:`NodeExit`'s code, 2 for bad
+        settings (one line, no traceback), 1 for a runtime fault.
+
+    """
+    try:
+        return _run_node(node_class, args)
+    except KeyboardInterrupt:
+        # rclpy passes SIGINT on to Python's handler as well; when that
+        # KeyboardInterrupt lands during the teardown, it is still the stop asked for.
+        return EXIT_OK
+    finally:
+        ignore_stop_signals()
+
+
+def init_ros(args, prefix, signal_handler_options):
+    """
+    Call ``rclpy.init``; on bad ROS arguments print one line and return False.
+
+    ``prefix`` starts the line (``[node]`` or ``prog:``). Bad arguments are an
+    unparsable ``--ros-args`` or an unreadable or malformed ``--params-file``.
+    """
+    try:
+        rclpy.init(args=args, signal_handler_options=signal_handler_options)
+    except RuntimeError as error:  # RCLError
+        text = ' '.join(str(error).split())
+        print(f'{prefix} error: bad ROS arguments ({text})', file=sys.stderr)
+        return False
+    return True
+
+
+def destroy_and_shut_down(node, name, code):
+    """
+    Destroy `node` (if any) and shut rclpy down, under the teardown watchdog.
+
+    If the middleware hangs in there (with the GIL held), the process still ends
+    with `code` after :data:`~dob_servo.runtime.exit_signals.TEARDOWN_TIMEOUT` s
+    (see :func:`~dob_servo.runtime.exit_signals.exit_if_teardown_hangs`).
+    """
+    watchdog = exit_if_teardown_hangs(name, code)
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    watchdog.cancel()
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM handlers that only raise a flag (the context stays up)."""
+
+    def __init__(self):
+        self.raised = False
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        self.raised = True
+
+
+def _run_node(node_class, args):
+    name = node_class.NODE_NAME
+    stepped = hasattr(node_class, 'run_once')
+    if stepped:
+        stop = _StopFlag()
+        options = SignalHandlerOptions.NO
+    else:
+        # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context.
+        sigint_without_keyboard_interrupt()
+        options = SignalHandlerOptions.ALL
+    if not init_ros(args, f'[{name}]', options):
+        return EXIT_USER_ERROR
+    node = None
+    code = EXIT_OK
+    try:
+        node = node_class()
+        executor = make_executor(stepped)
+        executor.add_node(node)
+        if stepped:
+            while not stop.raised and not node.done and rclpy.ok():
+                node.run_once(executor)
+        else:
+            executor.spin()
+    except NodeExit as exit_:
+        code = exit_.code
+        if exit_.message:
+            stream = sys.stderr if code else sys.stdout
+            print(f'[{name}] {exit_.message}', file=stream, flush=True)
+    except (DobServoError, ParameterException) as error:
+        # ParameterException: a start-up value outside its descriptor (range, type).
+        print(f'[{name}] error: {error}', file=sys.stderr)
+        code = EXIT_USER_ERROR
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = EXIT_OK
+    except RuntimeError:
+        if rclpy.ok():
+            code = EXIT_FAULT
+            raise
+        # A callback ran into the context that SIGINT/SIGTERM had just shut down
+        # ("publisher's context is invalid"): that is the requested stop, not a failure.
+        code = EXIT_OK
+    finally:
+        if not stepped:
+            ignore_stop_signals()
+        code = _shut_down(node, name, code)
+        ignore_stop_signals()
+        destroy_and_shut_down(node, name, code)
+    return code
+
+
+def _shut_down(node, name, code):
+    """Call the node's ``on_shutdown``, print its summary; return the exit code."""
+    if node is None or not hasattr(node, 'on_shutdown'):
+        return code
+    try:
+        summary = node.on_shutdown()
+        if summary:
+            print(f'[{name}] {summary}', flush=True)
+    except DobServoError as error:
+        # The recorder could not finalise its bag: a fault, unless one came first.
+        print(f'[{name}] error: {error}', file=sys.stderr)
+        return code or EXIT_FAULT
+    except Exception as error:  # noqa: BLE001 - report, never mask the exit code
+        print(f'[{name}] shutdown: {error}', file=sys.stderr)
+    return code

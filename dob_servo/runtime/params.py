@@ -1,0 +1,83 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Parameter helpers of the nodes: the one descriptor builder, validation, values.
+
+Every node parameter is declared as
+``node.declare_parameter(name, default, descriptor(...))``: a description, its
+units, a range where one exists and a read-only flag (False unless given).
+"""
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+
+from ..core.errors import DobServoError
+
+__all__ = ['check_parameters', 'descriptor', 'parameter_value']
+
+
+def descriptor(description, units=None, minimum=None, maximum=None, read_only=False,
+               integer=False, additional=None):
+    """
+    Build a ParameterDescriptor; the units go at the end of the description.
+
+    A float range needs both bounds in ROS 2; an open side is written as +-1e300.
+    """
+    text = description + (f' [{units}]' if units else '')
+    kwargs = {'description': text, 'read_only': read_only}
+    if additional:
+        kwargs['additional_constraints'] = additional
+    if minimum is not None or maximum is not None:
+        low = -1e300 if minimum is None else minimum
+        high = 1e300 if maximum is None else maximum
+        if integer:
+            kwargs['integer_range'] = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                    step=0)]
+        else:
+            kwargs['floating_point_range'] = [FloatingPointRange(from_value=float(low),
+                                                                 to_value=float(high), step=0.0)]
+    return ParameterDescriptor(**kwargs)
+
+
+def check_parameters(overrides, check, faults):
+    """
+    Validate a set of parameter changes with `check(overrides)`, as an on-set callback.
+
+    Returns
+    -------
+    SetParametersResult
+        Refused, with a reason naming the values and the rule, if `check`
+        raises; `faults['rejected_parameters']` then counts one more.
+
+    """
+    if not overrides:
+        return SetParametersResult(successful=True)
+    try:
+        check(overrides)
+    except (DobServoError, TypeError, ValueError) as error:
+        faults['rejected_parameters'] += 1
+        changes = ', '.join(f'{k}={v}' for k, v in overrides.items())
+        return SetParametersResult(successful=False, reason=f'rejected {changes}: {error}')
+    return SetParametersResult(successful=True)
+
+
+def parameter_value(parameter):
+    """Return a Parameter's Python value (arrays as lists)."""
+    value = parameter.value
+    if parameter.type_ in (ParameterType.PARAMETER_DOUBLE_ARRAY,
+                           ParameterType.PARAMETER_INTEGER_ARRAY,
+                           ParameterType.PARAMETER_STRING_ARRAY):
+        return list(value)
+    return value
