@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Player over real DDS: paced replay with remap and /clock, lockstep replay, bad input.
+Player over real DDS: paced replay with remap and /clock, lockstep replay, start_paused, bad input.
 
 The player runs as its own process; this test process is the subscriber and,
 for ``sync_to_clock``, a small fake lockstep plant that publishes ``/clock``
@@ -34,6 +34,8 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = DOMAIN
 
 rclpy = pytest.importorskip('rclpy')
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -153,6 +155,61 @@ def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path, clock_every):
     assert len(got) == n
     node.destroy_subscription(sub)
     node.destroy_publisher(clock_pub)
+
+
+def spin_until(node, predicate, timeout, what, proc):
+    """Spin `node` until `predicate()`; fail with `what` if the player exits or time runs out."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        assert proc.poll() is None, f'player exited ({proc.returncode}) before {what}: ' \
+            + proc.communicate()[1]
+        assert time.monotonic() < end, f'timed out after {timeout} s waiting for {what}'
+        rclpy.spin_once(node, timeout_sec=0.01)
+
+
+def call(node, future, what):
+    """Spin `node` until the service call `future` is answered; return its result."""
+    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+    assert future.done(), f'{what}: no answer within 10 s'
+    return future.result()
+
+
+def test_start_paused_then_started_at_runtime(node, tmp_path):
+    """A player started paused sends nothing until start_paused is set false at run time."""
+    bag = str(tmp_path / 'rec')
+    n = 50
+    make_bag(bag, n)
+    got = []
+    sub = node.create_subscription(JointState, interface.DISTURBANCE, got.append, QOS)
+    proc = start_player(f'bag:={bag}', f'topics:=[{interface.DISTURBANCE}]',
+                        'start_paused:=true')
+    try:
+        spin_until(node, lambda: sub.get_publisher_count() > 0, 20,
+                   "the player's publisher to match", proc)
+        client = AsyncParameterClient(node, 'player')
+        assert client.wait_for_services(timeout_sec=10.0), 'no /player parameter services'
+        described = call(node, client.describe_parameters(['start_paused', 'bag']),
+                         'describe_parameters').descriptors
+        assert [d.read_only for d in described] == [False, True], \
+            f'read_only of start_paused, bag: {[d.read_only for d in described]}'
+        # Matched and serving its parameters: a second of spinning must bring nothing.
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        assert got == [], f'a paused player published {len(got)} messages'
+        results = call(node, client.set_parameters([Parameter('start_paused', value=False)]),
+                       'set_parameters start_paused:=false').results
+        assert results[0].successful, f'start_paused refused: {results[0].reason}'
+        spin_until(node, lambda: len(got) == n, 20, f'{n} messages after the start', proc)
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err
+        assert [m.effort[0] for m in got] == [0.5 * k - 3.0 for k in range(n)], \
+            'played disturbances differ from the bag'
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        node.destroy_subscription(sub)
 
 
 @pytest.mark.parametrize('case', ['missing', 'not_a_bag', 'unknown_topic', 'bad_remap'])
