@@ -96,7 +96,7 @@ class ControllerNode(Node):
             self.declare_parameter(name, default, desc)
         self.joint = self.get_parameter('joint_name').value
         self.controller_config = controller_config_from_params(self._controller_params())
-        from .core.controller import ServoController
+        from ..core.controller import ServoController
         self.controller = ServoController(self.controller_config)
         self.pending_config = None
         self.reference = 0.0
