@@ -18,8 +18,8 @@ Realtime mode at 1 kHz: period error, missed periods and command age of the plan
 Runs the four real executables (``sine_disturbance/pid_dob``, no recorder; the
 sources at nice 19, as ``scripts/run_experiment.sh`` starts them without one) with
 ``-p mode:=realtime -p duration:=60 -p stats_file:=...`` on the plant, then the
-plant alone, and reads the plant's statistics (``PlantNode.realtime_stats``):
-the error |period - dt| of the intervals between steps (p50, p99, max),
+plant alone, and reads the plant's statistics (``RealtimeStepper.stats``, in the
+``stats_file``): the error |period - dt| of the intervals between steps (p50, p99, max),
 ``missed_periods`` = sum(max(round(period / dt) - 1, 0)), ``late_periods``
 (intervals > 1.5 dt), ``lost_periods`` = round(wall / dt) - steps (the plant
 stops after ``duration / dt`` steps, so every skipped deadline lengthens the

@@ -39,6 +39,8 @@ from ..runtime.node import run_node
 from ..runtime.params import check_parameters, descriptor, parameter_value
 from ..runtime.realtime import realtime_scheduling
 
+__all__ = ['ControllerNode', 'main']
+
 _DEFAULTS = ControllerConfig()
 
 

@@ -18,6 +18,8 @@ from .signal_source import SignalSourceNode
 from ..interface import DISTURBANCE
 from ..runtime.node import run_node
 
+__all__ = ['DisturbanceNode', 'main']
+
 
 class DisturbanceNode(SignalSourceNode):
     """Publish d(t_k) in ``effort[0]`` (V); the plant adds it to u at its input."""

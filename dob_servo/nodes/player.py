@@ -52,6 +52,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+__all__ = ['main', 'parse_remaps', 'PlayerNode']
+
 _STAMP_OFFSET = 4  # a message that starts with a std_msgs/Header: stamp right after the CDR header
 
 

@@ -49,6 +49,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 
+__all__ = ['DiskThread', 'IGNORED', 'main', 'RecorderNode']
+
 IGNORED = ('/rosout', '/parameter_events')
 
 

@@ -19,6 +19,8 @@ from ..interface import REFERENCE
 from ..runtime.messages import joint_state
 from ..runtime.node import run_node
 
+__all__ = ['main', 'ReferenceNode']
+
 
 class ReferenceNode(SignalSourceNode):
     """Publish r(t_k) in ``position[0]`` (rad) and dr/dt in ``velocity[0]`` (rad/s)."""

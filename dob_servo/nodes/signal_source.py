@@ -57,6 +57,8 @@ from ..interface import CLOCK, JOINT_STATES
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.params import check_parameters, descriptor, parameter_value
 
+__all__ = ['MAX_CATCH_UP', 'PROFILE_DECLARATIONS', 'SignalSourceNode']
+
 #: Most steps a clock-triggered source publishes at once to catch up with the clock.
 MAX_CATCH_UP = 1000
 

@@ -33,6 +33,8 @@ it the request is skipped with a reason, and the node carries on.
 import os
 import struct
 
+__all__ = ['CPU_DMA_LATENCY', 'CpuLatencyRequest']
+
 #: The Linux PM QoS device for the CPU wake-up latency bound.
 CPU_DMA_LATENCY = '/dev/cpu_dma_latency'
 

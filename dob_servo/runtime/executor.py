@@ -61,6 +61,8 @@ from rclpy.subscription import Subscription
 from rclpy.task import Task
 from rclpy.utilities import timeout_sec_to_nsec
 
+__all__ = ['LeanExecutor', 'poll_subscription', 'SPIN_WAIT_LIMIT_NS', 'take_messages']
+
 #: Longest single wait of :meth:`LeanExecutor.spin` (ns): a stop signal whose
 #: handler has not run yet is seen within this time at the latest.
 SPIN_WAIT_LIMIT_NS = 500_000_000

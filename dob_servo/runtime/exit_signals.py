@@ -20,6 +20,9 @@ import signal
 import sys
 import threading
 
+__all__ = ['exit_if_teardown_hangs', 'ignore_stop_signals', 'sigint_without_keyboard_interrupt',
+           'TEARDOWN_TIMEOUT', 'TeardownWatchdog']
+
 #: Seconds the middleware teardown of a node may take before the process exits anyway.
 TEARDOWN_TIMEOUT = 10.0
 

@@ -23,6 +23,11 @@ import ctypes
 import os
 import time
 
+__all__ = ['lock_memory', 'MCL_CURRENT', 'MCL_FUTURE', 'pin_to_cpu',
+           'REALTIME_CONTROLLER_PRIORITY', 'REALTIME_EXECUTOR_PRIORITY', 'REALTIME_PRIORITY',
+           'realtime_scheduling', 'REALTIME_SPIN_NS', 'REALTIME_SWITCH_INTERVAL',
+           'wait_for_deadline']
+
 #: SCHED_FIFO priority of the stepping thread (when permitted).
 REALTIME_PRIORITY = 80
 #: The executor thread shares the GIL with the stepping thread: preempted by
