@@ -233,6 +233,6 @@ def test_bad_input_one_line_error(tmp_path, case):
         expect = 'unknown topic /servo/nope'
     proc = start_player(*params)
     _, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0
+    assert proc.returncode == 2, f'exit code {proc.returncode} for a user error, expected 2'
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and expect in lines[0] and bag in lines[0], err

@@ -152,6 +152,17 @@ def run_steps(pubs, n, rate_hz=1000.0):
             f'{pub.topic_name}: not all messages acknowledged by the recorder'
 
 
+def start_recording(output, ready_file, *params):
+    """Start a recorder and return it once it runs its loop (its ready_file exists)."""
+    proc = start_recorder(output, f'ready_file:={ready_file}', *params)
+    end = time.monotonic() + 30.0
+    while not os.path.exists(ready_file):
+        assert proc.poll() is None, f'recorder exited ({proc.returncode}): {proc.communicate()}'
+        assert time.monotonic() < end, 'the recorder did not get ready within 30 s'
+        time.sleep(0.02)
+    return proc
+
+
 def stop(proc, signum=signal.SIGINT, timeout=20.0):
     proc.send_signal(signum)
     out, err = proc.communicate(timeout=timeout)
@@ -268,18 +279,16 @@ def test_sigkill_then_recover_lz4(node, tmp_path):
 
 def test_sigterm_exit_zero_and_refuses_overwrite(tmp_path):
     bag = str(tmp_path / 'term')
-    proc = start_recorder(bag)
-    time.sleep(1.5)
+    proc = start_recording(bag, str(tmp_path / 'ready1'))
     code, _, err = stop(proc, signal.SIGTERM)
     assert code == 0, err
     assert os.path.isfile(os.path.join(bag, 'metadata.yaml'))
     proc = start_recorder(bag)
     out, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0
+    assert proc.returncode == 2, f'exit code {proc.returncode} for an existing bag, expected 2'
     assert 'already exists' in err and bag in err, err
     assert 'Traceback' not in err, err
-    proc = start_recorder(bag, 'overwrite:=true')
-    time.sleep(1.5)
+    proc = start_recording(bag, str(tmp_path / 'ready2'), 'overwrite:=true')
     code, _, err = stop(proc)
     assert code == 0, err
 
@@ -287,7 +296,7 @@ def test_sigterm_exit_zero_and_refuses_overwrite(tmp_path):
 def test_bad_parameters_one_line_error(tmp_path):
     proc = start_recorder(str(tmp_path / 'x'), 'compression:=brotli')
     _, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0
+    assert proc.returncode == 2, f'exit code {proc.returncode} for a user error, expected 2'
     assert 'unknown compression' in err and 'Traceback' not in err, err
     assert not os.path.exists(tmp_path / 'x')
 
@@ -295,8 +304,7 @@ def test_bad_parameters_one_line_error(tmp_path):
 @pytest.mark.skipif(shutil.which('mcap') is None, reason='mcap CLI not installed')
 def test_mcap_doctor(tmp_path):
     bag = str(tmp_path / 'doc')
-    proc = start_recorder(bag)
-    time.sleep(1.0)
+    proc = start_recording(bag, str(tmp_path / 'ready'))
     stop(proc)
     result = subprocess.run(['mcap', 'doctor', os.path.join(bag, 'doc_0.mcap')],
                             capture_output=True, text=True)
