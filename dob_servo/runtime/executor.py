@@ -61,6 +61,8 @@ from rclpy.subscription import Subscription
 from rclpy.task import Task
 from rclpy.utilities import timeout_sec_to_nsec
 
+__all__ = ['LeanExecutor', 'poll_subscription', 'SPIN_WAIT_LIMIT_NS', 'take_messages']
+
 #: Longest single wait of :meth:`LeanExecutor.spin` (ns): a stop signal whose
 #: handler has not run yet is seen within this time at the latest.
 SPIN_WAIT_LIMIT_NS = 500_000_000
@@ -194,7 +196,7 @@ class LeanExecutor(SingleThreadedExecutor):
     """
     Single-threaded executor with a cached wait set and direct callback calls.
 
-    A drop-in for ``SingleThreadedExecutor`` in :func:`node_common.run_node`:
+    A drop-in for ``SingleThreadedExecutor`` in :func:`~dob_servo.runtime.node.run_node`:
     ``spin()`` ends on executor shutdown and raises
     ``ExternalShutdownException`` when the context is shut down (SIGINT,
     SIGTERM), and exceptions from callbacks propagate out of ``spin()``.

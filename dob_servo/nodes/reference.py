@@ -14,9 +14,12 @@
 
 """Reference node: the set-point r on /servo/reference (position[0], rad)."""
 
-from .interface import REFERENCE
-from .node_common import joint_state, run_node
 from .signal_source import SignalSourceNode
+from ..interface import REFERENCE
+from ..runtime.messages import joint_state
+from ..runtime.node import run_node
+
+__all__ = ['main', 'ReferenceNode']
 
 
 class ReferenceNode(SignalSourceNode):
