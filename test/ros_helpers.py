@@ -24,10 +24,12 @@ one experiment with the package's params files plus an override file, which
 the offline simulator reads too (:meth:`Loop.experiment`).
 """
 
+import fcntl
 import os
 from pathlib import Path
 import signal
 import subprocess
+import tempfile
 import threading
 import time
 
@@ -36,8 +38,52 @@ from dob_servo.interface import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 import numpy as np
 import yaml
 
-#: A private DDS domain per test process (190-229), so parallel runs do not collide.
-DOMAIN = 190 + os.getpid() % 40
+#: Domains :func:`private_domain` picks from when ROS_DOMAIN_ID is not set (Fast DDS: <= 232).
+FREE_DOMAINS = range(200, 233)
+_DOMAIN_LOCKS = []
+
+
+def private_domain(environ=os.environ, candidates=FREE_DOMAINS, lock_dir=None):
+    """
+    Return the DDS domain of this test process.
+
+    ``ROS_DOMAIN_ID`` when the environment sets it (scripts/test.sh exports one
+    per run); otherwise the first of `candidates` whose lock file this process
+    can hold (``flock``, released when the process ends), so that two test runs
+    at once never share a domain.
+
+    Parameters
+    ----------
+    environ : mapping
+        The environment to read ``ROS_DOMAIN_ID`` from.
+    candidates : iterable of int
+        Domains to try, in order.
+    lock_dir : str or Path, optional
+        Where the lock files are (the system's temporary directory by default).
+
+    Returns
+    -------
+    int
+        The domain id.
+
+    """
+    if environ.get('ROS_DOMAIN_ID', '').strip():
+        return int(environ['ROS_DOMAIN_ID'])
+    lock_dir = Path(lock_dir or tempfile.gettempdir())
+    for domain in candidates:
+        handle = open(lock_dir / f'dob_servo_test_domain_{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        _DOMAIN_LOCKS.append(handle)  # held until this process ends
+        return domain
+    raise RuntimeError(f'every test domain {candidates} is in use; set ROS_DOMAIN_ID')
+
+
+#: The DDS domain of every node and probe of this test process.
+DOMAIN = private_domain()
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(os.environ.get('DOB_SERVO_VENV', REPO / '.venv'))
 BIN = VENV / 'bin'
@@ -45,6 +91,11 @@ BIN = VENV / 'bin'
 ROS2_RUN_DIR = VENV / 'lib' / 'dob_servo'
 FIELD = {name: index for index, name in enumerate(CONTROLLER_STATE_FIELDS)}
 NODES = ('plant', 'controller', 'reference', 'disturbance')
+#: Upper bound (s) of a wait for a node or a sample: a loaded host may need tens of
+#: seconds for what takes a fraction of one on an idle one. Never a timing.
+PATIENCE = 60.0
+#: Keep-last depth of the probe's /servo/controller_state queue (steps), > any run here.
+PROBE_DEPTH = 10_000
 
 
 def node_env(**extra):
@@ -101,7 +152,7 @@ class NodeProcess:
             raise AssertionError(f'{self.name} did not exit within {timeout} s:\n'
                                  f'{self.output()}') from None
 
-    def stop(self, signum=signal.SIGINT, timeout=30.0):
+    def stop(self, signum=signal.SIGINT, timeout=PATIENCE):
         """Signal the group (if still running) and return the exit code."""
         if self.proc.poll() is None:
             self.send(signum)
@@ -143,6 +194,7 @@ class Probe:
         from std_msgs.msg import Float64MultiArray
 
         from dob_servo.node_common import SERVO_QOS
+        from rclpy.qos import QoSProfile
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=DOMAIN)
@@ -151,8 +203,12 @@ class Probe:
         self.executor.add_node(self.node)
         self.rows = []
         self._lock = threading.Lock()
+        # The servo QoS, but deeper than the longest run: the keep-last queue must not
+        # overwrite states while this thread is slower than the loop (a loaded host).
+        qos = QoSProfile(history=SERVO_QOS.history, depth=PROBE_DEPTH,
+                         reliability=SERVO_QOS.reliability, durability=SERVO_QOS.durability)
         self.sub = self.node.create_subscription(Float64MultiArray, CONTROLLER_STATE,
-                                                 self._on_state, SERVO_QOS)
+                                                 self._on_state, qos)
         self._client_class = AsyncParameterClient
         self._clients = {}
         self._stop = threading.Event()
@@ -209,11 +265,11 @@ class Probe:
         if node not in self._clients:
             self._clients[node] = self._client_class(self.node, node)
         client = self._clients[node]
-        assert client.wait_for_services(timeout_sec=10.0), \
-            f'the /{node} parameter services did not appear'
+        assert client.wait_for_services(timeout_sec=PATIENCE), \
+            f'the /{node} parameter services did not appear within {PATIENCE} s'
         return client
 
-    def set_parameters(self, values, atomically=False, timeout=10.0, node='controller'):
+    def set_parameters(self, values, atomically=False, timeout=PATIENCE, node='controller'):
         """
         Set parameters through /<node>/set_parameters[_atomically] (``ros2 param set``).
 
@@ -232,7 +288,7 @@ class Probe:
         future = client.set_parameters(parameters)
         return list(self._result(future, timeout, f'set_parameters {values}').results)
 
-    def get_parameters(self, names, timeout=10.0, node='controller'):
+    def get_parameters(self, names, timeout=PATIENCE, node='controller'):
         """Return ``{name: value}`` of `node`'s parameters (get_parameters service)."""
         from rclpy.parameter import parameter_value_to_python
         response = self._result(self.client(node).get_parameters(list(names)), timeout,
@@ -303,7 +359,7 @@ class Loop:
         """Return the ExperimentConfig the offline simulator runs for the same files."""
         return experiment_from_files(self.files, name=self.name)
 
-    def start(self, timeout=30.0):
+    def start(self, timeout=PATIENCE):
         """Start the peers, wait until the probe sees the controller, then start the plant."""
         self.probe.reset()
         for node in ('controller', 'reference', 'disturbance'):
@@ -324,7 +380,7 @@ class Loop:
         assert code == 0, f'{self.name}: plant exited with {code}:\n{self.logs()}'
         return self.finish()
 
-    def finish(self, steps=None, timeout=10.0):
+    def finish(self, steps=None, timeout=PATIENCE):
         """Wait until `steps` rows (default: the plant's step count) arrived; return them."""
         steps = self.experiment().plant.steps() if steps is None else steps
         self.probe.wait_for(lambda: self.probe.count() >= steps, timeout,

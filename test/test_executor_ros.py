@@ -25,9 +25,16 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+from ros_helpers import node_env
+
+pytestmark = pytest.mark.ros
+
 POLLED = """
 import json, time
 import rclpy
+from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from dob_servo.executor import LeanExecutor, poll_subscription, take_messages
 from dob_servo.node_common import joint_state, SERVO_QOS
@@ -43,14 +50,17 @@ pub_served = node.create_publisher(JointState, '/probe/served', SERVO_QOS)
 pub_polled = node.create_publisher(JointState, '/probe/polled', SERVO_QOS)
 executor = LeanExecutor()
 executor.add_node(node)
-deadline = time.monotonic() + 20.0
+deadline = time.monotonic() + 60.0  # upper bounds for a loaded host
 while (pub_served.get_subscription_count() < 1 or pub_polled.get_subscription_count() < 1) \\
         and time.monotonic() < deadline:
     executor.spin_once(timeout_sec=0.05)
 for k in range(5):
     pub_served.publish(joint_state('servo', k, effort=[float(k)]))
     pub_polled.publish(joint_state('servo', k, effort=[10.0 + k]))
-deadline = time.monotonic() + 20.0
+# Acknowledged: all 5 polled samples wait in the reader's queue (a loaded host may
+# deliver them after the served ones).
+acked = pub_polled.wait_for_all_acked(Duration(seconds=60.0))
+deadline = time.monotonic() + 60.0
 while len(served) < 5 and time.monotonic() < deadline:
     executor.spin_once(timeout_sec=0.05)
 # Data now waits on the polled subscription: count the executor's wake-ups.
@@ -61,7 +71,7 @@ while time.monotonic() - start < 0.5:
 taken = [m.effort[0] for m in take_messages(polled)]
 again = take_messages(polled)
 print(json.dumps({'served': served, 'polled_calls': len(polled_calls), 'wakeups': wakeups,
-                  'taken': taken, 'again': len(again)}))
+                  'taken': taken, 'again': len(again), 'acked': acked}))
 executor.shutdown()
 node.destroy_node()
 rclpy.try_shutdown()
@@ -71,9 +81,10 @@ rclpy.try_shutdown()
 def test_polled_subscription_is_left_to_its_owner():
     """The executor serves the ordinary subscription, never the polled one, and stays asleep."""
     done = subprocess.run([sys.executable, '-c', POLLED], capture_output=True, text=True,
-                          timeout=90)
+                          timeout=180, env=node_env())
     assert done.returncode == 0, f'child failed ({done.returncode}):\n{done.stderr}'
     result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result['acked'], f'the polled samples were not all acknowledged: {result}'
     assert result['served'] == [0.0, 1.0, 2.0, 3.0, 4.0], \
         f'the ordinary subscription must get its 5 messages in order: {result}'
     assert result['polled_calls'] == 0, f'the executor called the polled callback: {result}'
