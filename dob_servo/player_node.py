@@ -123,7 +123,8 @@ class PlayerNode(Node):
             'start_paused is set false')
         self.wait_count = node_support.declare(
             self, 'wait_for_subscribers', 0,
-            'Before starting, wait until every played topic has this many subscribers',
+            'Before starting, wait until every played topic (and /clock, with clock true) '
+            'has this many subscribers',
             units='subscriptions')
         self.sync = node_support.declare(
             self, 'sync_to_clock', False,
@@ -209,8 +210,10 @@ class PlayerNode(Node):
         if self.paused:
             return False
         if self.wait_count > 0:
+            # /clock too: a sample sent before its subscriber is matched is lost to it.
+            publishers = [*self.publishers_by_topic.values(), self.clock_pub]
             return all(p.get_subscription_count() >= self.wait_count
-                       for p in self.publishers_by_topic.values())
+                       for p in publishers if p is not None)
         return True
 
     def step(self, executor):

@@ -29,9 +29,7 @@ from dob_servo import interface
 from dob_servo.bag.writer import BagWriter
 import pytest
 
-DOMAIN = str(150 + os.getpid() % 20)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ['ROS_DOMAIN_ID'] = DOMAIN
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -39,8 +37,12 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from ros_helpers import DOMAIN, node_env, PATIENCE  # noqa: E402, I100
+
 pytestmark = pytest.mark.ros
-QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: Deeper than any replay here: a keep-last reader that the test's executor drains
+#: more slowly than the player publishes (a loaded host) must not overwrite samples.
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 DT_NS = 1_000_000
 OFFERED = [{'history': 'unknown', 'depth': 0, 'reliability': 'reliable',
             'durability': 'volatile', 'deadline': {'sec': 0, 'nsec': 0},
@@ -72,8 +74,7 @@ def make_bag(path, n):
 
 
 def start_player(*params):
-    env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_DOMAIN_ID=DOMAIN,
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env = node_env()
     args = [sys.executable, '-m', 'dob_servo.player_node', '--ros-args']
     for param in params:
         args += ['-p', param]
@@ -83,7 +84,7 @@ def start_player(*params):
 
 @pytest.fixture(scope='module')
 def node():
-    rclpy.init(domain_id=int(DOMAIN))
+    rclpy.init(domain_id=DOMAIN)
     test_node = rclpy.create_node('player_test')
     yield test_node
     test_node.destroy_node()
@@ -101,15 +102,17 @@ def test_paced_replay_with_remap_and_clock(node, tmp_path):
     proc = start_player(f'bag:={bag}', f'topics:=[{interface.DISTURBANCE}]',
                         f"remap:=['{interface.DISTURBANCE}:=/replay/disturbance']",
                         'rate:=3.0', 'clock:=true', 'wait_for_subscribers:=1')
-    start = time.monotonic()
-    while proc.poll() is None and time.monotonic() - start < 20:
+    # The player starts once its publishers (/clock too) see our subscriptions, and
+    # exits once every sample is acknowledged, i.e. in our reader queues: take them all.
+    end = time.monotonic() + PATIENCE
+    while (proc.poll() is None or len(got) < n or len(clocks) < n) \
+            and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.01)
-    for _ in range(50):
-        rclpy.spin_once(node, timeout_sec=0.01)
-    _, err = proc.communicate(timeout=10)
+    _, err = proc.communicate(timeout=PATIENCE)
     assert proc.returncode == 0, err
     assert len(got) == n, f'received {len(got)} of {n} replayed disturbances'
-    assert [m.effort[0] for m in got] == [0.5 * k - 3.0 for k in range(n)]
+    assert [m.effort[0] for m in got] == [0.5 * k - 3.0 for k in range(n)], \
+        'replayed disturbances differ from the recorded ones or come out of order'
     assert len(clocks) == n, f'{len(clocks)} /clock messages, expected {n}'
     assert clocks[-1].clock.sec * 10**9 + clocks[-1].clock.nanosec == \
         10_000_000_000 + (n - 1) * DT_NS + 1000, '/clock is not the log time'
@@ -132,25 +135,27 @@ def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path, clock_every):
     proc = start_player(f'bag:={bag}', f'topics:=[{interface.DISTURBANCE}]',
                         'sync_to_clock:=true', 'wait_for_subscribers:=1',
                         f'sync_lookahead:={(clock_every - 1) * DT_NS / 1e9}')
-    end = time.monotonic() + 15
+    end = time.monotonic() + PATIENCE
     while (clock_pub.get_subscription_count() == 0 or sub.get_publisher_count() == 0) \
             and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
+    assert clock_pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0, \
+        f'the player did not match our /clock and disturbance topics within {PATIENCE} s'
     applied = []
     for k in range(n):
         if k % clock_every == 0:
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(k * DT_NS, 1_000_000_000)
             clock_pub.publish(clock)
-        step_end = time.monotonic() + 5
+        step_end = time.monotonic() + PATIENCE
         while k * DT_NS not in got and time.monotonic() < step_end:
             rclpy.spin_once(node, timeout_sec=0.01)
         assert k * DT_NS in got, f'no disturbance for step {k}'
         applied.append(got[k * DT_NS].effort[0])
-    _, err = proc.communicate(timeout=10)
+    _, err = proc.communicate(timeout=PATIENCE)
     assert proc.returncode == 0, err
     assert applied == [0.5 * k - 3.0 for k in range(n)], 'replayed d differs from recorded d'
-    assert len(got) == n
+    assert len(got) == n, f'{len(got)} distinct disturbance stamps, expected {n}'
     node.destroy_subscription(sub)
     node.destroy_publisher(clock_pub)
 
@@ -175,7 +180,7 @@ def test_bad_input_one_line_error(tmp_path, case):
         params.append("remap:=['/servo/nope:=/x']")
         expect = 'unknown topic /servo/nope'
     proc = start_player(*params)
-    _, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0
+    _, err = proc.communicate(timeout=PATIENCE)
+    assert proc.returncode != 0, f'the player accepted a {case} bag: {err}'
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and expect in lines[0] and bag in lines[0], err
