@@ -29,13 +29,12 @@ import time
 from dob_servo import interface
 from dob_servo.bag import reader as bag_reader
 from dob_servo.bag.recover import main as recover_main
+from dob_servo.bag.recover import scan_mcap
 from dob_servo.bag.series import load_run
 from mcap.reader import make_reader
 import pytest
 
-DOMAIN = str(150 + os.getpid() % 20)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ['ROS_DOMAIN_ID'] = DOMAIN
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -43,29 +42,41 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
+from ros_helpers import DOMAIN, node_env, PATIENCE  # noqa: E402, I100
+
 pytestmark = pytest.mark.ros
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _env():
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['ROS_DOMAIN_ID'] = DOMAIN
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
+#: Reliable and volatile (the recorder must adapt its transient-local first request), with
+#: the keep-last depth of the servo nodes' publishers (node_common.SERVO_QOS): at 1 kHz a
+#: depth of 10 overwrote samples the recorder had not acknowledged within 10 ms.
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 _STARTED = []
 
 
-def start_recorder(output, *params):
+def start_recorder(output, *params, ready_file=None):
+    """
+    Start the recorder; with `ready_file`, return once it exists.
+
+    The recorder writes `ready_file` from its executor once its publishers are
+    matched (``ready_publishers``, 0 by default), i.e. after its SIGINT/SIGTERM
+    handlers are installed: a signal sent before that would kill it unfinalised.
+    """
     args = [sys.executable, '-m', 'dob_servo.recorder_node', '--ros-args',
             '-p', f'output:={output}']
+    if ready_file is not None:
+        args += ['-p', f'ready_file:={ready_file}']
     for param in params:
         args += ['-p', param]
-    proc = subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE,
+    proc = subprocess.Popen(args, env=node_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     _STARTED.append(proc)
+    if ready_file is not None:
+        end = time.monotonic() + PATIENCE
+        while not os.path.exists(ready_file):
+            assert proc.poll() is None, f'recorder exited early: {proc.communicate()}'
+            assert time.monotonic() < end, f'recorder not ready within {PATIENCE} s'
+            time.sleep(0.02)
     return proc
 
 
@@ -89,14 +100,14 @@ def node():
     rclpy.shutdown()
 
 
-def wait_subscribed(node, publishers, proc, timeout=30.0):
+def wait_subscribed(node, publishers, proc, timeout=PATIENCE):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if all(p.get_subscription_count() > 0 for p in publishers):
             return
         assert proc.poll() is None, f'recorder exited early: {proc.communicate()}'
         rclpy.spin_once(node, timeout_sec=0.05)
-    raise AssertionError('recorder did not subscribe in time')
+    raise AssertionError(f'recorder did not subscribe within {timeout} s')
 
 
 def joint_state(k, dt_ns=1_000_000):
@@ -148,11 +159,11 @@ def run_steps(pubs, n, rate_hz=1000.0):
         if delay > 0:
             time.sleep(delay)
     for pub in pubs.values():
-        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0)), \
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=PATIENCE)), \
             f'{pub.topic_name}: not all messages acknowledged by the recorder'
 
 
-def stop(proc, signum=signal.SIGINT, timeout=20.0):
+def stop(proc, signum=signal.SIGINT, timeout=PATIENCE):
     proc.send_signal(signum)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
@@ -174,7 +185,8 @@ def check_rosbags(bag_dir, expected):
     for topic, count in expected.items():
         assert counts.get(topic, 0) == count, f'rosbags: {topic} has {counts.get(topic)} ' \
             f'messages, expected {count}'
-        assert types[topic] == interface.SERVO_TOPICS[topic]
+        assert types[topic] == interface.SERVO_TOPICS[topic], \
+            f'rosbags: {topic} has type {types[topic]}'
     for topic, seq in values.items():
         assert seq == [float(k) for k in range(len(seq))], \
             f'rosbags: {topic} values out of order or missing'
@@ -185,26 +197,28 @@ def check_mcap(bag_dir, expected):
     with open(mcap_path, 'rb') as stream:
         rdr = make_reader(stream)
         summary = rdr.get_summary()
-        assert rdr.get_header().profile == 'ros2'
+        assert rdr.get_header().profile == 'ros2', 'the MCAP profile is not ros2'
         by_topic = {c.topic: c for c in summary.channels.values()}
         for topic, count in expected.items():
             channel = by_topic[topic]
             assert summary.statistics.channel_message_counts[channel.id] == count, topic
-            assert channel.message_encoding == 'cdr'
+            assert channel.message_encoding == 'cdr', f'{topic}: {channel.message_encoding}'
             assert channel.metadata['topic_type_hash'].startswith('RIHS01_'), topic
             assert 'reliability: reliable' in channel.metadata['offered_qos_profiles'], topic
             schema = summary.schemas[channel.schema_id]
-            assert schema.encoding == 'ros2msg' and schema.name == interface.SERVO_TOPICS[topic]
+            assert schema.encoding == 'ros2msg' and schema.name == interface.SERVO_TOPICS[topic], \
+                f'{topic}: schema {schema.name} ({schema.encoding})'
         assert summary.chunk_indexes, 'no chunk index'
         names = [m.name for m in rdr.iter_metadata()]
-        assert 'rosbag2' in names
+        assert 'rosbag2' in names, f'no rosbag2 metadata record: {names}'
         last = -1
         n = 0
         for _, _, message in rdr.iter_messages(log_time_order=False):
             assert message.log_time >= last, 'log time decreased in file order'
             last = message.log_time
             n += 1
-        assert n == sum(expected.values())
+        assert n == sum(expected.values()), \
+            f'{n} messages in file order, expected {sum(expected.values())}'
 
 
 def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
@@ -221,17 +235,19 @@ def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
     check_rosbags(bag, expected)
     check_mcap(bag, expected)
     info = bag_reader.read_metadata(bag)
-    assert info['version'] == 9 and info['message_count'] == 6 * n
+    assert info['version'] == 9 and info['message_count'] == 6 * n, \
+        f"metadata.yaml: version {info['version']}, {info['message_count']} messages"
     entries = {e['topic_metadata']['name']: e for e in info['topics_with_message_count']}
-    assert entries[interface.CLOCK]['message_count'] == n
+    assert entries[interface.CLOCK]['message_count'] == n, 'metadata.yaml: /clock count'
     offered = entries[interface.COMMAND]['topic_metadata']['offered_qos_profiles']
     assert offered and offered[0]['reliability'] == 'reliable', offered
     run = load_run(bag)
     assert run.controller['t'].shape == (n,)
     assert run.controller['r'][5] == 6.0, 'controller_state values decoded wrongly'
-    assert run.joint_states['velocity'][-1] == n - 1
-    assert run.disturbance['t'][10] == pytest.approx(0.010)
-    assert run.topics[interface.PLANT_STATE] == n
+    assert run.joint_states['velocity'][-1] == n - 1, 'the last joint state is not step n - 1'
+    assert run.disturbance['t'][10] == pytest.approx(0.010), 'disturbance stamps decoded wrongly'
+    assert run.topics[interface.PLANT_STATE] == n, \
+        f'{run.topics[interface.PLANT_STATE]} plant states, expected {n}'
     for t in pubs.values():
         node.destroy_publisher(t)
 
@@ -243,61 +259,68 @@ def test_sigkill_then_recover_lz4(node, tmp_path):
     pubs = make_publishers(node)
     wait_subscribed(node, list(pubs.values()), proc)
     run_steps(pubs, n, rate_hz=4000.0)
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=10)
-    assert not os.path.exists(os.path.join(bag, 'metadata.yaml'))
+    # Every message is acknowledged (in the recorder's queues); kill once its disk
+    # thread has written more than half of them in whole chunks.
     mcap_path = os.path.join(bag, 'killed_0.mcap')
+    end = time.monotonic() + PATIENCE
+    while (written := len(scan_mcap(mcap_path).messages)) <= 0.5 * 6 * n:
+        assert proc.poll() is None, f'recorder exited early: {proc.communicate()}'
+        assert time.monotonic() < end, \
+            f'the recorder wrote {written} of {6 * n} messages within {PATIENCE} s'
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=PATIENCE)
+    assert not os.path.exists(os.path.join(bag, 'metadata.yaml')), \
+        'a SIGKILLed recorder cannot have written metadata.yaml'
     with pytest.raises(bag_reader.BagError, match='truncated'):
         bag_reader.BagReader(bag).open()
-    assert recover_main([bag]) == 0
+    assert recover_main([bag]) == 0, 'recover failed on the killed bag'
     info = bag_reader.read_metadata(bag)
     total = info['message_count']
     assert total > 0.5 * 6 * n, f'only {total} messages recovered'
+    assert total >= written, f'{total} messages recovered, {written} were on disk before the kill'
     from rosbags.rosbag2 import Reader
     with Reader(bag) as rdr:
-        assert rdr.message_count == total
+        assert rdr.message_count == total, f'rosbags reads {rdr.message_count} of {total}'
         assert {c.topic for c in rdr.connections} >= {interface.CLOCK, interface.COMMAND}
     with open(mcap_path, 'rb') as stream:
         summary = make_reader(stream).get_summary()
-    assert summary.statistics.message_count == total
-    assert all(c.compression == 'lz4' for c in summary.chunk_indexes)
+    assert summary.statistics.message_count == total, 'MCAP statistics differ from metadata'
+    assert all(c.compression == 'lz4' for c in summary.chunk_indexes), 'a chunk is not lz4'
     for t in pubs.values():
         node.destroy_publisher(t)
 
 
 def test_sigterm_exit_zero_and_refuses_overwrite(tmp_path):
     bag = str(tmp_path / 'term')
-    proc = start_recorder(bag)
-    time.sleep(1.5)
+    proc = start_recorder(bag, ready_file=tmp_path / 'term.ready')
     code, _, err = stop(proc, signal.SIGTERM)
     assert code == 0, err
-    assert os.path.isfile(os.path.join(bag, 'metadata.yaml'))
+    assert os.path.isfile(os.path.join(bag, 'metadata.yaml')), 'SIGTERM left no metadata.yaml'
     proc = start_recorder(bag)
-    out, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0
+    out, err = proc.communicate(timeout=PATIENCE)
+    assert proc.returncode != 0, f'the recorder overwrote {bag}: {err}'
     assert 'already exists' in err and bag in err, err
     assert 'Traceback' not in err, err
-    proc = start_recorder(bag, 'overwrite:=true')
-    time.sleep(1.5)
+    proc = start_recorder(bag, 'overwrite:=true', ready_file=tmp_path / 'overwrite.ready')
     code, _, err = stop(proc)
     assert code == 0, err
 
 
 def test_bad_parameters_one_line_error(tmp_path):
     proc = start_recorder(str(tmp_path / 'x'), 'compression:=brotli')
-    _, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0
+    _, err = proc.communicate(timeout=PATIENCE)
+    assert proc.returncode != 0, f'the recorder accepted compression brotli: {err}'
     assert 'unknown compression' in err and 'Traceback' not in err, err
-    assert not os.path.exists(tmp_path / 'x')
+    assert not os.path.exists(tmp_path / 'x'), 'a refused recorder created its bag'
 
 
 @pytest.mark.skipif(shutil.which('mcap') is None, reason='mcap CLI not installed')
 def test_mcap_doctor(tmp_path):
     bag = str(tmp_path / 'doc')
-    proc = start_recorder(bag)
-    time.sleep(1.0)
-    stop(proc)
+    proc = start_recorder(bag, ready_file=tmp_path / 'doc.ready')
+    code, _, err = stop(proc)
+    assert code == 0, err
     result = subprocess.run(['mcap', 'doctor', os.path.join(bag, 'doc_0.mcap')],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
