@@ -94,8 +94,22 @@ NODES = ('plant', 'controller', 'reference', 'disturbance')
 #: Upper bound (s) of a wait for a node or a sample: a loaded host may need tens of
 #: seconds for what takes a fraction of one on an idle one. Never a timing.
 PATIENCE = 60.0
-#: Keep-last depth of the probe's /servo/controller_state queue (steps), > any run here.
+#: Keep-last depth of the test's readers (messages), more than any run here sends.
 PROBE_DEPTH = 10_000
+
+
+def deep_servo_qos():
+    """
+    Return the servo QoS with a queue deeper than any run here, for the test's readers.
+
+    A keep-last reader drained by a test thread slower than the loop (a loaded
+    host) must not overwrite samples it has not taken yet.
+    """
+    from rclpy.qos import QoSProfile
+
+    from dob_servo.node_common import SERVO_QOS
+    return QoSProfile(history=SERVO_QOS.history, depth=PROBE_DEPTH,
+                      reliability=SERVO_QOS.reliability, durability=SERVO_QOS.durability)
 
 
 def node_env(**extra):
@@ -193,8 +207,6 @@ class Probe:
         from rclpy.parameter_client import AsyncParameterClient
         from std_msgs.msg import Float64MultiArray
 
-        from dob_servo.node_common import SERVO_QOS
-        from rclpy.qos import QoSProfile
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=DOMAIN)
@@ -203,12 +215,8 @@ class Probe:
         self.executor.add_node(self.node)
         self.rows = []
         self._lock = threading.Lock()
-        # The servo QoS, but deeper than the longest run: the keep-last queue must not
-        # overwrite states while this thread is slower than the loop (a loaded host).
-        qos = QoSProfile(history=SERVO_QOS.history, depth=PROBE_DEPTH,
-                         reliability=SERVO_QOS.reliability, durability=SERVO_QOS.durability)
         self.sub = self.node.create_subscription(Float64MultiArray, CONTROLLER_STATE,
-                                                 self._on_state, qos)
+                                                 self._on_state, deep_servo_qos())
         self._client_class = AsyncParameterClient
         self._clients = {}
         self._stop = threading.Event()

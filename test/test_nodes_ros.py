@@ -24,6 +24,7 @@ from contextlib import contextmanager
 import math
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import time
@@ -34,7 +35,7 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import FIELD, Loop, NodeProcess, NODES
+from ros_helpers import FIELD, Loop, NodeProcess, NODES, PATIENCE
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -165,15 +166,15 @@ def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
 # -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
 def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops):
     loop = loops(probe, experiment='sine_disturbance', variant='pid',
-                 overrides={'plant': {'duration': 1.2}}).start()
+                 overrides={'plant': {'duration': 2.0}}).start()
     plant = loop.nodes['plant']
     for when, value in ((300, True), (700, False)):
-        probe.wait_for(lambda: probe.count() >= when, 60.0, f'{when} states', [plant])
+        probe.wait_for(lambda: probe.count() >= when, PATIENCE, f'{when} states', [plant])
         results = probe.set_parameters({'dob.enabled': value})
         assert results[0].successful, f'dob.enabled:={value} rejected: {results[0].reason}'
         assert probe.get_parameters(['dob.enabled']) == {'dob.enabled': value}, \
             'get_parameters does not return the value just set'
-    assert plant.wait(60.0) == 0, f'plant failed:\n{loop.logs()}'
+    assert plant.wait(PATIENCE) == 0, f'plant failed:\n{loop.logs()}'
     states = loop.finish()
     loop.stop()
     flag = states[:, FIELD['dob_enabled']]
@@ -217,10 +218,10 @@ REJECTED = [
 
 def test_rejected_parameters_change_nothing(probe, loops):
     loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
-                 overrides={'plant': {'duration': 1.0}, 'controller': {'u_max': 50.0}}).start()
+                 overrides={'plant': {'duration': 3.0}, 'controller': {'u_max': 50.0}}).start()
     plant = loop.nodes['plant']
     names = ['dob.tau', 'kp', 'u_min', 'u_max', 'dob.relative_degree', 'dob.order']
-    probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', [plant])
+    probe.wait_for(lambda: probe.count() >= 200, PATIENCE, '200 states', [plant])
     before = probe.get_parameters(names)
     assert before['u_max'] == 50.0 and before['dob.tau'] == 0.001, f'start values {before}'
     for values, atomically, words in REJECTED:
@@ -233,11 +234,13 @@ def test_rejected_parameters_change_nothing(probe, loops):
         after = probe.get_parameters(names)
         assert after == before, f'{values} rejected but the values changed: {after}'
     sets_done_at = probe.count()
-    assert plant.wait(60.0) == 0, f'plant failed:\n{loop.logs()}'
+    assert plant.wait(PATIENCE) == 0, f'plant failed:\n{loop.logs()}'
     states = loop.finish()
     codes = loop.stop()
     assert_clean_exit(loop.nodes['controller'], codes['controller'], 'after rejections')
-    assert sets_done_at < 900, f'the sets ended at step {sets_done_at}, too late to check the run'
+    steps = len(states)
+    assert sets_done_at < steps - 100, \
+        f'the sets ended at step {sets_done_at} of {steps}, too late to check the run'
     assert_matches(states, simulate(loop.experiment()), 'run with rejected parameter sets')
 
 
@@ -266,7 +269,7 @@ def test_signal_ends_every_node_cleanly(probe, loops, signum):
     loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
                  overrides={'plant': {'duration': 0.0}}, exe_dir=ros_helpers.ROS2_RUN_DIR)
     loop.start()
-    probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', loop.nodes.values())
+    probe.wait_for(lambda: probe.count() >= 200, PATIENCE, '200 states', loop.nodes.values())
     codes = loop.stop(signum)
     for name in NODES:
         assert_clean_exit(loop.nodes[name], codes[name], signal.Signals(signum).name)
@@ -281,20 +284,26 @@ def test_dead_controller_stops_plant_with_one_line_error(probe, loops):
     loop = loops(probe, experiment='sine_disturbance', variant='pid_dob',
                  overrides={'plant': {'duration': 0.0}}).start()
     plant = loop.nodes['plant']
-    probe.wait_for(lambda: probe.count() >= 200, 60.0, '200 states', loop.nodes.values())
+    probe.wait_for(lambda: probe.count() >= 200, PATIENCE, '200 states', loop.nodes.values())
     result = probe.set_parameters({'peer_timeout': timeout}, node='plant')[0]
     assert result.successful, f'peer_timeout:={timeout} rejected: {result.reason}'
-    probe.wait_for(lambda: probe.count() >= 300, 30.0, '300 states', loop.nodes.values())
+    probe.wait_for(lambda: probe.count() >= 300, PATIENCE, '300 states', loop.nodes.values())
     loop.nodes['controller'].kill()
     killed = time.monotonic()
-    code = plant.wait(timeout + 5.0)
+    code = plant.wait(PATIENCE)
     elapsed = time.monotonic() - killed
     out = plant.output()
     assert code not in (0, None), f'plant exited with {code} after its controller died:\n{out}'
-    assert 0.8 * timeout <= elapsed <= timeout + 1.5, \
+    assert elapsed >= 0.8 * timeout, \
         f'plant stopped {elapsed:.2f} s after the kill, peer_timeout is {timeout} s'
     errors = [line for line in out.splitlines() if 'error: no command' in line]
     assert len(errors) == 1, f'expected one "error: no command" line:\n{out}'
+    # How long the plant itself saw no command when it stopped (its own clock: the
+    # exit and the teardown after it take longer on a loaded host, the detection not).
+    silent = re.search(r'within ([0-9.]+) s', errors[0])
+    assert silent, f'the error does not say how long the plant waited: {errors[0]}'
+    assert float(silent.group(1)) <= timeout + 1.5, \
+        f'plant waited {silent.group(1)} s for a command, peer_timeout is {timeout} s'
     assert 'Traceback' not in out, f'plant printed a traceback:\n{out}'
     codes = loop.stop()
     for name in ('reference', 'disturbance'):
@@ -308,7 +317,7 @@ def test_source_lead_shorter_than_clock_every_stops_plant_with_a_hint(probe, loo
     assert loop.experiment().plant.duration > 0
     loop.start()
     plant = loop.nodes['plant']
-    code = plant.wait(60.0)
+    code = plant.wait(PATIENCE)
     out = plant.output()
     assert code == 3, f'plant exit {code}, expected 3 (a silent peer):\n{out}'
     errors = [line for line in out.splitlines() if 'error: no disturbance for step 2 ' in line]
@@ -335,7 +344,7 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
     timeout = 0.05
     cpu = max(os.sched_getaffinity(0))
     plant = NodeProcess('plant', ros_helpers.BIN / 'plant', sine_disturbance_args([
-        '-p', 'mode:=realtime', '-p', 'duration:=0.4', '-p', f'command_timeout:={timeout}',
+        '-p', 'mode:=realtime', '-p', 'duration:=1.0', '-p', f'command_timeout:={timeout}',
         '-p', 'wait_for_subscribers:=0', '-p', 'wait_for_clock_subscribers:=0',
         '-p', 'wait_for_state_subscribers:=1', '-p', f'stats_file:={stats}',
         '-p', f'realtime_cpu:={cpu}']), tmp_path)
@@ -345,18 +354,19 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
     dist_pub = node.create_publisher(JointState, DISTURBANCE, SERVO_QOS)
     try:
         probe.wait_for(lambda: cmd_pub.get_subscription_count() > 0
-                       and dist_pub.get_subscription_count() > 0, 30.0, 'the plant', [plant])
+                       and dist_pub.get_subscription_count() > 0, PATIENCE, 'the plant', [plant])
         for stamp_ms, d in ((200, 1.0), (300, -1.0)):  # sent now, due later
             dist_pub.publish(joint_state('servo', stamp_ms * 1_000_000, effort=[d]))
         sub = node.create_subscription(Float64MultiArray, PLANT_STATE,
-                                       lambda m: rows.append(list(m.data)), SERVO_QOS)
-        probe.wait_for(lambda: len(rows) >= 50, 30.0, '50 realtime steps', [plant])
+                                       lambda m: rows.append(list(m.data)),
+                                       ros_helpers.deep_servo_qos())
+        probe.wait_for(lambda: len(rows) >= 50, PATIENCE, '50 realtime steps', [plant])
         affinity = thread_cpus(plant.pid)
         cmd_pub.publish(joint_state('servo', 0, effort=[float('nan')]))  # counted, not applied
         cmd_pub.publish(joint_state('other_joint', 0, effort=[5.0]))
         cmd_pub.publish(b'\x00\x01\x00\x00\x07\x00')  # truncated CDR, published raw
         cmd_pub.publish(joint_state('servo', 0, effort=[2.0]))
-        code = plant.wait(30.0)
+        code = plant.wait(PATIENCE)
         out = plant.output()
         node.destroy_subscription(sub)
     finally:
@@ -431,7 +441,7 @@ def wired(probe, process, publish, subscribe, callback):
     sub = node.create_subscription(*subscribe, callback, SERVO_QOS)
     try:
         probe.wait_for(lambda: pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0,
-                       30.0, f'the {process.name} node', [process])
+                       PATIENCE, f'the {process.name} node', [process])
         yield pub
     finally:
         node.destroy_publisher(pub)
@@ -485,10 +495,10 @@ def clock_driven_disturbance(probe, tmp_path, lead, on_message):
             clock = Clock()
             ns_to_stamp(k * 1_000_000, clock.clock)
             pub.publish(clock)
-            probe.wait_for(lambda: (k + lead) * 1_000_000 in seen, 10.0,
+            probe.wait_for(lambda: (k + lead) * 1_000_000 in seen, PATIENCE,
                            f'the value of step {k + lead}', [source])
 
-        probe.wait_for(lambda: len(seen) >= lead + 1, 10.0, f'the start-up steps 0..{lead}',
+        probe.wait_for(lambda: len(seen) >= lead + 1, PATIENCE, f'the start-up steps 0..{lead}',
                        [source])
         yield source, clock_step
 
@@ -509,7 +519,7 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
                 ('servo', 0.4)]
         for k, (joint, y) in enumerate(sent):
             pub.publish(joint_state(joint, k * 1_000_000, position=[y]))
-            probe.wait_for(lambda: len(commands) > k, 10.0, f'the command of state {k}',
+            probe.wait_for(lambda: len(commands) > k, PATIENCE, f'the command of state {k}',
                            [controller])
         assert controller.poll() is None, f'controller died:\n{controller.output()}'
         code = controller.stop(signal.SIGINT)
@@ -541,7 +551,7 @@ def test_controller_realtime_priority_from_first_joint_state(probe, tmp_path):
                commands.append) as pub:
         before = os.sched_getscheduler(controller.pid)
         pub.publish(joint_state('servo', 0, position=[0.1]))
-        probe.wait_for(lambda: commands, 10.0, 'the command of state 0', [controller])
+        probe.wait_for(lambda: commands, PATIENCE, 'the command of state 0', [controller])
         after = os.sched_getscheduler(controller.pid)  # the main (executor) thread
         code = controller.stop(signal.SIGINT)
         out = controller.output()
@@ -621,12 +631,12 @@ def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
     got = []
     with wired(probe, source, (JointState, JOINT_STATES), (JointState, DISTURBANCE),
                got.append) as pub:
-        probe.wait_for(lambda: len(got) >= 3, 10.0, 'the start-up steps 0..2', [source])
+        probe.wait_for(lambda: len(got) >= 3, PATIENCE, 'the start-up steps 0..2', [source])
         for k, joint in ((0, 'servo'), (1, 'wrong_joint'), (2, 'servo')):
             pub.publish(joint_state(joint, k * 1_000_000, position=[0.0]))
-        probe.wait_for(lambda: len(got) >= 5, 10.0, 'steps 3 and 4', [source])
+        probe.wait_for(lambda: len(got) >= 5, PATIENCE, 'steps 3 and 4', [source])
         pub.publish(joint_state('servo', 0, position=[0.0]))  # a new run from t = 0
-        probe.wait_for(lambda: len(got) >= 8, 10.0, 'steps 0..2 of the new run', [source])
+        probe.wait_for(lambda: len(got) >= 8, PATIENCE, 'steps 0..2 of the new run', [source])
         time.sleep(0.2)
         code = source.stop(signal.SIGINT)
         out = source.output()
@@ -641,7 +651,7 @@ def test_clock_trigger_without_sim_time_is_a_user_error(tmp_path):
     source = NodeProcess('reference', ros_helpers.BIN / 'reference', sine_disturbance_args(
         ['-p', 'use_sim_time:=false', '-p', 'trigger:=clock']), tmp_path)
     try:
-        code = source.wait(30.0)
+        code = source.wait(PATIENCE)
         out = source.output()
     finally:
         source.close()
