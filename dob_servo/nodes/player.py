@@ -131,7 +131,8 @@ class PlayerNode(Node):
             'Wait with the first message until the parameter start_paused is set '
             'false')).value
         self.wait_count = self.declare_parameter('wait_for_subscribers', 0, descriptor(
-            'Before starting, wait until every played topic has this many subscribers',
+            'Before starting, wait until every played topic (and /clock, with clock true) '
+            'has this many subscribers',
             'subscriptions', 0, None, read_only=True, integer=True)).value
         self.sync = self.declare_parameter('sync_to_clock', False, descriptor(
             'Publish each message when the live /clock reaches its stamp (lockstep source)',
@@ -221,8 +222,10 @@ class PlayerNode(Node):
         if self.paused:
             return False
         if self.wait_count > 0:
+            # /clock too: a sample sent before its subscriber is matched is lost to it.
+            publishers = [*self.publishers_by_topic.values(), self.clock_pub]
             return all(p.get_subscription_count() >= self.wait_count
-                       for p in self.publishers_by_topic.values())
+                       for p in publishers if p is not None)
         return True
 
     def run_once(self, executor):
