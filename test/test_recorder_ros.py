@@ -299,7 +299,8 @@ def test_sigterm_exit_zero_and_refuses_overwrite(tmp_path):
     assert os.path.isfile(os.path.join(bag, 'metadata.yaml')), 'SIGTERM left no metadata.yaml'
     proc = start_recorder(bag)
     out, err = proc.communicate(timeout=PATIENCE)
-    assert proc.returncode == 2, f'exit code {proc.returncode} for an existing bag, expected 2: {err}'
+    assert proc.returncode == 2, (
+        f'exit code {proc.returncode} for an existing bag, expected 2: {err}')
     assert 'already exists' in err and bag in err, err
     assert 'Traceback' not in err, err
     proc = start_recorder(bag, 'overwrite:=true', ready_file=tmp_path / 'overwrite.ready')
