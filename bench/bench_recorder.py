@@ -74,7 +74,7 @@ print(elapsed, acked)
 def run_once(total_rate, publishers, count, depth, compression, env):
     """Record one load level; return a result dict."""
     from dob_servo.bag.reader import BagReader
-    from dob_servo.bag.cdr import decode_joint_state
+    from dob_servo.wire.cdr import decode_joint_state
     tmp = tempfile.mkdtemp(prefix='bench_rec_')
     bag = os.path.join(tmp, 'bag')
     topics = [f'/bench/t{i}' for i in range(publishers)]

@@ -32,12 +32,12 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from .core.config import controller_config_from_params, CONTROLLER_PARAMETERS
 from .core.controller import ControllerConfig
-from .interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
-from .interface import REFERENCE
 from .node_common import check_parameters, descriptor, first_value, joint_state
 from .node_common import parameter_value, run_node
 from .node_common import SERVO_QOS, stamp_to_ns
 from .realtime import realtime_scheduling
+from .wire.topics import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
+from .wire.topics import REFERENCE
 
 _DEFAULTS = ControllerConfig()
 

@@ -14,9 +14,9 @@
 
 """Disturbance injector: the input disturbance d on /servo/disturbance (effort[0], V)."""
 
-from .interface import DISTURBANCE
 from .node_common import run_node
 from .signal_source import SignalSourceNode
+from .wire.topics import DISTURBANCE
 
 
 class DisturbanceNode(SignalSourceNode):

@@ -40,7 +40,6 @@ import gc
 import json
 import math
 import resource
-import struct
 import sys
 import threading
 import time
@@ -51,20 +50,20 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from .bag.cdr import decode_joint_state
-from .bag.errors import BagError
 from .core.config import PAPER_PLANT_DEN, PAPER_PLANT_NUM, PlantConfig
 from .core.errors import ConfigError
 from .core.plant import MeasurementNoise, Plant
 from .core.timebase import dt_to_ns
 from .cpu_latency import CpuLatencyRequest
 from .executor import poll_subscription, take_messages
-from .interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from .node_common import descriptor, first_value, joint_state, joint_value, NodeExit
 from .node_common import ns_to_stamp, run_node, SERVO_QOS, stamp_to_ns
 from .realtime import lock_memory, pin_to_cpu, REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
 from .realtime import realtime_scheduling, REALTIME_SPIN_NS, REALTIME_SWITCH_INTERVAL
 from .realtime import wait_for_deadline
+from .wire.cdr import decode_joint_state
+from .wire.errors import WireError
+from .wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 
 
 #: Realtime statistics keep this many of the longest step intervals (longer than
@@ -247,7 +246,7 @@ class PlantNode(Node):
         """As :meth:`read_input`, from the CDR bytes of a JointState (realtime)."""
         try:
             stamp, names, _, _, effort = decode_joint_state(data)
-        except (BagError, ValueError, struct.error) as error:  # UnicodeDecodeError too
+        except WireError as error:
             return self.accept_input(None, f'undecodable JointState ({error})', fault, None)
         value, reason = joint_value(names, effort, 'effort', self.joint)
         return self.accept_input(value, reason, fault, stamp)

@@ -39,13 +39,13 @@ the recorded QoS (``Rosbag2QoS::adapt_offer_to_recorded_offers``).
 import sys
 import time
 
-from dob_servo import interface
 from dob_servo.bag import node_support
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag import typedefs
-from dob_servo.bag.cdr import decode_clock
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
+from dob_servo.wire import topics as interface
+from dob_servo.wire.cdr import decode_clock
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock

@@ -38,11 +38,11 @@ import sys
 import threading
 import time
 
-from dob_servo import interface
 from dob_servo.bag import node_support
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
+from dob_servo.wire import topics as interface
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy

@@ -14,9 +14,9 @@
 
 """Reference node: the set-point r on /servo/reference (position[0], rad)."""
 
-from .interface import REFERENCE
 from .node_common import joint_state, run_node
 from .signal_source import SignalSourceNode
+from .wire.topics import REFERENCE
 
 
 class ReferenceNode(SignalSourceNode):

@@ -53,9 +53,9 @@ from .core.config import profile_spec
 from .core.errors import DobServoError
 from .core.signals import make_profile, PROFILE_KINDS
 from .core.timebase import dt_to_ns
-from .interface import CLOCK, JOINT_STATES
 from .node_common import check_parameters, descriptor, joint_state, parameter_value
 from .node_common import SERVO_QOS, stamp_to_ns
+from .wire.topics import CLOCK, JOINT_STATES
 
 #: Most steps a clock-triggered source publishes at once to catch up with the clock.
 MAX_CATCH_UP = 1000

@@ -32,7 +32,7 @@ import threading
 import time
 
 from dob_servo.core.config import experiment_files, experiment_from_files
-from dob_servo.interface import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
+from dob_servo.wire.topics import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 import numpy as np
 import yaml
 

@@ -16,7 +16,6 @@
 
 import os
 
-from dob_servo import interface
 from dob_servo.bag import reader as bag_reader
 from dob_servo.bag import typedefs
 from dob_servo.bag.errors import BagError
@@ -24,6 +23,7 @@ from dob_servo.bag.recover import main as recover_main
 from dob_servo.bag.series import load_run
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core.errors import DobServoError
+from dob_servo.wire import topics
 import pytest
 
 pytest.importorskip('rclpy')
@@ -41,7 +41,7 @@ def js(k):
 
 def write(path, n, compression='zstd', chunk_size=1 << 20):
     with BagWriter(path, compression=compression, chunk_size=chunk_size) as bag:
-        cid = bag.add_topic(interface.DISTURBANCE, interface.JOINT_STATE_TYPE)
+        cid = bag.add_topic(topics.DISTURBANCE, topics.JOINT_STATE_TYPE)
         for k in range(n):
             bag.write(cid, 1000 + k, js(k))
 
@@ -64,7 +64,7 @@ def test_readers_agree(tmp_path, compression):
         values = [store.deserialize_cdr(raw, c.msgtype).effort[0]
                   for c, _, raw in rdr.messages()]
     assert values == [float(k) for k in range(500)], 'rosbags disagrees'
-    run = load_run(bag, require=(interface.DISTURBANCE,))
+    run = load_run(bag, require=(topics.DISTURBANCE,))
     assert list(run.disturbance['value']) == values
     assert run.metadata['message_count'] == 500
 
@@ -79,7 +79,7 @@ def test_truncated_recover_and_errors(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert 'truncated' in err and mcap_path in err and len(err.splitlines()) == 1, err
     assert recover_main([bag]) == 0
-    run = load_run(bag, require=(interface.DISTURBANCE,))
+    run = load_run(bag, require=(topics.DISTURBANCE,))
     n = len(run.disturbance['value'])
     assert 0 < n < 3000
     assert list(run.disturbance['value']) == [float(k) for k in range(n)]
@@ -99,5 +99,5 @@ def test_refuses_overwrite(tmp_path):
     with pytest.raises(BagError, match='already exists'):
         write(bag, 3)
     with BagWriter(bag, overwrite=True) as writer:
-        writer.add_topic(interface.CLOCK, interface.CLOCK_TYPE)
-    assert set(bag_reader.BagReader(bag).open().topics) == {interface.CLOCK}
+        writer.add_topic(topics.CLOCK, topics.CLOCK_TYPE)
+    assert set(bag_reader.BagReader(bag).open().topics) == {topics.CLOCK}

@@ -29,7 +29,7 @@ from dob_servo.core.controller import ControllerConfig, ServoController
 from dob_servo.core.errors import ConfigError, DobServoError
 from dob_servo.core.lti import TransferFunction
 from dob_servo.core.plant import Plant
-from dob_servo.interface import CONTROLLER_STATE_FIELDS
+from dob_servo.wire.topics import CONTROLLER_STATE_FIELDS
 import numpy as np
 import pytest
 

@@ -326,7 +326,7 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
     Also: bad commands are counted, never applied; realtime_cpu pins every plant thread.
     """
     import json
-    from dob_servo.interface import COMMAND, DISTURBANCE, PLANT_STATE, PLANT_STATE_FIELDS
+    from dob_servo.wire.topics import COMMAND, DISTURBANCE, PLANT_STATE, PLANT_STATE_FIELDS
     from dob_servo.node_common import joint_state, SERVO_QOS
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -465,7 +465,7 @@ def clock_driven_disturbance(probe, tmp_path, lead, on_message):
     waits for the value of step k + lead. `on_message` gets each disturbance;
     the start-up steps 0..lead have arrived when the block starts.
     """
-    from dob_servo.interface import DISTURBANCE
+    from dob_servo.wire.topics import DISTURBANCE
     from dob_servo.node_common import ns_to_stamp, stamp_to_ns
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
@@ -495,7 +495,7 @@ def clock_driven_disturbance(probe, tmp_path, lead, on_message):
 
 def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     from dob_servo.core.config import paper_experiment
-    from dob_servo.interface import COMMAND, JOINT_STATES
+    from dob_servo.wire.topics import COMMAND, JOINT_STATES
     from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 
@@ -530,7 +530,7 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
 
 def test_controller_realtime_priority_from_first_joint_state(probe, tmp_path):
     """realtime_priority: ordinary scheduling until the first joint state, then SCHED_FIFO."""
-    from dob_servo.interface import COMMAND, JOINT_STATES
+    from dob_servo.wire.topics import COMMAND, JOINT_STATES
     from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 
@@ -612,7 +612,7 @@ def test_source_amplitude_and_frequency_change_at_next_unpublished_step(probe, t
 
 def test_joint_state_triggered_source_answers_each_state(probe, tmp_path):
     """Trigger joint_states: state k brings the steps through k + lead; going back restarts."""
-    from dob_servo.interface import DISTURBANCE, JOINT_STATES
+    from dob_servo.wire.topics import DISTURBANCE, JOINT_STATES
     from dob_servo.node_common import joint_state
     from sensor_msgs.msg import JointState
 

@@ -25,8 +25,8 @@ import subprocess
 import sys
 import time
 
-from dob_servo import interface
 from dob_servo.bag.writer import BagWriter
+from dob_servo.wire import topics
 import pytest
 
 DOMAIN = str(150 + os.getpid() % 20)
@@ -59,9 +59,9 @@ def disturbance(k):
 def make_bag(path, n):
     """Write a bag like a recorded run: /clock, /servo/disturbance, /servo/command."""
     with BagWriter(path) as bag:
-        clock_id = bag.add_topic(interface.CLOCK, interface.CLOCK_TYPE, OFFERED)
-        dist_id = bag.add_topic(interface.DISTURBANCE, interface.JOINT_STATE_TYPE, OFFERED)
-        cmd_id = bag.add_topic(interface.COMMAND, interface.JOINT_STATE_TYPE, OFFERED)
+        clock_id = bag.add_topic(topics.CLOCK, topics.CLOCK_TYPE, OFFERED)
+        dist_id = bag.add_topic(topics.DISTURBANCE, topics.JOINT_STATE_TYPE, OFFERED)
+        cmd_id = bag.add_topic(topics.COMMAND, topics.JOINT_STATE_TYPE, OFFERED)
         for k in range(n):
             t = 10_000_000_000 + k * DT_NS  # wall-like log times, 1 ms apart
             clock = Clock()
@@ -97,9 +97,9 @@ def test_paced_replay_with_remap_and_clock(node, tmp_path):
     got, clocks = [], []
     sub = node.create_subscription(JointState, '/replay/disturbance',
                                    lambda m: got.append(m), QOS)
-    csub = node.create_subscription(Clock, interface.CLOCK, lambda m: clocks.append(m), QOS)
-    proc = start_player(f'bag:={bag}', f'topics:=[{interface.DISTURBANCE}]',
-                        f"remap:=['{interface.DISTURBANCE}:=/replay/disturbance']",
+    csub = node.create_subscription(Clock, topics.CLOCK, lambda m: clocks.append(m), QOS)
+    proc = start_player(f'bag:={bag}', f'topics:=[{topics.DISTURBANCE}]',
+                        f"remap:=['{topics.DISTURBANCE}:=/replay/disturbance']",
                         'rate:=3.0', 'clock:=true', 'wait_for_subscribers:=1')
     start = time.monotonic()
     while proc.poll() is None and time.monotonic() - start < 20:
@@ -125,11 +125,11 @@ def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path, clock_every):
     make_bag(bag, n)
     got = {}
     sub = node.create_subscription(
-        JointState, interface.DISTURBANCE,
+        JointState, topics.DISTURBANCE,
         lambda m: got.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m),
         QOS)
-    clock_pub = node.create_publisher(Clock, interface.CLOCK, QOS)
-    proc = start_player(f'bag:={bag}', f'topics:=[{interface.DISTURBANCE}]',
+    clock_pub = node.create_publisher(Clock, topics.CLOCK, QOS)
+    proc = start_player(f'bag:={bag}', f'topics:=[{topics.DISTURBANCE}]',
                         'sync_to_clock:=true', 'wait_for_subscribers:=1',
                         f'sync_lookahead:={(clock_every - 1) * DT_NS / 1e9}')
     end = time.monotonic() + 15

@@ -26,10 +26,10 @@ import subprocess
 import sys
 import time
 
-from dob_servo import interface
 from dob_servo.bag import reader as bag_reader
 from dob_servo.bag.recover import main as recover_main
 from dob_servo.bag.series import load_run
+from dob_servo.wire import topics
 from mcap.reader import make_reader
 import pytest
 
@@ -120,14 +120,14 @@ def state(k, fields):
 def make_publishers(node):
     """Create a publisher for every servo topic except /servo/reference."""
     pubs = {
-        interface.CLOCK: node.create_publisher(Clock, interface.CLOCK, QOS),
-        interface.JOINT_STATES: node.create_publisher(JointState, interface.JOINT_STATES, QOS),
-        interface.COMMAND: node.create_publisher(JointState, interface.COMMAND, QOS),
-        interface.DISTURBANCE: node.create_publisher(JointState, interface.DISTURBANCE, QOS),
-        interface.CONTROLLER_STATE: node.create_publisher(
-            Float64MultiArray, interface.CONTROLLER_STATE, QOS),
-        interface.PLANT_STATE: node.create_publisher(
-            Float64MultiArray, interface.PLANT_STATE, QOS),
+        topics.CLOCK: node.create_publisher(Clock, topics.CLOCK, QOS),
+        topics.JOINT_STATES: node.create_publisher(JointState, topics.JOINT_STATES, QOS),
+        topics.COMMAND: node.create_publisher(JointState, topics.COMMAND, QOS),
+        topics.DISTURBANCE: node.create_publisher(JointState, topics.DISTURBANCE, QOS),
+        topics.CONTROLLER_STATE: node.create_publisher(
+            Float64MultiArray, topics.CONTROLLER_STATE, QOS),
+        topics.PLANT_STATE: node.create_publisher(
+            Float64MultiArray, topics.PLANT_STATE, QOS),
     }
     return pubs
 
@@ -138,12 +138,12 @@ def run_steps(pubs, n, rate_hz=1000.0):
     for k in range(n):
         clock = Clock()
         clock.clock.sec, clock.clock.nanosec = divmod(k * 1_000_000, 1_000_000_000)
-        pubs[interface.CLOCK].publish(clock)
-        pubs[interface.JOINT_STATES].publish(joint_state(k))
-        pubs[interface.DISTURBANCE].publish(joint_state(k))
-        pubs[interface.COMMAND].publish(joint_state(k))
-        pubs[interface.CONTROLLER_STATE].publish(state(k, interface.CONTROLLER_STATE_FIELDS))
-        pubs[interface.PLANT_STATE].publish(state(k, interface.PLANT_STATE_FIELDS))
+        pubs[topics.CLOCK].publish(clock)
+        pubs[topics.JOINT_STATES].publish(joint_state(k))
+        pubs[topics.DISTURBANCE].publish(joint_state(k))
+        pubs[topics.COMMAND].publish(joint_state(k))
+        pubs[topics.CONTROLLER_STATE].publish(state(k, topics.CONTROLLER_STATE_FIELDS))
+        pubs[topics.PLANT_STATE].publish(state(k, topics.PLANT_STATE_FIELDS))
         delay = start + (k + 1) / rate_hz - time.monotonic()
         if delay > 0:
             time.sleep(delay)
@@ -174,7 +174,7 @@ def check_rosbags(bag_dir, expected):
     for topic, count in expected.items():
         assert counts.get(topic, 0) == count, f'rosbags: {topic} has {counts.get(topic)} ' \
             f'messages, expected {count}'
-        assert types[topic] == interface.SERVO_TOPICS[topic]
+        assert types[topic] == topics.SERVO_TOPICS[topic]
     for topic, seq in values.items():
         assert seq == [float(k) for k in range(len(seq))], \
             f'rosbags: {topic} values out of order or missing'
@@ -194,7 +194,7 @@ def check_mcap(bag_dir, expected):
             assert channel.metadata['topic_type_hash'].startswith('RIHS01_'), topic
             assert 'reliability: reliable' in channel.metadata['offered_qos_profiles'], topic
             schema = summary.schemas[channel.schema_id]
-            assert schema.encoding == 'ros2msg' and schema.name == interface.SERVO_TOPICS[topic]
+            assert schema.encoding == 'ros2msg' and schema.name == topics.SERVO_TOPICS[topic]
         assert summary.chunk_indexes, 'no chunk index'
         names = [m.name for m in rdr.iter_metadata()]
         assert 'rosbag2' in names
@@ -223,15 +223,15 @@ def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
     info = bag_reader.read_metadata(bag)
     assert info['version'] == 9 and info['message_count'] == 6 * n
     entries = {e['topic_metadata']['name']: e for e in info['topics_with_message_count']}
-    assert entries[interface.CLOCK]['message_count'] == n
-    offered = entries[interface.COMMAND]['topic_metadata']['offered_qos_profiles']
+    assert entries[topics.CLOCK]['message_count'] == n
+    offered = entries[topics.COMMAND]['topic_metadata']['offered_qos_profiles']
     assert offered and offered[0]['reliability'] == 'reliable', offered
     run = load_run(bag)
     assert run.controller['t'].shape == (n,)
     assert run.controller['r'][5] == 6.0, 'controller_state values decoded wrongly'
     assert run.joint_states['velocity'][-1] == n - 1
     assert run.disturbance['t'][10] == pytest.approx(0.010)
-    assert run.topics[interface.PLANT_STATE] == n
+    assert run.topics[topics.PLANT_STATE] == n
     for t in pubs.values():
         node.destroy_publisher(t)
 
@@ -257,7 +257,7 @@ def test_sigkill_then_recover_lz4(node, tmp_path):
     from rosbags.rosbag2 import Reader
     with Reader(bag) as rdr:
         assert rdr.message_count == total
-        assert {c.topic for c in rdr.connections} >= {interface.CLOCK, interface.COMMAND}
+        assert {c.topic for c in rdr.connections} >= {topics.CLOCK, topics.COMMAND}
     with open(mcap_path, 'rb') as stream:
         summary = make_reader(stream).get_summary()
     assert summary.statistics.message_count == total

@@ -30,11 +30,11 @@ import shutil
 import subprocess
 import sys
 
-from dob_servo import interface
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core import analysis
 from dob_servo.core.lti import TransferFunction
 from dob_servo.report import synthetic
+from dob_servo.wire import cdr, topics
 import numpy as np
 import pytest
 
@@ -313,14 +313,14 @@ def test_not_a_bag(tmp_path):
 
 def test_bag_without_controller_state(tmp_path):
     bag = tmp_path / 'plant_only'
-    label = ','.join(interface.PLANT_STATE_FIELDS)
+    label = ','.join(topics.PLANT_STATE_FIELDS)
     with BagWriter(str(bag)) as writer:
-        cid = writer.add_topic(interface.PLANT_STATE, interface.MULTI_ARRAY_TYPE)
+        cid = writer.add_topic(topics.PLANT_STATE, topics.MULTI_ARRAY_TYPE)
         for k in range(10):
-            writer.write(cid, k * 1_000_000, synthetic.encode_float64_multi_array(
+            writer.write(cid, k * 1_000_000, cdr.encode_float64_multi_array(
                 label, [k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
     proc = run_report(bag, bag, '--out', tmp_path / 'r')
-    assert_one_line_error(proc, bag, interface.CONTROLLER_STATE)
+    assert_one_line_error(proc, bag, topics.CONTROLLER_STATE)
 
 
 def test_unknown_required_topic(paper_dir, tmp_path):
@@ -347,19 +347,6 @@ def test_missing_params_file(paper_dir, tmp_path):
 
 
 # -- pieces ----------------------------------------------------------------------------------
-
-def test_encoder_matches_rosbags_decoder():
-    """The test bags' CDR decodes with rosbags (an independent implementation)."""
-    from rosbags.typesys import get_typestore, Stores
-    store = get_typestore(Stores.ROS2_JAZZY)
-    values = [0.0, -1.5, 3.25, 1e-300]
-    raw = synthetic.encode_float64_multi_array('a,bc,d', values)
-    msg = store.deserialize_cdr(raw, 'std_msgs/msg/Float64MultiArray')
-    assert list(msg.data) == values, f'rosbags decoded {list(msg.data)}'
-    assert msg.layout.dim[0].label == 'a,bc,d', f'label {msg.layout.dim[0].label!r}'
-    assert msg.layout.dim[0].size == 4 and msg.layout.dim[0].stride == 4, \
-        f'size/stride {msg.layout.dim[0].size}, {msg.layout.dim[0].stride}'
-
 
 def test_signal_recognition():
     from dob_servo.report.compute import recognise

@@ -16,7 +16,9 @@
 Recorded runs as numpy arrays, for the report and for tests.
 
 :func:`load_run` reads a bag of one experiment and returns a :class:`RunData`
-with one dict of equal-length float64 arrays per servo topic. Times ``t`` are
+with one dict of equal-length float64 arrays per servo topic;
+:func:`load_states` reads only the controller and plant states (what the
+report needs, about three times faster on a recorded run). Times ``t`` are
 seconds (from the message: header stamp, or the ``t`` field of the state
 arrays); ``log_t`` is the bag's log (receive) time in seconds.
 
@@ -29,15 +31,27 @@ Examples
 """
 
 from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
 
-from dob_servo import interface
-from dob_servo.bag import cdr
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
+from dob_servo.wire import cdr, topics
+from dob_servo.wire.errors import WireError
 import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ['DEFAULT_REQUIRED', 'load_run', 'load_states', 'RunData']
 
 #: Topics :func:`load_run` requires by default.
-DEFAULT_REQUIRED = (interface.CONTROLLER_STATE, interface.PLANT_STATE)
+DEFAULT_REQUIRED = (topics.CONTROLLER_STATE, topics.PLANT_STATE)
+
+#: Field layout of each state topic.
+_STATE_FIELDS = {topics.CONTROLLER_STATE: topics.CONTROLLER_STATE_FIELDS,
+                 topics.PLANT_STATE: topics.PLANT_STATE_FIELDS}
+#: Topics of JointState messages.
+_JOINT_TOPICS = (topics.JOINT_STATES, topics.REFERENCE, topics.DISTURBANCE, topics.COMMAND)
+
+Series = dict[str, NDArray[np.float64]]
 
 
 @dataclass
@@ -70,15 +84,15 @@ class RunData:
 
     """
 
-    controller: dict = field(default_factory=dict)
-    plant: dict = field(default_factory=dict)
-    joint_states: dict = field(default_factory=dict)
-    reference: dict = field(default_factory=dict)
-    disturbance: dict = field(default_factory=dict)
-    command: dict = field(default_factory=dict)
-    clock: dict = field(default_factory=dict)
-    metadata: dict = field(default_factory=dict)
-    topics: dict = field(default_factory=dict)
+    controller: Series = field(default_factory=dict)
+    plant: Series = field(default_factory=dict)
+    joint_states: Series = field(default_factory=dict)
+    reference: Series = field(default_factory=dict)
+    disturbance: Series = field(default_factory=dict)
+    command: Series = field(default_factory=dict)
+    clock: Series = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+    topics: dict[str, int] = field(default_factory=dict)
     bag_dir: str = ''
 
 
@@ -91,18 +105,19 @@ def _joint_series(rows, names):
     return arrays
 
 
-def _state_series(bag, topic, fields, rows):
+def _state_series(bag_dir, topic, rows):
+    fields = _STATE_FIELDS[topic]
     if not rows:
         return {name: np.zeros(0) for name in fields + ('log_t',)}
     labels, _ = rows[0][1]
     if labels and labels[0] and tuple(labels[0].split(',')) != tuple(fields):
         expected = ','.join(fields)
-        raise BagError(f'{bag.bag_dir}: {topic} labels {labels[0]!r} do not match {expected}')
+        raise BagError(f'{bag_dir}: {topic} labels {labels[0]!r} do not match {expected}')
     width = len(fields)
     data = np.full((len(rows), width), np.nan)
     for k, (_, (_, values)) in enumerate(rows):
         if len(values) != width:
-            raise BagError(f'{bag.bag_dir}: {topic} message {k} has {len(values)} values, '
+            raise BagError(f'{bag_dir}: {topic} message {k} has {len(values)} values, '
                            f'expected {width}')
         data[k] = values
     series = {name: data[:, i].copy() for i, name in enumerate(fields)}
@@ -110,7 +125,37 @@ def _state_series(bag, topic, fields, rows):
     return series
 
 
-def load_run(bag_dir, require=DEFAULT_REQUIRED):
+def _decode(topic, log_time, data):
+    """Return the row of one message of a servo topic (times in s, state log time in ns)."""
+    if topic in _STATE_FIELDS:
+        return log_time, cdr.decode_float64_multi_array(data)
+    if topic == topics.CLOCK:
+        return log_time * 1e-9, cdr.decode_clock(data) * 1e-9
+    stamp, _, pos, vel, eff = cdr.decode_joint_state(data)
+    return log_time * 1e-9, stamp * 1e-9, _first(pos), _first(vel), _first(eff)
+
+
+def _read(bag_dir, wanted, require):
+    """Read the rows of the `wanted` topics present in a bag; return (RunData, rows)."""
+    with BagReader(bag_dir) as bag:
+        bag.require_topics(require)
+        present = [t for t in wanted if t in bag.topics]
+        rows = {t: [] for t in present}
+        for topic, log_time, data, _ in bag.messages(present):
+            try:
+                rows[topic].append(_decode(topic, log_time, data))
+            except WireError as error:
+                raise BagError(f'{bag.bag_dir}: cannot decode a {topic} message '
+                               f'({error})') from None
+        run = RunData(metadata=bag.metadata, bag_dir=bag.bag_dir,
+                      topics={name: info.count for name, info in bag.topics.items()})
+    run.controller = _state_series(run.bag_dir, topics.CONTROLLER_STATE,
+                                   rows.get(topics.CONTROLLER_STATE, []))
+    run.plant = _state_series(run.bag_dir, topics.PLANT_STATE, rows.get(topics.PLANT_STATE, []))
+    return run, rows
+
+
+def load_run(bag_dir: str, require: Iterable[str] = DEFAULT_REQUIRED) -> RunData:
     """
     Load a recorded run into numpy arrays.
 
@@ -132,42 +177,41 @@ def load_run(bag_dir, require=DEFAULT_REQUIRED):
         If the bag is unreadable or a required topic is missing (naming both).
 
     """
-    with BagReader(bag_dir) as bag:
-        bag.require_topics(require)
-        joint_topics = (interface.JOINT_STATES, interface.REFERENCE, interface.DISTURBANCE,
-                        interface.COMMAND)
-        state_topics = (interface.CONTROLLER_STATE, interface.PLANT_STATE)
-        wanted = [t for t in joint_topics + state_topics + (interface.CLOCK,)
-                  if t in bag.topics]
-        rows = {t: [] for t in wanted}
-        for topic, log_time, data, _ in bag.messages(wanted):
-            try:
-                if topic in state_topics:
-                    rows[topic].append((log_time, cdr.decode_float64_multi_array(data)))
-                elif topic == interface.CLOCK:
-                    rows[topic].append((log_time * 1e-9, cdr.decode_clock(data) * 1e-9))
-                else:
-                    stamp, _, pos, vel, eff = cdr.decode_joint_state(data)
-                    rows[topic].append((log_time * 1e-9, stamp * 1e-9, _first(pos),
-                                        _first(vel), _first(eff)))
-            except (BagError, ValueError, IndexError, UnicodeDecodeError) as error:
-                raise BagError(f'{bag.bag_dir}: cannot decode a {topic} message '
-                               f'({error})') from None
-        run = RunData(metadata=bag.metadata, bag_dir=bag.bag_dir,
-                      topics={name: info.count for name, info in bag.topics.items()})
+    run, rows = _read(bag_dir, _JOINT_TOPICS + tuple(_STATE_FIELDS) + (topics.CLOCK,), require)
     joint_names = ('log_t', 't', 'position', 'velocity', 'effort')
-    joints = {t: _joint_series(rows.get(t, []), joint_names) for t in joint_topics}
-    run.joint_states = joints[interface.JOINT_STATES]
-    ref = joints[interface.REFERENCE]
+    joints = {t: _joint_series(rows.get(t, []), joint_names) for t in _JOINT_TOPICS}
+    run.joint_states = joints[topics.JOINT_STATES]
+    ref = joints[topics.REFERENCE]
     run.reference = {k: ref[k] for k in ('t', 'position', 'velocity', 'log_t')}
-    for name, topic in (('disturbance', interface.DISTURBANCE), ('command', interface.COMMAND)):
+    for name, topic in (('disturbance', topics.DISTURBANCE), ('command', topics.COMMAND)):
         src = joints[topic]
         setattr(run, name, {'t': src['t'], 'value': src['effort'], 'log_t': src['log_t']})
-    run.controller = _state_series(bag, interface.CONTROLLER_STATE,
-                                   interface.CONTROLLER_STATE_FIELDS,
-                                   rows.get(interface.CONTROLLER_STATE, []))
-    run.plant = _state_series(bag, interface.PLANT_STATE, interface.PLANT_STATE_FIELDS,
-                              rows.get(interface.PLANT_STATE, []))
-    clock_rows = rows.get(interface.CLOCK, [])
-    run.clock = _joint_series(clock_rows, ('log_t', 't'))
+    run.clock = _joint_series(rows.get(topics.CLOCK, []), ('log_t', 't'))
+    return run
+
+
+def load_states(bag_dir: str, require: Sequence[str] = ()) -> RunData:
+    """
+    Load only the controller and plant states of a run, with the checks of :func:`load_run`.
+
+    Parameters
+    ----------
+    bag_dir : str
+        Bag directory (or its ``.mcap`` file).
+    require : sequence of str
+        Topics that must be in the bag besides the two states.
+
+    Returns
+    -------
+    RunData
+        ``controller``, ``plant``, ``metadata``, ``topics`` and ``bag_dir``
+        filled; the other series are empty dicts.
+
+    Raises
+    ------
+    BagError
+        Unreadable bag, missing topic, undecodable message or wrong labels.
+
+    """
+    run, _ = _read(bag_dir, tuple(_STATE_FIELDS), DEFAULT_REQUIRED + tuple(require))
     return run

@@ -35,15 +35,13 @@ from dataclasses import asdict, dataclass, field
 import math
 from pathlib import Path
 
-from dob_servo import interface
-from dob_servo.bag import cdr
 from dob_servo.bag import series
 from dob_servo.bag.errors import BagError
-from dob_servo.bag.reader import BagReader
 from dob_servo.core import analysis, metrics
 from dob_servo.core.config import (config_dir, controller_config_from_params,
                                    merge_params_files, PlantConfig)
 from dob_servo.core.errors import ConfigError
+from dob_servo.wire import topics as interface
 import numpy as np
 from scipy import linalg, optimize, signal
 
@@ -298,26 +296,7 @@ def read_states(bag_dir, require=()):
         Unreadable bag, missing topic, undecodable message or wrong labels.
 
     """
-    states = {interface.CONTROLLER_STATE: interface.CONTROLLER_STATE_FIELDS,
-              interface.PLANT_STATE: interface.PLANT_STATE_FIELDS}
-    with BagReader(bag_dir) as bag:
-        bag.require_topics(tuple(series.DEFAULT_REQUIRED) + tuple(require))
-        rows = {topic: [] for topic in states}
-        for topic, log_time, data, _ in bag.messages(list(states)):
-            try:
-                rows[topic].append((log_time, cdr.decode_float64_multi_array(data)))
-            except (BagError, ValueError, IndexError, UnicodeDecodeError) as error:
-                raise BagError(f'{bag.bag_dir}: cannot decode a {topic} message '
-                               f'({error})') from None
-        run = series.RunData(metadata=bag.metadata, bag_dir=bag.bag_dir,
-                             topics={name: info.count for name, info in bag.topics.items()})
-        run.controller = series._state_series(bag, interface.CONTROLLER_STATE,
-                                              states[interface.CONTROLLER_STATE],
-                                              rows[interface.CONTROLLER_STATE])
-        run.plant = series._state_series(bag, interface.PLANT_STATE,
-                                         states[interface.PLANT_STATE],
-                                         rows[interface.PLANT_STATE])
-    return run
+    return series.load_states(bag_dir, require)
 
 
 def load(bag_dir, label=None, experiment=None, require=()):

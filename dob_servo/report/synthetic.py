@@ -21,51 +21,15 @@ report reads), in the layout of ``docs/DESIGN.md``, log time = step time.
 """
 
 import os
-import struct
 
-from dob_servo import interface
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS, paper_experiment
 from dob_servo.core.simulate import simulate
+from dob_servo.wire import topics
+from dob_servo.wire.cdr import encode_float64_multi_array
 import numpy as np
 
-_CDR_HEADER = b'\x00\x01\x00\x00'
-
-
-def _align(buffer, size):
-    rem = (len(buffer) - 4) % size
-    if rem:
-        buffer.extend(b'\x00' * (size - rem))
-
-
-def encode_float64_multi_array(label, values):
-    """
-    Serialize a ``std_msgs/msg/Float64MultiArray`` with one dimension (little-endian CDR).
-
-    Parameters
-    ----------
-    label : str
-        ``layout.dim[0].label``.
-    values : array_like, shape (n,)
-        The data.
-
-    Returns
-    -------
-    bytes
-
-    """
-    values = np.asarray(values, dtype='<f8')
-    text = label.encode('utf-8') + b'\x00'
-    buffer = bytearray(_CDR_HEADER)
-    buffer += struct.pack('<I', 1)
-    buffer += struct.pack('<I', len(text)) + text
-    _align(buffer, 4)
-    buffer += struct.pack('<III', values.size, values.size, 0)  # size, stride, data_offset
-    buffer += struct.pack('<I', values.size)
-    if values.size:
-        _align(buffer, 8)
-        buffer += values.tobytes()
-    return bytes(buffer)
+__all__ = ['controller_rows', 'plant_rows', 'write_paper_bags', 'write_result_bag']
 
 
 def controller_rows(result):
@@ -96,11 +60,11 @@ def write_result_bag(result, path, compression='zstd'):
         MCAP chunk compression.
 
     """
-    c_label = ','.join(interface.CONTROLLER_STATE_FIELDS)
-    p_label = ','.join(interface.PLANT_STATE_FIELDS)
+    c_label = ','.join(topics.CONTROLLER_STATE_FIELDS)
+    p_label = ','.join(topics.PLANT_STATE_FIELDS)
     with BagWriter(path, compression=compression) as bag:
-        cid = bag.add_topic(interface.CONTROLLER_STATE, interface.MULTI_ARRAY_TYPE)
-        pid = bag.add_topic(interface.PLANT_STATE, interface.MULTI_ARRAY_TYPE)
+        cid = bag.add_topic(topics.CONTROLLER_STATE, topics.MULTI_ARRAY_TYPE)
+        pid = bag.add_topic(topics.PLANT_STATE, topics.MULTI_ARRAY_TYPE)
         batch = []
         stamps = np.rint(result.t * 1e9).astype(np.int64)
         for stamp, c_row, p_row in zip(stamps.tolist(), controller_rows(result),

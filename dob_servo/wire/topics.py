@@ -13,11 +13,15 @@
 # limitations under the License.
 
 """
-ROS interface names shared by the nodes, the bag layer and the report.
+Topic names, message types and field layouts shared by the nodes, the bags and the report.
 
 This module imports no rclpy, so offline code (bag reading, report) can use
 it. The contract is fixed in ``docs/DESIGN.md``.
 """
+
+__all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STATE_FIELDS',
+           'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
+           'PLANT_STATE_FIELDS', 'REFERENCE', 'SERVO_TOPICS']
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``.
 CONTROLLER_STATE_FIELDS = (
