@@ -62,15 +62,17 @@ def time_cli(paper_dir, out, repeats):
 
 def time_phases(paper_dir, out):
     """Return the seconds of each phase of one in-process report (modules already imported)."""
-    from dob_servo.report import cli, compute, paper
+    from dob_servo.report import cli, paper
+    from dob_servo.report.models import Models
+    from dob_servo.report.sections import build
     phases = {}
     start = time.perf_counter()
     jobs = [(path, f'{e}/{v}', e, ()) for e, v, path in paper.paper_bags(paper_dir)]
-    models = compute.Models.from_files()
+    models = Models.from_files()
     runs = cli.load_runs(jobs, min(2, os.cpu_count() or 1))
     phases['read_bags_s'] = time.perf_counter() - start
     start = time.perf_counter()
-    report = compute.build(runs, models)
+    report = build(runs, models)
     paper.evaluate(report)
     phases['compute_s'] = time.perf_counter() - start
     start = time.perf_counter()

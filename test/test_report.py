@@ -349,7 +349,7 @@ def test_missing_params_file(paper_dir, tmp_path):
 # -- pieces ----------------------------------------------------------------------------------
 
 def test_signal_recognition():
-    from dob_servo.report.compute import recognise
+    from dob_servo.report.signals import recognise
     t = np.arange(8000) * 1e-3
     none = recognise(t, np.zeros_like(t))
     assert none.kind == 'none', f'zeros recognised as {none}'
@@ -368,7 +368,7 @@ def test_signal_recognition():
 
 def test_foh_response_equals_lsim():
     """The fast prediction path gives the samples of analysis.lsim (scipy) to round-off."""
-    from dob_servo.report.compute import foh_response
+    from dob_servo.report.predictions import foh_response
     pid = analysis.pid_controller(10.0, 40.0, 0.2, 1e-4)
     m = analysis.paper_models()
     loop = analysis.closed_loop(m.plant, pid, m.nominal, m.q)

@@ -16,6 +16,8 @@
 
 from dob_servo.core.errors import DobServoError
 
+__all__ = ['BagError']
+
 
 class BagError(DobServoError):
     """

@@ -27,6 +27,9 @@ from dob_servo.bag import yamlfmt
 from dob_servo.bag.errors import BagError
 import yaml
 
+__all__ = ['dump_profiles', 'INFINITE', 'load_profiles', 'offer_for_recorded', 'profile_to_dict',
+           'request_for_offers']
+
 #: rmw's "infinite" duration, 2**63 - 1 ns, as rosbag2 writes it.
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 

@@ -34,6 +34,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 import yaml
 
+__all__ = ['BagReader', 'check_mcap_file', 'info_main', 'info_text', 'MCAP_MAGIC', 'read_metadata',
+           'resolve_bag', 'run_cli', 'TopicInfo']
+
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 

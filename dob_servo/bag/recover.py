@@ -36,6 +36,8 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metad
 from mcap.stream_reader import breakup_chunk, StreamReader
 import yaml
 
+__all__ = ['main', 'recover_bag', 'scan_mcap']
+
 
 def _find_mcap(bag_dir):
     if os.path.isfile(bag_dir) and bag_dir.endswith('.mcap'):

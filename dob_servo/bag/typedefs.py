@@ -30,6 +30,8 @@ import re
 
 from dob_servo.bag.errors import BagError
 
+__all__ = ['DELIMITER', 'message_definition', 'share_directory', 'split_type', 'type_hash']
+
 DELIMITER = '=' * 80 + '\n'
 
 _TYPE_RE = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/|srv/)?([a-zA-Z0-9_]+)$')

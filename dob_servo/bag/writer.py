@@ -42,6 +42,10 @@ from dob_servo.bag import yamlfmt
 from dob_servo.bag.errors import BagError
 from mcap.writer import CompressionType, Writer
 
+__all__ = ['bag_metadata', 'BagWriter', 'COMPRESSIONS', 'LIBRARY', 'mcap_file_name',
+           'METADATA_FILE', 'METADATA_VERSION', 'NS_MAX', 'prepare_bag_dir', 'PROFILE',
+           'STORAGE_ID', 'write_metadata_yaml']
+
 METADATA_FILE = 'metadata.yaml'
 METADATA_VERSION = 9
 STORAGE_ID = 'mcap'

@@ -25,6 +25,8 @@ what ``ros2 bag record`` writes. Reading uses PyYAML (any YAML is accepted).
 import json
 import re
 
+__all__ = ['dump']
+
 _PLAIN = re.compile(r'^[A-Za-z_/][A-Za-z0-9_/.\-]*$')
 _RESERVED = frozenset((
     'y', 'n', 'yes', 'no', 'true', 'false', 'on', 'off', 'null', '~'))

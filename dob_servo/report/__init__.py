@@ -17,9 +17,21 @@ Offline report of recorded servo runs (the ``report`` executable).
 
 Modules
 -------
-compute
-    Bags to aligned arrays, signal recognition, metrics, continuous
-    predictions, comparisons between runs, robust-stability figures.
+runs
+    Runs read from bags (``bag.series.load_states``): controller and plant
+    state joined on the step index.
+signals
+    Recognition of the reference and disturbance (none, step, sine).
+models
+    The configured models P, C, Pn, Q (params files).
+sections
+    Metrics of each run and the whole report data (``build``, ``json_safe``).
+predictions
+    Continuous-time prediction of each run's output.
+comparison
+    Runs with the DOB against runs without (attenuation ratios).
+robustness
+    Robust stability (eq. 12) and the Bode figure's data.
 paper
     The paper's claims against the prediction and the measured values.
 figures
@@ -32,3 +44,5 @@ cli
     ``report BAG... --out DIR`` and ``report --paper OUT --out OUT``.
 
 """
+
+__all__: list[str] = []

@@ -37,7 +37,13 @@ from dob_servo import __version__
 from dob_servo.core.config import EXPERIMENTS
 from dob_servo.core.errors import DobServoError
 
-from . import compute, figures, markdown, paper
+from . import figures, markdown, paper
+from .models import Models
+from .robustness import bode_data
+from .runs import load
+from .sections import build, json_safe
+
+__all__ = ['build_parser', 'load_runs', 'main', 'PROG', 'run', 'write_figures']
 
 PROG = 'report'
 
@@ -71,7 +77,7 @@ def _one_line(error):
 
 def _load_job(job):
     path, label, experiment, require = job
-    return compute.load(path, label=label, experiment=experiment, require=require)
+    return load(path, label=label, experiment=experiment, require=require)
 
 
 def _jobs_for_bags(bags, require):
@@ -135,7 +141,7 @@ def write_figures(runs, report, out):
         figures.estimate_figure(members, str(out / names[key]['estimate']),
                                 f'{key}: u and delta against d, estimate error')
     names['bode'] = 'fig_bode.png'
-    figures.bode_figure(compute.bode_data(report['_models']), report['robust_stability'],
+    figures.bode_figure(bode_data(report['_models']), report['robust_stability'],
                         str(out / names['bode']))
     return names
 
@@ -160,7 +166,7 @@ def run(args, argv):
                 for experiment, variant, path in paper.paper_bags(args.paper)]
     else:
         jobs = _jobs_for_bags(args.bags, args.require)
-    models = compute.Models.from_files(args.params_file)
+    models = Models.from_files(args.params_file)
     processes = args.jobs or min(2, os.cpu_count() or 1)
     runs = load_runs(jobs, processes)
     if args.paper:
@@ -169,7 +175,7 @@ def run(args, argv):
             if run_.dob != (variant == 'pid_dob'):
                 raise DobServoError(f'{path}: dob_enabled is {int(run_.dob)} in the bag but the '
                                     f'directory name says {variant}')
-    report = compute.build(runs, models)
+    report = build(runs, models)
     claims = paper.evaluate(report) if args.paper else None
     out = Path(args.out)
     try:
@@ -193,7 +199,7 @@ def run(args, argv):
     try:
         (out / 'report.md').write_text(text, encoding='utf-8')
         (out / 'report.json').write_text(
-            json.dumps(compute.json_safe(document), indent=1, allow_nan=False) + '\n',
+            json.dumps(json_safe(document), indent=1, allow_nan=False) + '\n',
             encoding='utf-8')
     except OSError as error:
         raise DobServoError(f'{error.filename or out}: cannot write ({error.strerror})') \

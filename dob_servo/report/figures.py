@@ -27,6 +27,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 import numpy as np
 
+__all__ = ['bode_figure', 'COLOURS', 'DPI', 'estimate_figure', 'MAX_POINTS', 'response_figure']
+
 MAX_POINTS = 2000
 DPI = 90
 COLOURS = {'pid': 'tab:red', 'pid_dob': 'tab:blue'}
@@ -184,9 +186,9 @@ def bode_figure(bode, robust, path):
     Parameters
     ----------
     bode : dict
-        From :func:`dob_servo.report.compute.bode_data`.
+        From :func:`dob_servo.report.robustness.bode_data`.
     robust : dict
-        From :func:`dob_servo.report.compute.robust_stability`.
+        From :func:`dob_servo.report.robustness.robust_stability`.
     path : str
         PNG file to write.
 

@@ -15,13 +15,15 @@
 """
 Render the report data as ``report.md`` and as a short terminal summary.
 
-Values come from :mod:`dob_servo.report.compute` (and the claims from
+Values come from :mod:`dob_servo.report.sections` (and the claims from
 :mod:`dob_servo.report.paper`); nothing is computed here.
 """
 
 import math
 
-from .compute import BAND
+from .sections import BAND
+
+__all__ = ['EFFORT_ROWS', 'fmt', 'METRIC_ROWS', 'models_text', 'render', 'terminal_summary']
 
 #: Rows of the per-group metric table: (label, unit, path into a metrics section).
 METRIC_ROWS = (
@@ -247,7 +249,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     Parameters
     ----------
     report : dict
-        From :func:`dob_servo.report.compute.build`.
+        From :func:`dob_servo.report.sections.build`.
     claims : list of dict, optional
         From :func:`dob_servo.report.paper.evaluate` (paper mode).
     figures : dict, optional

@@ -31,7 +31,10 @@ from pathlib import Path
 from dob_servo.bag.errors import BagError
 from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS
 
-from .compute import BAND
+from .sections import BAND
+
+__all__ = ['ABOUT_TWO_ORDERS', 'evaluate', 'FIGURES', 'paper_bags', 'stability_claims',
+           'TWO_ORDERS']
 
 #: Paper figure(s) of each experiment.
 FIGURES = {'step_disturbance': 'Fig. 4', 'sine_disturbance': 'Figs. 5-6',
@@ -207,7 +210,7 @@ def evaluate(report):
     Parameters
     ----------
     report : dict
-        From :func:`dob_servo.report.compute.build` with runs labelled
+        From :func:`dob_servo.report.sections.build` with runs labelled
         ``<experiment>/<variant>``.
 
     Returns
