@@ -23,6 +23,8 @@ and ``avoid_ros_namespace_conventions``. Policies are named by
 rclpy is imported only by the functions that build rclpy objects.
 """
 
+from typing import Any, Iterable, Mapping, Sequence
+
 from dob_servo.bag import yamlfmt
 from dob_servo.bag.errors import BagError
 import yaml
@@ -51,7 +53,7 @@ def _duration(value):
     return {'sec': sec, 'nsec': nsec}
 
 
-def profile_to_dict(qos):
+def profile_to_dict(qos: Any) -> dict[str, Any]:
     """
     Convert an rclpy ``QoSProfile`` to rosbag2's version-9 dict.
 
@@ -79,7 +81,7 @@ def profile_to_dict(qos):
     }
 
 
-def dump_profiles(profiles):
+def dump_profiles(profiles: Iterable[Mapping[str, Any]]) -> str:
     """
     Serialize profiles as the ``offered_qos_profiles`` MCAP channel metadata.
 
@@ -97,7 +99,7 @@ def dump_profiles(profiles):
     return yamlfmt.dump(list(profiles))
 
 
-def load_profiles(value):
+def load_profiles(value: Any) -> list[dict[str, Any]]:
     """
     Parse ``offered_qos_profiles`` from channel metadata or metadata.yaml.
 
@@ -153,7 +155,7 @@ def _enum(enum_type, value, default):
         return default
 
 
-def request_for_offers(offers, depth):
+def request_for_offers(offers: Sequence[Mapping[str, Any]], depth: int) -> Any:
     """
     Build the subscription QoS that matches every offer, as rosbag2 does.
 
@@ -185,7 +187,7 @@ def request_for_offers(offers, depth):
                       reliability=reliability, durability=durability)
 
 
-def offer_for_recorded(offers, depth):
+def offer_for_recorded(offers: Sequence[Mapping[str, Any]], depth: int) -> Any:
     """
     Build the QoS the player offers for a topic, from the recorded offers.
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import datetime
 import os
 import sys
+from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
 
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
@@ -73,7 +74,7 @@ class TopicInfo:
     serialization_format: str = 'cdr'
 
 
-def read_metadata(bag_dir):
+def read_metadata(bag_dir: str) -> dict[str, Any]:
     """
     Read and check ``metadata.yaml`` of a bag directory.
 
@@ -115,7 +116,7 @@ def _one_line(error):
     return ' '.join(str(error).split()) or type(error).__name__
 
 
-def resolve_bag(path):
+def resolve_bag(path: str) -> tuple[str, str]:
     """
     Find the bag directory and its MCAP file.
 
@@ -155,7 +156,7 @@ def resolve_bag(path):
     return path, os.path.join(path, candidates[0])
 
 
-def check_mcap_file(mcap_path):
+def check_mcap_file(mcap_path: str) -> None:
     """
     Check the MCAP magic at both ends of a file.
 
@@ -210,16 +211,16 @@ class BagReader:
 
     """
 
-    def __init__(self, path):
+    def __init__(self, path: str) -> None:
         self.path = path
         self.bag_dir, self.mcap_path = resolve_bag(path)
-        self.metadata = {}
-        self.topics = {}
-        self.statistics = None
-        self._stream = None
-        self._reader = None
+        self.metadata: dict[str, Any] = {}
+        self.topics: dict[str, TopicInfo] = {}
+        self.statistics: Any = None
+        self._stream: Any = None
+        self._reader: Any = None
 
-    def open(self):  # noqa: A003 - named like rosbags' readers
+    def open(self) -> 'BagReader':  # noqa: A003 - named like rosbags' readers
         """
         Open the MCAP file and read its summary.
 
@@ -271,15 +272,15 @@ class BagReader:
             return {}
         return found if isinstance(found, dict) else {}
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagReader':
         """Open the bag."""
         return self.open()
 
-    def __exit__(self, exc_type, exc, traceback):
+    def __exit__(self, exc_type: object, exc: object, traceback: object) -> None:
         """Close the file."""
         self.close()
 
-    def close(self):
+    def close(self) -> None:
         """Close the MCAP file."""
         if self._stream is not None:
             self._stream.close()
@@ -287,7 +288,7 @@ class BagReader:
             self._reader = None
 
     @property
-    def start_time(self):
+    def start_time(self) -> int:
         """
         First log time (ns).
 
@@ -300,7 +301,7 @@ class BagReader:
         return self.statistics.message_start_time
 
     @property
-    def end_time(self):
+    def end_time(self) -> int:
         """
         Last log time (ns).
 
@@ -312,7 +313,7 @@ class BagReader:
         """
         return self.statistics.message_end_time
 
-    def require_topics(self, names):
+    def require_topics(self, names: Iterable[str]) -> None:
         """
         Check that topics are in the bag.
 
@@ -332,7 +333,8 @@ class BagReader:
                 known = ', '.join(sorted(self.topics)) or 'none'
                 raise BagError(f'{self.bag_dir}: bag has no topic {name} (topics: {known})')
 
-    def messages(self, topics=None):
+    def messages(self, topics: Optional[Iterable[str]] = None
+                 ) -> Iterator[tuple[str, int, bytes, int]]:
         """
         Iterate over messages in log-time order.
 
@@ -381,7 +383,7 @@ def _format_size(size):
     return f'{size} B'  # pragma: no cover
 
 
-def info_text(bag):
+def info_text(bag: 'BagReader') -> str:
     """
     Format a ``ros2 bag info``-like summary.
 
@@ -420,7 +422,8 @@ def info_text(bag):
     return '\n'.join(lines)
 
 
-def run_cli(prog, argv, action):
+def run_cli(prog: str, argv: Optional[Sequence[str]],
+            action: Callable[[Optional[Sequence[str]]], int]) -> int:
     """
     Run a bag command: user errors become one line on stderr and exit code 1.
 
@@ -448,7 +451,7 @@ def run_cli(prog, argv, action):
         return 130
 
 
-def info_main(argv=None):
+def info_main(argv: Optional[Sequence[str]] = None) -> int:
     """
     Print a ``ros2 bag info``-like summary of a bag (``dob-servo bag info BAG``).
 

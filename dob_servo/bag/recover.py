@@ -27,6 +27,7 @@ one, and writes ``metadata.yaml``. A complete MCAP file is only reindexed:
 import argparse
 import os
 import shutil
+from typing import Any, Optional, Sequence
 
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
@@ -68,7 +69,7 @@ class _Scan:
         self.problem = ''
 
 
-def scan_mcap(path):
+def scan_mcap(path: str) -> '_Scan':
     """
     Read an MCAP file up to its last complete, valid record.
 
@@ -161,7 +162,8 @@ def _topic_records(scan):
     return topics
 
 
-def recover_bag(bag_dir, keep_original=False, chunk_size=1024 * 1024):
+def recover_bag(bag_dir: str, keep_original: bool = False,
+                chunk_size: int = 1024 * 1024) -> dict[str, Any]:
     """
     Restore a finalised MCAP file and ``metadata.yaml`` in a bag directory.
 
@@ -233,7 +235,7 @@ def recover_bag(bag_dir, keep_original=False, chunk_size=1024 * 1024):
     }
 
 
-def main(argv=None):
+def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     Run ``dob-servo bag recover BAG``: restore a bag after its recorder was killed.
 

@@ -41,7 +41,7 @@ _PRIMITIVES = frozenset((
     'int32', 'uint32', 'int64', 'uint64', 'string'))
 
 
-def split_type(type_name):
+def split_type(type_name: str) -> tuple[str, str]:
     """
     Split a message type name into package and message name.
 
@@ -73,7 +73,7 @@ def _prefixes():
 
 
 @functools.lru_cache(maxsize=None)
-def share_directory(package):
+def share_directory(package: str) -> str:
     """
     Find the ``share/<package>`` directory of an installed package.
 
@@ -128,7 +128,7 @@ def _dependencies(text, package):
 
 
 @functools.lru_cache(maxsize=None)
-def message_definition(type_name):
+def message_definition(type_name: str) -> str:
     """
     Build the complete ``ros2msg`` definition text of a message type.
 
@@ -170,7 +170,7 @@ def _canonical(type_name):
 
 
 @functools.lru_cache(maxsize=None)
-def type_hash(type_name):
+def type_hash(type_name: str) -> str:
     """
     Look up the RIHS01 type description hash of a message type.
 

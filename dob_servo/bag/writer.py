@@ -34,6 +34,7 @@ Examples
 
 import os
 import shutil
+from typing import Any, Iterable, Mapping, Optional, Sequence
 
 from dob_servo import __version__
 from dob_servo.bag import qos as qos_mod
@@ -94,7 +95,7 @@ class _UnbufferedFile:
             self._fd = -1
 
 
-def mcap_file_name(bag_dir):
+def mcap_file_name(bag_dir: str) -> str:
     """
     Return the name of the (single) MCAP file of a bag directory.
 
@@ -113,8 +114,9 @@ def mcap_file_name(bag_dir):
     return f'{base}_0.mcap'
 
 
-def bag_metadata(relative_file, topics, compression_format='', ros_distro='jazzy',
-                 custom_data=None):
+def bag_metadata(relative_file: str, topics: Sequence[Mapping[str, Any]],
+                 compression_format: str = '', ros_distro: str = 'jazzy',
+                 custom_data: Optional[Mapping[str, str]] = None) -> dict[str, Any]:
     """
     Build rosbag2's ``BagMetadata`` (version 9) as an ordered dict.
 
@@ -177,7 +179,7 @@ def bag_metadata(relative_file, topics, compression_format='', ros_distro='jazzy
     }
 
 
-def write_metadata_yaml(bag_dir, metadata):
+def write_metadata_yaml(bag_dir: str, metadata: Mapping[str, Any]) -> None:
     """
     Write ``metadata.yaml`` atomically (temporary file, then rename).
 
@@ -198,7 +200,7 @@ def write_metadata_yaml(bag_dir, metadata):
     os.replace(tmp, path)
 
 
-def prepare_bag_dir(bag_dir, overwrite=False):
+def prepare_bag_dir(bag_dir: str, overwrite: bool = False) -> None:
     """
     Create an empty bag directory, refusing to clobber an existing one.
 
@@ -266,9 +268,10 @@ class BagWriter:
 
     """
 
-    def __init__(self, path, compression='zstd', chunk_size=1024 * 1024, overwrite=False,
-                 ros_distro=None, custom_data=None, create_dir=True, temp_suffix='',
-                 file_name=None):
+    def __init__(self, path: str, compression: str = 'zstd', chunk_size: int = 1024 * 1024,
+                 overwrite: bool = False, ros_distro: Optional[str] = None,
+                 custom_data: Optional[Mapping[str, str]] = None, create_dir: bool = True,
+                 temp_suffix: str = '', file_name: Optional[str] = None) -> None:
         if compression not in COMPRESSIONS:
             raise BagError(f'{path}: unknown compression {compression!r} '
                            '(use one of ' + ', '.join(COMPRESSIONS) + ')')
@@ -283,15 +286,15 @@ class BagWriter:
         self.file_name = file_name or mcap_file_name(path)
         self.create_dir = create_dir
         self.temp_suffix = temp_suffix
-        self._stream = None
-        self._writer = None
-        self._schemas = {}
-        self._topics = {}
-        self._by_channel = {}
+        self._stream: Any = None
+        self._writer: Any = None
+        self._schemas: dict[str, int] = {}
+        self._topics: dict[str, dict[str, Any]] = {}
+        self._by_channel: dict[int, dict[str, Any]] = {}
         self._closed = False
 
     # -- life cycle ---------------------------------------------------------
-    def open(self):  # noqa: A003 - named like rosbags' writers
+    def open(self) -> 'BagWriter':  # noqa: A003 - named like rosbags' writers
         """
         Create the directory and the MCAP file, and write header and metadata.
 
@@ -314,16 +317,16 @@ class BagWriter:
         self._write_metadata_record()
         return self
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagWriter':
         """Open the bag."""
         return self.open()
 
-    def __exit__(self, exc_type, exc, traceback):
+    def __exit__(self, exc_type: object, exc: object, traceback: object) -> None:
         """Finalise the bag (summary, indexes, metadata.yaml), also on error."""
         self.close()
 
     @property
-    def topics(self):
+    def topics(self) -> dict[str, dict[str, Any]]:
         """
         Topic records, ``{name: dict}`` with counts and first/last log times.
 
@@ -335,7 +338,7 @@ class BagWriter:
         """
         return self._topics
 
-    def metadata(self):
+    def metadata(self) -> dict[str, Any]:
         """
         Return the bag metadata as it stands.
 
@@ -352,7 +355,7 @@ class BagWriter:
         serialized = yamlfmt.dump(self.metadata()) + '\n'
         self._writer.add_metadata('rosbag2', {'serialized_metadata': serialized})
 
-    def close(self):
+    def close(self) -> None:
         """Write the summary, the final metadata record and ``metadata.yaml``."""
         if self._writer is None or self._closed:
             return
@@ -368,8 +371,10 @@ class BagWriter:
         write_metadata_yaml(self.path, self.metadata())
 
     # -- topics and messages ------------------------------------------------
-    def add_topic(self, name, type_name, offered_qos_profiles=(), type_hash=None,
-                  definition=None, serialization_format='cdr'):
+    def add_topic(self, name: str, type_name: str,
+                  offered_qos_profiles: Sequence[Mapping[str, Any]] = (),
+                  type_hash: Optional[str] = None, definition: Optional[str] = None,
+                  serialization_format: str = 'cdr') -> int:
         """
         Register a topic (schema once per type, one channel per topic).
 
@@ -420,7 +425,7 @@ class BagWriter:
         self._by_channel[channel_id] = record
         return channel_id
 
-    def write(self, channel_id, log_time, data, publish_time=0):
+    def write(self, channel_id: int, log_time: int, data: bytes, publish_time: int = 0) -> None:
         """
         Append one serialized message.
 
@@ -443,7 +448,7 @@ class BagWriter:
         record['message_count'] += 1
         self._writer.add_message(channel_id, log_time, data, publish_time)
 
-    def write_many(self, batch):
+    def write_many(self, batch: Iterable[tuple[int, int, bytes, int]]) -> None:
         """
         Append many messages; faster than calling :meth:`write` per message.
 

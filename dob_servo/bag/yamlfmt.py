@@ -24,6 +24,7 @@ what ``ros2 bag record`` writes. Reading uses PyYAML (any YAML is accepted).
 
 import json
 import re
+from typing import Any
 
 __all__ = ['dump']
 
@@ -84,7 +85,7 @@ def _flat(value):
     return _scalar(value)
 
 
-def dump(value):
+def dump(value: Any) -> str:
     """
     Emit a value as block YAML like yaml-cpp's ``YAML::Dump``.
 
@@ -99,6 +100,6 @@ def dump(value):
         The YAML text, without a trailing newline (as ``YAML::Dump``).
 
     """
-    lines = []
+    lines: list[str] = []
     _emit(value, 0, lines, '')
     return '\n'.join(lines)
