@@ -149,7 +149,7 @@ class ControllerOutput:
     """
     One controller step; all voltages in V, positions in rad.
 
-    The field order follows ``dob_servo.interface.CONTROLLER_STATE_FIELDS``
+    The field order follows ``dob_servo.wire.topics.CONTROLLER_STATE_FIELDS``
     (without the time).
     """
 
