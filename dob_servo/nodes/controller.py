@@ -32,12 +32,12 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from ..core.config import controller_config_from_params, CONTROLLER_PARAMETERS
 from ..core.controller import ControllerConfig
-from ..interface import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
-from ..interface import REFERENCE
 from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.node import run_node
 from ..runtime.params import check_parameters, descriptor, parameter_value
 from ..runtime.realtime import realtime_scheduling
+from ..wire.topics import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
+from ..wire.topics import REFERENCE
 
 __all__ = ['ControllerNode', 'main']
 

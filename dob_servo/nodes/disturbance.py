@@ -15,8 +15,8 @@
 """Disturbance injector: the input disturbance d on /servo/disturbance (effort[0], V)."""
 
 from .signal_source import SignalSourceNode
-from ..interface import DISTURBANCE
 from ..runtime.node import run_node
+from ..wire.topics import DISTURBANCE
 
 __all__ = ['DisturbanceNode', 'main']
 

@@ -37,7 +37,6 @@ realtime
 from array import array
 import json
 import math
-import struct
 import time
 
 from rclpy.clock import Clock as RclpyClock, ClockType
@@ -47,19 +46,19 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from .plant_realtime import RealtimeStepper
-from ..bag.cdr import decode_joint_state
-from ..bag.errors import BagError
 from ..core.config import PlantConfig
 from ..core.errors import ConfigError
 from ..core.paper import PAPER_PLANT_DEN, PAPER_PLANT_NUM
 from ..core.plant import MeasurementNoise, Plant
 from ..core.timebase import dt_to_ns
-from ..interface import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
 from ..runtime.messages import SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.params import descriptor
+from ..wire.cdr import decode_joint_state
+from ..wire.errors import WireError
+from ..wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 
 __all__ = ['main', 'PlantNode']
 
@@ -237,7 +236,7 @@ class PlantNode(Node):
         """As :meth:`read_input`, from the CDR bytes of a JointState (realtime)."""
         try:
             stamp, names, _, _, effort = decode_joint_state(data)
-        except (BagError, ValueError, struct.error) as error:  # UnicodeDecodeError too
+        except WireError as error:
             return self.accept_input(None, f'undecodable JointState ({error})', fault, None)
         value, reason = joint_value(names, effort, 'effort', self.joint)
         return self.accept_input(value, reason, fault, stamp)

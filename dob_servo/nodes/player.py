@@ -39,15 +39,15 @@ the recorded QoS (``Rosbag2QoS::adapt_offer_to_recorded_offers``).
 import sys
 import time
 
-from dob_servo import interface
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag import typedefs
-from dob_servo.bag.cdr import decode_clock
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
 from dob_servo.runtime.messages import get_message
 from dob_servo.runtime.node import run_node
 from dob_servo.runtime.params import descriptor
+from dob_servo.wire.cdr import decode_clock
+from dob_servo.wire.topics import CLOCK
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -156,8 +156,8 @@ class PlayerNode(Node):
         names = [t for t in selected if t]
         self.bag.require_topics(names)
         self.selection = names or sorted(self.bag.topics)
-        if self.clock and not names and interface.CLOCK in self.selection:
-            self.selection.remove(interface.CLOCK)  # published from the log time instead
+        if self.clock and not names and CLOCK in self.selection:
+            self.selection.remove(CLOCK)  # published from the log time instead
         remap = parse_remaps(path, remaps, self.bag.topics)
         self.publishers_by_topic = {}
         self.header_topics = set()
@@ -174,11 +174,11 @@ class PlayerNode(Node):
                 self.header_topics.add(name)
         self.clock_pub = None
         if self.clock:
-            self.clock_pub = self.create_publisher(Clock, interface.CLOCK, QoSProfile(
+            self.clock_pub = self.create_publisher(Clock, CLOCK, QoSProfile(
                 depth=depth, reliability=ReliabilityPolicy.RELIABLE))
         self.live_clock = None
         if self.sync:
-            self.create_subscription(Clock, interface.CLOCK, self._on_clock, QoSProfile(
+            self.create_subscription(Clock, CLOCK, self._on_clock, QoSProfile(
                 depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
         self.done = False
         self.published = 0

@@ -38,13 +38,13 @@ import sys
 import threading
 import time
 
-from dob_servo import interface
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
 from dob_servo.runtime.params import descriptor
+from dob_servo.wire.topics import SERVO_TOPICS
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
@@ -194,7 +194,7 @@ class RecorderNode(Node):
         if self.queue_depth < 1 or period <= 0:
             raise BagError(f'{self.output}: queue_depth must be >= 1 and discovery_period > 0')
         names = [t for t in selected if t]
-        self.selection = names or list(interface.SERVO_TOPICS)
+        self.selection = names or list(SERVO_TOPICS)
         for name in self.selection:
             if not name.startswith('/'):
                 raise BagError(f'{self.output}: topic {name!r} is not an absolute name')
@@ -207,8 +207,8 @@ class RecorderNode(Node):
         self.disk.start()
         self.topics = {}
         for name in self.selection:
-            if name in interface.SERVO_TOPICS:
-                self._subscribe(name, interface.SERVO_TOPICS[name])
+            if name in SERVO_TOPICS:
+                self._subscribe(name, SERVO_TOPICS[name])
         self._discover()
         # Wall-clock timers: with use_sim_time the node clock stands still until /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -239,7 +239,7 @@ class RecorderNode(Node):
             self.get_logger().warning(f'cannot record {name}: type {type_name} ({error})')
             return
         qos = qos_mod.request_for_offers(offers, self.queue_depth)
-        if not offers and name in interface.SERVO_TOPICS:
+        if not offers and name in SERVO_TOPICS:
             # No publisher yet: ask for what every dob_servo publisher offers
             # (reliable, transient-local), so samples sent before discovery
             # completes are still delivered from the publisher's history.

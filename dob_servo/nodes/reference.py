@@ -15,9 +15,9 @@
 """Reference node: the set-point r on /servo/reference (position[0], rad)."""
 
 from .signal_source import SignalSourceNode
-from ..interface import REFERENCE
 from ..runtime.messages import joint_state
 from ..runtime.node import run_node
+from ..wire.topics import REFERENCE
 
 __all__ = ['main', 'ReferenceNode']
 

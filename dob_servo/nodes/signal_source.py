@@ -53,9 +53,9 @@ from ..core.config import profile_spec
 from ..core.errors import DobServoError
 from ..core.signals import make_profile, PROFILE_KINDS
 from ..core.timebase import dt_to_ns
-from ..interface import CLOCK, JOINT_STATES
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.params import check_parameters, descriptor, parameter_value
+from ..wire.topics import CLOCK, JOINT_STATES
 
 __all__ = ['MAX_CATCH_UP', 'PROFILE_DECLARATIONS', 'SignalSourceNode']
 
