@@ -38,12 +38,8 @@ RUNTIME_MODULES = ('dob_servo.nodes', 'dob_servo.runtime')
 #: Files left out, with the reason (none today).
 EXEMPT_FILES: set = set()
 
-#: Lazy imports allowed, (file, imported module prefix): the reason.
-ALLOWED_IMPORTS = {
-    # The rosbag2 QoS adaptation builds rclpy QoSProfile objects for the recorder and the
-    # player; rclpy is imported inside those two functions only, never on import.
-    ('bag/qos.py', 'rclpy'),
-}
+#: Imports allowed against a rule, (file, imported module prefix) (none today).
+ALLOWED_IMPORTS: set = set()
 
 
 def module_name(path):
@@ -114,8 +110,9 @@ def test_rules_see_the_imports():
     assert {'dob_servo.wire.cdr', 'dob_servo.bag.reader'} <= found, f'series.py imports {found}'
     nodes = [module_name(p) for p in bag_free_node_files()]
     assert len(nodes) >= 4, f'node modules found: {nodes}'
-    qos = {m for m, _ in imported_modules(PACKAGE_DIR / 'bag' / 'qos.py')}
-    assert any(is_within(m, 'rclpy') for m in qos), f'lazy rclpy imports not seen: {qos}'
+    # cli.py imports the subcommands inside a function, with relative imports
+    lazy = {m for m, _ in imported_modules(PACKAGE_DIR / 'cli.py')}
+    assert 'dob_servo.report.cli' in lazy, f'lazy relative imports not seen: {lazy}'
 
 
 def test_core_imports_no_rclpy():

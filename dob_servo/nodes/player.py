@@ -39,13 +39,13 @@ the recorded QoS (``Rosbag2QoS::adapt_offer_to_recorded_offers``).
 import sys
 import time
 
-from dob_servo.bag import qos as qos_mod
 from dob_servo.bag import typedefs
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
 from dob_servo.runtime.messages import get_message
 from dob_servo.runtime.node import run_node
 from dob_servo.runtime.params import descriptor
+from dob_servo.runtime.qos import offer_for_recorded
 from dob_servo.wire.cdr import decode_clock
 from dob_servo.wire.topics import CLOCK
 from rclpy.node import Node
@@ -167,7 +167,7 @@ class PlayerNode(Node):
                 msg_type = get_message(info.type)
             except ValueError as error:
                 raise BagError(f'{path}: cannot play {name}: {error}') from None
-            offer = qos_mod.offer_for_recorded(info.offered_qos_profiles, depth)
+            offer = offer_for_recorded(info.offered_qos_profiles, depth)
             self.publishers_by_topic[name] = self.create_publisher(
                 msg_type, remap.get(name, name), offer)
             if _has_header(info.type):

@@ -44,6 +44,7 @@ from dob_servo.bag.writer import BagWriter, COMPRESSIONS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
 from dob_servo.runtime.params import descriptor
+from dob_servo.runtime.qos import request_for_offers
 from dob_servo.wire.topics import SERVO_TOPICS
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -238,7 +239,7 @@ class RecorderNode(Node):
         except ValueError as error:
             self.get_logger().warning(f'cannot record {name}: type {type_name} ({error})')
             return
-        qos = qos_mod.request_for_offers(offers, self.queue_depth)
+        qos = request_for_offers(offers, self.queue_depth)
         if not offers and name in SERVO_TOPICS:
             # No publisher yet: ask for what every dob_servo publisher offers
             # (reliable, transient-local), so samples sent before discovery
@@ -309,7 +310,7 @@ class RecorderNode(Node):
         if not endpoints or topic.subscription.get_publisher_count() >= len(endpoints):
             return  # every publisher is matched: nothing to adapt
         offers = [qos_mod.profile_to_dict(e.qos_profile) for e in endpoints]
-        wanted = qos_mod.request_for_offers(offers, self.queue_depth)
+        wanted = request_for_offers(offers, self.queue_depth)
         current = topic.subscription.qos_profile
         if (current.durability == wanted.durability
                 and current.reliability == wanted.reliability):
