@@ -22,7 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Packages whose every function is annotated.
-TYPED_PATHS = ['dob_servo/core']
+TYPED_PATHS = ['dob_servo/core', 'dob_servo/wire', 'dob_servo/bag']
 
 
 @pytest.mark.linter

@@ -112,7 +112,7 @@ def read_metadata(bag_dir: str) -> dict[str, Any]:
     return info
 
 
-def _one_line(error):
+def _one_line(error: BaseException) -> str:
     return ' '.join(str(error).split()) or type(error).__name__
 
 
@@ -262,8 +262,8 @@ class BagReader:
             self.metadata = self._embedded_metadata()
         return self
 
-    def _embedded_metadata(self):
-        found = {}
+    def _embedded_metadata(self) -> dict[str, Any]:
+        found: dict[str, Any] = {}
         try:
             for record in self._reader.iter_metadata():
                 if record.name == 'rosbag2' and 'serialized_metadata' in record.metadata:
@@ -369,13 +369,13 @@ class BagReader:
             raise BagError(f'{self.mcap_path}: corrupt MCAP data ({_one_line(error)})') from None
 
 
-def _format_stamp(ns):
+def _format_stamp(ns: int) -> str:
     stamp = datetime.datetime.fromtimestamp(ns // 1_000_000_000)
     return f'{stamp:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} ({ns // 1_000_000_000}.' \
         f'{ns % 1_000_000_000:09d})'
 
 
-def _format_size(size):
+def _format_size(size: float) -> str:
     for unit in ('B', 'KiB', 'MiB', 'GiB'):
         if size < 1024 or unit == 'GiB':
             return f'{size:.1f} {unit}' if unit != 'B' else f'{size} B'
@@ -470,7 +470,7 @@ def info_main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog=prog, description='Summarise a rosbag2 MCAP bag.')
     parser.add_argument('bag', help='bag directory or .mcap file')
 
-    def action(args):
+    def action(args: Optional[Sequence[str]]) -> int:
         options = parser.parse_args(args)
         with BagReader(options.bag) as bag:
             print(info_text(bag))

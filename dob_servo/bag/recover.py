@@ -40,7 +40,7 @@ import yaml
 __all__ = ['main', 'recover_bag', 'scan_mcap']
 
 
-def _find_mcap(bag_dir):
+def _find_mcap(bag_dir: str) -> tuple[str, str]:
     if os.path.isfile(bag_dir) and bag_dir.endswith('.mcap'):
         return os.path.dirname(os.path.abspath(bag_dir)), os.path.basename(bag_dir)
     if not os.path.isdir(bag_dir):
@@ -58,12 +58,12 @@ def _find_mcap(bag_dir):
 class _Scan:
     """Everything readable in an MCAP file, in file order."""
 
-    def __init__(self):
-        self.header = None
-        self.schemas = {}
-        self.channels = {}
-        self.messages = []
-        self.rosbag2 = {}
+    def __init__(self) -> None:
+        self.header: Optional[Header] = None
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.messages: list[tuple[int, int, bytes, int]] = []
+        self.rosbag2: dict[str, Any] = {}
         self.compression = ''
         self.complete = False
         self.problem = ''
@@ -119,7 +119,7 @@ def scan_mcap(path: str) -> '_Scan':
     return scan
 
 
-def _take(scan, record):
+def _take(scan: '_Scan', record: Any) -> None:
     if isinstance(record, Header):
         scan.header = record
     elif isinstance(record, Schema):
@@ -138,8 +138,8 @@ def _take(scan, record):
             scan.rosbag2 = loaded
 
 
-def _topic_records(scan):
-    topics = {}
+def _topic_records(scan: '_Scan') -> dict[int, dict[str, Any]]:
+    topics: dict[int, dict[str, Any]] = {}
     for channel in scan.channels.values():
         schema = scan.schemas.get(channel.schema_id)
         topics[channel.id] = {
@@ -259,7 +259,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--keep-original', action='store_true',
                         help='keep a rewritten MCAP file as <name>.mcap.truncated')
 
-    def action(args):
+    def action(args: Optional[Sequence[str]]) -> int:
         options = parser.parse_args(args)
         result = recover_bag(options.bag, keep_original=options.keep_original)
         how = 'rewrote' if result['rewritten'] else 'reindexed'

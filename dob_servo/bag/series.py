@@ -96,16 +96,16 @@ class RunData:
     bag_dir: str = ''
 
 
-def _first(values):
+def _first(values: NDArray[np.float64]) -> float:
     return values[0] if len(values) else np.nan
 
 
-def _joint_series(rows, names):
+def _joint_series(rows: Sequence[Sequence[float]], names: Sequence[str]) -> Series:
     arrays = {name: np.array([r[i] for r in rows], dtype=float) for i, name in enumerate(names)}
     return arrays
 
 
-def _state_series(bag_dir, topic, rows):
+def _state_series(bag_dir: str, topic: str, rows: Sequence[Any]) -> Series:
     fields = _STATE_FIELDS[topic]
     if not rows:
         return {name: np.zeros(0) for name in fields + ('log_t',)}
@@ -125,7 +125,7 @@ def _state_series(bag_dir, topic, rows):
     return series
 
 
-def _decode(topic, log_time, data):
+def _decode(topic: str, log_time: int, data: bytes) -> tuple[Any, ...]:
     """Return the row of one message of a servo topic (times in s, state log time in ns)."""
     if topic in _STATE_FIELDS:
         return log_time, cdr.decode_float64_multi_array(data)
@@ -135,12 +135,13 @@ def _decode(topic, log_time, data):
     return log_time * 1e-9, stamp * 1e-9, _first(pos), _first(vel), _first(eff)
 
 
-def _read(bag_dir, wanted, require):
+def _read(bag_dir: str, wanted: Iterable[str],
+          require: Iterable[str]) -> tuple[RunData, dict[str, list[Any]]]:
     """Read the rows of the `wanted` topics present in a bag; return (RunData, rows)."""
     with BagReader(bag_dir) as bag:
         bag.require_topics(require)
         present = [t for t in wanted if t in bag.topics]
-        rows = {t: [] for t in present}
+        rows: dict[str, list[Any]] = {t: [] for t in present}
         for topic, log_time, data, _ in bag.messages(present):
             try:
                 rows[topic].append(_decode(topic, log_time, data))

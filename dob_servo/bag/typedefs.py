@@ -67,7 +67,7 @@ def split_type(type_name: str) -> tuple[str, str]:
     return match.group(1), match.group(2)
 
 
-def _prefixes():
+def _prefixes() -> list[str]:
     paths = os.environ.get('AMENT_PREFIX_PATH', '')
     return [p for p in paths.split(os.pathsep) if p]
 
@@ -107,7 +107,7 @@ def share_directory(package: str) -> str:
     raise BagError(f'package {package!r} not found under AMENT_PREFIX_PATH')
 
 
-def _read_msg(type_name):
+def _read_msg(type_name: str) -> tuple[str, str]:
     package, name = split_type(type_name)
     path = os.path.join(share_directory(package), 'msg', name + '.msg')
     try:
@@ -117,7 +117,7 @@ def _read_msg(type_name):
         raise BagError(f'{path}: no message definition for {type_name} ({error.strerror})')
 
 
-def _dependencies(text, package):
+def _dependencies(text: str, package: str) -> list[str]:
     found = set()
     for match in _FIELD_TYPE_RE.finditer(text):
         field_type = match.group(1)
@@ -150,7 +150,7 @@ def message_definition(type_name: str) -> str:
     """
     seen = set()
 
-    def append(name, depth):
+    def append(name: str, depth: int) -> str:
         if depth <= 0:
             raise BagError(f'reached max recursion depth resolving definition of {type_name}')
         package, text = _read_msg(name)
@@ -164,7 +164,7 @@ def message_definition(type_name: str) -> str:
     return append(type_name, 50)
 
 
-def _canonical(type_name):
+def _canonical(type_name: str) -> str:
     package, name = split_type(type_name)
     return f'{package}/msg/{name}'
 

@@ -71,11 +71,11 @@ class _UnbufferedFile:
     a killed recorder leaves all complete chunks on disk.
     """
 
-    def __init__(self, path):
+    def __init__(self, path: str) -> None:
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._pos = 0
 
-    def write(self, data):
+    def write(self, data: bytes) -> int:
         view = memoryview(data)
         while view:
             written = os.write(self._fd, view)
@@ -83,13 +83,13 @@ class _UnbufferedFile:
         self._pos += len(data)
         return len(data)
 
-    def tell(self):
+    def tell(self) -> int:
         return self._pos
 
-    def flush(self):
+    def flush(self) -> None:
         pass
 
-    def close(self):
+    def close(self) -> None:
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
@@ -351,7 +351,7 @@ class BagWriter:
         return bag_metadata(self.file_name, list(self._topics.values()),
                             ros_distro=self.ros_distro, custom_data=self.custom_data)
 
-    def _write_metadata_record(self):
+    def _write_metadata_record(self) -> None:
         serialized = yamlfmt.dump(self.metadata()) + '\n'
         self._writer.add_metadata('rosbag2', {'serialized_metadata': serialized})
 

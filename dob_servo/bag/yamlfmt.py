@@ -33,7 +33,7 @@ _RESERVED = frozenset((
     'y', 'n', 'yes', 'no', 'true', 'false', 'on', 'off', 'null', '~'))
 
 
-def _scalar(value):
+def _scalar(value: Any) -> str:
     if value is None:
         return '~'
     if isinstance(value, bool):
@@ -48,7 +48,7 @@ def _scalar(value):
     return json.dumps(text)
 
 
-def _emit(value, indent, lines, prefix):
+def _emit(value: Any, indent: int, lines: list[str], prefix: str) -> None:
     """Append the lines of ``value``; ``prefix`` is what precedes it on its first line."""
     pad = ' ' * indent
     if isinstance(value, dict) and value:
@@ -77,7 +77,7 @@ def _emit(value, indent, lines, prefix):
         lines.append(prefix + _flat(value))
 
 
-def _flat(value):
+def _flat(value: Any) -> str:
     if isinstance(value, dict):
         return '~' if not value else '{}'
     if isinstance(value, list):
