@@ -16,10 +16,12 @@
 The ``report`` executable on bags written from the offline simulator (no DDS).
 
 The six paper runs are simulated once and written as bags in the layout of
-``scripts/paper.sh``; the CLI runs on them as a subprocess and its JSON is
-checked against numbers computed here, directly from the simulator arrays
-(numpy only, not the report code). Bad input must give one line on stderr,
-exit code 2 and no traceback.
+``scripts/paper.sh``; the CLI runs on them and its JSON is checked against
+numbers computed here, directly from the simulator arrays (numpy only, not
+the report code). Bad input must give one line on stderr, exit code 2 and no
+traceback. The paper report and one bad input run the installed executable
+as a subprocess (exit code, no traceback); the other cases call its
+``main(argv)`` in this process, where an escaping exception fails the test.
 """
 
 import json
@@ -33,6 +35,7 @@ import sys
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core import loops, paper, timeresp
 from dob_servo.core.xferfcn import TransferFunction
+from dob_servo.report import cli as report_cli
 from dob_servo.report import synthetic
 from dob_servo.wire import cdr, topics
 import numpy as np
@@ -54,6 +57,18 @@ def run_report(*args):
     env = dict(os.environ, MPLBACKEND='Agg')
     return subprocess.run(report_command() + [str(a) for a in args], capture_output=True,
                           text=True, env=env, timeout=300)
+
+
+@pytest.fixture
+def report_main(capsys):
+    """Return ``run(*args)``: the report CLI's ``main(argv)`` run here, as a CompletedProcess."""
+    def run(*args):
+        capsys.readouterr()
+        argv = [str(a) for a in args]
+        returncode = report_cli.main(argv)
+        captured = capsys.readouterr()
+        return subprocess.CompletedProcess(argv, returncode, captured.out, captured.err)
+    return run
 
 
 def strict_json(path):
@@ -242,10 +257,10 @@ def test_predictions_are_the_continuous_loop(paper_report):
 
 # -- BAG... mode -----------------------------------------------------------------------------
 
-def test_two_bags_compared(paper_dir, tmp_path):
+def test_two_bags_compared(paper_dir, tmp_path, report_main):
     out, results = paper_dir
-    proc = run_report(out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob',
-                      '--out', tmp_path / 'r', '--no-figures')
+    proc = report_main(out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob',
+                       '--out', tmp_path / 'r', '--no-figures')
     assert proc.returncode == 0, f'report failed: {proc.stderr}'
     data = strict_json(tmp_path / 'r' / 'report.json')
     assert [s['dob_enabled'] for s in data['runs']] == [False, True], \
@@ -259,14 +274,14 @@ def test_two_bags_compared(paper_dir, tmp_path):
     assert 'ratio' in proc.stdout, f'no comparison on stdout:\n{proc.stdout}'
 
 
-def test_params_file_changes_the_models(paper_dir, tmp_path):
+def test_params_file_changes_the_models(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
     params = tmp_path / 'slow_q.yaml'
     params.write_text('/controller:\n  ros__parameters:\n    dob.tau: 0.01\n', encoding='utf-8')
-    proc = run_report(out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob',
-                      '--out', tmp_path / 'r', '--no-figures', '--params-file',
-                      str(Path(__file__).resolve().parents[1] / 'config' / 'paper.yaml'),
-                      '--params-file', params)
+    proc = report_main(out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob',
+                       '--out', tmp_path / 'r', '--no-figures', '--params-file',
+                       str(Path(__file__).resolve().parents[1] / 'config' / 'paper.yaml'),
+                       '--params-file', params)
     assert proc.returncode == 0, f'report failed: {proc.stderr}'
     data = strict_json(tmp_path / 'r' / 'report.json')
     assert data['models']['q']['tau'] == pytest.approx(0.01), f'tau {data['models']['q']}'
@@ -294,24 +309,24 @@ def test_missing_bag(paper_dir, tmp_path):
     assert not (tmp_path / 'r' / 'report.json').exists(), 'a report was written for bad input'
 
 
-def test_truncated_mcap(paper_dir, tmp_path):
+def test_truncated_mcap(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
     bag = tmp_path / 'cut'
     shutil.copytree(out / 'sine_disturbance' / 'pid', bag)
     mcap_file = next(bag.glob('*.mcap'))
     os.truncate(mcap_file, mcap_file.stat().st_size // 2)
-    proc = run_report(out / 'sine_disturbance' / 'pid_dob', bag, '--out', tmp_path / 'r')
+    proc = report_main(out / 'sine_disturbance' / 'pid_dob', bag, '--out', tmp_path / 'r')
     assert_one_line_error(proc, mcap_file.name)
 
 
-def test_not_a_bag(tmp_path):
+def test_not_a_bag(tmp_path, report_main):
     junk = tmp_path / 'junk.mcap'
     junk.write_text('this is not an mcap file\n', encoding='utf-8')
-    proc = run_report(junk, junk, '--out', tmp_path / 'r')
+    proc = report_main(junk, junk, '--out', tmp_path / 'r')
     assert_one_line_error(proc, junk.name)
 
 
-def test_bag_without_controller_state(tmp_path):
+def test_bag_without_controller_state(tmp_path, report_main):
     bag = tmp_path / 'plant_only'
     label = ','.join(topics.PLANT_STATE_FIELDS)
     with BagWriter(str(bag)) as writer:
@@ -319,30 +334,30 @@ def test_bag_without_controller_state(tmp_path):
         for k in range(10):
             writer.write(cid, k * 1_000_000, cdr.encode_float64_multi_array(
                 label, [k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
-    proc = run_report(bag, bag, '--out', tmp_path / 'r')
+    proc = report_main(bag, bag, '--out', tmp_path / 'r')
     assert_one_line_error(proc, bag, topics.CONTROLLER_STATE)
 
 
-def test_unknown_required_topic(paper_dir, tmp_path):
+def test_unknown_required_topic(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
     bag = out / 'step_disturbance' / 'pid'
-    proc = run_report(bag, out / 'step_disturbance' / 'pid_dob', '--out', tmp_path / 'r',
-                      '--require', '/no/such/topic')
+    proc = report_main(bag, out / 'step_disturbance' / 'pid_dob', '--out', tmp_path / 'r',
+                       '--require', '/no/such/topic')
     assert_one_line_error(proc, bag, '/no/such/topic')
 
 
-def test_paper_layout_incomplete(paper_dir, tmp_path):
+def test_paper_layout_incomplete(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
     partial = tmp_path / 'partial'
     shutil.copytree(out / 'step_disturbance', partial / 'step_disturbance')
-    proc = run_report('--paper', partial, '--out', partial)
+    proc = report_main('--paper', partial, '--out', partial)
     assert_one_line_error(proc, 'sine_disturbance', 'missing')
 
 
-def test_missing_params_file(paper_dir, tmp_path):
+def test_missing_params_file(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
-    proc = run_report(out / 'step_disturbance' / 'pid', out / 'step_disturbance' / 'pid_dob',
-                      '--out', tmp_path / 'r', '--params-file', tmp_path / 'none.yaml')
+    proc = report_main(out / 'step_disturbance' / 'pid', out / 'step_disturbance' / 'pid_dob',
+                       '--out', tmp_path / 'r', '--params-file', tmp_path / 'none.yaml')
     assert_one_line_error(proc, 'none.yaml')
 
 
