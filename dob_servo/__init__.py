@@ -14,4 +14,6 @@
 
 """PID position control with a disturbance observer (DOB) for one servo axis."""
 
+__all__ = ['__version__']
+
 __version__ = '0.1.0'

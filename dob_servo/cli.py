@@ -35,6 +35,8 @@ from .core.config import experiment_from_files
 from .core.errors import DobServoError
 from .core.simulate import simulate
 
+__all__ = ['main', 'simulate_main']
+
 
 def _amplitude(y, t, start):
     window = y[t >= start]
