@@ -39,7 +39,8 @@ from ros_helpers import FIELD, Loop, NodeProcess, NODES, PATIENCE
 
 rclpy = pytest.importorskip('rclpy')
 
-pytestmark = pytest.mark.ros
+#: Every test runs the servo nodes as processes for seconds.
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 TOL = 1e-9
 COMPARED = ('t', 'r', 'y', 'u_r', 'delta', 'u', 'dob_enabled')
 

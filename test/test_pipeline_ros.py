@@ -36,7 +36,8 @@ import pytest
 
 from ros_helpers import BIN, node_env, NodeProcess, REPO
 
-pytestmark = pytest.mark.ros
+#: Every test runs the servo nodes as processes for seconds.
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 STEPS = 600
 
 

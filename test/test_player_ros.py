@@ -93,6 +93,7 @@ def node():
     rclpy.shutdown()
 
 
+@pytest.mark.slow
 def test_paced_replay_with_remap_and_clock(node, tmp_path):
     bag = str(tmp_path / 'rec')
     n = 300
@@ -122,6 +123,7 @@ def test_paced_replay_with_remap_and_clock(node, tmp_path):
     node.destroy_subscription(csub)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('clock_every', [1, 10])
 def test_sync_to_clock_feeds_lockstep_loop(node, tmp_path, clock_every):
     """Every step's d arrives; with /clock every 10 steps thanks to sync_lookahead."""
@@ -179,6 +181,7 @@ def call(node, future, what):
     return future.result()
 
 
+@pytest.mark.slow
 def test_start_paused_then_started_at_runtime(node, tmp_path):
     """A player started paused sends nothing until start_paused is set false at run time."""
     bag = str(tmp_path / 'rec')

@@ -221,6 +221,7 @@ def check_mcap(bag_dir, expected):
             f'{n} messages in file order, expected {sum(expected.values())}'
 
 
+@pytest.mark.slow
 def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
     bag = str(tmp_path / 'run')
     n = 1500
@@ -252,6 +253,7 @@ def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
         node.destroy_publisher(t)
 
 
+@pytest.mark.slow
 def test_sigkill_then_recover_lz4(node, tmp_path):
     bag = str(tmp_path / 'killed')
     n = 600

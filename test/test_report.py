@@ -127,6 +127,7 @@ def sine_ratio(results):
 
 # -- the paper report ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_paper_report_exit_code_and_files(paper_report):
     proc, data, out, _ = paper_report
     assert proc.returncode == 0, f'report failed ({proc.returncode}): {proc.stderr}'
