@@ -53,7 +53,8 @@ def time_cli(paper_dir, out, repeats):
     for _ in range(repeats):
         start = time.perf_counter()
         proc = subprocess.run([sys.executable, '-m', 'dob_servo.report', '--paper', paper_dir,
-                               '--out', out], capture_output=True, text=True, cwd=REPO)
+                               '--out', out, '--overwrite'], capture_output=True, text=True,
+                              cwd=REPO)
         times.append(time.perf_counter() - start)
         if proc.returncode != 0:
             raise SystemExit(f'report failed ({proc.returncode}): {proc.stderr.strip()}')

@@ -1,11 +1,34 @@
 #!/usr/bin/env bash
 # The main job: the paper's three experiments, each with PID and PID+DOB, run over
 # ROS 2 with the real nodes (lockstep), recorded as MCAP bags, then the report.
-#   scripts/paper.sh [OUT]        (default OUT: runs/paper)
+#   scripts/paper.sh [--overwrite] [OUT]        (default OUT: runs/paper)
 # Lays out OUT/<experiment>/<pid|pid_dob>/ (bag directories) and OUT/report.md.
+# An OUT that is not empty is refused (exit 2) unless --overwrite, which replaces
+# the files the runs and the report write and keeps every other file in OUT.
 set -euo pipefail
+overwrite=()
+positional=()
+for arg in "$@"; do
+  case "$arg" in
+    --overwrite) overwrite=(--overwrite) ;;
+    -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
+    -*) echo "paper.sh: unknown option '$arg'" >&2; echo "usage: $0 [--overwrite] [OUT]" >&2; exit 2 ;;
+    *) positional+=("$arg") ;;
+  esac
+done
+[ ${#positional[@]} -le 1 ] || { echo "usage: $0 [--overwrite] [OUT]" >&2; exit 2; }
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-out="${1:-$repo/runs/paper}"
+out="${positional[0]:-$repo/runs/paper}"
+out="${out%"${out##*[!/]}"}"  # drop trailing slashes
+out="${out:-/}"
+# Nothing is deleted or overwritten unless asked: checked before any run starts.
+if [ -e "$out" ] || [ -L "$out" ]; then
+  [ -d "$out" ] || { echo "paper.sh: $out exists and is not a directory, will not replace it" >&2; exit 2; }
+  if [ ${#overwrite[@]} -eq 0 ] && [ -n "$(ls -A -- "$out")" ]; then
+    echo "paper.sh: $out exists and is not empty, will not overwrite it (--overwrite replaces the runs' bags, logs and report, and keeps the rest)" >&2
+    exit 2
+  fi
+fi
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
 [ -x "$venv/bin/python" ] || { echo "paper.sh: no $venv; run scripts/setup.sh first" >&2; exit 1; }
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -21,9 +44,9 @@ for experiment in "${experiments[@]}"; do
     n=$((n + 1))
     echo "paper.sh: [$n/$total] $experiment / $controller ..."
     mkdir -p "$out/$experiment"
-    bash "$repo/scripts/run_experiment.sh" "$experiment" "$controller" \
-      "$out/$experiment/$controller" lockstep | sed 's/^/    /'
+    bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} "$experiment" \
+      "$controller" "$out/$experiment/$controller" lockstep | sed 's/^/    /'
   done
 done
 echo "paper.sh: $total runs in $((SECONDS - start)) s; writing the report"
-"$venv/bin/report" --paper "$out" --out "$out"
+"$venv/bin/report" --paper "$out" --out "$out" ${overwrite[@]+"${overwrite[@]}"}

@@ -1,13 +1,28 @@
 #!/usr/bin/env bash
 # Run one experiment over ROS 2 with the real nodes, no launch file:
-#   scripts/run_experiment.sh EXPERIMENT CONTROLLER OUT [MODE]
+#   scripts/run_experiment.sh [--overwrite] EXPERIMENT CONTROLLER OUT [MODE]
 # EXPERIMENT: step_disturbance | sine_disturbance | sine_tracking (config/experiments/)
 # CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
-# OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output.
+# OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output
+# (a trailing slash on OUT is dropped: the log goes beside the bag).
+# An OUT that is not empty, or an existing OUT.log, is refused (exit 2) unless --overwrite;
+# --overwrite replaces only the bag's metadata.yaml and *.mcap (the recorder's
+# overwrite) and OUT.log, every other file in OUT stays.
 set -euo pipefail
 set -m  # each background node in its own process group, so a signal reaches all of it
 
-usage() { echo "usage: $0 EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2; exit 2; }
+usage() { echo "usage: $0 [--overwrite] EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2; exit 2; }
+overwrite=0
+positional=()
+for arg in "$@"; do
+  case "$arg" in
+    --overwrite) overwrite=1 ;;
+    -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
+    -*) echo "run_experiment.sh: unknown option '$arg'" >&2; usage ;;
+    *) positional+=("$arg") ;;
+  esac
+done
+set -- ${positional[@]+"${positional[@]}"}
 [ $# -ge 3 ] && [ $# -le 4 ] || usage
 experiment=$1 controller=$2 out=$3 mode=${4:-lockstep}
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -17,6 +32,27 @@ case "$controller" in pid|pid_dob) ;; *) echo "run_experiment.sh: unknown contro
 case "$mode" in lockstep|realtime) ;; *) echo "run_experiment.sh: unknown mode '$mode' (lockstep or realtime)" >&2; exit 2;; esac
 [ -f "$config/experiments/$experiment.yaml" ] || {
   echo "run_experiment.sh: unknown experiment '$experiment' (have: $(cd "$config/experiments" && ls ./*.yaml | sed 's|./||; s|.yaml||' | tr '\n' ' '))" >&2; exit 2; }
+
+# Nothing is deleted or overwritten unless asked: these checks come before any node starts.
+out="${out%"${out##*[!/]}"}"  # drop trailing slashes
+case "$(basename -- "${out:-/}")" in
+  /|.|..) echo "run_experiment.sh: OUT '$3' must name a bag directory to create" >&2; exit 2;;
+esac
+log="$out.log"
+ready="$out.ready"
+recording=0
+[ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ] && recording=1
+if [ "$recording" -eq 1 ] && { [ -e "$out" ] || [ -L "$out" ]; }; then
+  [ -d "$out" ] || { echo "run_experiment.sh: $out exists and is not a directory, will not replace it" >&2; exit 2; }
+  if [ "$overwrite" -eq 0 ] && [ -n "$(ls -A -- "$out")" ]; then
+    echo "run_experiment.sh: $out exists and is not empty, will not overwrite it (--overwrite replaces its metadata.yaml and *.mcap, and keeps the rest)" >&2
+    exit 2
+  fi
+fi
+if [ -d "$log" ]; then echo "run_experiment.sh: $log is a directory, will not replace it" >&2; exit 2; fi
+if [ -e "$log" ] && [ "$overwrite" -eq 0 ]; then
+  echo "run_experiment.sh: $log exists, will not overwrite it (--overwrite replaces it)" >&2; exit 2
+fi
 [ -x "$venv/bin/plant" ] || { echo "run_experiment.sh: no $venv; run scripts/setup.sh first" >&2; exit 1; }
 
 # shellcheck disable=SC1091
@@ -32,7 +68,6 @@ fi
 params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
         --params-file "$config/experiments/$experiment.yaml")
 mkdir -p "$(dirname "$out")"
-log="$out.log"
 : >"$log"
 pids=()
 names=()
@@ -65,15 +100,14 @@ stop_one() {  # stop_one INDEX: SIGTERM, wait up to 30 s, then SIGKILL; sets rc
 # controller; /clock: the use_sim_time clocks of controller, reference and
 # disturbance, which step the sources, and the recorder's clock and recording).
 js_subscribers=1 clock_subscribers=3 state_subscribers=0
-recording=0
-ready="$out.ready"
-rm -f "$ready"
-if [ -x "$venv/bin/recorder" ] && [ "${DOB_SERVO_RECORD:-1}" = 1 ]; then
-  rm -rf "$out"
+rm -f "$ready"  # a stale one of a killed run
+if [ "$recording" -eq 1 ]; then
+  recorder_args=()
+  [ "$overwrite" -eq 1 ] && recorder_args=(-p overwrite:=true)
   start recorder "$venv/bin/recorder" --ros-args "${params[@]}" -p "output:=$out" \
-    -p use_sim_time:=true -p "ready_file:=$ready" -p ready_publishers:=4
+    -p use_sim_time:=true -p "ready_file:=$ready" -p ready_publishers:=4 \
+    ${recorder_args[@]+"${recorder_args[@]}"}
   js_subscribers=2 clock_subscribers=5 state_subscribers=1
-  recording=1
 fi
 # In realtime the controller's executor thread goes SCHED_FIFO 60 (below the
 # plant's threads; dob_servo.runtime.realtime.REALTIME_CONTROLLER_PRIORITY) once the loop

@@ -18,7 +18,7 @@ import os
 
 from dob_servo.bag import reader as bag_reader
 from dob_servo.bag import typedefs
-from dob_servo.bag.errors import BagError
+from dob_servo.bag.errors import BagError, OutputExistsError
 from dob_servo.bag.recover import main as recover_main
 from dob_servo.bag.series import load_run
 from dob_servo.bag.writer import BagWriter
@@ -79,12 +79,12 @@ def test_truncated_recover_and_errors(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert 'truncated' in err and mcap_path in err and len(err.splitlines()) == 1, err
     assert recover_main([bag]) == 0
-    run = load_run(bag, require=(topics.DISTURBANCE,))
+    run = load_run(bag + '.recovered', require=(topics.DISTURBANCE,))
     n = len(run.disturbance['value'])
     assert 0 < n < 3000
     assert list(run.disturbance['value']) == [float(k) for k in range(n)]
     with pytest.raises(BagError, match='no topic /servo/controller_state'):
-        load_run(bag)
+        load_run(bag + '.recovered')
     assert issubclass(BagError, DobServoError)
     assert bag_reader.info_main([str(tmp_path / 'none')]) == 1
     with open(tmp_path / 'x.mcap', 'wb') as stream:
@@ -101,3 +101,23 @@ def test_refuses_overwrite(tmp_path):
     with BagWriter(bag, overwrite=True) as writer:
         writer.add_topic(topics.CLOCK, topics.CLOCK_TYPE)
     assert set(bag_reader.BagReader(bag).open().topics) == {topics.CLOCK}
+
+
+def test_overwrite_keeps_user_files(tmp_path):
+    bag = tmp_path / 'thesis'
+    (bag / 'sub').mkdir(parents=True)
+    (bag / 'thesis.txt').write_bytes(b'chapter 1\n')
+    (bag / 'sub' / 'data.csv').write_bytes(b't,y\n')
+    with pytest.raises(OutputExistsError, match='already exists'):
+        write(str(bag), 3)
+    assert sorted(os.listdir(bag)) == ['sub', 'thesis.txt'], 'a refused writer wrote files'
+    for name in (topics.DISTURBANCE, topics.CLOCK):  # an earlier bag, then its replacement
+        with BagWriter(str(bag), overwrite=True) as writer:
+            writer.add_topic(name, topics.JOINT_STATE_TYPE)
+    assert set(bag_reader.BagReader(str(bag)).open().topics) == {topics.CLOCK}, 'not replaced'
+    assert (bag / 'thesis.txt').read_bytes() == b'chapter 1\n', 'thesis.txt changed'
+    assert (bag / 'sub' / 'data.csv').read_bytes() == b't,y\n', 'sub/data.csv changed'
+    empty = tmp_path / 'empty'
+    empty.mkdir()
+    write(str(empty), 3)  # an empty directory is taken without overwrite
+    assert bag_reader.read_metadata(str(empty))['message_count'] == 3, 'empty directory refused'

@@ -274,7 +274,12 @@ def test_sigkill_then_recover_lz4(node, tmp_path):
         'a SIGKILLed recorder cannot have written metadata.yaml'
     with pytest.raises(bag_reader.BagError, match='truncated'):
         bag_reader.BagReader(bag).open()
+    with open(mcap_path, 'rb') as stream:
+        killed = stream.read()
     assert recover_main([bag]) == 0, 'recover failed on the killed bag'
+    with open(mcap_path, 'rb') as stream:
+        assert stream.read() == killed, 'recover changed the killed bag'
+    bag, mcap_path = bag + '.recovered', os.path.join(bag + '.recovered', 'killed_0.mcap')
     info = bag_reader.read_metadata(bag)
     total = info['message_count']
     assert total > 0.5 * 6 * n, f'only {total} messages recovered'
@@ -306,6 +311,26 @@ def test_sigterm_exit_zero_and_refuses_overwrite(tmp_path):
     proc = start_recorder(bag, 'overwrite:=true', ready_file=tmp_path / 'overwrite.ready')
     code, _, err = stop(proc)
     assert code == 0, err
+
+
+def test_user_directory_refused_then_overwrite_keeps_user_files(tmp_path):
+    bag = tmp_path / 'thesis'
+    (bag / 'sub').mkdir(parents=True)
+    (bag / 'thesis.txt').write_bytes(b'chapter 1\n')
+    (bag / 'sub' / 'data.csv').write_bytes(b't,y\n')
+    user = {'thesis.txt': b'chapter 1\n', 'sub/data.csv': b't,y\n'}
+    proc = start_recorder(f'{bag}/')
+    _, err = proc.communicate(timeout=PATIENCE)
+    assert proc.returncode == 2, f'exit code {proc.returncode} for a user directory: {err}'
+    assert str(bag) in err and 'overwrite:=true' in err and 'Traceback' not in err, err
+    assert sorted(os.listdir(bag)) == ['sub', 'thesis.txt'], 'a refused recorder wrote files'
+    proc = start_recorder(f'{bag}/', 'overwrite:=true', ready_file=tmp_path / 'user.ready')
+    code, _, err = stop(proc, signal.SIGTERM)
+    assert code == 0, err
+    assert sorted(os.listdir(bag)) == ['metadata.yaml', 'sub', 'thesis.txt', 'thesis_0.mcap'], \
+        f'unexpected files after overwrite:=true: {sorted(os.listdir(bag))}'
+    for name, data in user.items():
+        assert (bag / name).read_bytes() == data, f'overwrite:=true changed {name}'
 
 
 def test_bad_parameters_one_line_error(tmp_path):

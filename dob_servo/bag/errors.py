@@ -16,7 +16,7 @@
 
 from dob_servo.core.errors import DobServoError
 
-__all__ = ['BagError']
+__all__ = ['BagError', 'OutputExistsError']
 
 
 class BagError(DobServoError):
@@ -25,4 +25,13 @@ class BagError(DobServoError):
 
     The message names the file and the problem in one line, so command-line
     tools print it as it is, without a traceback.
+    """
+
+
+class OutputExistsError(BagError):
+    """
+    An output exists and is not empty, and overwriting it was not asked for.
+
+    A user error: command-line tools exit with code 2 on it. The message
+    names the path and the option that allows replacing it.
     """

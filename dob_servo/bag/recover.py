@@ -18,10 +18,16 @@ Recover (reindex) a bag whose recorder was killed: ``dob-servo bag recover``.
 A recorder killed with SIGKILL leaves an MCAP file without summary and
 footer, and no ``metadata.yaml``. Every chunk it completed is on disk. This
 module reads the file record by record up to the last complete (and CRC
-valid) chunk, writes a new, finalised MCAP file with those messages (same
-schemas, channels with their metadata, compression) in place of the old
-one, and writes ``metadata.yaml``. A complete MCAP file is only reindexed:
-``metadata.yaml`` is rebuilt from it, the file is not touched.
+valid) chunk and writes a new, finalised MCAP file with those messages (same
+schemas, channels with their metadata, compression) and ``metadata.yaml``.
+A complete MCAP file is only reindexed: copied as it is, with a rebuilt
+``metadata.yaml``.
+
+The output goes beside the bag (``BAG.recovered/``) unless ``in_place``;
+a non-empty output is refused unless ``overwrite``. Files are written under
+temporary names (``*.recovering``, ``metadata.yaml.tmp``) and renamed once
+complete, so a failure (a full disk) leaves the bag as it was and no
+temporary file behind; a stale temporary file of a crashed run is replaced.
 """
 
 import argparse
@@ -30,14 +36,16 @@ import shutil
 from typing import Any, Optional, Sequence
 
 from dob_servo.bag import qos as qos_mod
-from dob_servo.bag.errors import BagError
+from dob_servo.bag.errors import BagError, OutputExistsError
 from dob_servo.bag.reader import MCAP_MAGIC, run_cli
-from dob_servo.bag.writer import bag_metadata, BagWriter, METADATA_FILE, write_metadata_yaml
+from dob_servo.bag.writer import bag_metadata, BagWriter, METADATA_FILE, RECOVERING_SUFFIX
+from dob_servo.bag.writer import refuse_existing_output, remove_bag_files, remove_if_present
+from dob_servo.bag.writer import write_metadata_yaml
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk, StreamReader
 import yaml
 
-__all__ = ['main', 'recover_bag', 'scan_mcap']
+__all__ = ['default_output', 'main', 'recover_bag', 'scan_mcap']
 
 
 def _find_mcap(bag_dir):
@@ -162,17 +170,113 @@ def _topic_records(scan):
     return topics
 
 
-def recover_bag(bag_dir: str, keep_original: bool = False,
+def default_output(bag: str) -> str:
+    """
+    Return where ``bag recover`` writes by default: beside the original.
+
+    Parameters
+    ----------
+    bag : str
+        The bag directory, or its ``.mcap`` file.
+
+    Returns
+    -------
+    str
+        ``BAG.recovered`` for a directory, ``NAME.recovered`` beside a file
+        ``NAME.mcap``.
+
+    """
+    path = os.path.normpath(bag)
+    if os.path.isfile(path) and path.endswith('.mcap'):
+        path = path[:-len('.mcap')]
+    return path + '.recovered'
+
+
+def _destination(bag_dir, output, in_place, overwrite):
+    if in_place:
+        if output is not None:
+            raise OutputExistsError('give either an output directory or --in-place, not both')
+        return bag_dir
+    if os.path.exists(output) and os.path.samefile(output, bag_dir):
+        raise OutputExistsError(f'{output}: is the bag itself; --in-place replaces its file')
+    refuse_existing_output(output, overwrite, '--overwrite')
+    return output
+
+
+def _write_recovered(scan, topics, dest, name, ros_distro, custom, chunk_size):
+    compression = {'zstd': 'zstd', 'lz4': 'lz4'}.get(scan.compression, 'none')
+    writer = BagWriter(dest, compression=compression, chunk_size=chunk_size,
+                       ros_distro=ros_distro, custom_data=custom, create_dir=False,
+                       temp_suffix=RECOVERING_SUFFIX, file_name=name)
+    writer.open()
+    try:
+        for channel_id in sorted(topics):
+            topic = topics[channel_id]
+            schema = scan.schemas.get(scan.channels[channel_id].schema_id)
+            new_id = writer.add_topic(
+                topic['name'], topic['type'], topic['offered_qos_profiles'],
+                type_hash=topic['type_description_hash'],
+                definition=bytes(schema.data).decode('utf-8') if schema else '',
+                serialization_format=topic['serialization_format'])
+            topic['new_id'] = new_id
+        writer.write_many(
+            (topics[c]['new_id'], t, d, p) for c, t, d, p in scan.messages if c in topics)
+        writer.close()
+    except BaseException:
+        writer.discard()
+        raise
+
+
+def _copy_complete(path, dest, name, meta):
+    temp = os.path.join(dest, name + RECOVERING_SUFFIX)
+    try:
+        remove_if_present(temp)
+        shutil.copyfile(path, temp)
+        write_metadata_yaml(dest, meta)
+        os.replace(temp, os.path.join(dest, name))
+    except BaseException:
+        remove_if_present(temp)
+        raise
+
+
+def _keep_copy(path, overwrite):
+    kept = path + '.truncated'
+    if os.path.lexists(kept) and not overwrite:
+        raise OutputExistsError(f'{kept}: exists, will not overwrite it; --overwrite '
+                                'replaces it')
+    temp = kept + RECOVERING_SUFFIX
+    try:
+        shutil.copy2(path, temp)
+        os.replace(temp, kept)
+    except BaseException:
+        remove_if_present(temp)
+        raise
+
+
+def recover_bag(bag_dir: str, output: Optional[str] = None, in_place: bool = False,
+                overwrite: bool = False, keep_original: bool = False,
                 chunk_size: int = 1024 * 1024) -> dict[str, Any]:
     """
-    Restore a finalised MCAP file and ``metadata.yaml`` in a bag directory.
+    Write a finalised MCAP file and ``metadata.yaml`` from a bag's readable part.
+
+    Every file is written under a temporary name and renamed only once it is
+    complete; on any failure the temporary file is removed and the original
+    bag is left as it was.
 
     Parameters
     ----------
     bag_dir : str
         The bag directory (or its ``.mcap`` file).
+    output : str, optional
+        The bag directory to write; default :func:`default_output` (beside
+        the original). Refused if it holds files, unless ``overwrite``.
+    in_place : bool
+        Replace the file (and ``metadata.yaml``) in the bag directory itself.
+    overwrite : bool
+        Write into a non-empty ``output``: its ``metadata.yaml`` and ``*.mcap``
+        are replaced, other files stay.
     keep_original : bool
-        Keep a rewritten file as ``<name>.mcap.truncated``.
+        With ``in_place``, keep a rewritten file as ``<name>.mcap.truncated``.
     chunk_size : int
         Chunk size (bytes) of a rewritten file.
 
@@ -180,16 +284,24 @@ def recover_bag(bag_dir: str, keep_original: bool = False,
     -------
     dict
         ``messages``, ``topics`` ({name: count}), ``rewritten`` (bool),
-        ``problem`` (why reading stopped, '' if complete) and ``mcap`` path.
+        ``problem`` (why reading stopped, '' if complete), ``mcap`` (the file
+        read) and ``output`` (the bag directory written).
 
     Raises
     ------
+    OutputExistsError
+        If the output holds files and neither ``overwrite`` nor ``in_place``.
     BagError
-        If there is no MCAP file, or nothing in it can be read.
+        If there is no MCAP file, nothing in it can be read, or the output
+        cannot be written.
 
     """
-    bag_dir, name = _find_mcap(bag_dir)
+    given = bag_dir
+    bag_dir, name = _find_mcap(given)
     path = os.path.join(bag_dir, name)
+    if output is None and not in_place:
+        output = default_output(given)
+    dest = _destination(bag_dir, output, in_place, overwrite)
     scan = scan_mcap(path)
     if scan.header is None:
         reason = scan.problem or 'empty file'
@@ -200,36 +312,32 @@ def recover_bag(bag_dir: str, keep_original: bool = False,
     ros_distro = previous.get('ros_distro') or 'jazzy'
     custom = previous.get('custom_data') or {}
     topics = _topic_records(scan)
-    if scan.complete:
-        meta = bag_metadata(name, list(topics.values()), ros_distro=ros_distro,
-                            custom_data=custom)
-        write_metadata_yaml(bag_dir, meta)
-        rewritten = False
-    else:
-        if keep_original:
-            shutil.copy2(path, path + '.truncated')
-        compression = {'zstd': 'zstd', 'lz4': 'lz4'}.get(scan.compression, 'none')
-        meta_path = os.path.join(bag_dir, METADATA_FILE)
-        if os.path.exists(meta_path):
-            os.remove(meta_path)
-        writer = BagWriter(bag_dir, compression=compression, chunk_size=chunk_size,
-                           ros_distro=ros_distro, custom_data=custom, create_dir=False,
-                           temp_suffix='.recovering', file_name=name)
-        with writer:
-            for channel_id in sorted(topics):
-                topic = topics[channel_id]
-                schema = scan.schemas.get(scan.channels[channel_id].schema_id)
-                new_id = writer.add_topic(
-                    topic['name'], topic['type'], topic['offered_qos_profiles'],
-                    type_hash=topic['type_description_hash'],
-                    definition=bytes(schema.data).decode('utf-8') if schema else '',
-                    serialization_format=topic['serialization_format'])
-                topic['new_id'] = new_id
-            writer.write_many(
-                (topics[c]['new_id'], t, d, p) for c, t, d, p in scan.messages if c in topics)
-        rewritten = True
+    created = not os.path.isdir(dest)
+    try:
+        if created:
+            os.makedirs(dest)
+        if in_place and scan.complete:
+            write_metadata_yaml(dest, bag_metadata(name, list(topics.values()),
+                                                   ros_distro=ros_distro, custom_data=custom))
+        elif scan.complete:
+            _copy_complete(path, dest, name, bag_metadata(
+                name, list(topics.values()), ros_distro=ros_distro, custom_data=custom))
+        else:
+            if in_place and keep_original:
+                _keep_copy(path, overwrite)
+            _write_recovered(scan, topics, dest, name, ros_distro, custom, chunk_size)
+    except BaseException as error:
+        if created and os.path.isdir(dest) and not os.listdir(dest):
+            os.rmdir(dest)
+        if isinstance(error, OSError):
+            where = error.filename or dest
+            raise BagError(f'{where}: cannot write ({error.strerror}); {path} is unchanged') \
+                from None
+        raise
+    if not in_place:
+        remove_bag_files(dest, keep=(name, METADATA_FILE))
     return {
-        'mcap': path, 'rewritten': rewritten, 'problem': scan.problem,
+        'mcap': path, 'output': dest, 'rewritten': not scan.complete, 'problem': scan.problem,
         'messages': sum(t['message_count'] for t in topics.values()),
         'topics': {t['name']: t['message_count'] for t in topics.values()},
     }
@@ -247,26 +355,44 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Returns
     -------
     int
-        0 on success, 1 if the bag cannot be recovered, 2 for bad arguments.
+        0 on success, 1 if the bag cannot be recovered, 2 for bad arguments
+        or an existing output that is not to be overwritten.
 
     """
     import sys
     prog = 'dob-servo bag recover'
     parser = argparse.ArgumentParser(
-        prog=prog, description='Finalise a bag whose recorder was killed and rebuild its '
-        'metadata.yaml (a complete MCAP file is only reindexed).')
-    parser.add_argument('bag', help='bag directory')
+        prog=prog, description='Write a finalised copy of a bag whose recorder was killed, '
+        'from every complete chunk, with a new metadata.yaml (a complete MCAP file is only '
+        'reindexed). By default the copy goes beside the bag, to BAG.recovered/; the bag '
+        'itself is never changed unless --in-place. Files are written under temporary names '
+        'and renamed on success, so a failure leaves the bag as it was.')
+    parser.add_argument('bag', help='bag directory (or its .mcap file)')
+    parser.add_argument('-o', '--output', metavar='DIR',
+                        help='bag directory to write (default: BAG.recovered beside BAG)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='write into an output directory that holds files: replace its '
+                        'metadata.yaml and .mcap files, keep the others')
+    parser.add_argument('--in-place', action='store_true',
+                        help='replace the MCAP file and metadata.yaml in BAG itself')
     parser.add_argument('--keep-original', action='store_true',
-                        help='keep a rewritten MCAP file as <name>.mcap.truncated')
+                        help='with --in-place: keep a rewritten MCAP file as '
+                        '<name>.mcap.truncated')
 
     def action(args):
         options = parser.parse_args(args)
-        result = recover_bag(options.bag, keep_original=options.keep_original)
+        try:
+            result = recover_bag(options.bag, output=options.output,
+                                 in_place=options.in_place, overwrite=options.overwrite,
+                                 keep_original=options.keep_original)
+        except OutputExistsError as error:
+            print(f'{prog}: error: {error}', file=sys.stderr)
+            return 2
         how = 'rewrote' if result['rewritten'] else 'reindexed'
-        problem, path = result['problem'], result['mcap']
+        problem, path, output = result['problem'], result['mcap'], result['output']
         detail = f' (read stopped at: {problem})' if problem else ''
-        print(f'{prog}: {how} {path}: ' + str(result['messages']) + ' messages on '
-              + str(len(result['topics'])) + f' topics{detail}')
+        print(f'{prog}: {how} {path} into {output}: ' + str(result['messages'])
+              + ' messages on ' + str(len(result['topics'])) + f' topics{detail}')
         return 0
 
     return run_cli(prog, sys.argv[1:] if argv is None else argv, action)

@@ -33,21 +33,25 @@ Examples
 """
 
 import os
-import shutil
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
 from dob_servo import __version__
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag import typedefs
 from dob_servo.bag import yamlfmt
-from dob_servo.bag.errors import BagError
+from dob_servo.bag.errors import BagError, OutputExistsError
 from mcap.writer import CompressionType, Writer
 
 __all__ = ['bag_metadata', 'BagWriter', 'COMPRESSIONS', 'LIBRARY', 'mcap_file_name',
-           'METADATA_FILE', 'METADATA_VERSION', 'NS_MAX', 'prepare_bag_dir', 'PROFILE',
-           'STORAGE_ID', 'write_metadata_yaml']
+           'METADATA_FILE', 'METADATA_TEMP_SUFFIX', 'METADATA_VERSION', 'NS_MAX',
+           'prepare_bag_dir', 'PROFILE', 'RECOVERING_SUFFIX', 'refuse_existing_output',
+           'remove_bag_files', 'remove_if_present', 'STORAGE_ID', 'write_metadata_yaml']
 
 METADATA_FILE = 'metadata.yaml'
+#: Suffix of the temporary file ``metadata.yaml`` is written to before its rename.
+METADATA_TEMP_SUFFIX = '.tmp'
+#: Suffix of the temporary MCAP file of ``bag recover`` (renamed on success).
+RECOVERING_SUFFIX = '.recovering'
 METADATA_VERSION = 9
 STORAGE_ID = 'mcap'
 PROFILE = 'ros2'
@@ -192,43 +196,125 @@ def write_metadata_yaml(bag_dir: str, metadata: Mapping[str, Any]) -> None:
 
     """
     path = os.path.join(bag_dir, METADATA_FILE)
-    tmp = path + '.tmp'
-    with open(tmp, 'w', encoding='utf-8') as stream:
-        stream.write(yamlfmt.dump({'rosbag2_bagfile_information': metadata}) + '\n')
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
+    tmp = path + METADATA_TEMP_SUFFIX
+    try:
+        with open(tmp, 'w', encoding='utf-8') as stream:
+            stream.write(yamlfmt.dump({'rosbag2_bagfile_information': metadata}) + '\n')
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        remove_if_present(tmp)
+        raise
+
+
+def remove_if_present(path: str) -> None:
+    """
+    Remove a file if it exists.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    """
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
+
+
+def _is_temp_file(name):
+    # Only a writer that died leaves these; they are replaced without asking.
+    return name == METADATA_FILE + METADATA_TEMP_SUFFIX or name.endswith(
+        '.mcap' + RECOVERING_SUFFIX)
+
+
+def _is_bag_file(name):
+    # What a bag writer writes, and ``overwrite`` may replace.
+    return name == METADATA_FILE or name.endswith('.mcap') or _is_temp_file(name)
+
+
+def refuse_existing_output(bag_dir: str, overwrite: bool, how_to_allow: str) -> bool:
+    """
+    Refuse an existing, non-empty output directory unless asked to overwrite.
+
+    Parameters
+    ----------
+    bag_dir : str
+        The output bag directory.
+    overwrite : bool
+        Allow writing into a directory that holds files.
+    how_to_allow : str
+        The option that allows it, for the message (e.g. ``--overwrite``).
+
+    Returns
+    -------
+    bool
+        Whether the directory exists.
+
+    Raises
+    ------
+    OutputExistsError
+        If the path is not a directory, or holds anything but the writers'
+        temporary files and ``overwrite`` is false.
+
+    """
+    if os.path.lexists(bag_dir) and not os.path.isdir(bag_dir):
+        raise OutputExistsError(f'{bag_dir}: exists and is not a directory, will not '
+                                'replace it')
+    if not os.path.isdir(bag_dir):
+        return False
+    held = sorted(n for n in os.listdir(bag_dir) if not _is_temp_file(n))
+    if held and not overwrite:
+        raise OutputExistsError(
+            f'{bag_dir}: bag directory already exists and is not empty (holds {held[0]}), '
+            f'will not overwrite it; {how_to_allow} replaces its bag files and keeps the rest')
+    return True
+
+
+def remove_bag_files(bag_dir: str, keep: Sequence[str] = ()) -> None:
+    """
+    Remove the bag files of a directory, nothing else.
+
+    Parameters
+    ----------
+    bag_dir : str
+        Bag directory: its ``metadata.yaml``, ``*.mcap`` and temporary files go,
+        other files and sub-directories stay.
+    keep : sequence of str
+        File names not to remove.
+
+    """
+    for name in os.listdir(bag_dir):
+        path = os.path.join(bag_dir, name)
+        if _is_bag_file(name) and name not in keep and not os.path.isdir(path):
+            remove_if_present(path)
 
 
 def prepare_bag_dir(bag_dir: str, overwrite: bool = False) -> None:
     """
-    Create an empty bag directory, refusing to clobber an existing one.
+    Create a bag directory, or take an existing empty one.
 
     Parameters
     ----------
     bag_dir : str
         Directory to create.
     overwrite : bool
-        Replace an existing bag directory (only one that holds nothing but
-        bag files: ``metadata.yaml``, ``*.mcap``, ``*.db3``).
+        Write into an existing directory that holds files: its bag files
+        (``metadata.yaml``, ``*.mcap``) are removed, every other file stays.
 
     Raises
     ------
     BagError
-        If the path exists and ``overwrite`` is false, or it is not a bag.
+        If the path exists and is not empty and ``overwrite`` is false
+        (:class:`OutputExistsError`), or it cannot be created.
 
     """
-    if os.path.lexists(bag_dir):
-        if not overwrite:
-            raise BagError(f'{bag_dir}: bag directory already exists, will not overwrite it '
-                           '(set overwrite to replace it)')
-        if not os.path.isdir(bag_dir) or os.path.islink(bag_dir):
-            raise BagError(f'{bag_dir}: exists and is not a bag directory, will not replace it')
-        allowed = ('.mcap', '.db3', '.yaml', '.tmp', '.truncated', '.zstd', '.lz4')
-        strange = [n for n in os.listdir(bag_dir) if not n.endswith(allowed)]
-        if strange:
-            raise BagError(f'{bag_dir}: holds non-bag files ({strange[0]}), will not replace it')
-        shutil.rmtree(bag_dir)
+    how = 'overwrite (the recorder: -p overwrite:=true)'
+    if refuse_existing_output(bag_dir, overwrite, how):
+        remove_bag_files(bag_dir)
+        return
     try:
         os.makedirs(bag_dir)
     except OSError as error:
@@ -248,17 +334,20 @@ class BagWriter:
     chunk_size : int
         Uncompressed chunk size (bytes) at which a chunk is closed.
     overwrite : bool
-        Replace an existing bag directory.
+        Write into an existing directory that holds files, replacing its bag
+        files (:func:`prepare_bag_dir`); false refuses it.
     ros_distro : str, optional
         Stored in the metadata; default ``$ROS_DISTRO`` or ``jazzy``.
     custom_data : dict, optional
         Stored as rosbag2 ``custom_data``.
     create_dir : bool
-        Create the bag directory (refusing an existing one unless
+        Create the bag directory (refusing a non-empty one unless
         ``overwrite``); False writes into an existing directory (recovery).
     temp_suffix : str
-        If set, the MCAP file is written as ``<name>_0.mcap<temp_suffix>`` and
-        renamed to its final name on close (recovery replaces a file so).
+        If set, the MCAP file is written as ``<name>_0.mcap<temp_suffix>``
+        (a stale one is replaced) and renamed to its final name on close,
+        after ``metadata.yaml``; :meth:`discard` removes it (recovery
+        replaces a file so).
     file_name : str, optional
         MCAP file name inside the directory; default ``<basename>_0.mcap``.
 
@@ -308,6 +397,8 @@ class BagWriter:
             prepare_bag_dir(self.path, self.overwrite)
         target = os.path.join(self.path, self.file_name + self.temp_suffix)
         try:
+            if self.temp_suffix:
+                remove_if_present(target)
             self._stream = _UnbufferedFile(target)
         except OSError as error:
             raise BagError(f'{target}: cannot create ({error.strerror})') from None
@@ -365,10 +456,18 @@ class BagWriter:
             self._writer.finish()
         finally:
             self._stream.close()
+        write_metadata_yaml(self.path, self.metadata())
         if self.temp_suffix:
             final = os.path.join(self.path, self.file_name)
             os.replace(final + self.temp_suffix, final)
-        write_metadata_yaml(self.path, self.metadata())
+
+    def discard(self) -> None:
+        """Close the file unfinished and remove it if it is the temporary one."""
+        self._closed = True
+        if self._stream is not None:
+            self._stream.close()
+        if self.temp_suffix:
+            remove_if_present(os.path.join(self.path, self.file_name + self.temp_suffix))
 
     # -- topics and messages ------------------------------------------------
     def add_topic(self, name: str, type_name: str,

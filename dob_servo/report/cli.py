@@ -16,10 +16,11 @@
 The ``report`` executable.
 
 ``report BAG... --out DIR`` reads recorded runs and writes ``DIR/report.md``,
-``DIR/report.json`` and PNG figures. ``report --paper OUT --out OUT`` reads
-the six runs of ``scripts/paper.sh`` (``OUT/<experiment>/<pid|pid_dob>/``)
+``DIR/report.json`` and PNG figures (``fig_*.png``). ``report --paper OUT --out
+OUT`` reads the six runs of ``scripts/paper.sh`` (``OUT/<experiment>/<pid|pid_dob>/``)
 and adds the paper's claims. Bad input (missing, truncated or foreign file,
-missing topic) is one line on stderr and exit code 2.
+missing topic) is one line on stderr and exit code 2, and so is a DIR that
+already holds report files, unless ``--overwrite``.
 """
 
 import argparse
@@ -43,9 +44,12 @@ from .robustness import bode_data
 from .runs import load
 from .sections import build, json_safe
 
-__all__ = ['build_parser', 'load_runs', 'main', 'PROG', 'run', 'write_figures']
+__all__ = ['build_parser', 'load_runs', 'main', 'PROG', 'report_files', 'REPORT_FILES', 'run',
+           'write_figures']
 
 PROG = 'report'
+#: The report's own files in its output directory, besides the ``fig_*.png`` figures.
+REPORT_FILES = ('report.md', 'report.json')
 
 
 def build_parser():
@@ -68,6 +72,10 @@ def build_parser():
     parser.add_argument('--jobs', type=int, default=0, metavar='N',
                         help='processes reading bags (default: up to 2)')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='replace the files of an earlier report in DIR (report.md, '
+                        'report.json, fig_*.png); without it they are refused. Other files '
+                        'in DIR are never touched')
     return parser
 
 
@@ -117,6 +125,22 @@ def _safe_name(key):
     return re.sub(r'[^A-Za-z0-9_.-]+', '_', key).strip('_') or 'group'
 
 
+def report_files(out):
+    """
+    Return the files in `out` that a report writes (and would replace).
+
+    Returns
+    -------
+    list of str
+        Sorted names: ``report.md``, ``report.json``, ``fig_*.png``.
+
+    """
+    if not os.path.isdir(out):
+        return []
+    return sorted(n for n in os.listdir(out) if n in REPORT_FILES
+                  or (n.startswith('fig_') and n.endswith('.png')))
+
+
 def write_figures(runs, report, out):
     """
     Write the PNG figures and return their file names relative to `out`.
@@ -161,6 +185,11 @@ def run(args, argv):
         raise DobServoError('give either BAG... or --paper OUT, not both')
     if not args.paper and not args.bags:
         raise DobServoError('no bags given (BAG... or --paper OUT)')
+    earlier = report_files(args.out)
+    if earlier and not args.overwrite:
+        raise DobServoError(f'{args.out}: holds {earlier[0]} of an earlier report, will not '
+                            'overwrite it; --overwrite replaces the report files and keeps '
+                            'the rest')
     if args.paper:
         jobs = [(path, f'{experiment}/{variant}', experiment, tuple(args.require))
                 for experiment, variant, path in paper.paper_bags(args.paper)]
