@@ -20,7 +20,7 @@ Sub-commands::
     dob-servo simulate [EXPERIMENT ...] [--controller pid|pid_dob|both] [--params-file F ...]
                        [--json FILE]
     dob-servo bag info BAG
-    dob-servo bag recover BAG
+    dob-servo bag recover BAG [-o DIR | --in-place] [--overwrite]   (writes BAG.recovered/)
     dob-servo report ...          (same as the ``report`` executable)
 """
 
