@@ -30,8 +30,10 @@ import pytest
 
 __all__ = ['ROS_HELPERS_STARTERS', 'starts_ros']
 
-#: Names of ``test/ros_helpers.py`` that start node processes or an rclpy context.
-ROS_HELPERS_STARTERS = frozenset(('Loop', 'NodeProcess', 'Probe', 'node_env', 'run_executable'))
+#: Names of ``test/ros_helpers.py`` that start node processes or an rclpy context
+#: (``run_executable`` and ``node_env`` also serve CLIs and scripts that may not start
+#: ROS, such as ``report`` or a refused ``run_experiment.sh``: mark those tests by hand).
+ROS_HELPERS_STARTERS = frozenset(('Loop', 'NodeProcess', 'Probe'))
 
 
 @functools.lru_cache(maxsize=None)

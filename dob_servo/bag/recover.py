@@ -192,18 +192,22 @@ def default_output(bag: str) -> str:
     return path + '.recovered'
 
 
-def _destination(bag_dir, output, in_place, overwrite):
+def _destination(bag_dir: str, output: Optional[str], in_place: bool,
+                 overwrite: bool) -> str:
     if in_place:
         if output is not None:
             raise OutputExistsError('give either an output directory or --in-place, not both')
         return bag_dir
+    if output is None:
+        raise OutputExistsError('no output directory given')  # recover_bag always gives one
     if os.path.exists(output) and os.path.samefile(output, bag_dir):
         raise OutputExistsError(f'{output}: is the bag itself; --in-place replaces its file')
     refuse_existing_output(output, overwrite, '--overwrite')
     return output
 
 
-def _write_recovered(scan, topics, dest, name, ros_distro, custom, chunk_size):
+def _write_recovered(scan: Any, topics: dict[int, dict[str, Any]], dest: str, name: str,
+                     ros_distro: str, custom: Any, chunk_size: int) -> None:
     compression = {'zstd': 'zstd', 'lz4': 'lz4'}.get(scan.compression, 'none')
     writer = BagWriter(dest, compression=compression, chunk_size=chunk_size,
                        ros_distro=ros_distro, custom_data=custom, create_dir=False,
@@ -227,7 +231,7 @@ def _write_recovered(scan, topics, dest, name, ros_distro, custom, chunk_size):
         raise
 
 
-def _copy_complete(path, dest, name, meta):
+def _copy_complete(path: str, dest: str, name: str, meta: dict[str, Any]) -> None:
     temp = os.path.join(dest, name + RECOVERING_SUFFIX)
     try:
         remove_if_present(temp)
@@ -239,7 +243,7 @@ def _copy_complete(path, dest, name, meta):
         raise
 
 
-def _keep_copy(path, overwrite):
+def _keep_copy(path: str, overwrite: bool) -> None:
     kept = path + '.truncated'
     if os.path.lexists(kept) and not overwrite:
         raise OutputExistsError(f'{kept}: exists, will not overwrite it; --overwrite '

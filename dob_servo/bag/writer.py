@@ -224,13 +224,13 @@ def remove_if_present(path: str) -> None:
         pass
 
 
-def _is_temp_file(name):
+def _is_temp_file(name: str) -> bool:
     # Only a writer that died leaves these; they are replaced without asking.
     return name == METADATA_FILE + METADATA_TEMP_SUFFIX or name.endswith(
         '.mcap' + RECOVERING_SUFFIX)
 
 
-def _is_bag_file(name):
+def _is_bag_file(name: str) -> bool:
     # What a bag writer writes, and ``overwrite`` may replace.
     return name == METADATA_FILE or name.endswith('.mcap') or _is_temp_file(name)
 
