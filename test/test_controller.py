@@ -70,7 +70,7 @@ def test_default_config_is_the_paper_design():
     {'anti_windup': 'conditional_integration', 'tracking_time': 0.1},
     {'dob_method': 'zoh'}, {'dob_method': 'foh'}, {'dob_order': 3, 'dob_relative_degree': 2},
     {'dob_order': 3, 'dob_relative_degree': 3}, {'derivative_filter_time': 0.0},
-    {'kp': 0.0, 'ki': 0.0, 'kd': 0.0}, {'dob_enabled': False}, {'sample_time': 5e-4},
+    {'ki': 0.0, 'kd': 0.0}, {'dob_enabled': False}, {'sample_time': 5e-4},
 ])
 def test_valid_configs_are_accepted(changes):
     """Legal settings validate and build a controller."""

@@ -224,13 +224,29 @@ def profile_spec(params: Params) -> Params:
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """One run: the plant, the controller and the two signal sources."""
+    """
+    One run: the plant, the controller, the two signal sources and the command delay.
+
+    Attributes
+    ----------
+    delay_steps : int
+        Constant command delay (steps) between controller and plant
+        (:class:`~dob_servo.core.delay.CommandDelay`).
+    random_delay : int
+        If > 0, each command is delayed by a further 0..random_delay steps,
+        drawn with `delay_seed`.
+    delay_seed : int
+
+    """
 
     name: str = 'custom'
     plant: PlantConfig = field(default_factory=PlantConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     reference: Params = field(default_factory=lambda: {'profile': 'none'})
     disturbance: Params = field(default_factory=lambda: {'profile': 'none'})
+    delay_steps: int = 0
+    random_delay: int = 0
+    delay_seed: int = 0
 
 
 def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> ExperimentConfig:

@@ -25,7 +25,11 @@ from dataclasses import asdict, dataclass, field, replace
 import math
 from typing import Any, Optional, Tuple
 
-from .dob import DisturbanceObserver
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .checks import finite_number
+from .dob import DisturbanceObserver, DOB_INPUTS
 from .errors import ConfigError
 from .lti import DISCRETISATION_METHODS
 from .paper import (PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN, PAPER_NOMINAL_NUM,
@@ -68,6 +72,13 @@ class ControllerConfig:
         Pn(s) coefficients, descending powers of s.
     sample_time : float
         Control step dt (s).
+    dob_input : {'commanded', 'applied'}
+        What the DOB's Q path sees: the controller's own command (the paper's
+        structure) or the input applied to the plant over the last step (the
+        delay-tolerant structure of :mod:`dob_servo.core.dob`).
+    dob_prediction_steps : float
+        Horizon (steps) over which the ``applied`` DOB extrapolates its
+        estimate: the expected command delay; 0 with ``commanded``.
 
     """
 
@@ -88,6 +99,8 @@ class ControllerConfig:
     nominal_num: Tuple[float, ...] = field(default=PAPER_NOMINAL_NUM)
     nominal_den: Tuple[float, ...] = field(default=PAPER_NOMINAL_DEN)
     sample_time: float = PAPER_SAMPLE_TIME
+    dob_input: str = 'commanded'
+    dob_prediction_steps: float = 0.0
 
     def gains(self) -> PidGains:
         """Build the validated PID gains."""
@@ -137,6 +150,13 @@ class ControllerConfig:
                 f'dob.method must be one of {DISCRETISATION_METHODS}, got {self.dob_method!r}')
         if not (self.tracking_time >= 0.0 and math.isfinite(self.tracking_time)):
             raise ConfigError(f'tracking_time must be >= 0 and finite, got {self.tracking_time}')
+        if self.dob_input not in DOB_INPUTS:
+            raise ConfigError(f'dob.input must be one of {DOB_INPUTS}, got {self.dob_input!r}')
+        prediction = finite_number('dob_prediction_steps', self.dob_prediction_steps, 0.0)
+        if prediction and self.dob_input != 'applied':
+            raise ConfigError(
+                f"dob_prediction_steps needs dob.input 'applied', got {prediction} with "
+                f'{self.dob_input!r}')
         check_realizable(self.q_filter(), self.nominal())
         return self
 
@@ -182,21 +202,42 @@ class ServoController:
     Parameters
     ----------
     config : ControllerConfig
+    delay_steps : int
+        Command delay (steps) the loop is expected to have; the sampled loop
+        with the nominal model and this delay must be stable
+        (:func:`dob_servo.core.stability.check_sampled_stability`).
+    check_stability : bool
+        False skips that check (the analysis builds its loops this way).
+
+    Raises
+    ------
+    ConfigError
+        An invalid `config`, or one whose sampled nominal loop is not stable.
 
     """
 
-    def __init__(self, config: Optional[ControllerConfig] = None) -> None:
+    def __init__(self, config: Optional[ControllerConfig] = None, delay_steps: int = 0,
+                 check_stability: bool = True) -> None:
         self.config = (config or ControllerConfig()).validate()
+        self.delay_steps = delay_steps
+        if check_stability:
+            from .stability import check_sampled_stability
+            check_sampled_stability(self.config, delay_steps)
         c = self.config
         self.pid = Pid(c.gains(), c.sample_time, c.u_min, c.u_max, c.anti_windup,
                        c.tracking_time, c.derivative_on)
-        self.dob = DisturbanceObserver(c.nominal(), c.q_filter(), c.sample_time, c.dob_method)
+        self.dob = DisturbanceObserver(c.nominal(), c.q_filter(), c.sample_time, c.dob_method,
+                                       c.dob_input, c.dob_prediction_steps)
         self._last_inputs: Optional[Tuple[float, float]] = None
         self.steps = 0
 
-    def step(self, r: float, y: float) -> ControllerOutput:
+    def step(self, r: float, y: float, u_applied: Optional[float] = None) -> ControllerOutput:
         """
         Compute the command for set-point `r` and measured position `y` (rad).
+
+        `u_applied` (V) is the input the plant applied over the last step (the
+        servo amplifier's report); the ``applied`` DOB structure estimates from
+        it. None: the last command was applied (no delay).
 
         Returns
         -------
@@ -205,19 +246,30 @@ class ServoController:
         """
         terms = self.pid.compute(r, y)
         enabled = self.config.dob_enabled
-        u_unsat = self.dob.solve(terms.u_r, y, enabled)
+        u_unsat = self.dob.solve(terms.u_r, y, enabled, u_applied)
         u = self.pid.saturate(u_unsat)
-        delta = self.dob.commit(y, u)
+        delta = self.dob.commit(y, u, u_applied)
         self.pid.advance(terms, u_unsat, u)
         self._last_inputs = (r, y)
         self.steps += 1
         return ControllerOutput(r, y, terms.error, terms.u_r, terms.p, terms.i, terms.d,
                                 delta, u, enabled, u != u_unsat)
 
-    def peek(self, r: float, y: float) -> float:
+    def peek(self, r: float, y: float, u_applied: Optional[float] = None) -> float:
         """Return the unsaturated command for (r, y) without changing any state (V)."""
         terms = self.pid.compute(r, y)
-        return self.dob.solve(terms.u_r, y, self.config.dob_enabled)
+        return self.dob.solve(terms.u_r, y, self.config.dob_enabled, u_applied)
+
+    def state(self) -> NDArray[np.float64]:
+        """Return the dynamic state as one vector: the PID's, then the DOB's."""
+        return np.concatenate((self.pid.state(), self.dob.state()))
+
+    def set_state(self, values: ArrayLike) -> None:
+        """Set the vector of :meth:`state`."""
+        values = np.asarray(values, dtype=float).ravel()
+        n_pid = self.pid.state().size
+        self.pid.set_state(values[:n_pid])
+        self.dob.set_state(values[n_pid:])
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """
@@ -226,7 +278,8 @@ class ServoController:
         Raises
         ------
         ConfigError
-            If `config` is invalid or changes the sample time; nothing changes then.
+            If `config` is invalid, changes the sample time or gives an unstable
+            sampled loop at :attr:`delay_steps`; nothing changes then.
 
         """
         config = config.validate()
@@ -235,6 +288,8 @@ class ServoController:
             raise ConfigError(
                 f'sample_time cannot change at runtime '
                 f'({old.sample_time} -> {config.sample_time})')
+        from .stability import check_sampled_stability
+        check_sampled_stability(config, self.delay_steps)
 
         def applied_u_r() -> float:
             # u_r of the last step under the current gains: its error and its filtered
@@ -248,11 +303,14 @@ class ServoController:
         pid_before = applied_u_r() if self._last_inputs else 0.0
         delta_before = self.dob.estimate if old.dob_enabled else 0.0
         if (config.nominal_num, config.nominal_den, config.dob_tau, config.dob_order,
-                config.dob_relative_degree, config.dob_method) != (
+                config.dob_relative_degree, config.dob_method, config.dob_input,
+                config.dob_prediction_steps) != (
                 old.nominal_num, old.nominal_den, old.dob_tau, old.dob_order,
-                old.dob_relative_degree, old.dob_method):
+                old.dob_relative_degree, old.dob_method, old.dob_input,
+                old.dob_prediction_steps):
             self.dob.method = config.dob_method
-            self.dob.set_filter(config.q_filter(), config.nominal())
+            self.dob.set_filter(config.q_filter(), config.nominal(), config.dob_input,
+                                config.dob_prediction_steps)
         self.pid.set_gains(config.gains())
         self.pid.set_limits(config.u_min, config.u_max)
         self.pid.anti_windup = AntiWindup.parse(config.anti_windup)

@@ -31,6 +31,9 @@ import enum
 import math
 from typing import Union
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from .checks import finite_number
 from .errors import ConfigError
 
@@ -238,6 +241,17 @@ class Pid:
     def last_rate(self) -> float:
         """Return the filtered rate (rad/s) of the last step in the active derivative mode."""
         return self._d_states[0 if self.derivative_on == 'error' else 1]
+
+    def state(self) -> NDArray[np.float64]:
+        """Return (integral (V), the two filtered rates (rad/s), the two last signals (rad))."""
+        return np.array((self.integral,) + tuple(self._d_states) + tuple(self._last_signals))
+
+    def set_state(self, values: ArrayLike) -> None:
+        """Set the vector of :meth:`state`."""
+        integral, rate_e, rate_y, signal_e, signal_y = (float(v) for v in np.ravel(values))
+        self.integral = integral
+        self._d_states = (rate_e, rate_y)
+        self._last_signals = (signal_e, signal_y)
 
     def reset(self) -> None:
         """Zero the integral and the derivative state."""

@@ -17,7 +17,12 @@ Offline simulator: the core objects in a plain loop, no ROS.
 
 Each step k (t_k = k dt): y_k = plant position (+ zeta_k), r_k = reference(t_k),
 d_k = disturbance(t_k), u_k from the controller, then the plant advances with
-u_k + d_k held for dt. The nodes run the same sequence in lockstep mode.
+u_applied,k + d_k held for dt. The nodes run the same sequence in lockstep mode.
+
+u_applied,k is u_k unless the experiment has a command delay
+(:class:`~dob_servo.core.delay.CommandDelay`: the newest command that has
+arrived); the controller gets the input applied over the last step,
+u_applied,k-1, as the servo amplifier's report.
 """
 
 from dataclasses import dataclass
@@ -27,6 +32,7 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .controller import ServoController
+from .delay import CommandDelay
 from .plant import MeasurementNoise, Plant
 from .signals import make_profile
 from .timebase import step_time
@@ -85,7 +91,9 @@ class ClosedLoop:
         self.plant = Plant(plant_config.model(), self.dt, plant_config.substeps,
                            plant_config.initial_state or None)
         self.noise = MeasurementNoise(plant_config.noise_stddev, plant_config.noise_seed)
-        self.controller = ServoController(experiment.controller)
+        self.controller = ServoController(experiment.controller, check_stability=False)
+        self.delay = CommandDelay(experiment.delay_steps, experiment.random_delay,
+                                  experiment.delay_seed)
         self.reference = make_profile(experiment.reference)
         self.disturbance = make_profile(experiment.disturbance)
         self.k = 0
@@ -98,8 +106,8 @@ class ClosedLoop:
         y = y_true + self.noise.sample(k)
         r = self.reference(t)
         d = self.disturbance(t)
-        out = self.controller.step(r, y)
-        self.plant.step(out.u + d)
+        out = self.controller.step(r, y, self.delay.last_applied)
+        self.plant.step(self.delay.apply(k, out.u) + d)
         self.k += 1
         return (t, r, y, y_true, out.error, out.u_r, out.p, out.i, out.d, out.delta, out.u, d,
                 float(out.dob_enabled), float(out.saturated))

@@ -1,0 +1,156 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Stability of the sampled closed loop, as the controller actually runs it.
+
+With zero set-point, disturbance and noise, and without the command limits,
+one step of the loop (plant ZOH, the command delay line, the PID and the DOB
+of :class:`~dob_servo.core.controller.ServoController`) is linear in the
+loop's state x = (plant, commands in flight, PID, DOB filters)::
+
+    x_k+1 = Phi x_k
+
+Phi is identified column by column: the offline loop
+(:class:`~dob_servo.core.simulate.ClosedLoop`) is set to each unit state
+vector and stepped once. The loop is asymptotically stable iff the spectral
+radius max |eig(Phi)| is < 1. This checks the controller's own
+discretisation (Tustin DOB, Euler integral, Tustin derivative filter) and the
+delay, which the continuous-time analysis of :mod:`dob_servo.core.loops`
+cannot: N = 4, r = 2 at tau = 1 ms and 1 kHz is stable in continuous time and
+has a spectral radius of 1.054 sampled.
+"""
+
+from dataclasses import replace
+import math
+from typing import Optional
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .config import ExperimentConfig, PlantConfig
+from .controller import ControllerConfig
+from .errors import ConfigError
+from .simulate import ClosedLoop
+from .xferfcn import TransferFunction
+
+__all__ = ['check_sampled_stability', 'sampled_loop_matrix', 'sampled_loop_spectral_radius',
+           'STABILITY_TOLERANCE']
+
+#: A spectral radius above 1 - STABILITY_TOLERANCE counts as >= 1 (a pure integrator
+#: left open, e.g. all PID gains 0, is not stable).
+STABILITY_TOLERANCE = 1e-9
+
+
+def _loop(config: ControllerConfig, delay_steps: int,
+          plant: Optional[TransferFunction]) -> ClosedLoop:
+    model = plant if plant is not None else config.nominal()
+    unlimited = replace(config, u_min=-math.inf, u_max=math.inf).validate()
+    return ClosedLoop(ExperimentConfig(
+        name='stability', plant=PlantConfig(num=tuple(model.num), den=tuple(model.den),
+                                            sample_time=config.sample_time),
+        controller=unlimited, delay_steps=delay_steps))
+
+
+def _state(loop: ClosedLoop) -> NDArray[np.float64]:
+    return np.concatenate((loop.plant.state, loop.delay.state(), loop.controller.state()))
+
+
+def _set_state(loop: ClosedLoop, x: NDArray[np.float64]) -> None:
+    n_plant = loop.plant.state.size
+    n_delay = loop.delay.delay_steps + 1
+    loop.plant.reset(x[:n_plant])
+    loop.delay.set_state(x[n_plant:n_plant + n_delay], loop.k)
+    loop.controller.set_state(x[n_plant + n_delay:])
+
+
+def sampled_loop_matrix(config: ControllerConfig, delay_steps: int = 0,
+                        plant: Optional[TransferFunction] = None) -> NDArray[np.float64]:
+    """
+    Return Phi, the one-step state-transition matrix of the sampled loop.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        The controller, run exactly as ServoController runs it (limits removed).
+    delay_steps : int
+        Constant command delay (steps).
+    plant : TransferFunction, optional
+        The plant (rad/V), ZOH-discretised; the nominal model Pn of `config`
+        by default.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        x_k+1 = Phi x_k for the state (plant, delay line, PID, DOB).
+
+    """
+    loop = _loop(config, delay_steps, plant)
+    n = _state(loop).size
+    phi = np.empty((n, n))
+    for column in range(n):
+        unit = np.zeros(n)
+        unit[column] = 1.0
+        loop.k = 0
+        _set_state(loop, unit)
+        loop.step()
+        phi[:, column] = _state(loop)
+    return phi
+
+
+def sampled_loop_spectral_radius(config: ControllerConfig, delay_steps: int = 0,
+                                 plant: Optional[TransferFunction] = None) -> float:
+    """
+    Return max |eig(Phi)| of :func:`sampled_loop_matrix` (same parameters).
+
+    A state that never changes (its row of Phi is the unit row, e.g. the PID
+    integral with Ki = 0) is a constant offset, not a mode of the loop; it is
+    left out.
+    """
+    phi = sampled_loop_matrix(config, delay_steps, plant)
+    unit = np.eye(phi.shape[0])
+    moving = [j for j in range(phi.shape[0]) if not np.array_equal(phi[j], unit[j])]
+    return float(np.max(np.abs(np.linalg.eigvals(phi[np.ix_(moving, moving)])), initial=0.0))
+
+
+def check_sampled_stability(config: ControllerConfig, delay_steps: int = 0,
+                            plant: Optional[TransferFunction] = None) -> float:
+    """
+    Refuse a design whose sampled loop is not asymptotically stable.
+
+    Parameters are those of :func:`sampled_loop_matrix`.
+
+    Returns
+    -------
+    float
+        The spectral radius (< 1).
+
+    Raises
+    ------
+    ConfigError
+        If the spectral radius is >= 1; the message names it, the design
+        (PID gains; DOB N, r, tau, method, input; dt), the plant and the delay.
+
+    """
+    radius = sampled_loop_spectral_radius(config, delay_steps, plant)
+    if not radius < 1.0 - STABILITY_TOLERANCE:
+        c = config
+        dob = (f'DOB N={c.dob_order}, r={c.dob_relative_degree}, tau={c.dob_tau:g} s, '
+               f'method {c.dob_method}, input {c.dob_input}' if c.dob_enabled else 'DOB off')
+        model = 'the nominal model Pn' if plant is None else f'the plant {plant.name}'
+        raise ConfigError(
+            f'unstable sampled loop: spectral radius {radius:.4f} >= 1 with {model}, '
+            f'PID {c.kp:g}/{c.ki:g}/{c.kd:g}, {dob}, dt={c.sample_time:g} s, '
+            f'command delay {delay_steps} step(s)')
+    return radius
