@@ -18,13 +18,15 @@
 Sub-commands::
 
     dob-servo simulate [EXPERIMENT ...] [--controller pid|pid_dob|both] [--params-file F ...]
-                       [--json FILE]
+                       [--delay N] [--random-delay MAX --seed S]
+                       [--dob-input commanded|applied] [--dob-prediction STEPS] [--json FILE]
     dob-servo bag info BAG
     dob-servo bag recover BAG
     dob-servo report ...          (same as the ``report`` executable)
 """
 
 import argparse
+import dataclasses
 import json
 import sys
 
@@ -34,6 +36,7 @@ from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files
 from .core.errors import DobServoError
 from .core.simulate import simulate
+from .core.stability import check_sampled_stability
 
 
 def _amplitude(y, t, start):
@@ -52,17 +55,37 @@ def simulate_main(argv=None):
                         choices=list(CONTROLLER_VARIANTS) + ['both'])
     parser.add_argument('--params-file', action='append', default=[],
                         help='extra ROS 2 params file applied after the experiment files')
+    parser.add_argument('--delay', type=int, default=0, metavar='N',
+                        help='constant command delay (steps)')
+    parser.add_argument('--random-delay', type=int, default=0, metavar='MAX',
+                        help='further random command delay of 0..MAX steps per command')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the random delay')
+    parser.add_argument('--dob-input', choices=('commanded', 'applied'),
+                        help="DOB structure (default: the params files', commanded)")
+    parser.add_argument('--dob-prediction', type=float, metavar='STEPS',
+                        help='prediction horizon of the applied-input DOB (steps)')
     parser.add_argument('--json', help='write the figures to this JSON file')
     args = parser.parse_args(argv)
+    controller_changes = {name: value for name, value in (
+        ('dob_input', args.dob_input), ('dob_prediction_steps', args.dob_prediction))
+        if value is not None}
     variants = CONTROLLER_VARIANTS if args.controller == 'both' else (args.controller,)
     rows = []
     try:
         for experiment in args.experiments:
             for variant in variants:
                 files = experiment_files(experiment, variant) + args.params_file
-                result = simulate(experiment_from_files(files, f'{experiment}/{variant}'))
+                config = experiment_from_files(files, f'{experiment}/{variant}')
+                config = dataclasses.replace(
+                    config, controller=config.controller.with_changes(**controller_changes),
+                    delay_steps=args.delay, random_delay=args.random_delay,
+                    delay_seed=args.seed)
+                for delay in range(args.delay, args.delay + args.random_delay + 1):
+                    check_sampled_stability(config.controller, delay, config.plant.model())
+                result = simulate(config)
                 rows.append({
                     'experiment': experiment, 'controller': variant,
+                    'delay_steps': args.delay, 'random_delay': args.random_delay,
                     'peak_y': float(np.max(result.y)),
                     'amplitude_y_after_4s': _amplitude(result.y, result.t, 4.0),
                     'rms_error_after_4s': float(np.sqrt(np.mean(result.error[result.t >= 4.0]

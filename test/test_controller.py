@@ -148,6 +148,7 @@ def test_rejected_reconfigure_changes_nothing(changes):
     {'kp': 25.0}, {'ki': 5.0}, {'kd': 0.05}, {'derivative_filter_time': 3e-3},
     {'dob_enabled': False}, {'dob_tau': 3e-3}, {'dob_order': 3, 'dob_relative_degree': 2},
     {'kp': 5.0, 'kd': 0.4, 'dob_tau': 5e-4, 'dob_enabled': False},
+    {'dob_input': 'applied'}, {'dob_input': 'applied', 'dob_prediction_steps': 3.0},
 ])
 def test_reconfigure_replays_the_applied_command(changes):
     """The last step replayed under the new settings gives the command that was applied."""

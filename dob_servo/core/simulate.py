@@ -26,6 +26,7 @@ u_applied,k-1, as the servo amplifier's report.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Callable, Optional, Tuple
 
 import numpy as np
@@ -33,11 +34,17 @@ import numpy as np
 from .config import ExperimentConfig
 from .controller import ServoController
 from .delay import CommandDelay
+from .errors import DobServoError
+from .metrics import fit_sine
 from .plant import MeasurementNoise, Plant
 from .signals import make_profile
 from .timebase import step_time
 
-__all__ = ['ClosedLoop', 'RESULT_FIELDS', 'simulate', 'SimResult']
+__all__ = ['ClosedLoop', 'DIVERGED', 'RESULT_FIELDS', 'simulate', 'SimResult',
+           'steady_sine_amplitude']
+
+#: |y| (rad) beyond which steady_sine_amplitude calls a run diverged.
+DIVERGED = 1e3
 
 RESULT_FIELDS = ('t', 'r', 'y', 'y_true', 'error', 'u_r', 'p', 'i', 'd_term', 'delta', 'u', 'd',
                  'dob_enabled', 'saturated')
@@ -142,3 +149,21 @@ def simulate(experiment: ExperimentConfig, steps: Optional[int] = None,
         rows[k] = loop.step()
     columns = {name: rows[:, index].copy() for index, name in enumerate(RESULT_FIELDS)}
     return SimResult(name=experiment.name, **columns)
+
+
+def steady_sine_amplitude(experiment: ExperimentConfig, frequency_hz: float,
+                          t_min: float) -> float:
+    """
+    Run `experiment` and return the amplitude (rad) of y at `frequency_hz` after `t_min`.
+
+    The amplitude is the least-squares sine fit of :func:`dob_servo.core.metrics.fit_sine`
+    over the whole periods after `t_min` (s). A run that diverges (|y| > DIVERGED, a
+    non-finite value, or a plant input that is not finite) gives inf.
+    """
+    try:
+        result = simulate(experiment)
+    except DobServoError:
+        return math.inf
+    if not np.all(np.abs(result.y) <= DIVERGED):
+        return math.inf
+    return fit_sine(result.t, result.y, frequency_hz, t_min=t_min).amplitude

@@ -148,7 +148,7 @@ def check_sampled_stability(config: ControllerConfig, delay_steps: int = 0,
         c = config
         dob = (f'DOB N={c.dob_order}, r={c.dob_relative_degree}, tau={c.dob_tau:g} s, '
                f'method {c.dob_method}, input {c.dob_input}' if c.dob_enabled else 'DOB off')
-        model = 'the nominal model Pn' if plant is None else f'the plant {plant.name}'
+        model = 'the nominal model Pn' if plant is None else f'the {plant.name}'
         raise ConfigError(
             f'unstable sampled loop: spectral radius {radius:.4f} >= 1 with {model}, '
             f'PID {c.kp:g}/{c.ki:g}/{c.kd:g}, {dob}, dt={c.sample_time:g} s, '
