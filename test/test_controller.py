@@ -70,7 +70,7 @@ def test_default_config_is_the_paper_design():
     {'anti_windup': 'conditional_integration', 'tracking_time': 0.1},
     {'dob_method': 'zoh'}, {'dob_method': 'foh'}, {'dob_order': 3, 'dob_relative_degree': 2},
     {'dob_order': 3, 'dob_relative_degree': 3}, {'derivative_filter_time': 0.0},
-    {'kp': 0.0, 'ki': 0.0, 'kd': 0.0}, {'dob_enabled': False}, {'sample_time': 5e-4},
+    {'ki': 0.0, 'kd': 0.0}, {'dob_enabled': False}, {'sample_time': 5e-4},
 ])
 def test_valid_configs_are_accepted(changes):
     """Legal settings validate and build a controller."""
@@ -148,6 +148,7 @@ def test_rejected_reconfigure_changes_nothing(changes):
     {'kp': 25.0}, {'ki': 5.0}, {'kd': 0.05}, {'derivative_filter_time': 3e-3},
     {'dob_enabled': False}, {'dob_tau': 3e-3}, {'dob_order': 3, 'dob_relative_degree': 2},
     {'kp': 5.0, 'kd': 0.4, 'dob_tau': 5e-4, 'dob_enabled': False},
+    {'dob_input': 'applied'}, {'dob_input': 'applied', 'dob_prediction_steps': 3.0},
 ])
 def test_reconfigure_replays_the_applied_command(changes):
     """The last step replayed under the new settings gives the command that was applied."""

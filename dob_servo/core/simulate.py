@@ -17,21 +17,34 @@ Offline simulator: the core objects in a plain loop, no ROS.
 
 Each step k (t_k = k dt): y_k = plant position (+ zeta_k), r_k = reference(t_k),
 d_k = disturbance(t_k), u_k from the controller, then the plant advances with
-u_k + d_k held for dt. The nodes run the same sequence in lockstep mode.
+u_applied,k + d_k held for dt. The nodes run the same sequence in lockstep mode.
+
+u_applied,k is u_k unless the experiment has a command delay
+(:class:`~dob_servo.core.delay.CommandDelay`: the newest command that has
+arrived); the controller gets the input applied over the last step,
+u_applied,k-1, as the servo amplifier's report.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Callable, Optional, Tuple
 
 import numpy as np
 
 from .config import ExperimentConfig
 from .controller import ServoController
+from .delay import CommandDelay
+from .errors import DobServoError
+from .metrics import fit_sine
 from .plant import MeasurementNoise, Plant
 from .signals import make_profile
 from .timebase import step_time
 
-__all__ = ['ClosedLoop', 'RESULT_FIELDS', 'simulate', 'SimResult']
+__all__ = ['ClosedLoop', 'DIVERGED', 'RESULT_FIELDS', 'simulate', 'SimResult',
+           'steady_sine_amplitude']
+
+#: |y| (rad) beyond which steady_sine_amplitude calls a run diverged.
+DIVERGED = 1e3
 
 RESULT_FIELDS = ('t', 'r', 'y', 'y_true', 'error', 'u_r', 'p', 'i', 'd_term', 'delta', 'u', 'd',
                  'dob_enabled', 'saturated')
@@ -85,7 +98,9 @@ class ClosedLoop:
         self.plant = Plant(plant_config.model(), self.dt, plant_config.substeps,
                            plant_config.initial_state or None)
         self.noise = MeasurementNoise(plant_config.noise_stddev, plant_config.noise_seed)
-        self.controller = ServoController(experiment.controller)
+        self.controller = ServoController(experiment.controller, check_stability=False)
+        self.delay = CommandDelay(experiment.delay_steps, experiment.random_delay,
+                                  experiment.delay_seed)
         self.reference = make_profile(experiment.reference)
         self.disturbance = make_profile(experiment.disturbance)
         self.k = 0
@@ -98,8 +113,8 @@ class ClosedLoop:
         y = y_true + self.noise.sample(k)
         r = self.reference(t)
         d = self.disturbance(t)
-        out = self.controller.step(r, y)
-        self.plant.step(out.u + d)
+        out = self.controller.step(r, y, self.delay.last_applied)
+        self.plant.step(self.delay.apply(k, out.u) + d)
         self.k += 1
         return (t, r, y, y_true, out.error, out.u_r, out.p, out.i, out.d, out.delta, out.u, d,
                 float(out.dob_enabled), float(out.saturated))
@@ -134,3 +149,21 @@ def simulate(experiment: ExperimentConfig, steps: Optional[int] = None,
         rows[k] = loop.step()
     columns = {name: rows[:, index].copy() for index, name in enumerate(RESULT_FIELDS)}
     return SimResult(name=experiment.name, **columns)
+
+
+def steady_sine_amplitude(experiment: ExperimentConfig, frequency_hz: float,
+                          t_min: float) -> float:
+    """
+    Run `experiment` and return the amplitude (rad) of y at `frequency_hz` after `t_min`.
+
+    The amplitude is the least-squares sine fit of :func:`dob_servo.core.metrics.fit_sine`
+    over the whole periods after `t_min` (s). A run that diverges (|y| > DIVERGED, a
+    non-finite value, or a plant input that is not finite) gives inf.
+    """
+    try:
+        result = simulate(experiment)
+    except DobServoError:
+        return math.inf
+    if not np.all(np.abs(result.y) <= DIVERGED):
+        return math.inf
+    return fit_sine(result.t, result.y, frequency_hz, t_min=t_min).amplitude
