@@ -21,6 +21,7 @@ Sub-commands::
                        [--json FILE]
     dob-servo bag info BAG
     dob-servo bag recover BAG
+    dob-servo params [--markdown] [NODE ...]
     dob-servo report ...          (same as the ``report`` executable)
 """
 
@@ -33,6 +34,7 @@ import numpy as np
 from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files
 from .core.errors import DobServoError
+from .core.parameters import NODE_PARAMETERS, parameter_help, parameters_markdown
 from .core.simulate import simulate
 
 
@@ -83,16 +85,48 @@ def simulate_main(argv=None):
     return 0
 
 
+def params_main(argv=None):
+    """Print the parameter tables of the nodes; return the exit code."""
+    parser = argparse.ArgumentParser(
+        prog='dob-servo params',
+        description='Print the parameters of the nodes (from dob_servo/core/parameters.py).')
+    parser.add_argument('nodes', nargs='*', metavar='NODE',
+                        help='nodes to list (default: all of %s)' % ', '.join(NODE_PARAMETERS))
+    parser.add_argument('--markdown', action='store_true',
+                        help='print docs/PARAMETERS.md (every node, as markdown)')
+    args = parser.parse_args(argv)
+    unknown = [node for node in args.nodes if node not in NODE_PARAMETERS]
+    if unknown:
+        parser.error(f'unknown node(s) {unknown}; use one of {list(NODE_PARAMETERS)}')
+    if args.markdown:
+        print(parameters_markdown(), end='')
+        return 0
+    for node in args.nodes or NODE_PARAMETERS:
+        print(f'/{node}:\n{parameter_help(NODE_PARAMETERS[node])}\n')
+    return 0
+
+
+BAG_USAGE = """usage: dob-servo bag {info,recover} [-h] BAG
+
+  info BAG      print a ros2 bag info-like summary of a bag
+  recover BAG   finalise a bag whose recorder was killed"""
+
+
 def main(argv=None):
     """Dispatch ``dob-servo`` sub-commands; return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = 'usage: dob-servo {simulate,bag info,bag recover,report} ...'
+    usage = 'usage: dob-servo {simulate,bag info,bag recover,params,report} ...'
     if not argv or argv[0] in ('-h', '--help'):
         print(usage + '\n\n' + __doc__.strip())
         return 0 if argv else 2
     command, rest = argv[0], argv[1:]
     if command == 'simulate':
         return simulate_main(rest)
+    if command == 'params':
+        return params_main(rest)
+    if command == 'bag' and (not rest or rest[0] in ('-h', '--help')):
+        print(BAG_USAGE, file=sys.stdout if rest else sys.stderr)
+        return 0 if rest else 2
     if command == 'bag' and rest and rest[0] in ('info', 'recover'):
         if rest[0] == 'info':
             from .bag.reader import info_main

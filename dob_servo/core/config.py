@@ -24,7 +24,7 @@ A params file maps node names (``/plant``, ``plant`` or ``/**``) to
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Optional, Tuple, Union
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 
 import yaml
 
@@ -32,12 +32,14 @@ from .controller import ControllerConfig
 from .errors import ConfigError
 from .paper import (PAPER_CONTROLLERS, PAPER_DURATION, PAPER_EXPERIMENTS, PAPER_PLANT_DEN,
                     PAPER_PLANT_NUM, PAPER_SAMPLE_TIME)
+from .parameters import (config_values, CONTROLLER_PARAMETERS, NODE_PARAMETERS,
+                         PLANT_PARAMETERS, SOURCE_PARAMETERS, unknown_parameters)
 from .xferfcn import TransferFunction
 
-__all__ = ['config_dir', 'CONTROLLER_PARAMETERS', 'controller_config_from_params',
+__all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
            'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
-           'paper_experiment', 'PlantConfig', 'PROFILE_PARAMETERS', 'profile_spec']
+           'paper_experiment', 'PlantConfig', 'profile_spec', 'unknown_names']
 
 #: Parameters of one node, flattened to dotted names.
 Params = Dict[str, Any]
@@ -46,22 +48,6 @@ PathLike = Union[str, Path]
 NODE_NAMES = ('plant', 'controller', 'reference', 'disturbance')
 EXPERIMENTS = tuple(PAPER_EXPERIMENTS)
 CONTROLLER_VARIANTS = tuple(PAPER_CONTROLLERS)
-
-#: ROS parameter name -> ControllerConfig field.
-CONTROLLER_PARAMETERS = {
-    'kp': 'kp', 'ki': 'ki', 'kd': 'kd',
-    'derivative_filter_time': 'derivative_filter_time',
-    'derivative_on': 'derivative_on',
-    'u_min': 'u_min', 'u_max': 'u_max',
-    'anti_windup': 'anti_windup', 'tracking_time': 'tracking_time',
-    'dob.enabled': 'dob_enabled', 'dob.tau': 'dob_tau', 'dob.order': 'dob_order',
-    'dob.relative_degree': 'dob_relative_degree', 'dob.method': 'dob_method',
-    'nominal.num': 'nominal_num', 'nominal.den': 'nominal_den',
-    'sample_time': 'sample_time',
-}
-
-PROFILE_PARAMETERS = ('profile', 'amplitude', 'frequency_hz', 'start_time', 'offset', 'seed',
-                      'phase', 'end_frequency_hz', 'duration', 'hold_time', 'components')
 
 
 def config_dir() -> Path:
@@ -144,16 +130,61 @@ def merge_params_files(paths: Iterable[PathLike]) -> Dict[str, Params]:
     return result
 
 
+def unknown_names(sections: Mapping[str, Params],
+                  nodes: Optional[Iterable[str]] = None) -> List[str]:
+    """
+    Return what a params file sets that no node knows, one text per name.
+
+    Parameters
+    ----------
+    sections : dict
+        ``{node_name: params}`` as :func:`load_params_file` returns it.
+    nodes : iterable of str, optional
+        The node sections to check the keys of (default: all); a section of
+        another known node is skipped, one of an unknown node is reported.
+
+    Returns
+    -------
+    list of str
+        E.g. ``"unknown parameter 'kp_typo' for node 'controller'"`` or
+        ``"unknown node section '/controler'"``.
+
+    """
+    wanted = set(NODE_PARAMETERS) if nodes is None else set(nodes)
+    found = []
+    for node, params in sections.items():
+        if node == '**':
+            every = [p for table in NODE_PARAMETERS.values() for p in table]
+            found += [f"unknown parameter {name!r} in section '/**'"
+                      for name in unknown_parameters(every, params)]
+        elif node not in NODE_PARAMETERS:
+            found.append(f"unknown node section '/{node}' (nodes: {', '.join(NODE_PARAMETERS)})")
+        elif node in wanted:
+            found += [f'unknown parameter {name!r} for node {node!r}'
+                      for name in unknown_parameters(NODE_PARAMETERS[node], params)]
+    return found
+
+
+def check_known_names(paths: Iterable[PathLike]) -> None:
+    """
+    Raise if a params file names a parameter or node section no node knows.
+
+    Raises
+    ------
+    ConfigError
+        Naming every unknown key and the file.
+
+    """
+    for path in paths:
+        found = unknown_names(load_params_file(path))
+        if found:
+            raise ConfigError(f'{path}: ' + '; '.join(found))
+
+
 def controller_config_from_params(params: Params,
                                   base: Optional[ControllerConfig] = None) -> ControllerConfig:
     """Return a validated ControllerConfig from controller node parameters."""
-    changes = {}
-    for name, field_name in CONTROLLER_PARAMETERS.items():
-        if name in params:
-            value = params[name]
-            if field_name in ('nominal_num', 'nominal_den'):
-                value = tuple(float(v) for v in value)
-            changes[field_name] = value
+    changes = config_values(CONTROLLER_PARAMETERS, params)
     return (base or ControllerConfig()).with_changes(**changes)
 
 
@@ -196,30 +227,38 @@ class PlantConfig:
         """Return the number of steps of the run."""
         return int(round(self.duration / self.sample_time))
 
+    def validate(self) -> 'PlantConfig':
+        """
+        Check the model and the run length.
+
+        Raises
+        ------
+        ConfigError
+            With the offending value.
+
+        """
+        self.model()
+        if not (self.duration >= 0.0 and math.isfinite(self.duration)):
+            raise ConfigError(f'plant duration must be >= 0 and finite, got {self.duration}')
+        return self
+
     @classmethod
     def from_params(cls, params: Params) -> 'PlantConfig':
-        """Build from plant node parameters."""
-        def get(name: str, default: Any) -> Any:
-            return params.get(name, default)
-        config = cls(
-            num=tuple(float(v) for v in get('model.num', PAPER_PLANT_NUM)),
-            den=tuple(float(v) for v in get('model.den', PAPER_PLANT_DEN)),
-            sample_time=float(get('sample_time', PAPER_SAMPLE_TIME)),
-            substeps=int(get('substeps', 1)),
-            initial_state=tuple(float(v) for v in get('initial_state', ())),
-            noise_stddev=float(get('noise.stddev', 0.0)),
-            noise_seed=int(get('noise.seed', 0)),
-            duration=float(get('duration', PAPER_DURATION)),
-        )
-        config.model()
-        if not (config.duration >= 0.0 and math.isfinite(config.duration)):
-            raise ConfigError(f'plant duration must be >= 0 and finite, got {config.duration}')
-        return config
+        """Build a validated config from plant node parameters (missing ones: defaults)."""
+        values = config_values(PLANT_PARAMETERS, params)
+        scalars = {'sample_time': float, 'substeps': int, 'noise_stddev': float,
+                   'noise_seed': int, 'duration': float}
+        for name, kind in scalars.items():
+            if name in values:
+                values[name] = kind(values[name])
+        if 'initial_state' in values:
+            values['initial_state'] = tuple(float(v) for v in values['initial_state'])
+        return cls(**values).validate()
 
 
 def profile_spec(params: Params) -> Params:
     """Return the profile settings of a reference/disturbance parameter dict."""
-    return {key: params[key] for key in PROFILE_PARAMETERS if key in params}
+    return config_values(SOURCE_PARAMETERS, params)
 
 
 @dataclass(frozen=True)
@@ -234,7 +273,17 @@ class ExperimentConfig:
 
 
 def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> ExperimentConfig:
-    """Build an ExperimentConfig from params files (the same ones the nodes get)."""
+    """
+    Build an ExperimentConfig from params files (the same ones the nodes get).
+
+    Raises
+    ------
+    ConfigError
+        A bad file or value, or a parameter or node section no node knows.
+
+    """
+    paths = list(paths)
+    check_known_names(paths)
     params = merge_params_files(paths)
     return ExperimentConfig(
         name=name,

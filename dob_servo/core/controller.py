@@ -21,7 +21,7 @@ moves by the opposite, so u = u_r - delta stays where it was (bumpless transfer
 by integral re-initialisation).
 """
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 import math
 from typing import Any, Optional, Tuple
 
@@ -94,16 +94,25 @@ class ControllerConfig:
         return PidGains(self.kp, self.ki, self.kd, self.derivative_filter_time)
 
     def nominal(self) -> TransferFunction:
-        """Return Pn(s)."""
+        """Return Pn(s) (built once by ``validate``, then reused)."""
+        cached = self.__dict__.get('_models')
+        if cached is not None:
+            return cached[1]
         return TransferFunction(self.nominal_num, self.nominal_den, name='nominal model Pn')
 
     def q_filter(self) -> TransferFunction:
-        """Return Q(s) of eq. (5)."""
+        """Return Q(s) of eq. (5) (built once by ``validate``, then reused)."""
+        cached = self.__dict__.get('_models')
+        if cached is not None:
+            return cached[0]
         return umeno_hori(self.dob_order, self.dob_relative_degree, self.dob_tau)
 
     def validate(self) -> 'ControllerConfig':
         """
         Check every rule, including the ones that tie settings together.
+
+        Runs once per object: a validated config keeps its Q(s) and Pn(s)
+        (the config is frozen), and validating it again returns at once.
 
         Raises
         ------
@@ -111,6 +120,8 @@ class ControllerConfig:
             With a message naming the offending values.
 
         """
+        if '_models' in self.__dict__:
+            return self
         self.gains()
         for name in ('sample_time', 'u_min', 'u_max', 'tracking_time', 'dob_order',
                      'dob_relative_degree'):
@@ -137,12 +148,15 @@ class ControllerConfig:
                 f'dob.method must be one of {DISCRETISATION_METHODS}, got {self.dob_method!r}')
         if not (self.tracking_time >= 0.0 and math.isfinite(self.tracking_time)):
             raise ConfigError(f'tracking_time must be >= 0 and finite, got {self.tracking_time}')
-        check_realizable(self.q_filter(), self.nominal())
+        q, nominal = self.q_filter(), self.nominal()
+        check_realizable(q, nominal)
+        # Not a dataclass field: left out of ==, repr and replace() (a copy validates anew).
+        object.__setattr__(self, '_models', (q, nominal))
         return self
 
     def with_changes(self, **changes: Any) -> 'ControllerConfig':
         """Return a validated copy with `changes` applied."""
-        unknown = set(changes) - set(asdict(self))
+        unknown = set(changes) - {f.name for f in fields(self)}
         if unknown:
             raise ConfigError(f'unknown controller setting(s): {sorted(unknown)}')
         return replace(self, **changes).validate()

@@ -30,77 +30,34 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from ..core.config import controller_config_from_params, CONTROLLER_PARAMETERS
-from ..core.controller import ControllerConfig
+from ..core.config import controller_config_from_params
+from ..core.parameters import CONTROLLER_PARAMETERS
 from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.node import run_node
-from ..runtime.params import check_parameters, descriptor, parameter_value
+from ..runtime.params import check_parameters, declare_parameters, parameter_value
 from ..runtime.realtime import realtime_scheduling
 from ..wire.topics import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
 from ..wire.topics import REFERENCE
 
 __all__ = ['ControllerNode', 'main']
 
-_DEFAULTS = ControllerConfig()
-
-
-def _declarations():
-    inf = math.inf
-    return {
-        'kp': (_DEFAULTS.kp, descriptor('proportional gain', 'V/rad', 0.0, None)),
-        'ki': (_DEFAULTS.ki, descriptor('integral gain', 'V/(rad s)', 0.0, None)),
-        'kd': (_DEFAULTS.kd, descriptor('derivative gain', 'V s/rad', 0.0, None)),
-        'derivative_filter_time': (_DEFAULTS.derivative_filter_time, descriptor(
-            'time constant Tf of the derivative low-pass (0 = none)', 's', 0.0, 10.0)),
-        'derivative_on': ('error', descriptor(
-            'differentiate the error or the measurement', additional='error | measurement')),
-        'u_min': (-inf, descriptor('lower command limit (-inf: none)', 'V')),
-        'u_max': (inf, descriptor('upper command limit (inf: none)', 'V')),
-        'anti_windup': ('none', descriptor(
-            'anti-windup strategy',
-            additional='none | back_calculation | conditional_integration')),
-        'tracking_time': (0.0, descriptor(
-            'back-calculation tracking time Tt (0 = sqrt(kd/ki))', 's', 0.0, None)),
-        'dob.enabled': (True, descriptor('compensate the DOB disturbance estimate')),
-        'dob.tau': (_DEFAULTS.dob_tau, descriptor('Q filter time constant tau', 's',
-                                                  1e-6, 10.0)),
-        'dob.order': (_DEFAULTS.dob_order, descriptor(
-            'Q filter denominator order N', None, 1, 10, integer=True)),
-        'dob.relative_degree': (_DEFAULTS.dob_relative_degree, descriptor(
-            'Q filter relative degree r (<= N, >= relative degree of Pn)', None, 1, 10,
-            integer=True)),
-        'dob.method': ('tustin', descriptor(
-            'discretisation of the DOB filters', additional='tustin | zoh | foh')),
-        'nominal.num': (list(_DEFAULTS.nominal_num), descriptor(
-            'numerator of the nominal model Pn(s), descending powers of s', 'rad/V')),
-        'nominal.den': (list(_DEFAULTS.nominal_den), descriptor(
-            'denominator of Pn(s), descending powers of s')),
-        'sample_time': (_DEFAULTS.sample_time, descriptor(
-            'control step', 's', 1e-6, 1.0, read_only=True)),
-    }
-
 
 class ControllerNode(Node):
     """Servo controller: /joint_states + /servo/reference -> /servo/command."""
 
     NODE_NAME = 'controller'
+    PARAMETERS = CONTROLLER_PARAMETERS
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
-        self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=True))
-        self.declare_parameter('wait_for_reference', True, descriptor(
-            'wait for the reference stamped like each joint state (false: use the latest)'))
-        self.declare_parameter('realtime_priority', 0, descriptor(
-            'SCHED_FIFO priority of the executor thread from the first joint state on, when '
-            'permitted (0: ordinary scheduling); for a realtime plant', None, 0, 99,
-            read_only=True, integer=True))
-        for name, (default, desc) in _declarations().items():
-            self.declare_parameter(name, default, desc)
+        values = declare_parameters(self, CONTROLLER_PARAMETERS)
         self.joint = self.get_parameter('joint_name').value
-        self.controller_config = controller_config_from_params(self._controller_params())
+        self.controller_config = controller_config_from_params(values)
         from ..core.controller import ServoController
         self.controller = ServoController(self.controller_config)
         self.pending_config = None
+        # The config the on-set callback built and validated, staged once the set succeeds.
+        self.candidate_config = None
         self.reference = 0.0
         self.references = {}
         self.pending_state = None
@@ -130,31 +87,43 @@ class ControllerNode(Node):
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}), dt={c.sample_time}')
 
     def _controller_params(self, overrides=None):
-        params = {name: parameter_value(self.get_parameter(name))
-                  for name in CONTROLLER_PARAMETERS}
+        params = {p.name: parameter_value(self.get_parameter(p.name))
+                  for p in CONTROLLER_PARAMETERS if p.field}
         params.update(overrides or {})
         return params
 
     # -- parameters -----------------------------------------------------------
     def validate_parameters(self, parameters):
-        """Accept a set of changes only if the whole resulting configuration is valid."""
-        overrides = {p.name: parameter_value(p) for p in parameters
-                     if p.name in CONTROLLER_PARAMETERS}
+        """
+        Accept a set of changes only if the whole resulting configuration is valid.
+
+        The candidate config is built (and validated, Q(s) included) here, once;
+        ``stage_parameters`` stages that same object after the set succeeds.
+        """
+        self.candidate_config = None
+        fields = {p.name for p in CONTROLLER_PARAMETERS if p.field}
+        overrides = {p.name: parameter_value(p) for p in parameters if p.name in fields}
         for name, value in overrides.items():
             if isinstance(value, float) and math.isnan(value):
                 self.faults['rejected_parameters'] += 1
                 return SetParametersResult(successful=False, reason=f'{name} must not be NaN')
-        return check_parameters(overrides, lambda changes: controller_config_from_params(
-            self._controller_params(changes), base=self.pending_config or self.controller.config),
-            self.faults)
+
+        def build(changes):
+            self.candidate_config = controller_config_from_params(
+                self._controller_params(changes),
+                base=self.pending_config or self.controller.config)
+        result = check_parameters(overrides, build, self.faults)
+        if not result.successful:
+            self.candidate_config = None
+        return result
 
     def stage_parameters(self, parameters):
-        """After acceptance: build the new configuration; it takes effect at the next step."""
+        """After acceptance: stage the validated config; it takes effect at the next step."""
         for p in parameters:
             if p.name == 'wait_for_reference':
                 self.wait_for_reference = p.value
-        if any(p.name in CONTROLLER_PARAMETERS for p in parameters):
-            self.pending_config = controller_config_from_params(self._controller_params())
+        if self.candidate_config is not None:
+            self.pending_config, self.candidate_config = self.candidate_config, None
             self.get_logger().info('accepted: ' + ', '.join(
                 f'{p.name}={parameter_value(p)}' for p in parameters))
 

@@ -48,14 +48,14 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
 from ..core.errors import ConfigError
-from ..core.paper import PAPER_PLANT_DEN, PAPER_PLANT_NUM
+from ..core.parameters import PLANT_PARAMETERS
 from ..core.plant import MeasurementNoise, Plant
 from ..core.timebase import dt_to_ns
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
 from ..runtime.messages import SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
-from ..runtime.params import descriptor
+from ..runtime.params import declare_parameters
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
@@ -67,74 +67,13 @@ class PlantNode(Node):
     """Simulated servo axis publishing /joint_states and /clock."""
 
     NODE_NAME = 'plant'
+    PARAMETERS = PLANT_PARAMETERS
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
-        ro = True
-        self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=ro))
-        self.declare_parameter('model.num', list(PAPER_PLANT_NUM), descriptor(
-            'numerator of the actual plant P(s), descending powers of s', 'rad/V', read_only=ro))
-        self.declare_parameter('model.den', list(PAPER_PLANT_DEN), descriptor(
-            'denominator of P(s), descending powers of s', read_only=ro))
-        self.declare_parameter('sample_time', 1e-3, descriptor(
-            'step dt', 's', 1e-6, 1.0, read_only=ro))
-        self.declare_parameter('substeps', 1, descriptor(
-            'exact ZOH sub-steps per step', None, 1, 1000, read_only=ro, integer=True))
-        self.declare_parameter('initial_state', [0.0], descriptor(
-            'initial state of the tf2ss realisation ([0.0] or [] = zeros)', read_only=ro))
-        self.declare_parameter('noise.stddev', 0.0, descriptor(
-            'measurement noise standard deviation', 'rad', 0.0, None, read_only=ro))
-        self.declare_parameter('noise.seed', 0, descriptor(
-            'measurement noise seed', None, 0, 2**31 - 1, read_only=ro, integer=True))
-        self.declare_parameter('mode', 'lockstep', descriptor(
-            'lockstep | realtime', read_only=ro, additional='one of: lockstep, realtime'))
-        self.declare_parameter('duration', 8.0, descriptor(
-            'run length, then the node exits (0 = no end)', 's', 0.0, None, read_only=ro))
-        self.declare_parameter('command_timeout', 0.05, descriptor(
-            'realtime: zero the command after this long without one', 's', 0.0, None))
-        self.declare_parameter('peer_timeout', 10.0, descriptor(
-            'lockstep: stop with an error after this long without a reply', 's', 0.01, None))
-        self.declare_parameter('start_timeout', 30.0, descriptor(
-            'stop with an error if the peers have not appeared after this long', 's', 0.1,
-            None))
-        self.declare_parameter('wait_for_subscribers', 1, descriptor(
-            'start once /joint_states has this many matched subscribers', None, 0, 100,
-            read_only=ro, integer=True))
-        self.declare_parameter('wait_for_clock_subscribers', 0, descriptor(
-            'start once /clock has this many matched subscribers', None, 0, 100,
-            read_only=ro, integer=True))
-        self.declare_parameter('wait_for_state_subscribers', 0, descriptor(
-            'start once /servo/plant_state has this many matched subscribers', None, 0, 100,
-            read_only=ro, integer=True))
-        self.declare_parameter('wait_for_disturbance', True, descriptor(
-            'lockstep: wait for the disturbance of every step (false: d = 0 if none)',
-            read_only=ro))
-        self.declare_parameter('clock_every', 1, descriptor(
-            "publish /clock every this many steps (a source's lookahead_steps must be at "
-            'least this)', 'steps', 1, 1000, read_only=ro,
-            integer=True))
-        self.declare_parameter('cpu_latency_us', -1, descriptor(
-            'hold this CPU wake-up latency bound (Linux PM QoS /dev/cpu_dma_latency) while '
-            'the node runs; 0 = CPUs poll when idle, as cyclictest does; -1 = no request',
-            'us', -1, 1_000_000, read_only=ro, integer=True))
-        self.declare_parameter('lock_memory', False, descriptor(
-            'realtime: lock the pages of the process in RAM (mlockall) from the start of the '
-            'run, so that no step waits for a page fault; needs root or RLIMIT_MEMLOCK',
-            read_only=ro))
-        self.declare_parameter('realtime_cpu', -1, descriptor(
-            'realtime: pin every thread of the plant to this CPU from the start of the run '
-            '(-1 = any CPU); skipped with a warning if the CPU is not available',
-            None, -1, 4095, read_only=ro, integer=True))
-        self.declare_parameter('stats_file', '', descriptor(
-            'write timing statistics (JSON) here at the end', read_only=ro))
-
-        p = {name: self.get_parameter(name).value for name in (
-            'model.num', 'model.den', 'sample_time', 'substeps', 'initial_state', 'noise.stddev',
-            'noise.seed', 'duration')}
-        initial = [float(v) for v in p['initial_state']]
-        if not any(initial):
-            initial = []
-        p['initial_state'] = initial
+        p = declare_parameters(self, PLANT_PARAMETERS)
+        if not any(float(v) for v in p['initial_state']):
+            p['initial_state'] = []
         self.config = PlantConfig.from_params(p)
         self.mode = self.get_parameter('mode').value
         if self.mode not in ('lockstep', 'realtime'):

@@ -43,9 +43,10 @@ from dob_servo.bag import qos as qos_mod
 from dob_servo.bag import typedefs
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
+from dob_servo.core.parameters import PLAYER_PARAMETERS
 from dob_servo.runtime.messages import get_message
 from dob_servo.runtime.node import run_node
-from dob_servo.runtime.params import descriptor
+from dob_servo.runtime.params import declare_parameters
 from dob_servo.wire.cdr import decode_clock
 from dob_servo.wire.topics import CLOCK
 from rclpy.node import Node
@@ -111,39 +112,22 @@ class PlayerNode(Node):
     """Replay a bag (see the module docstring for the two modes)."""
 
     NODE_NAME = 'player'
+    PARAMETERS = PLAYER_PARAMETERS
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
-        path = self.declare_parameter('bag', '', descriptor(
-            'Bag directory to play', read_only=True)).value
-        selected = self.declare_parameter('topics', [''], descriptor(
-            'Topics to play; empty: all topics of the bag', read_only=True)).value
-        remaps = self.declare_parameter('remap', [''], descriptor(
-            'Topic remappings, each /from:=/to', read_only=True)).value
-        self.rate = self.declare_parameter('rate', 1.0, descriptor(
-            'Playback speed factor (paced mode), > 0', None, 0.0, None, read_only=True)).value
-        self.clock = self.declare_parameter('clock', False, descriptor(
-            'Publish /clock with the log time of each message (paced)', read_only=True)).value
-        self.loop = self.declare_parameter('loop', False, descriptor(
-            'Start over at the end (paced)', read_only=True)).value
-        # Not read-only: a player started paused is started by setting this false.
-        self.paused = self.declare_parameter('start_paused', False, descriptor(
-            'Wait with the first message until the parameter start_paused is set '
-            'false')).value
-        self.wait_count = self.declare_parameter('wait_for_subscribers', 0, descriptor(
-            'Before starting, wait until every played topic (and /clock, with clock true) '
-            'has this many subscribers',
-            'subscriptions', 0, None, read_only=True, integer=True)).value
-        self.sync = self.declare_parameter('sync_to_clock', False, descriptor(
-            'Publish each message when the live /clock reaches its stamp (lockstep source)',
-            read_only=True)).value
-        lookahead = self.declare_parameter('sync_lookahead', 0.0, descriptor(
-            'sync_to_clock: also publish the messages stamped up to this long after the live '
-            '/clock (>= clock_every * sample_time of the plant)', 's', 0.0, None,
-            read_only=True)).value
-        depth = self.declare_parameter('queue_depth', 1000, descriptor(
-            'Publisher keep-last depth', 'messages', 1, None, read_only=True,
-            integer=True)).value
+        values = declare_parameters(self, PLAYER_PARAMETERS)
+        path = values['bag']
+        selected = values['topics']
+        remaps = values['remap']
+        self.rate = values['rate']
+        self.clock = values['clock']
+        self.loop = values['loop']
+        self.paused = values['start_paused']
+        self.wait_count = values['wait_for_subscribers']
+        self.sync = values['sync_to_clock']
+        lookahead = values['sync_lookahead']
+        depth = values['queue_depth']
         self.set_parameters_callback = self.add_on_set_parameters_callback(self._on_set)
         if not path:
             raise BagError('parameter bag (bag directory) is required')

@@ -25,8 +25,7 @@ queue. A callback takes every message waiting on its subscription at once
 and hands the batch to a disk thread, which sorts by receive time, keeps the
 log time non-decreasing and writes chunks. SIGINT/SIGTERM finalise the bag.
 
-Parameters: ``output``, ``topics``, ``compression``, ``chunk_size``,
-``overwrite``, ``storage_id``, ``queue_depth``, ``discovery_period``.
+Parameters: ``RECORDER_PARAMETERS`` in ``dob_servo.core.parameters``.
 Log time: the rmw receive time stamp (wall clock), or the node clock when
 ``use_sim_time`` is true (sim time; 0 before the first ``/clock``), as
 ``ros2 bag record`` does.
@@ -41,9 +40,10 @@ import time
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
+from dob_servo.core.parameters import RECORDER_PARAMETERS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
-from dob_servo.runtime.params import descriptor
+from dob_servo.runtime.params import declare_parameters
 from dob_servo.wire.topics import SERVO_TOPICS
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -157,35 +157,22 @@ class RecorderNode(Node):
     """
 
     NODE_NAME = 'recorder'
+    PARAMETERS = RECORDER_PARAMETERS
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
         stamp = datetime.datetime.now().strftime('%Y_%m_%d-%H_%M_%S')
-        self.output = self.declare_parameter('output', f'bag_{stamp}', descriptor(
-            'Bag directory to create (rosbag2 layout)', read_only=True)).value
-        selected = self.declare_parameter('topics', [''], descriptor(
-            'Topics to record; empty: every servo topic incl. /clock', read_only=True)).value
-        self.compression = self.declare_parameter('compression', 'zstd', descriptor(
-            'Chunk compression', read_only=True, additional='one of: zstd, lz4, none')).value
-        chunk_size = self.declare_parameter('chunk_size', 1024 * 1024, descriptor(
-            'Uncompressed size at which a chunk is written', 'bytes', 1, None, read_only=True,
-            integer=True)).value
-        overwrite = self.declare_parameter('overwrite', False, descriptor(
-            'Replace an existing bag directory', read_only=True)).value
-        storage_id = self.declare_parameter('storage_id', 'mcap', descriptor(
-            'Storage plugin', read_only=True, additional='only mcap')).value
-        self.queue_depth = self.declare_parameter('queue_depth', 1000, descriptor(
-            'Keep-last depth of each subscription', 'messages', 1, None, read_only=True,
-            integer=True)).value
-        period = self.declare_parameter('discovery_period', 0.5, descriptor(
-            'Period of topic discovery (types, offered QoS), > 0', 's', 0.0, None,
-            read_only=True)).value
-        self.ready_file = self.declare_parameter('ready_file', '', descriptor(
-            'Create this file once ready_publishers publishers are matched (summed over the '
-            'recorded topics), for scripts to wait on', read_only=True)).value
-        self.ready_publishers = self.declare_parameter('ready_publishers', 0, descriptor(
-            'Matched publishers that make the recorder ready', 'publishers', 0, None,
-            read_only=True, integer=True)).value
+        values = declare_parameters(self, RECORDER_PARAMETERS)
+        self.output = values['output'] or f'bag_{stamp}'
+        selected = values['topics']
+        self.compression = values['compression']
+        chunk_size = values['chunk_size']
+        overwrite = values['overwrite']
+        storage_id = values['storage_id']
+        self.queue_depth = values['queue_depth']
+        period = values['discovery_period']
+        self.ready_file = values['ready_file']
+        self.ready_publishers = values['ready_publishers']
         if storage_id != 'mcap':
             raise BagError(f'{self.output}: storage_id {storage_id!r} not supported (only mcap)')
         if self.compression not in COMPRESSIONS:

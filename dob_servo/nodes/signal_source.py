@@ -51,32 +51,14 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import profile_spec
 from ..core.errors import DobServoError
-from ..core.signals import make_profile, PROFILE_KINDS
+from ..core.parameters import MAX_CATCH_UP, SOURCE_PARAMETERS
+from ..core.signals import make_profile
 from ..core.timebase import dt_to_ns
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
-from ..runtime.params import check_parameters, descriptor, parameter_value
+from ..runtime.params import check_parameters, declare_parameters, parameter_value
 from ..wire.topics import CLOCK, JOINT_STATES
 
-__all__ = ['MAX_CATCH_UP', 'PROFILE_DECLARATIONS', 'SignalSourceNode']
-
-#: Most steps a clock-triggered source publishes at once to catch up with the clock.
-MAX_CATCH_UP = 1000
-
-PROFILE_DECLARATIONS = {
-    'profile': ('none', descriptor('signal shape', additional=' | '.join(PROFILE_KINDS))),
-    'amplitude': (0.0, descriptor('amplitude (slope per s for ramp, std for noise)',
-                                  'signal unit')),
-    'frequency_hz': (1.0, descriptor('frequency (start frequency of a chirp)', 'Hz', 0.0,
-                                     None)),
-    'start_time': (0.0, descriptor('time the shape starts', 's', 0.0, None)),
-    'offset': (0.0, descriptor('constant added at all times', 'signal unit')),
-    'seed': (0, descriptor('noise seed', None, 0, 2**31 - 1, integer=True)),
-    'phase': (0.0, descriptor('phase of a sine/square', 'rad')),
-    'end_frequency_hz': (10.0, descriptor('chirp end frequency', 'Hz', 0.0, None)),
-    'duration': (10.0, descriptor('chirp sweep duration', 's', 1e-9, None)),
-    'hold_time': (1e-3, descriptor('noise hold time', 's', 1e-9, None)),
-    'components': ('', descriptor('sum: JSON list of profile settings')),
-}
+__all__ = ['SignalSourceNode']
 
 
 class SignalSourceNode(Node):
@@ -87,31 +69,21 @@ class SignalSourceNode(Node):
     """
 
     NODE_NAME = 'signal_source'
+    PARAMETERS = SOURCE_PARAMETERS
     TOPIC = '/servo/signal'
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
-        self.declare_parameter('joint_name', 'servo', descriptor('joint name', read_only=True))
-        for name, (default, desc) in PROFILE_DECLARATIONS.items():
-            self.declare_parameter(name, default, desc)
-        self.declare_parameter('sample_time', 1e-3, descriptor(
-            'step of the loop, for the look-ahead', 's', 1e-6, 1.0, read_only=True))
-        self.declare_parameter('lookahead', True, descriptor(
-            'publish ahead of the loop: on step k, the values through step k + lookahead_steps',
-            read_only=True))
-        self.declare_parameter('lookahead_steps', 1, descriptor(
-            "how many steps ahead of the loop to publish (>= the plant's clock_every)", 'steps',
-            1, MAX_CATCH_UP, read_only=True, integer=True))
-        self.declare_parameter('trigger', 'auto', descriptor(
-            'what marks a step: the ROS clock (use_sim_time) or the joint states',
-            additional='auto | clock | joint_states', read_only=True))
+        values = declare_parameters(self, SOURCE_PARAMETERS)
         self.dt_ns = dt_to_ns(self.get_parameter('sample_time').value)
         self.lookahead = self.get_parameter('lookahead').value
         self.lead_ns = self.get_parameter('lookahead_steps').value * self.dt_ns \
             if self.lookahead else 0
         self.joint = self.get_parameter('joint_name').value
-        self.spec = self._spec()
+        self.spec = profile_spec(values)
         self.profile = make_profile(self.spec)
+        # (spec, profile) built and validated by the on-set callback, staged after the set.
+        self.candidate = None
         self.pending = None
         self.faults = {'bad_joint_state': 0, 'rejected_parameters': 0}
         self.add_on_set_parameters_callback(self.validate_parameters)
@@ -163,26 +135,32 @@ class SignalSourceNode(Node):
         return trigger
 
     def _spec(self, overrides=None):
-        params = {name: parameter_value(self.get_parameter(name))
-                  for name in PROFILE_DECLARATIONS}
+        params = {p.name: parameter_value(self.get_parameter(p.name))
+                  for p in SOURCE_PARAMETERS if p.field}
         params.update(overrides or {})
-        spec = profile_spec(params)
-        return spec
+        return profile_spec(params)
 
     def validate_parameters(self, parameters):
-        """Accept changes only if the resulting profile is valid."""
-        overrides = {p.name: parameter_value(p) for p in parameters
-                     if p.name in PROFILE_DECLARATIONS}
-        return check_parameters(overrides, lambda changes: make_profile(self._spec(changes)),
-                                self.faults)
+        """Accept changes only if the resulting profile is valid (built here, once)."""
+        self.candidate = None
+        fields = {p.name for p in SOURCE_PARAMETERS if p.field}
+        overrides = {p.name: parameter_value(p) for p in parameters if p.name in fields}
+
+        def build(changes):
+            spec = self._spec(changes)
+            self.candidate = (spec, make_profile(spec))
+        result = check_parameters(overrides, build, self.faults)
+        if not result.successful:
+            self.candidate = None
+        return result
 
     def stage_parameters(self, parameters):
-        """After acceptance: the new profile takes effect at the next step."""
-        if any(p.name in PROFILE_DECLARATIONS for p in parameters):
-            self.pending = self._spec()
+        """After acceptance: the validated profile takes effect at the next step."""
+        if self.candidate is not None:
+            self.pending, self.candidate = self.candidate, None
 
     def _apply_pending(self, t):
-        new = self.pending
+        new, profile = self.pending
         self.pending = None
         old = self.spec
         if (new.get('profile') == old.get('profile') and new.get('profile') in ('sine', 'square')
@@ -194,8 +172,9 @@ class SignalSourceNode(Node):
                 'phase', 0.0)
             new_phase = old_phase - 2.0 * math.pi * new.get('frequency_hz', 1.0) * elapsed
             new = dict(new, phase=math.remainder(new_phase, 2.0 * math.pi))
+            profile = make_profile(new)
         self.spec = new
-        self.profile = make_profile(new)
+        self.profile = profile
         self.get_logger().info(f'{self.TOPIC}: now {new}')
 
     def on_joint_state(self, msg):

@@ -17,6 +17,8 @@ The main of every dob_servo node: init, spin, shut down, exit code.
 
 Every console script (``plant``, ``controller``, ``reference``,
 ``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``.
+``--help`` or ``-h`` (before any ``--ros-args``) prints the usage, the node's
+description and its parameter table and exits 0, without initialising ROS.
 
 Exit codes
 ----------
@@ -46,10 +48,13 @@ from rclpy.signals import SignalHandlerOptions
 from .executor import LeanExecutor
 from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 from .exit_signals import sigint_without_keyboard_interrupt
+from ..core.config import load_params_file, unknown_names
 from ..core.errors import DobServoError
+from ..core.parameters import parameter_help
 
 __all__ = ['destroy_and_shut_down', 'EXIT_FAULT', 'EXIT_OK', 'EXIT_PEER_TIMEOUT',
-           'EXIT_USER_ERROR', 'init_ros', 'make_executor', 'NodeExit', 'run_node']
+           'EXIT_USER_ERROR', 'help_text', 'init_ros', 'make_executor', 'NodeExit',
+           'params_file_warnings', 'run_node', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -87,6 +92,50 @@ class NodeExit(Exception):
         self.message = message
 
 
+def wants_help(args):
+    """Return whether `args` (argv, program name first) ask for help before any ``--ros-args``."""
+    for arg in args[1:]:
+        if arg == '--ros-args':
+            return False
+        if arg in ('-h', '--help'):
+            return True
+    return False
+
+
+def help_text(node_class):
+    """
+    Return the ``--help`` text of a node: usage, description, parameter table.
+
+    The description is the first paragraph of the node module's docstring; the
+    table is the class's ``PARAMETERS`` (a ``core.parameters`` table).
+    """
+    name = node_class.NODE_NAME
+    doc = sys.modules[node_class.__module__].__doc__ or node_class.__doc__ or ''
+    description = ' '.join(doc.strip().split('\n\n')[0].split())
+    return (f'usage: {name} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...]]\n'
+            f'\n{description}\n\nparameters (set with -p or a params file section '
+            f'/{name}):\n{parameter_help(node_class.PARAMETERS)}\n')
+
+
+def params_file_warnings(args, node_name):
+    """
+    Return a warning for each name in the ``--params-file`` files of `args` no node knows.
+
+    Only the node's own section, ``/**`` and unknown node sections are checked
+    (a section of another known node is that node's business). A file that
+    cannot be read is left to ``rclpy.init`` to report.
+    """
+    paths = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
+    warnings = []
+    for path in paths:
+        try:
+            sections = load_params_file(path)
+        except DobServoError:
+            continue
+        warnings += [f'{path}: {text}' for text in unknown_names(sections, (node_name,))]
+    return warnings
+
+
 def run_node(node_class, args=None):
     """
     Create, spin and tear down a node; the body of every ``main``.
@@ -109,6 +158,12 @@ def run_node(node_class, args=None):
         settings (one line, no traceback), 1 for a runtime fault.
 
     """
+    argv = list(sys.argv if args is None else args)
+    if wants_help(argv):
+        print(help_text(node_class), end='')
+        return EXIT_OK
+    for warning in params_file_warnings(argv, node_class.NODE_NAME):
+        print(f'[{node_class.NODE_NAME}] warning: {warning}', file=sys.stderr, flush=True)
     try:
         return _run_node(node_class, args)
     except KeyboardInterrupt:

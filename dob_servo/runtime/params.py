@@ -13,11 +13,12 @@
 # limitations under the License.
 
 """
-Parameter helpers of the nodes: the one descriptor builder, validation, values.
+Parameter helpers of the nodes: declaration from a table, validation, values.
 
-Every node parameter is declared as
-``node.declare_parameter(name, default, descriptor(...))``: a description, its
-units, a range where one exists and a read-only flag (False unless given).
+Every node declares its parameters with ``declare_parameters(node, table)``,
+from its table in ``dob_servo.core.parameters``: each entry becomes
+``node.declare_parameter(name, default, descriptor(...))`` with a description,
+its units, a range where one exists, the choices and a read-only flag.
 """
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -25,7 +26,8 @@ from rcl_interfaces.msg import ParameterType, SetParametersResult
 
 from ..core.errors import DobServoError
 
-__all__ = ['check_parameters', 'descriptor', 'parameter_value']
+__all__ = ['check_parameters', 'declare_parameters', 'descriptor', 'parameter_descriptor',
+           'parameter_value']
 
 
 def descriptor(description, units=None, minimum=None, maximum=None, read_only=False,
@@ -49,6 +51,31 @@ def descriptor(description, units=None, minimum=None, maximum=None, read_only=Fa
             kwargs['floating_point_range'] = [FloatingPointRange(from_value=float(low),
                                                                  to_value=float(high), step=0.0)]
     return ParameterDescriptor(**kwargs)
+
+
+def parameter_descriptor(parameter):
+    """Return the ParameterDescriptor of a table entry (a ``core.parameters.Parameter``)."""
+    additional = 'one of: ' + ', '.join(parameter.choices) if parameter.choices else None
+    return descriptor(parameter.description, parameter.unit or None, parameter.minimum,
+                      parameter.maximum, read_only=parameter.read_only,
+                      integer=parameter.type_name == 'int', additional=additional)
+
+
+def declare_parameters(node, table):
+    """
+    Declare every parameter of `table` on `node`.
+
+    Returns
+    -------
+    dict
+        ``{name: value}`` after the overrides (params files, ``-p``), lists as lists.
+
+    """
+    for parameter in table:
+        node.declare_parameter(parameter.name, parameter.default,
+                               parameter_descriptor(parameter))
+    return {parameter.name: parameter_value(node.get_parameter(parameter.name))
+            for parameter in table}
 
 
 def check_parameters(overrides, check, faults):

@@ -1,0 +1,375 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The parameter tables of the nodes: every parameter written once (no rclpy here).
+
+Each node declares its parameters from its table
+(``dob_servo.runtime.params.declare_parameters``), the params-file mapping of
+the offline simulator reads the same table (``dob_servo.core.config``), and
+``--help`` and ``docs/PARAMETERS.md`` print it (``dob-servo params``).
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+
+from .paper import (PAPER_DURATION, PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN,
+                    PAPER_NOMINAL_NUM, PAPER_ORDER, PAPER_PLANT_DEN, PAPER_PLANT_NUM,
+                    PAPER_RELATIVE_DEGREE, PAPER_SAMPLE_TIME, PAPER_TAU,
+                    SERVO_DERIVATIVE_FILTER_TIME)
+from .signals import PROFILE_KINDS
+
+__all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values', 'MAX_CATCH_UP',
+           'NODE_PARAMETERS', 'Parameter', 'parameter_help', 'parameters_markdown',
+           'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS', 'SOURCE_PARAMETERS',
+           'table_names', 'unknown_parameters']
+
+#: Most steps a clock-triggered source publishes at once to catch up with the clock.
+MAX_CATCH_UP = 1000
+
+#: Parameters every rclpy node has (not in the tables, never unknown).
+BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """
+    One node parameter: its declaration, its documentation and its core field.
+
+    Attributes
+    ----------
+    name : str
+        ROS name (dotted for nested params-file keys, e.g. ``dob.tau``).
+    default : bool, int, float, str or list
+        Default value; its Python type is the parameter's type.
+    description : str
+        One line of help.
+    unit : str
+        Unit of the value ('' for none).
+    minimum, maximum : float or int, optional
+        Inclusive range enforced by ROS (None: open side).
+    choices : tuple of str
+        Allowed values of an enum-like string ('' tuple: any).
+    read_only : bool
+        Settable at start-up only.
+    field : str
+        Field of the core config this parameter sets ('' for none).
+
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ''
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    choices: Tuple[str, ...] = ()
+    read_only: bool = False
+    field: str = ''
+
+    @property
+    def type_name(self) -> str:
+        """Return the ROS type: bool, int, float, str, or one of those with ``[]``."""
+        value = self.default
+        if isinstance(value, (list, tuple)):
+            return type(value[0]).__name__ + '[]'
+        return type(value).__name__
+
+    def range_text(self) -> str:
+        """Return the range or the choices as text ('' for none)."""
+        if self.choices:
+            return ' | '.join(self.choices)
+        if self.minimum is None and self.maximum is None:
+            return ''
+        if self.maximum is None:
+            return f'>= {self.minimum}'
+        if self.minimum is None:
+            return f'<= {self.maximum}'
+        return f'{self.minimum} .. {self.maximum}'
+
+    def default_text(self) -> str:
+        """Return the default as a params-file would write it."""
+        value = self.default
+        if isinstance(value, bool):
+            return 'true' if value else 'false'
+        if isinstance(value, str):
+            return repr(value)
+        if isinstance(value, list):
+            return '[' + ', '.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
+        return str(value)
+
+    def coerce(self, value: Any) -> Any:
+        """Return a params value as the core config stores it (a list becomes a tuple)."""
+        if self.type_name == 'float[]':
+            return tuple(float(v) for v in value)
+        if self.type_name.endswith('[]'):
+            return tuple(value)
+        return value
+
+
+def _p(name: str, default: Any, description: str, unit: str = '', minimum: Any = None,
+       maximum: Any = None, choices: Sequence[str] = (), read_only: bool = False,
+       field: str = '') -> Parameter:
+    return Parameter(name, default, description, unit, minimum, maximum, tuple(choices),
+                     read_only, field)
+
+
+_RO = True
+_MAX_INT32 = 2**31 - 1
+
+#: Parameters of the plant node (``PlantConfig`` fields where ``field`` is set).
+PLANT_PARAMETERS = (
+    _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('model.num', list(PAPER_PLANT_NUM),
+       'numerator of the actual plant P(s), descending powers of s', 'rad/V', read_only=_RO,
+       field='num'),
+    _p('model.den', list(PAPER_PLANT_DEN), 'denominator of P(s), descending powers of s',
+       read_only=_RO, field='den'),
+    _p('sample_time', PAPER_SAMPLE_TIME, 'step dt', 's', 1e-6, 1.0, read_only=_RO,
+       field='sample_time'),
+    _p('substeps', 1, 'exact ZOH sub-steps per step', '', 1, 1000, read_only=_RO,
+       field='substeps'),
+    _p('initial_state', [0.0], 'initial state of the tf2ss realisation ([0.0] or [] = zeros)',
+       read_only=_RO, field='initial_state'),
+    _p('noise.stddev', 0.0, 'measurement noise standard deviation', 'rad', 0.0, None,
+       read_only=_RO, field='noise_stddev'),
+    _p('noise.seed', 0, 'measurement noise seed', '', 0, _MAX_INT32, read_only=_RO,
+       field='noise_seed'),
+    _p('mode', 'lockstep', 'run mode: stepped by the controller, or on wall time',
+       choices=('lockstep', 'realtime'), read_only=_RO),
+    _p('duration', PAPER_DURATION, 'run length, then the node exits (0 = no end)', 's', 0.0,
+       None, read_only=_RO, field='duration'),
+    _p('command_timeout', 0.05, 'realtime: zero the command after this long without one', 's',
+       0.0, None),
+    _p('peer_timeout', 10.0, 'lockstep: stop with an error after this long without a reply',
+       's', 0.01, None),
+    _p('start_timeout', 30.0, 'stop with an error if the peers have not appeared after this '
+       'long', 's', 0.1, None),
+    _p('wait_for_subscribers', 1, 'start once /joint_states has this many matched subscribers',
+       '', 0, 100, read_only=_RO),
+    _p('wait_for_clock_subscribers', 0, 'start once /clock has this many matched subscribers',
+       '', 0, 100, read_only=_RO),
+    _p('wait_for_state_subscribers', 0,
+       'start once /servo/plant_state has this many matched subscribers', '', 0, 100,
+       read_only=_RO),
+    _p('wait_for_disturbance', True,
+       'lockstep: wait for the disturbance of every step (false: d = 0 if none)',
+       read_only=_RO),
+    _p('clock_every', 1, "publish /clock every this many steps (a source's lookahead_steps "
+       'must be at least this)', 'steps', 1, 1000, read_only=_RO),
+    _p('cpu_latency_us', -1, 'hold this CPU wake-up latency bound (Linux PM QoS '
+       '/dev/cpu_dma_latency) while the node runs; 0 = CPUs poll when idle, as cyclictest '
+       'does; -1 = no request', 'us', -1, 1_000_000, read_only=_RO),
+    _p('lock_memory', False, 'realtime: lock the pages of the process in RAM (mlockall) from '
+       'the start of the run, so that no step waits for a page fault; needs root or '
+       'RLIMIT_MEMLOCK', read_only=_RO),
+    _p('realtime_cpu', -1, 'realtime: pin every thread of the plant to this CPU from the start '
+       'of the run (-1 = any CPU); skipped with a warning if the CPU is not available', '', -1,
+       4095, read_only=_RO),
+    _p('stats_file', '', 'write timing statistics (JSON) here at the end', read_only=_RO),
+)
+
+#: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).
+CONTROLLER_PARAMETERS = (
+    _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('wait_for_reference', True,
+       'wait for the reference stamped like each joint state (false: use the latest)'),
+    _p('realtime_priority', 0, 'SCHED_FIFO priority of the executor thread from the first '
+       'joint state on, when permitted (0: ordinary scheduling); for a realtime plant', '', 0,
+       99, read_only=_RO),
+    _p('kp', PAPER_KP, 'proportional gain', 'V/rad', 0.0, None, field='kp'),
+    _p('ki', PAPER_KI, 'integral gain', 'V/(rad s)', 0.0, None, field='ki'),
+    _p('kd', PAPER_KD, 'derivative gain', 'V s/rad', 0.0, None, field='kd'),
+    _p('derivative_filter_time', SERVO_DERIVATIVE_FILTER_TIME,
+       'time constant Tf of the derivative low-pass (0 = none)', 's', 0.0, 10.0,
+       field='derivative_filter_time'),
+    _p('derivative_on', 'error', 'differentiate the error or the measurement',
+       choices=('error', 'measurement'), field='derivative_on'),
+    _p('u_min', -math.inf, 'lower command limit (-inf: none)', 'V', field='u_min'),
+    _p('u_max', math.inf, 'upper command limit (inf: none)', 'V', field='u_max'),
+    _p('anti_windup', 'none', 'anti-windup strategy',
+       choices=('none', 'back_calculation', 'conditional_integration'), field='anti_windup'),
+    _p('tracking_time', 0.0, 'back-calculation tracking time Tt (0 = sqrt(kd/ki))', 's', 0.0,
+       None, field='tracking_time'),
+    _p('dob.enabled', True, 'compensate the DOB disturbance estimate', field='dob_enabled'),
+    _p('dob.tau', PAPER_TAU, 'Q filter time constant tau', 's', 1e-6, 10.0, field='dob_tau'),
+    _p('dob.order', PAPER_ORDER, 'Q filter denominator order N', '', 1, 10, field='dob_order'),
+    _p('dob.relative_degree', PAPER_RELATIVE_DEGREE,
+       'Q filter relative degree r (<= N, >= relative degree of Pn)', '', 1, 10,
+       field='dob_relative_degree'),
+    _p('dob.method', 'tustin', 'discretisation of the DOB filters',
+       choices=('tustin', 'zoh', 'foh'), field='dob_method'),
+    _p('nominal.num', list(PAPER_NOMINAL_NUM),
+       'numerator of the nominal model Pn(s), descending powers of s', 'rad/V',
+       field='nominal_num'),
+    _p('nominal.den', list(PAPER_NOMINAL_DEN), 'denominator of Pn(s), descending powers of s',
+       field='nominal_den'),
+    _p('sample_time', PAPER_SAMPLE_TIME, 'control step', 's', 1e-6, 1.0, read_only=_RO,
+       field='sample_time'),
+)
+
+#: Parameters of the reference and disturbance nodes (profile settings where ``field`` is set).
+SOURCE_PARAMETERS = (
+    _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('profile', 'none', 'signal shape', choices=PROFILE_KINDS, field='profile'),
+    _p('amplitude', 0.0, 'amplitude (slope per s for ramp, std for noise)', 'signal unit',
+       field='amplitude'),
+    _p('frequency_hz', 1.0, 'frequency (start frequency of a chirp)', 'Hz', 0.0, None,
+       field='frequency_hz'),
+    _p('start_time', 0.0, 'time the shape starts', 's', 0.0, None, field='start_time'),
+    _p('offset', 0.0, 'constant added at all times', 'signal unit', field='offset'),
+    _p('seed', 0, 'noise seed', '', 0, _MAX_INT32, field='seed'),
+    _p('phase', 0.0, 'phase of a sine/square', 'rad', field='phase'),
+    _p('end_frequency_hz', 10.0, 'chirp end frequency', 'Hz', 0.0, None,
+       field='end_frequency_hz'),
+    _p('duration', 10.0, 'chirp sweep duration', 's', 1e-9, None, field='duration'),
+    _p('hold_time', 1e-3, 'noise hold time', 's', 1e-9, None, field='hold_time'),
+    _p('components', '', 'sum: JSON list of profile settings', field='components'),
+    _p('sample_time', PAPER_SAMPLE_TIME, 'step of the loop, for the look-ahead', 's', 1e-6, 1.0,
+       read_only=_RO),
+    _p('lookahead', True,
+       'publish ahead of the loop: on step k, the values through step k + lookahead_steps',
+       read_only=_RO),
+    _p('lookahead_steps', 1, "how many steps ahead of the loop to publish (>= the plant's "
+       'clock_every)', 'steps', 1, MAX_CATCH_UP, read_only=_RO),
+    _p('trigger', 'auto', 'what marks a step: the ROS clock (use_sim_time) or the joint states',
+       choices=('auto', 'clock', 'joint_states'), read_only=_RO),
+)
+
+#: Parameters of the recorder node.
+RECORDER_PARAMETERS = (
+    _p('output', '', 'Bag directory to create (rosbag2 layout); empty: '
+       'bag_<YYYY_MM_DD-HH_MM_SS> in the current directory', read_only=_RO),
+    _p('topics', [''], 'Topics to record; empty: every servo topic incl. /clock',
+       read_only=_RO),
+    _p('compression', 'zstd', 'Chunk compression', choices=('zstd', 'lz4', 'none'),
+       read_only=_RO),
+    _p('chunk_size', 1024 * 1024, 'Uncompressed size at which a chunk is written', 'bytes', 1,
+       None, read_only=_RO),
+    _p('overwrite', False, 'Replace an existing bag directory', read_only=_RO),
+    _p('storage_id', 'mcap', 'Storage plugin', choices=('mcap',), read_only=_RO),
+    _p('queue_depth', 1000, 'Keep-last depth of each subscription', 'messages', 1, None,
+       read_only=_RO),
+    _p('discovery_period', 0.5, 'Period of topic discovery (types, offered QoS), > 0', 's', 0.0,
+       None, read_only=_RO),
+    _p('ready_file', '', 'Create this file once ready_publishers publishers are matched '
+       '(summed over the recorded topics), for scripts to wait on', read_only=_RO),
+    _p('ready_publishers', 0, 'Matched publishers that make the recorder ready', 'publishers',
+       0, None, read_only=_RO),
+)
+
+#: Parameters of the player node.
+PLAYER_PARAMETERS = (
+    _p('bag', '', 'Bag directory to play (required)', read_only=_RO),
+    _p('topics', [''], 'Topics to play; empty: all topics of the bag', read_only=_RO),
+    _p('remap', [''], 'Topic remappings, each /from:=/to', read_only=_RO),
+    _p('rate', 1.0, 'Playback speed factor (paced mode), > 0', '', 0.0, None, read_only=_RO),
+    _p('clock', False, 'Publish /clock with the log time of each message (paced)',
+       read_only=_RO),
+    _p('loop', False, 'Start over at the end (paced)', read_only=_RO),
+    # Not read-only: a player started paused is started by setting this false.
+    _p('start_paused', False,
+       'Wait with the first message until the parameter start_paused is set false'),
+    _p('wait_for_subscribers', 0, 'Before starting, wait until every played topic (and /clock, '
+       'with clock true) has this many subscribers', 'subscriptions', 0, None, read_only=_RO),
+    _p('sync_to_clock', False,
+       'Publish each message when the live /clock reaches its stamp (lockstep source)',
+       read_only=_RO),
+    _p('sync_lookahead', 0.0, 'sync_to_clock: also publish the messages stamped up to this '
+       'long after the live /clock (>= clock_every * sample_time of the plant)', 's', 0.0, None,
+       read_only=_RO),
+    _p('queue_depth', 1000, 'Publisher keep-last depth', 'messages', 1, None, read_only=_RO),
+)
+
+#: Node name -> its table, in the order of the docs.
+NODE_PARAMETERS: Dict[str, Tuple[Parameter, ...]] = {
+    'plant': PLANT_PARAMETERS,
+    'controller': CONTROLLER_PARAMETERS,
+    'reference': SOURCE_PARAMETERS,
+    'disturbance': SOURCE_PARAMETERS,
+    'recorder': RECORDER_PARAMETERS,
+    'player': PLAYER_PARAMETERS,
+}
+
+
+def table_names(table: Iterable[Parameter]) -> Tuple[str, ...]:
+    """Return the parameter names of a table."""
+    return tuple(p.name for p in table)
+
+
+def config_values(table: Iterable[Parameter], params: Mapping[str, Any]) -> Dict[str, Any]:
+    """
+    Map node parameters onto core config fields through a table.
+
+    Returns
+    -------
+    dict
+        ``{field: value}`` for each parameter of `params` with a ``field``
+        (lists as tuples); other names are left out.
+
+    """
+    return {p.field: p.coerce(params[p.name]) for p in table
+            if p.field and p.name in params}
+
+
+def unknown_parameters(table: Iterable[Parameter], params: Iterable[str]) -> List[str]:
+    """Return the names of `params` that are neither in `table` nor built into every node."""
+    known = set(table_names(table)) | set(BUILTIN_PARAMETERS)
+    return sorted(name for name in params
+                  if name not in known and not name.startswith('qos_overrides.'))
+
+
+def _rows(table: Iterable[Parameter]) -> List[Tuple[str, ...]]:
+    return [(p.name, p.type_name, p.default_text(), p.unit, p.range_text(),
+             'ro' if p.read_only else '', p.description) for p in table]
+
+
+_HEADER = ('name', 'type', 'default', 'unit', 'range / choices', 'ro', 'description')
+
+
+def parameter_help(table: Sequence[Parameter]) -> str:
+    """Return a table's parameters as plain text, one per line (for ``--help``)."""
+    rows = [_HEADER] + _rows(table)
+    widths = [max(len(row[i]) for row in rows) for i in range(len(_HEADER) - 1)]
+    lines = []
+    for row in rows:
+        cells = [cell.ljust(width) for cell, width in zip(row, widths)]
+        lines.append('  '.join(cells + [row[-1]]).rstrip())
+    return '\n'.join(lines)
+
+
+def parameters_markdown() -> str:
+    """Return the parameters of every node as markdown (``docs/PARAMETERS.md``)."""
+    lines = ['# Node parameters', '',
+             'Generated from the tables in `dob_servo/core/parameters.py` by '
+             '`dob-servo params --markdown > docs/PARAMETERS.md`; do not edit by hand.',
+             'Every executable prints its own table with `--help`. '
+             '`ro`: read-only (settable at start-up only); a range is inclusive and '
+             'enforced by ROS.', '']
+    done = set()
+    for node, table in NODE_PARAMETERS.items():
+        if id(table) in done:
+            continue
+        done.add(id(table))
+        names = [n for n, t in NODE_PARAMETERS.items() if t is table]
+        lines += ['## ' + ', '.join(f'`{n}`' for n in names), '',
+                  '| ' + ' | '.join(_HEADER) + ' |',
+                  '|' + ' --- |' * len(_HEADER)]
+        for row in _rows(table):
+            cells = [f'`{row[0]}`'] + [cell.replace('|', '\\|') for cell in row[1:]]
+            lines.append('| ' + ' | '.join(cells) + ' |')
+        lines.append('')
+    return '\n'.join(lines)
