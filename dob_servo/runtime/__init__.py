@@ -17,7 +17,7 @@ The ROS runtime of the dob_servo nodes: main loop, executor, signals, realtime.
 
 ``node`` runs a node and defines the exit codes (0 clean stop incl.
 SIGINT/SIGTERM, 1 runtime fault, 2 bad settings, 3 lockstep peer timeout);
-``params`` builds parameter descriptors; ``messages`` holds the servo QoS and
+``params`` declares the parameters of a table; ``messages`` holds the servo QoS and
 the stamp/JointState/message-type helpers; ``executor`` the lean executor;
 ``exit_signals`` the stop-signal and teardown-watchdog helpers; ``realtime``
 and ``cpu_latency`` the scheduling, memory-lock and wake-up-latency requests.
