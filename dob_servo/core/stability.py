@@ -32,8 +32,6 @@ cannot: N = 4, r = 2 at tau = 1 ms and 1 kHz is stable in continuous time and
 has a spectral radius of 1.054 sampled.
 """
 
-from dataclasses import replace
-import math
 from typing import Optional
 
 import numpy as np
@@ -56,7 +54,7 @@ STABILITY_TOLERANCE = 1e-9
 def _loop(config: ControllerConfig, delay_steps: int,
           plant: Optional[TransferFunction]) -> ClosedLoop:
     model = plant if plant is not None else config.nominal()
-    unlimited = replace(config, u_min=-math.inf, u_max=math.inf).validate()
+    unlimited = config.without_limits()
     return ClosedLoop(ExperimentConfig(
         name='stability', plant=PlantConfig(num=tuple(model.num), den=tuple(model.den),
                                             sample_time=config.sample_time),
