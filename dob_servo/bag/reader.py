@@ -35,8 +35,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 import yaml
 
-__all__ = ['BagReader', 'check_mcap_file', 'info_main', 'info_text', 'MCAP_MAGIC', 'read_metadata',
-           'resolve_bag', 'run_cli', 'TopicInfo']
+__all__ = ['BagReader', 'check_mcap_file', 'info_main', 'info_text', 'MCAP_MAGIC',
+           'metadata_record', 'read_metadata', 'resolve_bag', 'run_cli', 'TopicInfo']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -272,6 +272,38 @@ class BagReader:
             return {}
         return found if isinstance(found, dict) else {}
 
+    def metadata_record(self, name: str) -> Optional[dict[str, str]]:
+        """
+        Return the last MCAP Metadata record named `name`.
+
+        Parameters
+        ----------
+        name : str
+            Record name, e.g. ``dob_servo.parameters``.
+
+        Returns
+        -------
+        dict of str to str or None
+            Its content; None if the bag has no such record.
+
+        Raises
+        ------
+        BagError
+            If the bag is not open or its metadata records are unreadable.
+
+        """
+        if self._reader is None:
+            raise BagError(f'{self.mcap_path}: bag is not open')
+        found = None
+        try:
+            for record in self._reader.iter_metadata():
+                if record.name == name:
+                    found = dict(record.metadata)
+        except (McapError, ValueError, KeyError, EOFError) as error:
+            raise BagError(f'{self.mcap_path}: unreadable metadata records '
+                           f'({_one_line(error)})') from None
+        return found
+
     def __enter__(self) -> 'BagReader':
         """Open the bag."""
         return self.open()
@@ -367,6 +399,27 @@ class BagReader:
                 yield channel.topic, message.log_time, message.data, message.publish_time
         except (McapError, ValueError, KeyError, EOFError) as error:
             raise BagError(f'{self.mcap_path}: corrupt MCAP data ({_one_line(error)})') from None
+
+
+def metadata_record(bag: str, name: str) -> Optional[dict[str, str]]:
+    """
+    Return the last MCAP Metadata record named `name` of a bag.
+
+    Parameters
+    ----------
+    bag : str
+        Bag directory or ``.mcap`` file.
+    name : str
+        Record name.
+
+    Returns
+    -------
+    dict of str to str or None
+        Its content; None if the bag has no such record.
+
+    """
+    with BagReader(bag) as reader:
+        return reader.metadata_record(name)
 
 
 def _format_stamp(ns: int) -> str:

@@ -469,6 +469,35 @@ class BagWriter:
         if self.temp_suffix:
             remove_if_present(os.path.join(self.path, self.file_name + self.temp_suffix))
 
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """
+        Write an MCAP Metadata record (a named string-to-string map).
+
+        rosbag2 reads only its own ``rosbag2`` record and ignores any other, so
+        the bag stays rosbag2-compatible.
+
+        Parameters
+        ----------
+        name : str
+            Record name, e.g. ``dob_servo.parameters``; not ``rosbag2``.
+        data : dict of str to str
+            The record's content.
+
+        Raises
+        ------
+        BagError
+            If the bag is not open, the name is ``rosbag2`` or empty, or a key
+            or value is not a string.
+
+        """
+        if self._writer is None or self._closed:
+            raise BagError(f'{self.path}: bag is not open')
+        if not name or name == 'rosbag2':
+            raise BagError(f'{self.path}: metadata name {name!r} is reserved or empty')
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+            raise BagError(f'{self.path}: metadata {name!r} must map strings to strings')
+        self._writer.add_metadata(name, dict(data))
+
     # -- topics and messages ------------------------------------------------
     def add_topic(self, name: str, type_name: str,
                   offered_qos_profiles: Sequence[Mapping[str, Any]] = (),

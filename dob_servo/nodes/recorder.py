@@ -26,10 +26,18 @@ and hands the batch to a disk thread, which sorts by receive time, keeps the
 log time non-decreasing and writes chunks. SIGINT/SIGTERM finalise the bag.
 
 Parameters: ``output``, ``topics``, ``compression``, ``chunk_size``,
-``overwrite``, ``storage_id``, ``queue_depth``, ``discovery_period``.
+``overwrite``, ``storage_id``, ``queue_depth``, ``discovery_period``,
+``parameter_nodes``, ``parameter_timeout``.
 Log time: the rmw receive time stamp (wall clock), or the node clock when
 ``use_sim_time`` is true (sim time; 0 before the first ``/clock``), as
 ``ros2 bag record`` does.
+
+The parameters every servo node runs with (``parameter_nodes``) are asked
+for through its ``list_parameters``/``get_parameters`` services as soon as
+the node appears, and stored in the bag as the MCAP Metadata record
+``dob_servo.parameters`` (:mod:`dob_servo.bag.parameters`); a node that does
+not answer within ``parameter_timeout``, or never appears, is logged and
+recorded as missing.
 """
 
 import collections
@@ -40,19 +48,25 @@ import time
 
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
+from dob_servo.bag.parameters import encode_parameters, PARAMETERS_RECORD
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
 from dob_servo.runtime.params import descriptor
 from dob_servo.runtime.qos import request_for_offers
 from dob_servo.wire.topics import SERVO_TOPICS
+from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy
 
-__all__ = ['DiskThread', 'IGNORED', 'main', 'RecorderNode']
+__all__ = ['DiskThread', 'IGNORED', 'main', 'PARAMETER_NODES', 'ParameterCapture',
+           'RecorderNode']
 
 IGNORED = ('/rosout', '/parameter_events')
+#: The nodes whose parameters the recorder stores by default.
+PARAMETER_NODES = ('/plant', '/controller', '/reference', '/disturbance')
 
 
 class _Topic:
@@ -107,6 +121,21 @@ class DiskThread(threading.Thread):
         if len(self.queue) > 64:
             self.wake.set()
 
+    def put_metadata(self, name, data):
+        """
+        Queue an MCAP Metadata record (:meth:`BagWriter.add_metadata`).
+
+        Parameters
+        ----------
+        name : str
+            Record name.
+        data : dict of str to str
+            Its content.
+
+        """
+        self.queue.append((None, (name, data)))
+        self.wake.set()
+
     def run(self):
         """Write until stopped, then write what is left."""
         while True:
@@ -126,6 +155,9 @@ class DiskThread(threading.Thread):
         queue = self.queue
         while queue:
             topic, items = queue.popleft()
+            if topic is None:
+                self.writer.add_metadata(*items)
+                continue
             if topic.channel_id is None:
                 topic.channel_id = self.writer.add_topic(
                     topic.name, topic.type, topic.offers or [], type_hash=topic.type_hash or None)
@@ -144,6 +176,132 @@ class DiskThread(threading.Thread):
         self.last_log_time = last
         self.writer.write_many(rows)
         self.written += len(rows)
+
+
+class ParameterCapture:
+    """
+    Ask servo nodes for their parameters, once each, as they appear.
+
+    Each node gets a ``list_parameters`` request (every name), then a
+    ``get_parameters`` request for those names; :meth:`poll` (a timer)
+    starts them and gives up on a node that has not answered within
+    `timeout` of appearing. Nothing blocks: the answers arrive in the
+    executor that spins `node`.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The recorder node (its clients, graph and logger).
+    names : sequence of str
+        Full node names, e.g. ``/controller``.
+    timeout : float
+        Seconds from a node's appearance to its answer.
+
+    Attributes
+    ----------
+    nodes : dict
+        ``{node: {parameter: value}}`` of the nodes that answered.
+    missing : dict
+        ``{node: reason}`` of the nodes given up on.
+
+    """
+
+    def __init__(self, node, names, timeout):
+        self.node = node
+        self.timeout = timeout
+        self.waiting = list(dict.fromkeys(names))
+        self.nodes = {}
+        self.missing = {}
+        self._seen = {}
+        self._clients = {}
+        self._asked = set()
+        self._finished = []
+
+    @property
+    def done(self):
+        """Whether every node answered or was given up on."""
+        return not self.waiting
+
+    def poll(self):
+        """Ask the nodes that appeared; give up on those past the timeout."""
+        self._destroy_finished_clients()
+        if not self.waiting:
+            return
+        present = {(ns.rstrip('/') + '/' + name)
+                   for name, ns in self.node.get_node_names_and_namespaces()}
+        now = time.monotonic()
+        for name in list(self.waiting):
+            if name not in self._seen:
+                if name not in present:
+                    continue
+                self._seen[name] = now
+                self._clients[name] = (
+                    self.node.create_client(ListParameters, f'{name}/list_parameters'),
+                    self.node.create_client(GetParameters, f'{name}/get_parameters'))
+            if now - self._seen[name] > self.timeout:
+                self._give_up(name, f'no answer within {self.timeout:g} s')
+                self.node.get_logger().warning(
+                    f'parameters of {name}: no answer within {self.timeout:g} s; '
+                    'recorded as missing')
+                continue
+            lister, getter = self._clients[name]
+            if name not in self._asked and lister.service_is_ready() and \
+                    getter.service_is_ready():
+                self._asked.add(name)
+                future = lister.call_async(ListParameters.Request())
+                future.add_done_callback(lambda f, n=name: self._on_list(n, f))
+
+    def _on_list(self, name, future):
+        if name not in self.waiting:
+            return
+        result = future.result() if future.exception() is None else None
+        if result is None:
+            self._give_up(name, 'list_parameters failed')
+            return
+        names = list(result.result.names)
+        request = GetParameters.Request(names=names)
+        answer = self._clients[name][1].call_async(request)
+        answer.add_done_callback(lambda f: self._on_get(name, names, f))
+
+    def _on_get(self, name, names, future):
+        if name not in self.waiting:
+            return
+        result = future.result() if future.exception() is None else None
+        if result is None or len(result.values) != len(names):
+            self._give_up(name, 'get_parameters failed')
+            return
+        self.nodes[name] = {parameter: parameter_value_to_python(value)
+                            for parameter, value in zip(names, result.values)}
+        self.waiting.remove(name)
+        self._finished.append(name)
+
+    def _give_up(self, name, reason):
+        self.missing[name] = reason
+        self.waiting.remove(name)
+        self._finished.append(name)
+
+    def _destroy_finished_clients(self):
+        # Not in a response callback: the executor may still hold the client there.
+        for name in self._finished:
+            for client in self._clients.pop(name, ()):
+                self.node.destroy_client(client)
+        self._finished = []
+
+    def finish(self):
+        """
+        Give up on every node still waited for; return the record's content.
+
+        Returns
+        -------
+        dict of str to str
+            :func:`dob_servo.bag.parameters.encode_parameters` of the result.
+
+        """
+        for name in list(self.waiting):
+            self._give_up(name, 'no answer before the recording ended' if name in self._seen
+                          else 'not in the graph during the recording')
+        self._destroy_finished_clients()
+        return encode_parameters(self.nodes, self.missing)
 
 
 class RecorderNode(Node):
@@ -215,6 +373,17 @@ class RecorderNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = self.create_timer(period, self._discover, clock=steady)
         self.done = False
+        # -- parameter capture: the recorder's own settings for it ----------
+        parameter_nodes = self.declare_parameter('parameter_nodes', list(PARAMETER_NODES),
+                                                 descriptor(
+            'Nodes whose parameters are stored in the bag (metadata dob_servo.parameters); '
+            "[''] for none", read_only=True)).value
+        parameter_timeout = self.declare_parameter('parameter_timeout', 5.0, descriptor(
+            'Time a node has to answer once it appears, then it is recorded as missing', 's',
+            0.0, None, read_only=True)).value
+        # -------------------------------------------------------------------
+        self._start_parameter_capture([n for n in parameter_nodes if n], parameter_timeout,
+                                      steady)
         self.get_logger().info(
             f'Recording {len(self.topics)} of {len(self.selection)} topics to {self.output}')
         if self.ready_file:
@@ -229,6 +398,29 @@ class RecorderNode(Node):
                 handle.write(f'{matched}\n')
             self.ready_timer.cancel()
             self.get_logger().info(f'ready: {matched} publishers matched')
+
+    # -- the nodes' parameters ---------------------------------------------
+    def _start_parameter_capture(self, names, timeout, clock):
+        self.parameter_capture = ParameterCapture(self, names, timeout)
+        self._parameters_written = False
+        self.parameter_timer = self.create_timer(0.05, self._poll_parameters, clock=clock)
+
+    def _poll_parameters(self):
+        self.parameter_capture.poll()
+        if self.parameter_capture.done:
+            self._record_parameters()
+
+    def _record_parameters(self):
+        """Store the parameters captured so far (once), giving up on the rest."""
+        if self._parameters_written:
+            return
+        self._parameters_written = True
+        self.parameter_timer.cancel()
+        capture = self.parameter_capture
+        self.disk.put_metadata(PARAMETERS_RECORD, capture.finish())
+        missing = ', '.join(f'{n} ({why})' for n, why in capture.missing.items())
+        self.get_logger().info('parameters recorded: ' + (', '.join(capture.nodes) or 'none')
+                               + (f'; missing: {missing}' if missing else ''))
 
     # -- subscriptions -------------------------------------------------------
     def _subscribe(self, name, type_name, topic=None):
@@ -371,6 +563,7 @@ class RecorderNode(Node):
         try:
             self.drain()
         finally:
+            self._record_parameters()
             self.disk.stopping = True
             self.disk.wake.set()
             self.disk.join()

@@ -39,7 +39,7 @@ from dob_servo.core.config import EXPERIMENTS
 from dob_servo.core.errors import DobServoError
 
 from . import figures, markdown, paper
-from .models import Models
+from .models import models_for_runs
 from .robustness import bode_data
 from .runs import load
 from .sections import build, json_safe
@@ -195,7 +195,6 @@ def run(args, argv):
                 for experiment, variant, path in paper.paper_bags(args.paper)]
     else:
         jobs = _jobs_for_bags(args.bags, args.require)
-    models = Models.from_files(args.params_file)
     processes = args.jobs or min(2, os.cpu_count() or 1)
     runs = load_runs(jobs, processes)
     if args.paper:
@@ -204,6 +203,7 @@ def run(args, argv):
             if run_.dob != (variant == 'pid_dob'):
                 raise DobServoError(f'{path}: dob_enabled is {int(run_.dob)} in the bag but the '
                                     f'directory name says {variant}')
+    models = models_for_runs(runs, args.params_file)
     report = build(runs, models)
     claims = paper.evaluate(report) if args.paper else None
     out = Path(args.out)
@@ -212,7 +212,7 @@ def run(args, argv):
     except OSError as error:
         raise DobServoError(f'{out}: cannot create the output directory '
                             f'({error.strerror})') from None
-    report['_models'] = models
+    report['_models'] = models[0]
     names = {} if args.no_figures else write_figures(runs, report, out)
     del report['_models']
     elapsed = time.perf_counter() - start

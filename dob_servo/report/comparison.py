@@ -117,8 +117,9 @@ def compare(sections, models):
     ----------
     sections : list of dict
         :func:`run_section` results, each with a ``group`` key.
-    models : Models
-        The configured models (exact frequency-domain ratios).
+    models : list of Models
+        The models of each section (exact frequency-domain ratios: those of
+        the run with the DOB).
 
     Returns
     -------
@@ -128,8 +129,10 @@ def compare(sections, models):
 
     """
     groups = {}
-    for section in sections:
+    models_of = {}
+    for section, section_models in zip(sections, models):
         groups.setdefault(section['group'], []).append(section)
+        models_of[id(section)] = section_models
     out = []
     for key, members in groups.items():
         bases = [s for s in members if not s['dob_enabled']]
@@ -146,6 +149,6 @@ def compare(sections, models):
             dist = other['disturbance']
             if dist['kind'] == 'sine':
                 entry['frequency_domain'] = frequency_domain_attenuation(
-                    models, dist['frequency_hz'])
+                    models_of[id(other)], dist['frequency_hz'])
             out.append(entry)
     return out

@@ -31,6 +31,7 @@ import math
 from pathlib import Path
 
 from dob_servo.bag.errors import BagError
+from dob_servo.bag.parameters import read_parameters
 from dob_servo.bag.series import load_states
 from dob_servo.wire import topics
 import numpy as np
@@ -70,6 +71,8 @@ class Run:
     topics : dict
         Message count per topic.
     reference, disturbance : SignalInfo
+    parameters : RecordedParameters or None
+        The parameters the nodes ran with, recorded in the bag; None if it holds none.
 
     """
 
@@ -92,6 +95,7 @@ class Run:
     topics: dict = field(default_factory=dict)
     reference: SignalInfo = None
     disturbance: SignalInfo = None
+    parameters: object = None
 
     @property
     def variant(self):
@@ -158,6 +162,7 @@ def load(bag_dir, label=None, experiment=None, require=()):
               saturated=c['saturated'][ic] > 0.5, dob=bool(np.mean(enabled) > 0.5),
               dob_mixed=bool(enabled.any() and not enabled.all()), missing_steps=missing,
               topics=dict(data.topics), **values)
+    run.parameters = read_parameters(bag_dir)
     run.reference = recognise(run.t, run.r)
     run.disturbance = recognise(run.t, run.d)
     return run

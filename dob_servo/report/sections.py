@@ -226,25 +226,37 @@ def build(runs, models):
     ----------
     runs : list of Run
         The loaded runs.
-    models : Models
-        The configured models.
+    models : Models or list of Models
+        The models of every run, or one per run
+        (:func:`dob_servo.report.models.models_for_runs`).
 
     Returns
     -------
     dict
-        ``models``, ``runs`` (sections), ``comparisons``, ``robust_stability``.
+        ``models`` (those of the first run: the robust-stability check and the
+        Bode figure use them), ``models_differ`` (runs recorded with other
+        models), ``runs`` (sections, each with its ``models``),
+        ``comparisons``, ``robust_stability``.
 
     """
     if not runs:
         raise ConfigError('no runs to report')
+    per_run = list(models) if isinstance(models, (list, tuple)) else [models] * len(runs)
+    if len(per_run) != len(runs):
+        raise ConfigError(f'{len(per_run)} models for {len(runs)} runs')
     sections = []
-    for run in runs:
-        section = run_section(run, models)
+    for run, run_models in zip(runs, per_run):
+        section = run_section(run, run_models)
         section['group'] = group_key(run)
+        section['models'] = run_models.describe()
         sections.append(section)
-    return {'models': models.describe(), 'runs': sections,
-            'comparisons': compare(sections, models),
-            'robust_stability': robust_stability(models)}
+    first = per_run[0]
+    return {'models': first.describe(),
+            'models_differ': [s['label'] for s, m in zip(sections, per_run)
+                              if m.key() != first.key()],
+            'runs': sections,
+            'comparisons': compare(sections, per_run),
+            'robust_stability': robust_stability(first)}
 
 
 def json_safe(value):
