@@ -1,22 +1,31 @@
 #!/usr/bin/env bash
 # The main job: the paper's three experiments, each with PID and PID+DOB, run over
 # ROS 2 with the real nodes (lockstep), recorded as MCAP bags, then the report.
-#   scripts/paper.sh [--overwrite] [OUT]        (default OUT: runs/paper)
+#   scripts/paper.sh [--overwrite] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
 # Lays out OUT/<experiment>/<pid|pid_dob>/ (bag directories) and OUT/report.md.
 # An OUT that is not empty is refused (exit 2) unless --overwrite, which replaces
 # the files the runs and the report write and keeps every other file in OUT.
+# --params-file FILE (repeatable) is passed to every run (scripts/run_experiment.sh -h):
+# its values override the package's; the report predicts from what each run recorded.
 set -euo pipefail
 overwrite=()
+user_params=()
 positional=()
-for arg in "$@"; do
+usage() { echo "usage: $0 [--overwrite] [--params-file FILE]... [OUT]" >&2; exit 2; }
+while [ $# -gt 0 ]; do
+  arg=$1; shift
   case "$arg" in
     --overwrite) overwrite=(--overwrite) ;;
+    --params-file)
+      [ $# -gt 0 ] || { echo "paper.sh: --params-file needs a FILE" >&2; usage; }
+      [ -f "$1" ] && [ -r "$1" ] || { echo "paper.sh: params file '$1' is not a readable file" >&2; exit 2; }
+      user_params+=(--params-file "$1"); shift ;;
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
-    -*) echo "paper.sh: unknown option '$arg'" >&2; echo "usage: $0 [--overwrite] [OUT]" >&2; exit 2 ;;
+    -*) echo "paper.sh: unknown option '$arg'" >&2; usage ;;
     *) positional+=("$arg") ;;
   esac
 done
-[ ${#positional[@]} -le 1 ] || { echo "usage: $0 [--overwrite] [OUT]" >&2; exit 2; }
+[ ${#positional[@]} -le 1 ] || usage
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="${positional[0]:-$repo/runs/paper}"
 out="${out%"${out##*[!/]}"}"  # drop trailing slashes
@@ -44,7 +53,8 @@ for experiment in "${experiments[@]}"; do
     n=$((n + 1))
     echo "paper.sh: [$n/$total] $experiment / $controller ..."
     mkdir -p "$out/$experiment"
-    bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} "$experiment" \
+    bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} \
+      ${user_params[@]+"${user_params[@]}"} "$experiment" \
       "$controller" "$out/$experiment/$controller" lockstep | sed 's/^/    /'
   done
 done

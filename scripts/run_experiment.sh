@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run one experiment over ROS 2 with the real nodes, no launch file:
-#   scripts/run_experiment.sh [--overwrite] EXPERIMENT CONTROLLER OUT [MODE]
+#   scripts/run_experiment.sh [--overwrite] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
 # EXPERIMENT: step_disturbance | sine_disturbance | sine_tracking (config/experiments/)
 # CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
 # OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output
@@ -8,15 +8,35 @@
 # An OUT that is not empty, or an existing OUT.log, is refused (exit 2) unless --overwrite;
 # --overwrite replaces only the bag's metadata.yaml and *.mcap (the recorder's
 # overwrite) and OUT.log, every other file in OUT stays.
+# --params-file FILE (repeatable): your own ROS 2 params file, given to every node after
+# the package's config/paper.yaml, controllers/CONTROLLER.yaml and experiments/EXPERIMENT.yaml,
+# so its values override theirs (node-sectioned: /plant, /controller, /reference,
+# /disturbance, /recorder or /**; later files override earlier ones). The recorder stores
+# the parameters every node ran with in the bag, and the report predicts from them.
 set -euo pipefail
 set -m  # each background node in its own process group, so a signal reaches all of it
 
-usage() { echo "usage: $0 [--overwrite] EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2; exit 2; }
+usage() {
+  echo "usage: $0 [--overwrite] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
+  exit 2
+}
 overwrite=0
 positional=()
-for arg in "$@"; do
+user_params=()
+while [ $# -gt 0 ]; do
+  arg=$1; shift
   case "$arg" in
     --overwrite) overwrite=1 ;;
+    --params-file|--params-file=*)
+      if [ "$arg" = --params-file ]; then
+        [ $# -gt 0 ] || { echo "run_experiment.sh: --params-file needs a FILE" >&2; usage; }
+        file=$1; shift
+      else
+        file=${arg#--params-file=}
+      fi
+      [ -f "$file" ] && [ -r "$file" ] || {
+        echo "run_experiment.sh: params file '$file' is not a readable file" >&2; exit 2; }
+      user_params+=(--params-file "$(cd "$(dirname -- "$file")" && pwd)/$(basename -- "$file")") ;;
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
     -*) echo "run_experiment.sh: unknown option '$arg'" >&2; usage ;;
     *) positional+=("$arg") ;;
@@ -66,7 +86,8 @@ if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \
   export FASTRTPS_DEFAULT_PROFILES_FILE="$config/fastdds.xml"
 fi
 params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
-        --params-file "$config/experiments/$experiment.yaml")
+        --params-file "$config/experiments/$experiment.yaml"
+        ${user_params[@]+"${user_params[@]}"})
 mkdir -p "$(dirname "$out")"
 : >"$log"
 pids=()

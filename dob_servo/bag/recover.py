@@ -72,6 +72,8 @@ class _Scan:
         self.channels: dict[int, Channel] = {}
         self.messages: list[tuple[int, int, bytes, int]] = []
         self.rosbag2: dict[str, Any] = {}
+        #: Other Metadata records (``dob_servo.parameters``...), copied to the recovered file.
+        self.metadata: list[tuple[str, dict[str, str]]] = []
         self.compression = ''
         self.complete = False
         self.problem = ''
@@ -144,6 +146,8 @@ def _take(scan: '_Scan', record: Any) -> None:
             loaded = {}
         if isinstance(loaded, dict):
             scan.rosbag2 = loaded
+    elif isinstance(record, Metadata):
+        scan.metadata.append((record.name, dict(record.metadata)))
 
 
 def _topic_records(scan: '_Scan') -> dict[int, dict[str, Any]]:
@@ -223,6 +227,8 @@ def _write_recovered(scan: Any, topics: dict[int, dict[str, Any]], dest: str, na
                 definition=bytes(schema.data).decode('utf-8') if schema else '',
                 serialization_format=topic['serialization_format'])
             topic['new_id'] = new_id
+        for record_name, content in scan.metadata:
+            writer.add_metadata(record_name, content)
         writer.write_many(
             (topics[c]['new_id'], t, d, p) for c, t, d, p in scan.messages if c in topics)
         writer.close()

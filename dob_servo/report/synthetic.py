@@ -22,6 +22,7 @@ report reads), in the layout of ``docs/DESIGN.md``, log time = step time.
 
 import os
 
+from dob_servo.bag.parameters import encode_parameters, PARAMETERS_RECORD
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS, paper_experiment
 from dob_servo.core.simulate import simulate
@@ -46,7 +47,7 @@ def plant_rows(result):
                             result.u + result.d))
 
 
-def write_result_bag(result, path, compression='zstd'):
+def write_result_bag(result, path, compression='zstd', parameters=None):
     """
     Write a simulated run as a bag directory.
 
@@ -58,6 +59,10 @@ def write_result_bag(result, path, compression='zstd'):
         Bag directory to create.
     compression : {'zstd', 'lz4', 'none'}
         MCAP chunk compression.
+    parameters : dict, optional
+        ``{node: {parameter: value}}`` (node names without the slash, as
+        :func:`dob_servo.core.config.merge_params_files` gives them), stored as
+        the recorder stores the nodes' parameters; none by default.
 
     """
     c_label = ','.join(topics.CONTROLLER_STATE_FIELDS)
@@ -72,6 +77,9 @@ def write_result_bag(result, path, compression='zstd'):
             batch.append((cid, stamp, encode_float64_multi_array(c_label, c_row), stamp))
             batch.append((pid, stamp + 1, encode_float64_multi_array(p_label, p_row), stamp))
         bag.write_many(batch)
+        if parameters is not None:
+            bag.add_metadata(PARAMETERS_RECORD, encode_parameters(
+                {f'/{node}': params for node, params in parameters.items()}, {}))
 
 
 def write_paper_bags(out, compression='zstd'):
