@@ -120,18 +120,18 @@ def _models_lines(models):
 def _source_text(models, params_files):
     origin = models.get('origin', 'default' if models['default'] else 'files')
     if origin == 'recorded':
-        return ('the parameters each run was recorded with (what its nodes ran with, stored '
-                'in its bag as the `dob_servo.parameters` metadata record); '
-                f"those of the first run ({models['note']}) are")
+        return ('Each run is predicted from the parameters its nodes ran with, recorded in '
+                "its bag (the `dob_servo.parameters` metadata record). The first run's, which "
+                f"the robust-stability check and the Bode figure use ({models['note']}):")
     if origin == 'files':
-        return ('the params file(s) ' + ', '.join(f'`{p}`' for p in params_files) +
-                ' given with `--params-file`, which override the parameters recorded in the '
-                'bags, are')
-    if models.get('note', '').startswith('predictions from config/paper.yaml'):
-        return (f"the package default `config/paper.yaml` ({models['note']}; the paper's "
-                'section 3 models; pass `--params-file` to use others) are')
-    return ("the package default `config/paper.yaml` (the paper's section 3 models); pass "
-            '`--params-file` to use others) are')
+        return ('The predictions and the robust-stability check use the params file(s) ' +
+                ', '.join(f'`{p}`' for p in params_files) + ' given with `--params-file`, '
+                'which override the parameters recorded in the bags:')
+    lead = models.get('note', '')
+    lead = f'Note: {lead}. ' if lead.startswith('predictions from') else ''
+    return (f'{lead}The predictions and the robust-stability check use the package default '
+            "`config/paper.yaml` (the paper's section 3 models; pass `--params-file` to use "
+            'others):')
 
 
 def models_text(models, params_files, runs=()):
@@ -149,8 +149,7 @@ def models_text(models, params_files, runs=()):
         come from elsewhere, are listed after the models.
 
     """
-    lines = ['**Models.** The models of the predictions and of the robust-stability check: '
-             f'{_source_text(models, params_files)}:', '']
+    lines = ['**Models.** ' + _source_text(models, params_files), '']
     lines += _models_lines(models)
     others = [s for s in runs if 'models' in s and (
         s['models'].get('note') != models.get('note') or loop_key(s['models']) !=
