@@ -20,12 +20,17 @@ Your own settings end to end: a real run with tau = 2 ms, its bag, its report.
 ran with are read back from the bag and compared with the params files they
 were started with, and the report's predicted 1 Hz amplitude with the
 continuous-time |T_yd(j 2 pi)| at tau = 2 ms (not the 1 ms of config/paper.yaml).
+A recorder beside this test's own node stores that node's parameters, a change
+made while it records, and a node that never appears as missing.
 """
 
-from dob_servo.bag.parameters import read_parameters
+import signal
+
+from dob_servo.bag.parameters import read_parameter_events, read_parameters
 from dob_servo.core.config import experiment_files, merge_params_files, NODE_NAMES
 import pytest
-from ros_helpers import REPO, run_executable, VENV
+from rclpy.parameter import Parameter
+from ros_helpers import BIN, NodeProcess, Probe, REPO, run_executable, VENV
 from test_recorded_parameters import (AMPLITUDE_RTOL, exact_amplitude, predicted_amplitude,
                                       report, tau2_file)
 
@@ -80,3 +85,37 @@ def test_report_predicts_the_recorded_tau(tau2_run, tmp_path):
     measured = section['measured']['disturbance']['periodic']['amplitude']
     assert measured == pytest.approx(expected, rel=0.02), \
         f'measured {measured} rad: the run did not have tau = 2 ms ({expected} rad)'
+
+
+def test_recorder_stores_changes_and_missing_nodes(tmp_path):
+    probe = Probe('own_settings_probe')
+    recorder = None
+    try:
+        probe.node.declare_parameter('gain', 1.0)
+        recorder = NodeProcess('recorder', BIN / 'recorder', [
+            '-p', f'output:={tmp_path / 'bag'}', '-p', 'topics:=[/clock]',
+            '-p', 'parameter_nodes:=[/own_settings_probe, /never_started]',
+            '-p', 'parameter_timeout:=30.0'], tmp_path)
+        # rclpy's own /parameter_events publisher of the node: the change is sent once
+        # the recorder's subscription is matched to it (volatile, like rclpy's).
+        events_publisher = probe.node._parameter_event_publisher
+        probe.wait_for(lambda: events_publisher.get_subscription_count() > 0 and
+                       'parameters of /own_settings_probe:' in recorder.output(), 60.0,
+                       'the recorder subscribed to /parameter_events, and the parameters',
+                       [recorder])
+        probe.node.set_parameters([Parameter('gain', value=2.5)])
+        probe.wait_for(lambda: 'parameter change on /own_settings_probe' in recorder.output(),
+                       60.0, 'the recorder logging the change', [recorder])
+        assert recorder.stop(signal.SIGINT) == 0, f'recorder failed:\n{recorder.output()}'
+    finally:
+        if recorder is not None:
+            recorder.close()
+        probe.close()
+    recorded = read_parameters(str(tmp_path / 'bag'))
+    assert recorded.nodes.get('/own_settings_probe', {}).get('gain') == 1.0, \
+        f'the value at the start not recorded: {recorded.nodes}'
+    assert recorded.missing == {'/never_started': 'not in the graph during the recording'}, \
+        f'missing: {recorded.missing}'
+    events = read_parameter_events(str(tmp_path / 'bag'))
+    assert [(e['node'], e['changed']) for e in events] == [
+        ('/own_settings_probe', {'gain': 2.5})], f'events: {events}'

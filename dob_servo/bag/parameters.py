@@ -19,7 +19,11 @@ The recorder asks each servo node for its parameters and stores them in one
 Metadata record named :data:`PARAMETERS_RECORD`: one key per node (its full
 name, e.g. ``/controller``) whose value is the JSON object
 ``{parameter: value}``, and the key ``missing``, the JSON object
-``{node: reason}`` of the nodes that did not answer. Non-finite floats (the
+``{node: reason}`` of the nodes that did not answer. The changes made while
+the run lasted (``/parameter_events``) are the record
+:data:`PARAMETER_EVENTS_RECORD`, key ``events``: a JSON list of
+``{"log_time_ns", "stamp_ns", "node", "changed": {parameter: value},
+"deleted": [parameter]}`` in arrival order. Non-finite floats (the
 controller's default ``u_max`` is inf) are written as Python's ``json`` writes
 them (``Infinity``, ``-Infinity``, ``NaN``). rosbag2 ignores the record (it
 reads only its own ``rosbag2`` record).
@@ -27,16 +31,19 @@ reads only its own ``rosbag2`` record).
 
 from dataclasses import dataclass, field
 import json
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, Sequence
 
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import metadata_record
 
-__all__ = ['decode_parameters', 'encode_parameters', 'PARAMETERS_RECORD', 'read_parameters',
-           'RecordedParameters']
+__all__ = ['decode_parameters', 'encode_parameter_events', 'encode_parameters',
+           'PARAMETER_EVENTS_RECORD', 'PARAMETERS_RECORD', 'read_parameter_events',
+           'read_parameters', 'RecordedParameters']
 
 #: Name of the Metadata record of the nodes' parameters.
 PARAMETERS_RECORD = 'dob_servo.parameters'
+#: Name of the Metadata record of the parameter changes during the run.
+PARAMETER_EVENTS_RECORD = 'dob_servo.parameter_events'
 _MISSING_KEY = 'missing'
 
 
@@ -149,3 +156,53 @@ def read_parameters(bag: str) -> Optional[RecordedParameters]:
     """
     content = metadata_record(bag, PARAMETERS_RECORD)
     return None if content is None else decode_parameters(content, bag)
+
+
+def encode_parameter_events(events: Sequence[Mapping[str, Any]]) -> dict[str, str]:
+    """
+    Encode the parameter changes of a run as the content of their Metadata record.
+
+    Parameters
+    ----------
+    events : list of dict
+        ``{'log_time_ns', 'stamp_ns', 'node', 'changed', 'deleted'}`` each.
+
+    Returns
+    -------
+    dict of str to str
+        ``{'events': JSON list}``.
+
+    """
+    return {'events': json.dumps([dict(event) for event in events])}
+
+
+def read_parameter_events(bag: str) -> Optional[list[dict[str, Any]]]:
+    """
+    Read the parameter changes recorded during a run.
+
+    Parameters
+    ----------
+    bag : str
+        Bag directory or ``.mcap`` file.
+
+    Returns
+    -------
+    list of dict or None
+        The events in arrival order; None for a bag without the record.
+
+    Raises
+    ------
+    BagError
+        If the record is not a JSON list.
+
+    """
+    content = metadata_record(bag, PARAMETER_EVENTS_RECORD)
+    if content is None:
+        return None
+    try:
+        events = json.loads(content.get('events', ''))
+    except ValueError:
+        events = None
+    if not isinstance(events, list):
+        raise BagError(f'{bag}: metadata {PARAMETER_EVENTS_RECORD} has no JSON list of events')
+    return events

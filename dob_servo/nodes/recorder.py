@@ -37,7 +37,10 @@ for through its ``list_parameters``/``get_parameters`` services as soon as
 the node appears, and stored in the bag as the MCAP Metadata record
 ``dob_servo.parameters`` (:mod:`dob_servo.bag.parameters`); a node that does
 not answer within ``parameter_timeout``, or never appears, is logged and
-recorded as missing.
+recorded as missing. Changes made while the run lasts (``/parameter_events``
+of those nodes: changed and deleted parameters, not the declarations at
+start-up) are stored at the end as ``dob_servo.parameter_events``, with the
+node's stamp and the recorder's log time.
 """
 
 import collections
@@ -48,13 +51,15 @@ import time
 
 from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
-from dob_servo.bag.parameters import encode_parameters, PARAMETERS_RECORD
+from dob_servo.bag.parameters import (encode_parameter_events, encode_parameters,
+                                      PARAMETER_EVENTS_RECORD, PARAMETERS_RECORD)
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
 from dob_servo.runtime.params import descriptor
 from dob_servo.runtime.qos import request_for_offers
 from dob_servo.wire.topics import SERVO_TOPICS
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -274,6 +279,7 @@ class ParameterCapture:
                             for parameter, value in zip(names, result.values)}
         self.waiting.remove(name)
         self._finished.append(name)
+        self.node.get_logger().info(f'parameters of {name}: {len(names)} recorded')
 
     def _give_up(self, name, reason):
         self.missing[name] = reason
@@ -404,6 +410,32 @@ class RecorderNode(Node):
         self.parameter_capture = ParameterCapture(self, names, timeout)
         self._parameters_written = False
         self.parameter_timer = self.create_timer(0.05, self._poll_parameters, clock=clock)
+        self.parameter_events = []
+        watched = set(names)
+        node_clock = self.get_clock()
+
+        def on_event(event):
+            if event.node not in watched or not (event.changed_parameters
+                                                 or event.deleted_parameters):
+                return
+            changed = {p.name: parameter_value_to_python(p.value)
+                       for p in event.changed_parameters}
+            deleted = [p.name for p in event.deleted_parameters]
+            self.parameter_events.append({
+                'log_time_ns': node_clock.now().nanoseconds,
+                'stamp_ns': event.stamp.sec * 1_000_000_000 + event.stamp.nanosec,
+                'node': event.node, 'changed': changed, 'deleted': deleted})
+            self.get_logger().info(f'parameter change on {event.node}: {changed}'
+                                   + (f', deleted {deleted}' if deleted else ''))
+
+        if names:
+            self.parameter_event_subscription = self.create_subscription(
+                ParameterEvent, '/parameter_events', on_event, 1000)
+
+    def _record_parameter_events(self):
+        """Store the parameter changes seen during the recording."""
+        self.disk.put_metadata(PARAMETER_EVENTS_RECORD,
+                               encode_parameter_events(self.parameter_events))
 
     def _poll_parameters(self):
         self.parameter_capture.poll()
@@ -564,6 +596,7 @@ class RecorderNode(Node):
             self.drain()
         finally:
             self._record_parameters()
+            self._record_parameter_events()
             self.disk.stopping = True
             self.disk.wake.set()
             self.disk.join()
