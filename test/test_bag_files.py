@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Bag layer without ROS processes: writer, readers agree, recover, series, bad input."""
+"""Bag layer without ROS processes: writer, readers agree, recover, series, layouts, bad input."""
 
 import os
 
@@ -23,7 +23,8 @@ from dob_servo.bag.recover import main as recover_main
 from dob_servo.bag.series import load_run
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core.errors import DobServoError
-from dob_servo.wire import topics
+from dob_servo.wire import cdr, topics
+import numpy as np
 import pytest
 
 pytest.importorskip('rclpy')
@@ -121,3 +122,42 @@ def test_overwrite_keeps_user_files(tmp_path):
     empty.mkdir()
     write(str(empty), 3)  # an empty directory is taken without overwrite
     assert bag_reader.read_metadata(str(empty))['message_count'] == 3, 'empty directory refused'
+
+
+#: /servo/plant_state before it named the applied command (bags recorded until issue 10).
+PLANT_STATE_FIELDS_V1 = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'd', 'u_plus_d')
+
+
+def write_plant_states(path, labels, rows):
+    with BagWriter(path) as bag:
+        for topic, fields in ((topics.CONTROLLER_STATE, topics.CONTROLLER_STATE_FIELDS),
+                              (topics.PLANT_STATE, labels)):
+            cid = bag.add_topic(topic, topics.MULTI_ARRAY_TYPE)
+            for k, row in enumerate(rows):
+                values = row if topic == topics.PLANT_STATE else [k * 1e-3] + [0.0] * (
+                    len(fields) - 1)
+                bag.write(cid, k * 1_000_000, cdr.encode_float64_multi_array(
+                    ','.join(fields), values))
+
+
+def test_plant_state_old_and_new_layouts(tmp_path):
+    """Both layouts load by their labels; what an old bag lacks is NaN; others are refused."""
+    old_rows = [[k * 1e-3, 0.1 * k, 0.1 * k, 0.0, 1.0 + k, 2.0, 3.0 + k] for k in range(4)]
+    write_plant_states(str(tmp_path / 'old'), PLANT_STATE_FIELDS_V1, old_rows)
+    plant = load_run(str(tmp_path / 'old')).plant
+    assert set(topics.PLANT_STATE_FIELDS) <= set(plant), f'fields {sorted(plant)}'
+    np.testing.assert_array_equal(plant['u'], [1.0, 2.0, 3.0, 4.0], err_msg='old layout u')
+    np.testing.assert_array_equal(plant['u_plus_d'], [3.0, 4.0, 5.0, 6.0],
+                                  err_msg='old layout u_plus_d')
+    assert np.all(np.isnan(plant['command_t'])), 'an old bag has no command_t: NaN expected'
+
+    new_rows = [row + [row[0]] for row in old_rows]
+    write_plant_states(str(tmp_path / 'new'), topics.PLANT_STATE_FIELDS, new_rows)
+    plant = load_run(str(tmp_path / 'new')).plant
+    np.testing.assert_array_equal(plant['command_t'], [0.0, 1e-3, 2e-3, 3e-3],
+                                  err_msg='new layout command_t')
+
+    swapped = ('t', 'y_true', 'y_measured', 'velocity', 'd', 'u', 'u_plus_d')
+    write_plant_states(str(tmp_path / 'other'), swapped, old_rows)
+    with pytest.raises(BagError, match='do not match'):
+        load_run(str(tmp_path / 'other'))

@@ -372,7 +372,7 @@ def test_bag_without_controller_state(tmp_path, report_main):
         cid = writer.add_topic(topics.PLANT_STATE, topics.MULTI_ARRAY_TYPE)
         for k in range(10):
             writer.write(cid, k * 1_000_000, cdr.encode_float64_multi_array(
-                label, [k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+                label, [k * 1e-3] + [0.0] * (len(topics.PLANT_STATE_FIELDS) - 1)))
     proc = report_main(bag, bag, '--out', tmp_path / 'r')
     assert_one_line_error(proc, bag, topics.CONTROLLER_STATE)
 

@@ -64,9 +64,12 @@ class RunData:
     controller : dict of str to numpy.ndarray
         ``/servo/controller_state`` by ``CONTROLLER_STATE_FIELDS`` (+ ``log_t``), shape (n,).
     plant : dict of str to numpy.ndarray
-        ``/servo/plant_state`` by ``PLANT_STATE_FIELDS`` (+ ``log_t``).
+        ``/servo/plant_state`` by ``PLANT_STATE_FIELDS`` (+ ``log_t``); the
+        fields an older layout lacks (``command_t``) are NaN. u + d is
+        ``u_plus_d`` here.
     joint_states : dict of str to numpy.ndarray
-        ``t``, ``position``, ``velocity``, ``effort`` (first joint), ``log_t``.
+        ``t``, ``position``, ``velocity``, ``effort`` (first joint: the command
+        applied over the previous step, V; u + d in bags before ``command_t``), ``log_t``.
     reference : dict of str to numpy.ndarray
         ``t``, ``position`` (r), ``velocity``, ``log_t``.
     disturbance : dict of str to numpy.ndarray
@@ -105,21 +108,37 @@ def _joint_series(rows: Sequence[Sequence[float]], names: Sequence[str]) -> Seri
     return arrays
 
 
+def _recorded_fields(bag_dir: str, topic: str, labels: Sequence[str]) -> tuple[str, ...]:
+    """
+    Return the field names of a recorded state layout (its labels).
+
+    Fields are only ever added at the end, so an older bag's layout is a
+    prefix of the current one (e.g. ``/servo/plant_state`` before
+    ``command_t``); an unlabelled message has the current layout.
+    """
+    fields = _STATE_FIELDS[topic]
+    if not (labels and labels[0]):
+        return fields
+    recorded = tuple(labels[0].split(','))
+    if recorded != fields[:len(recorded)]:
+        expected = ','.join(fields)
+        raise BagError(f'{bag_dir}: {topic} labels {labels[0]!r} do not match {expected}')
+    return recorded
+
+
 def _state_series(bag_dir: str, topic: str, rows: Sequence[Any]) -> Series:
     fields = _STATE_FIELDS[topic]
     if not rows:
         return {name: np.zeros(0) for name in fields + ('log_t',)}
     labels, _ = rows[0][1]
-    if labels and labels[0] and tuple(labels[0].split(',')) != tuple(fields):
-        expected = ','.join(fields)
-        raise BagError(f'{bag_dir}: {topic} labels {labels[0]!r} do not match {expected}')
-    width = len(fields)
-    data = np.full((len(rows), width), np.nan)
+    recorded = _recorded_fields(bag_dir, topic, labels)
+    width = len(recorded)
+    data = np.full((len(rows), len(fields)), np.nan)  # fields the bag lacks stay NaN
     for k, (_, (_, values)) in enumerate(rows):
         if len(values) != width:
             raise BagError(f'{bag_dir}: {topic} message {k} has {len(values)} values, '
                            f'expected {width}')
-        data[k] = values
+        data[k, :width] = values
     series = {name: data[:, i].copy() for i, name in enumerate(fields)}
     series['log_t'] = np.array([r[0] for r in rows], dtype=float) * 1e-9
     return series

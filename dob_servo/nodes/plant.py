@@ -90,6 +90,8 @@ class PlantNode(Node):
         self.commands = {}
         self.disturbances = {}
         self.applied = None
+        # The command applied over the last step: the joint state's effort (V).
+        self.last_command = 0.0
         # Lockstep hot path: the read-only wait_for_disturbance and the plant state layout.
         self.wait_disturbance = self.get_parameter('wait_for_disturbance').value
         self.clock_every = self.get_parameter('clock_every').value
@@ -228,7 +230,7 @@ class PlantNode(Node):
         else:
             d = self.disturbances.pop(ns)
         u = self.commands.pop(ns)
-        self.apply(u, d)
+        self.apply(u, d, ns)
         self.last_progress = time.monotonic()
         if self.k >= self.steps:
             self.publish_applied()
@@ -245,14 +247,30 @@ class PlantNode(Node):
                            f'error: realtime stepping failed: {self.stepper.error!r}')
         self.finish()
 
-    def apply(self, u, d):
-        """Advance the plant over step k with u + d and publish what was applied."""
+    def apply(self, u, d, command_ns):
+        """
+        Advance the plant over step k with u + d and stage the plant state of the step.
+
+        Parameters
+        ----------
+        u : float
+            The command applied over the step (V): held, late or watchdog-zeroed
+            included. The next joint state reports it in ``effort[0]``.
+        d : float
+            The input disturbance of the step (V).
+        command_ns : int or None
+            Stamp (ns) of the command `u` came from; None if none (u = 0).
+
+        """
         y_true = self.plant.position()
         y_measured = y_true + self.noise.sample(self.k)
         velocity = self.plant.velocity()
         t = self.k * self.dt_ns / 1e9
         self.plant.step(u + d)
-        self.applied = self._plant_state((t, y_true, y_measured, velocity, u, d, u + d))
+        self.last_command = u
+        command_t = math.nan if command_ns is None else command_ns / 1e9
+        self.applied = self._plant_state(
+            (t, y_true, y_measured, velocity, u, d, u + d, command_t))
         self.k += 1
 
     def _plant_state(self, values):
@@ -262,14 +280,17 @@ class PlantNode(Node):
         """
         Publish the joint state of the current step k, then /clock and the plant state.
 
-        The joint state goes first: it is what the controller waits for. /clock
+        The joint state's ``effort[0]`` is what a servo amplifier reports: the
+        command applied over the last step (not u + d; the true d is on
+        ``/servo/plant_state``). The joint state goes first: it is what the
+        controller waits for. /clock
         goes out on every ``clock_every``-th step only (both modes; in realtime the
         stepping thread takes the bursts of early samples it causes, cheaply).
         """
         ns = self.k * self.dt_ns
         y = self.plant.position() + self.noise.sample(self.k)
         self.js_pub.publish(joint_state(self.joint, ns, [y], [self.plant.velocity()],
-                                        [self.plant.last_input]))
+                                        [self.last_command]))
         if self.k % self.clock_every == 0:
             clock = Clock()
             ns_to_stamp(ns, clock.clock)

@@ -172,7 +172,11 @@ class RealtimeStepper:
                 self.early_disturbances.append((entry[1], entry[0]))
 
     def step(self, now):
-        """Apply step k with the held command (watchdog-zeroed when stale) and publish."""
+        """
+        Apply step k with the held command (watchdog-zeroed when stale) and publish.
+
+        The plant state names the stamp of the command applied (none when zeroed).
+        """
         plant = self.plant
         self.take_inputs(now)
         u, received, stamp = self.held_command
@@ -184,14 +188,14 @@ class RealtimeStepper:
             self.ages.append(plant.k - stamp // plant.dt_ns)
             if now - received > plant.get_parameter('command_timeout').value * 1e9:
                 plant.faults['watchdog'] += 1
-                u = 0.0
+                u, stamp = 0.0, None
         # The disturbance of this step: the newest one stamped at or before t_k
         # (a source publishing ahead sends some early).
         due = plant.k * plant.dt_ns
         early = self.early_disturbances
         while early and early[0][0] <= due:
             self.held_disturbance = early.popleft()[1]
-        plant.apply(u, self.held_disturbance)
+        plant.apply(u, self.held_disturbance, stamp)
         if plant.k >= plant.steps:
             plant.publish_applied()
             return

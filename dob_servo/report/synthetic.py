@@ -40,10 +40,14 @@ def controller_rows(result):
 
 
 def plant_rows(result):
-    """Return the plant-state rows of a SimResult, shape (n, 7) (velocity recorded as 0)."""
+    """
+    Return the plant-state rows of a SimResult, shape (n, 8) (velocity recorded as 0).
+
+    Each command applied at its own step, as in lockstep: ``command_t`` = t.
+    """
     zeros = np.zeros_like(result.t)
     return np.column_stack((result.t, result.y_true, result.y, zeros, result.u, result.d,
-                            result.u + result.d))
+                            result.u + result.d, result.t))
 
 
 def write_result_bag(result, path, compression='zstd'):

@@ -27,8 +27,12 @@ __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STA
 CONTROLLER_STATE_FIELDS = (
     't', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd', 'delta', 'u', 'dob_enabled', 'saturated')
 
-#: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/plant_state``.
-PLANT_STATE_FIELDS = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'd', 'u_plus_d')
+#: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/plant_state``: ``u`` is the
+#: command applied over the step (held, late or watchdog-zeroed included), ``command_t``
+#: the stamp (s) of the command it came from (NaN: no command, the plant applied 0).
+#: New fields go at the end; readers map older, shorter layouts by their labels.
+PLANT_STATE_FIELDS = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'd', 'u_plus_d',
+                      'command_t')
 
 JOINT_STATES = '/joint_states'
 COMMAND = '/servo/command'
