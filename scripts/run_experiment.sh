@@ -112,8 +112,11 @@ fi
 # In realtime the controller's executor thread goes SCHED_FIFO 60 (below the
 # plant's threads; dob_servo.runtime.realtime.REALTIME_CONTROLLER_PRIORITY) once the loop
 # runs: the commands' age p99 was 4-8 periods, against 94-255 at ordinary priority.
+# In realtime the DOB estimates from the input the plant applied (joint state effort[0]):
+# commands arrive late or are held there, and the paper's structure (dob.input
+# commanded, the lockstep default) diverges from two steps of delay (docs/DELAY.md).
 controller_args=()
-[ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60)
+[ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60 -p dob.input:=applied)
 start controller "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
 # The sources have a whole step to answer, the plant and the controller do not:
 # without a recorder, at a lower CPU priority they stay off the critical path

@@ -110,6 +110,25 @@ def test_controller_refuses_an_unstable_nominal_loop():
         ServoController(PAPER.with_changes(kp=0.0, ki=0.0, kd=0.0))
 
 
+def test_checked_reconfigure_runs_the_check_once(monkeypatch):
+    """The node's path: check() in the on-set callback, reconfigure(checked=True) at apply."""
+    from dob_servo.core import stability
+    calls = []
+    original = stability.check_sampled_stability
+    monkeypatch.setattr(stability, 'check_sampled_stability',
+                        lambda *args: calls.append(args) or original(*args))
+    controller = ServoController(PAPER, delay_steps=1)
+    controller.step(0.0, 0.0)
+    calls.clear()
+    with pytest.raises(ConfigError, match=r'spectral radius 1\.\d+ .* command delay 1 step'):
+        controller.check(PAPER.with_changes(dob_order=3, dob_tau=5e-4))
+    candidate = controller.check(PAPER.with_changes(dob_tau=2e-3))
+    assert [args[1] for args in calls] == [1, 1], f'checked at delays {calls}, expected 1, 1'
+    controller.reconfigure(candidate, checked=True)
+    assert len(calls) == 2, 'reconfigure(checked=True) ran the stability check again'
+    assert controller.config.dob_tau == 2e-3, 'the checked change was not applied'
+
+
 def test_paper_design_accepted_where_the_loop_holds():
     """Nominal check: accepted at delays 0..2; the real plant: 0 and 1, refused at 2."""
     for delay in (0, 1, 2):

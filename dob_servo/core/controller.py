@@ -292,25 +292,47 @@ class ServoController:
         self.pid.set_state(values[:n_pid])
         self.dob.set_state(values[n_pid:])
 
-    def reconfigure(self, config: ControllerConfig) -> None:
+    def check(self, config: ControllerConfig) -> ControllerConfig:
         """
-        Switch to `config` between two steps, bumplessly.
+        Return `config` validated, if :meth:`reconfigure` may switch to it.
 
         Raises
         ------
         ConfigError
             If `config` is invalid, changes the sample time or gives an unstable
-            sampled loop at :attr:`delay_steps`; nothing changes then.
+            sampled loop at :attr:`delay_steps` (the reason names the spectral radius).
 
         """
         config = config.validate()
-        old = self.config
-        if config.sample_time != old.sample_time:
+        if config.sample_time != self.config.sample_time:
             raise ConfigError(
                 f'sample_time cannot change at runtime '
-                f'({old.sample_time} -> {config.sample_time})')
+                f'({self.config.sample_time} -> {config.sample_time})')
         from .stability import check_sampled_stability
         check_sampled_stability(config, self.delay_steps)
+        return config
+
+    def reconfigure(self, config: ControllerConfig, checked: bool = False) -> None:
+        """
+        Switch to `config` between two steps, bumplessly.
+
+        Parameters
+        ----------
+        config : ControllerConfig
+            The settings to switch to.
+        checked : bool
+            `config` came from :meth:`check` (the node checks in its on-set
+            callback, so that the refusal reaches ``ros2 param set``); skip it here.
+
+        Raises
+        ------
+        ConfigError
+            As :meth:`check`; nothing changes then.
+
+        """
+        if not checked:
+            config = self.check(config)
+        old = self.config
 
         def applied_u_r() -> float:
             # u_r of the last step under the current gains: its error and its filtered

@@ -219,6 +219,9 @@ CONTROLLER_PARAMETERS = (
     _p('dob.prediction_steps', 0.0,
        "applied structure: extrapolate the estimate over this many steps (the loop's "
        'command delay; 0 = none)', 'steps', 0.0, 100.0, field='dob_prediction_steps'),
+    _p('dob.design_delay', 0, 'command delay the design must tolerate: a design whose sampled '
+       'loop (nominal model Pn, this delay) is not stable is refused, at start-up and on any '
+       'change', 'steps', 0, 100, read_only=_RO),
     _p('nominal.num', list(PAPER_NOMINAL_NUM),
        'numerator of the nominal model Pn(s), descending powers of s', 'rad/V',
        field='nominal_num'),

@@ -17,8 +17,15 @@ PID + DOB controller node: a thin ROS wrapper around ``core.controller.ServoCont
 
 Each joint state (with the reference of the same stamp, when a reference node
 runs) gives one controller step; the command goes out stamped like the joint
-state it answers. Parameter changes are validated in the on-set callback
-(cross-parameter rules included) and applied, bumplessly, at the next step.
+state it answers. With ``dob.input: applied`` the DOB estimates from the joint
+state's ``effort[0]``, the command the plant applied over the last step (the
+servo amplifier's report; held, late or zeroed commands included).
+
+The design must keep the sampled loop with the nominal model and
+``dob.design_delay`` steps of command delay stable: an unstable design stops
+the node at start-up (exit 2, one line naming the spectral radius), and a
+runtime change that makes it unstable is refused by the on-set callback, with
+that reason. Accepted changes take effect, bumplessly, at the next step.
 """
 
 from array import array
@@ -54,7 +61,9 @@ class ControllerNode(Node):
         self.joint = self.get_parameter('joint_name').value
         self.controller_config = controller_config_from_params(values)
         from ..core.controller import ServoController
-        self.controller = ServoController(self.controller_config)
+        # An unstable design raises ConfigError here: exit 2 with the spectral radius.
+        self.controller = ServoController(self.controller_config,
+                                          delay_steps=self.get_parameter('dob.design_delay').value)
         self.pending_config = None
         # The config the on-set callback built and validated, staged once the set succeeds.
         self.candidate_config = None
@@ -62,7 +71,7 @@ class ControllerNode(Node):
         self.references = {}
         self.pending_state = None
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
-                       'non_finite': 0}
+                       'non_finite': 0, 'no_applied_input': 0}
         self.last_u = 0.0
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
@@ -84,7 +93,9 @@ class ControllerNode(Node):
         state = 'on' if c.dob_enabled else 'off'
         self.get_logger().info(
             f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {state} '
-            f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}), dt={c.sample_time}')
+            f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}, input '
+            f'{c.dob_input}), dt={c.sample_time}; sampled loop stable at '
+            f'{self.controller.delay_steps} step(s) of command delay')
 
     def _controller_params(self, overrides=None):
         params = {p.name: parameter_value(self.get_parameter(p.name))
@@ -97,8 +108,10 @@ class ControllerNode(Node):
         """
         Accept a set of changes only if the whole resulting configuration is valid.
 
-        The candidate config is built (and validated, Q(s) included) here, once;
-        ``stage_parameters`` stages that same object after the set succeeds.
+        The candidate config is built (and validated, Q(s) included) and its
+        sampled loop checked for stability at ``dob.design_delay`` here, once;
+        ``stage_parameters`` stages that same object after the set succeeds, and
+        the next step applies it without checking again.
         """
         self.candidate_config = None
         fields = {p.name for p in CONTROLLER_PARAMETERS if p.field}
@@ -109,9 +122,9 @@ class ControllerNode(Node):
                 return SetParametersResult(successful=False, reason=f'{name} must not be NaN')
 
         def build(changes):
-            self.candidate_config = controller_config_from_params(
+            self.candidate_config = self.controller.check(controller_config_from_params(
                 self._controller_params(changes),
-                base=self.pending_config or self.controller.config)
+                base=self.pending_config or self.controller.config))
         result = check_parameters(overrides, build, self.faults)
         if not result.successful:
             self.candidate_config = None
@@ -138,9 +151,9 @@ class ControllerNode(Node):
         ns = stamp_to_ns(msg.header.stamp)
         self.reference = r
         if self.pending_state is not None and self.pending_state[0] == ns:
-            _, y, stamp = self.pending_state
+            _, y, applied, stamp = self.pending_state
             self.pending_state = None
-            self.step(ns, stamp, y, r)
+            self.step(ns, stamp, y, r, applied)
         else:
             self.references[ns] = r
             if len(self.references) > 1000:
@@ -159,17 +172,19 @@ class ControllerNode(Node):
                                              effort=[self.last_u]))
             return
         ns = stamp_to_ns(msg.header.stamp)
+        # The command applied over the last step (None: no finite effort[0]).
+        applied, _ = first_value(msg, 'effort', self.joint)
         if self.wait_for_reference:
             if ns in self.references:
-                self.step(ns, msg.header.stamp, y, self.references.pop(ns))
+                self.step(ns, msg.header.stamp, y, self.references.pop(ns), applied)
             else:
                 if self.pending_state is not None:
                     # The reference of the previous state never came: use the last one.
-                    old_ns, old_y, old_stamp = self.pending_state
-                    self.step(old_ns, old_stamp, old_y, self.reference)
-                self.pending_state = (ns, y, msg.header.stamp)
+                    old_ns, old_y, old_applied, old_stamp = self.pending_state
+                    self.step(old_ns, old_stamp, old_y, self.reference, old_applied)
+                self.pending_state = (ns, y, applied, msg.header.stamp)
             return
-        self.step(ns, msg.header.stamp, y, self.reference)
+        self.step(ns, msg.header.stamp, y, self.reference, applied)
 
     def enter_realtime(self):
         """
@@ -183,12 +198,22 @@ class ControllerNode(Node):
         gc.freeze()
         self.get_logger().info(f'executor thread: {realtime_scheduling(priority)}')
 
-    def step(self, ns, stamp, y, r):
-        """Apply staged parameters, step the core controller, publish."""
+    def step(self, ns, stamp, y, r, applied):
+        """
+        Apply staged parameters, step the core controller, publish.
+
+        `applied` is the joint state's ``effort[0]`` (V), None if it has no
+        finite one. The ``applied`` DOB estimates from it; without it, from its
+        own last command (counted as ``no_applied_input``).
+        """
         if self.pending_config is not None:
-            self.controller.reconfigure(self.pending_config)
+            self.controller.reconfigure(self.pending_config, checked=True)
             self.pending_config = None
-        out = self.controller.step(r, y)
+        if applied is None and self.controller.config.dob_input == 'applied':
+            self.faults['no_applied_input'] += 1
+            self.get_logger().warn('joint state without a finite effort[0]: the DOB estimates '
+                                   'from its own last command', throttle_duration_sec=1.0)
+        out = self.controller.step(r, y, applied)
         if not math.isfinite(out.u):
             # A diverged loop (e.g. a DOB with more delay than it tolerates):
             # restart the controller from rest and hold the last finite command.
