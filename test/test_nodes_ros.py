@@ -214,6 +214,8 @@ REJECTED = [
     ({'u_min': 2.0, 'u_max': 1.0}, True, ('u_min', '2.0', '1.0')),
     ({'dob.relative_degree': 1}, False, ('r=1', 'relative degree 2')),
     ({'dob.relative_degree': 3}, False, ('3',)),
+    # Valid alone, unstable sampled (core.stability: radius 1.1521 with Pn, no delay).
+    ({'dob.tau': 0.0005, 'dob.order': 3}, True, ('spectral radius 1.1521', 'N=3', 'tau=0.0005')),
 ]
 
 
