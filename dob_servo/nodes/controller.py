@@ -198,7 +198,7 @@ class ControllerNode(Node):
         gc.freeze()
         self.get_logger().info(f'executor thread: {realtime_scheduling(priority)}')
 
-    def step(self, ns, stamp, y, r, applied):
+    def step(self, ns, stamp, y, r, applied=None):
         """
         Apply staged parameters, step the core controller, publish.
 
