@@ -5,6 +5,7 @@
 # Lays out OUT/<experiment>/<pid|pid_dob>/ (bag directories) and OUT/report.md.
 # An OUT that is not empty is refused (exit 2) unless --overwrite, which replaces
 # the files the runs and the report write and keeps every other file in OUT.
+# Without ROS_DOMAIN_ID it picks one free domain for all its runs (scripts/domain.sh).
 set -euo pipefail
 overwrite=()
 positional=()
@@ -32,7 +33,10 @@ fi
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
 [ -x "$venv/bin/python" ] || { echo "paper.sh: no $venv; run scripts/setup.sh first" >&2; exit 1; }
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
+# One domain for every run, that no other live run uses (ROS_DOMAIN_ID if set).
+# shellcheck source=scripts/domain.sh
+source "$repo/scripts/domain.sh"
+claim_domain paper.sh
 experiments=(step_disturbance sine_disturbance sine_tracking)
 controllers=(pid pid_dob)
 mkdir -p "$out"

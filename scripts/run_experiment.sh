@@ -8,6 +8,8 @@
 # An OUT that is not empty, or an existing OUT.log, is refused (exit 2) unless --overwrite;
 # --overwrite replaces only the bag's metadata.yaml and *.mcap (the recorder's
 # overwrite) and OUT.log, every other file in OUT stays.
+# Without ROS_DOMAIN_ID it picks a domain no other live run uses (scripts/domain.sh:
+# a lock per domain, DOB_SERVO_DOMAINS=20-99) and says which.
 set -euo pipefail
 set -m  # each background node in its own process group, so a signal reaches all of it
 
@@ -58,7 +60,9 @@ fi
 # shellcheck disable=SC1091
 source "$venv/bin/activate"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
+# shellcheck source=scripts/domain.sh
+source "$repo/scripts/domain.sh"
+claim_domain run_experiment.sh  # a domain no other live run uses (ROS_DOMAIN_ID if set)
 export PYTHONUNBUFFERED=1
 # Quicker initial discovery (config/fastdds.xml), unless the caller chose a profile.
 if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \

@@ -32,6 +32,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from ..core.config import controller_config_from_params
 from ..core.parameters import CONTROLLER_PARAMETERS
+from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.node import run_node
 from ..runtime.params import check_parameters, declare_parameters, parameter_value
@@ -71,6 +72,7 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
+        self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,))
         self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
                                                 SERVO_QOS)
         self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,

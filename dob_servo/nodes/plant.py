@@ -52,6 +52,7 @@ from ..core.parameters import PLANT_PARAMETERS
 from ..core.plant import MeasurementNoise, Plant
 from ..core.timebase import dt_to_ns
 from ..runtime.cpu_latency import CpuLatencyRequest
+from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
 from ..runtime.messages import SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
@@ -107,6 +108,8 @@ class PlantNode(Node):
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
                                                  SERVO_QOS, raw=realtime)
         self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None
+        self.writer_guard = SingleWriterGuard(self, ('/clock', JOINT_STATES, PLANT_STATE),
+                                              watched=(COMMAND,))
         self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
         if self.cpu_latency.microseconds >= 0:
             self.log_outcome(self.cpu_latency.held, self.cpu_latency.status)

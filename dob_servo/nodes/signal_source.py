@@ -54,6 +54,7 @@ from ..core.errors import DobServoError
 from ..core.parameters import MAX_CATCH_UP, SOURCE_PARAMETERS
 from ..core.signals import make_profile
 from ..core.timebase import dt_to_ns
+from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.params import check_parameters, declare_parameters, parameter_value
 from ..wire.topics import CLOCK, JOINT_STATES
@@ -89,6 +90,7 @@ class SignalSourceNode(Node):
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.pub = self.create_publisher(JointState, self.TOPIC, SERVO_QOS)
+        self.writer_guard = SingleWriterGuard(self, (self.TOPIC,))
         self.trigger = self._trigger()
         self.sub = None
         self.jump_handle = None

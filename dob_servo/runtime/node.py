@@ -33,6 +33,9 @@ code  name                meaning
                           descriptor, a DobServoError (e.g. a missing bag);
                           one line on stderr, no traceback
 3     EXIT_PEER_TIMEOUT   lockstep: a peer did not appear or fell silent
+4     EXIT_CROSS_TALK     a second writer of a topic only this node may
+                          publish (another run on the same ROS_DOMAIN_ID;
+                          runtime.graph.SingleWriterGuard)
 ====  ==================  ====================================================
 """
 
@@ -52,9 +55,9 @@ from ..core.config import load_params_file, unknown_names
 from ..core.errors import DobServoError
 from ..core.parameters import parameter_help
 
-__all__ = ['destroy_and_shut_down', 'EXIT_FAULT', 'EXIT_OK', 'EXIT_PEER_TIMEOUT',
-           'EXIT_USER_ERROR', 'help_text', 'init_ros', 'make_executor', 'NodeExit',
-           'params_file_warnings', 'run_node', 'wants_help']
+__all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
+           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'help_text', 'init_ros', 'make_executor',
+           'NodeExit', 'params_file_warnings', 'run_node', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -64,6 +67,8 @@ EXIT_FAULT = 1
 EXIT_USER_ERROR = 2
 #: Lockstep: a peer did not appear, or sent nothing for a step within its timeout.
 EXIT_PEER_TIMEOUT = 3
+#: Another publisher of a topic only this node of the run may write (cross-talk).
+EXIT_CROSS_TALK = 4
 
 
 def make_executor(stepped=False):

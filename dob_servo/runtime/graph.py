@@ -1,0 +1,119 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The single-writer rule: a topic of one node of a run has no second publisher.
+
+Two runs on one ``ROS_DOMAIN_ID`` drive each other (each plant takes the other
+run's commands), and nothing in the samples says so. A node that owns a topic
+(the plant ``/clock``, ``/joint_states`` and ``/servo/plant_state``, the
+controller ``/servo/controller_state``, each source its signal) holds a
+:class:`SingleWriterGuard`: once at creation and then every
+:data:`CHECK_PERIOD` s it asks the ROS graph for the publishers of its topics,
+and a second one stops the node with :data:`~dob_servo.runtime.node.EXIT_CROSS_TALK`
+and a message naming both. A topic that may have other writers but should not
+(the plant's ``/servo/command``) gets one warning per new writer instead.
+"""
+
+import os
+
+from rclpy.clock import Clock, ClockType
+
+from .node import EXIT_CROSS_TALK, NodeExit
+
+__all__ = ['CHECK_PERIOD', 'SingleWriterGuard', 'writer_name']
+
+#: Seconds between two looks at the graph (wall clock, also under use_sim_time).
+CHECK_PERIOD = 0.5
+
+
+def writer_name(info):
+    """Return ``node (namespace ns, gid g)`` of a ``TopicEndpointInfo``."""
+    gid = ''.join(format(byte, '02x') for byte in info.endpoint_gid[:16])
+    return f'{info.node_name} (namespace {info.node_namespace}, gid {gid})'
+
+
+class SingleWriterGuard:
+    """
+    Stop a node when a topic only it may write has another publisher.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node; its publishers of `topics` must exist already.
+    topics : iterable of str
+        Topics only `node` may publish: a second publisher is fatal.
+    watched : iterable of str, optional
+        Topics where each new other publisher gets one warning.
+    period : float, optional
+        Seconds between two checks (a wall-clock timer on the node's executor).
+
+    """
+
+    def __init__(self, node, topics, watched=(), period=CHECK_PERIOD):
+        self.node = node
+        self.topics = tuple(node.resolve_topic_name(topic) for topic in topics)
+        self.watched = tuple(node.resolve_topic_name(topic) for topic in watched)
+        self.expected = {}  # topic: GIDs of the writers no warning is needed for
+        self.warned = set()
+        self.timer = node.create_timer(period, self.check,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.check()
+
+    def others(self, topic):
+        """Return the publishers of `topic` beyond the first one that is this node."""
+        infos = self.node.get_publishers_info_by_topic(topic)
+        me = (self.node.get_name(), self.node.get_namespace())
+        for index, info in enumerate(infos):
+            if (info.node_name, info.node_namespace) == me:
+                return infos[:index] + infos[index + 1:]
+        return infos
+
+    def check(self):
+        """
+        Look at the graph once: raise NodeExit on a second writer, warn on a new one.
+
+        Raises
+        ------
+        NodeExit
+            With :data:`~dob_servo.runtime.node.EXIT_CROSS_TALK`, naming the topic,
+            this node and the other publishers.
+
+        """
+        for topic in self.topics:
+            others = self.others(topic)
+            if others:
+                domain = os.environ.get('ROS_DOMAIN_ID', '0')
+                me = f'{self.node.get_name()} (namespace {self.node.get_namespace()})'
+                names = ', '.join(map(writer_name, others))
+                raise NodeExit(EXIT_CROSS_TALK, (
+                    f'error: a second writer of {topic}: {names} besides this node {me}; '
+                    'only one node of a run may publish it '
+                    f'(another run on ROS_DOMAIN_ID {domain}?)'))
+        for topic in self.watched:
+            self.warn_new_writers(topic)
+
+    def warn_new_writers(self, topic):
+        """Warn once about each publisher of `topic` beside its first (a live one)."""
+        infos = self.node.get_publishers_info_by_topic(topic)
+        known = self.expected.setdefault(topic, set())
+        gids = [bytes(info.endpoint_gid) for info in infos]
+        if len(infos) == 1 or not known.intersection(gids):
+            known.update(gids[:1])  # the first writer seen (a restarted peer: a new one)
+        for info, gid in zip(infos, gids):
+            if gid not in known and gid not in self.warned:
+                self.warned.add(gid)
+                self.node.get_logger().warn(
+                    f'another writer of {topic}: {writer_name(info)}; its messages are '
+                    'checked one by one like any other')
