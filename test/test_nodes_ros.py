@@ -415,7 +415,8 @@ def test_malformed_params_file_gives_one_line_error(tmp_path):
 def test_run_experiment_rejects_malformed_experiment_file(tmp_path):
     # A copy of the script beside a config tree whose experiment file is malformed.
     (tmp_path / 'scripts').mkdir()
-    shutil.copy(ros_helpers.REPO / 'scripts' / 'run_experiment.sh', tmp_path / 'scripts')
+    for script in ('run_experiment.sh', 'domain.sh'):
+        shutil.copy(ros_helpers.REPO / 'scripts' / script, tmp_path / 'scripts')
     shutil.copytree(ros_helpers.REPO / 'config', tmp_path / 'config')
     (tmp_path / 'config' / 'experiments' / 'broken.yaml').write_text(MALFORMED, encoding='utf-8')
     code, out, err = ros_helpers.run_executable(
