@@ -20,10 +20,11 @@ run's commands), and nothing in the samples says so. A node that owns a topic
 (the plant ``/clock``, ``/joint_states`` and ``/servo/plant_state``, the
 controller ``/servo/controller_state``, each source its signal) holds a
 :class:`SingleWriterGuard`: once at creation and then every
-:data:`CHECK_PERIOD` s it asks the ROS graph for the publishers of its topics,
-and a second one stops the node with :data:`~dob_servo.runtime.node.EXIT_CROSS_TALK`
-and a message naming both. A topic that may have other writers but should not
-(the plant's ``/servo/command``) gets one warning per new writer instead.
+:data:`CHECK_PERIOD` s (one topic per timer tick) it asks the ROS graph for
+the publishers of its topics, and a second one stops the node with
+:data:`~dob_servo.runtime.node.EXIT_CROSS_TALK` and a message naming both.
+A topic that may have other writers but should not (the plant's
+``/servo/command``) gets one warning per new writer instead.
 """
 
 import os
@@ -57,7 +58,9 @@ class SingleWriterGuard:
     watched : iterable of str, optional
         Topics where each new other publisher gets one warning.
     period : float, optional
-        Seconds between two checks (a wall-clock timer on the node's executor).
+        Seconds between two checks of a topic (s). A wall-clock timer on the
+        node's executor looks at one topic per tick, so it holds the GIL for
+        one graph query at a time (tens of microseconds), never for all of them.
 
     """
 
@@ -67,9 +70,19 @@ class SingleWriterGuard:
         self.watched = tuple(node.resolve_topic_name(topic) for topic in watched)
         self.expected = {}  # topic: GIDs of the writers no warning is needed for
         self.warned = set()
-        self.timer = node.create_timer(period, self.check,
+        self.rounds = [(topic, self.check_topic) for topic in self.topics] + \
+            [(topic, self.warn_new_writers) for topic in self.watched]
+        self.next = 0
+        self.timer = node.create_timer(period / max(len(self.rounds), 1), self.check_next,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.check()
+
+    def check_next(self):
+        """Timer: check the next topic of the round."""
+        if self.rounds:
+            topic, check = self.rounds[self.next]
+            self.next = (self.next + 1) % len(self.rounds)
+            check(topic)
 
     def others(self, topic):
         """Return the publishers of `topic` beyond the first one that is this node."""
@@ -91,18 +104,20 @@ class SingleWriterGuard:
             this node and the other publishers.
 
         """
-        for topic in self.topics:
-            others = self.others(topic)
-            if others:
-                domain = os.environ.get('ROS_DOMAIN_ID', '0')
-                me = f'{self.node.get_name()} (namespace {self.node.get_namespace()})'
-                names = ', '.join(map(writer_name, others))
-                raise NodeExit(EXIT_CROSS_TALK, (
-                    f'error: a second writer of {topic}: {names} besides this node {me}; '
-                    'only one node of a run may publish it '
-                    f'(another run on ROS_DOMAIN_ID {domain}?)'))
-        for topic in self.watched:
-            self.warn_new_writers(topic)
+        for topic, check in self.rounds:
+            check(topic)
+
+    def check_topic(self, topic):
+        """Raise NodeExit if `topic` has a publisher beside this node (see :meth:`check`)."""
+        others = self.others(topic)
+        if others:
+            domain = os.environ.get('ROS_DOMAIN_ID', '0')
+            me = f'{self.node.get_name()} (namespace {self.node.get_namespace()})'
+            names = ', '.join(map(writer_name, others))
+            raise NodeExit(EXIT_CROSS_TALK, (
+                f'error: a second writer of {topic}: {names} besides this node {me}; '
+                'only one node of a run may publish it '
+                f'(another run on ROS_DOMAIN_ID {domain}?)'))
 
     def warn_new_writers(self, topic):
         """Warn once about each publisher of `topic` beside its first (a live one)."""
