@@ -7,6 +7,7 @@
 # the files the runs and the report write and keeps every other file in OUT.
 # --params-file FILE (repeatable) is passed to every run (scripts/run_experiment.sh -h):
 # its values override the package's; the report predicts from what each run recorded.
+# Without ROS_DOMAIN_ID it picks one free domain for all its runs (scripts/domain.sh).
 set -euo pipefail
 overwrite=()
 user_params=()
@@ -41,7 +42,10 @@ fi
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
 [ -x "$venv/bin/python" ] || { echo "paper.sh: no $venv; run scripts/setup.sh first" >&2; exit 1; }
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
+# One domain for every run, that no other live run uses (ROS_DOMAIN_ID if set).
+# shellcheck source=scripts/domain.sh
+source "$repo/scripts/domain.sh"
+claim_domain paper.sh
 experiments=(step_disturbance sine_disturbance sine_tracking)
 controllers=(pid pid_dob)
 mkdir -p "$out"

@@ -13,6 +13,8 @@
 # so its values override theirs (node-sectioned: /plant, /controller, /reference,
 # /disturbance, /recorder or /**; later files override earlier ones). The recorder stores
 # the parameters every node ran with in the bag, and the report predicts from them.
+# Without ROS_DOMAIN_ID it picks a domain no other live run uses (scripts/domain.sh:
+# a lock per domain, DOB_SERVO_DOMAINS=20-99) and says which.
 set -euo pipefail
 set -m  # each background node in its own process group, so a signal reaches all of it
 
@@ -78,7 +80,9 @@ fi
 # shellcheck disable=SC1091
 source "$venv/bin/activate"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 80) + 20 ))}"
+# shellcheck source=scripts/domain.sh
+source "$repo/scripts/domain.sh"
+claim_domain run_experiment.sh  # a domain no other live run uses (ROS_DOMAIN_ID if set)
 export PYTHONUNBUFFERED=1
 # Quicker initial discovery (config/fastdds.xml), unless the caller chose a profile.
 if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \

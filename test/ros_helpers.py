@@ -356,12 +356,12 @@ class Loop:
         self.exe_dir = Path(exe_dir)
         self.nodes = {}
 
-    def ros_args(self, node):
-        """Return the --ros-args of `node`: every params file, then its extra arguments."""
+    def ros_args(self, node, defaults=()):
+        """Return the --ros-args of `node`: every params file, `defaults`, its extra arguments."""
         args = []
         for path in self.files:
             args += ['--params-file', path]
-        return args + list(self.extra_args.get(node, ()))
+        return args + list(defaults) + list(self.extra_args.get(node, ()))
 
     def experiment(self):
         """Return the ExperimentConfig the offline simulator runs for the same files."""
@@ -377,8 +377,8 @@ class Loop:
                             'the controller state publisher', self.nodes.values())
         self.nodes['plant'] = NodeProcess(
             'plant', self.exe_dir / 'plant',
-            self.ros_args('plant') + ['-p', 'wait_for_subscribers:=1',
-                                      '-p', 'wait_for_clock_subscribers:=3'], self.workdir)
+            self.ros_args('plant', ['-p', 'wait_for_subscribers:=1',
+                                    '-p', 'wait_for_clock_subscribers:=3']), self.workdir)
         return self
 
     def run(self, timeout=120.0):

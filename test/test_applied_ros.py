@@ -90,6 +90,11 @@ def plant_topics(probe):
 
 def run_loop(probe, workdir, overrides, extra_args=None):
     """Run sine_disturbance/pid_dob with `overrides`; return (loop, controller states)."""
+    # The plant starts once the probe's /joint_states and /servo/plant_state readers are
+    # matched too (the controller's and the probe's: 2; the probe's: 1), so none is lost.
+    extra_args = dict(extra_args or {})
+    extra_args['plant'] = ['-p', 'wait_for_subscribers:=2', '-p', 'wait_for_state_subscribers:=1',
+                           *extra_args.get('plant', ())]
     loop = Loop(probe, workdir, 'sine_disturbance', 'pid_dob', overrides=overrides,
                 extra_args=extra_args)
     try:
