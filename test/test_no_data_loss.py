@@ -15,21 +15,25 @@
 """
 No data is deleted or overwritten without being asked: the scripts and ``bag recover``.
 
-Every tool runs as a real process. A user's directory holding ``thesis.txt``
-and ``sub/data.csv`` is refused (exit 2) and left byte-identical; with
-``--overwrite`` the tool writes and those files stay. ``bag recover`` writes
-beside the bag, and a failed recover (an invalid bag, a destination under a
-file, a full disk simulated with ``RLIMIT_FSIZE``, which binds root too) leaves
-the bag byte-identical and no temporary file behind. The recorder and the
-report have their tests in ``test_recorder_ros.py`` and ``test_report.py``.
+The scripts run as real processes, and so does ``dob-servo bag recover`` on a
+full disk; the other recover cases call its ``main`` in this process. A user's
+directory holding ``thesis.txt`` and ``sub/data.csv`` is refused (exit 2) and
+left byte-identical; with ``--overwrite`` the tool writes and those files stay.
+``bag recover`` writes beside the bag, and a failed recover (an invalid bag, a
+destination under a file, a full disk simulated with ``RLIMIT_FSIZE``, which
+binds root too) leaves the bag byte-identical and no temporary file behind. The
+recorder and the report have their tests in ``test_recorder_ros.py`` and ``test_report.py``.
 """
 
+import contextlib
+import io
 import os
 from pathlib import Path
 import resource
 
 from dob_servo.bag.reader import read_metadata
 from dob_servo.bag.writer import BagWriter
+from dob_servo.cli import main as dob_servo_main
 from dob_servo.wire import topics
 import pytest
 from ros_helpers import BIN, REPO, run_executable, VENV
@@ -73,6 +77,20 @@ def run(exe, *args, timeout=60.0, **env):
     """Run a tool to completion; return (code, stdout, stderr)."""
     return run_executable(exe, [str(a) for a in args], timeout=timeout,
                           DOB_SERVO_VENV=str(VENV), **env)
+
+
+def run_cli(*args):
+    """
+    Run ``dob-servo ARGS`` in this process (its ``main``); return (code, stdout, stderr).
+
+    The same code as the executable, without a Python start-up per call; an
+    uncaught exception (a traceback) fails the test. The exit-code and
+    one-line checks of the real executable are in the full-disk test below.
+    """
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = dob_servo_main([str(a) for a in args])
+    return code, stdout.getvalue(), stderr.getvalue()
 
 
 def assert_refused(code, err, path, option='--overwrite'):
@@ -156,7 +174,7 @@ def test_recover_writes_beside(tmp_path, slash):
     bag = tmp_path / 'b'
     write_bag(bag)
     before = contents(bag)
-    code, stdout, err = run(DOB_SERVO, 'bag', 'recover', f'{bag}{slash}')
+    code, stdout, err = run_cli('bag', 'recover', f'{bag}{slash}')
     recovered = tmp_path / 'b.recovered'
     assert code == 0, f'recover failed: {err}'
     assert str(recovered) in stdout, f'the output is not named: {stdout}'
@@ -173,10 +191,10 @@ def test_recover_refuses_a_non_empty_output(tmp_path):
     write_bag(bag)
     out = user_files(tmp_path / 'b.recovered')
     before = contents(tmp_path)
-    code, _, err = run(DOB_SERVO, 'bag', 'recover', bag)
+    code, _, err = run_cli('bag', 'recover', bag)
     assert_refused(code, err, out)
     assert contents(tmp_path) == before, 'a refused recover changed files'
-    code, _, err = run(DOB_SERVO, 'bag', 'recover', bag, '--overwrite')
+    code, _, err = run_cli('bag', 'recover', bag, '--overwrite')
     assert code == 0, f'recover --overwrite failed: {err}'
     after = contents(tmp_path)
     changed = [k for k, v in before.items() if after.get(k) != v]
@@ -190,7 +208,7 @@ def test_failed_recover_of_an_invalid_bag(tmp_path):
     bag.mkdir()
     (bag / 'b_0.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 40)
     before = contents(tmp_path)
-    code, _, err = run(DOB_SERVO, 'bag', 'recover', bag)
+    code, _, err = run_cli('bag', 'recover', bag)
     assert code == 1 and 'b_0.mcap' in err and 'Traceback' not in err, f'{code}: {err}'
     assert contents(tmp_path) == before, 'a failed recover changed files'
     assert not (tmp_path / 'b.recovered').exists(), 'a failed recover left its output'
@@ -201,7 +219,7 @@ def test_failed_recover_under_a_file(tmp_path):
     write_bag(bag)
     (tmp_path / 'plain').write_text('a file, not a directory\n', encoding='utf-8')
     before = contents(tmp_path)
-    code, _, err = run(DOB_SERVO, 'bag', 'recover', bag, '-o', tmp_path / 'plain' / 'out')
+    code, _, err = run_cli('bag', 'recover', bag, '-o', tmp_path / 'plain' / 'out')
     assert code == 1 and 'cannot write' in err and 'Traceback' not in err, f'{code}: {err}'
     assert contents(tmp_path) == before, 'a failed recover changed files'
 
@@ -241,7 +259,7 @@ def test_recover_replaces_a_stale_temporary_file(tmp_path):
     write_bag(bag)
     stale = bag / 'b_0.mcap.recovering'
     stale.write_bytes(b'')  # left by a recover that died
-    code, _, err = run(DOB_SERVO, 'bag', 'recover', bag, '--in-place')
+    code, _, err = run_cli('bag', 'recover', bag, '--in-place')
     assert code == 0, f'recover over a stale temporary file failed: {err}'
     assert not stale.exists(), 'the stale temporary file is still there'
     assert 0 < read_metadata(str(bag))['message_count'] < MESSAGES, 'nothing recovered in place'

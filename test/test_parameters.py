@@ -111,31 +111,53 @@ def run(args, cwd):
     return result.returncode, result.stdout + result.stderr
 
 
-@pytest.mark.parametrize('executable', EXECUTABLES)
-@pytest.mark.parametrize('flag', ['--help', '-h'])
-def test_help_prints_the_table_without_starting_ros(executable, flag, tmp_path):
-    code, text = run([BIN / executable, flag], tmp_path)
+HELP_CASES = [(executable, flag) for flag in ('--help', '-h') for executable in EXECUTABLES]
+DOB_SERVO_HELP_CASES = [(['bag', '--help'], 'usage'), (['bag', 'info', '--help'], 'usage'),
+                        (['bag', 'recover', '--help'], 'usage'), (['params', '--help'], 'usage'),
+                        (['params', 'controller'], 'dob.tau'), (['--help'], 'params')]
+
+
+@pytest.fixture(scope='module')
+def help_runs(tmp_path_factory):
+    """
+    Run every help command once, all at the same time, each in an empty directory.
+
+    Returns ``{case: (exit code, stdout + stderr, files left in its directory)}``; the
+    processes are the real executables, only started side by side.
+    """
+    commands = {case: [BIN / case[0], case[1]] for case in HELP_CASES}
+    commands.update({tuple(args): [BIN / 'dob-servo', *args] for args, _ in DOB_SERVO_HELP_CASES})
+    started = {}
+    for case, args in commands.items():
+        cwd = tmp_path_factory.mktemp('help')
+        started[case] = (cwd, subprocess.Popen([str(a) for a in args], cwd=cwd, text=True,
+                                               stdout=subprocess.PIPE,
+                                               stderr=subprocess.STDOUT))
+    runs = {}
+    for case, (cwd, proc) in started.items():
+        out, _ = proc.communicate(timeout=60)
+        runs[case] = (proc.returncode, out, sorted(cwd.iterdir()))
+    return runs
+
+
+@pytest.mark.parametrize('executable, flag', HELP_CASES)
+def test_help_prints_the_table_without_starting_ros(executable, flag, help_runs):
+    code, text, files = help_runs[(executable, flag)]
     assert code == 0, f'{executable} {flag} exited {code}:\n{text}'
     assert text.startswith(f'usage: {executable}'), f'{executable}: no usage line:\n{text}'
     missing = [p.name for p in NODE_PARAMETERS[executable] if p.name not in text]
     assert missing == [], f'{executable} {flag} does not name {missing}:\n{text}'
-    assert list(tmp_path.iterdir()) == [], \
-        f'{executable} {flag} created {list(tmp_path.iterdir())}'
+    assert files == [], f'{executable} {flag} created {files}'
     # A started node logs "[INFO] [<time>] [<name>]: ..." (rclpy); help must not get there.
     assert '[INFO]' not in text and f'[{executable}]' not in text, \
         f'{executable} {flag} started a ROS node:\n{text}'
 
 
-@pytest.mark.parametrize('args, word', [(['bag', '--help'], 'usage'),
-                                        (['bag', 'info', '--help'], 'usage'),
-                                        (['bag', 'recover', '--help'], 'usage'),
-                                        (['params', '--help'], 'usage'),
-                                        (['params', 'controller'], 'dob.tau'),
-                                        (['--help'], 'params')])
-def test_dob_servo_help(args, word, tmp_path):
-    code, text = run([BIN / 'dob-servo'] + args, tmp_path)
+@pytest.mark.parametrize('args, word', DOB_SERVO_HELP_CASES)
+def test_dob_servo_help(args, word, help_runs):
+    code, text, files = help_runs[tuple(args)]
     assert code == 0 and word in text, f'dob-servo {args} exited {code}:\n{text}'
-    assert list(tmp_path.iterdir()) == [], f'dob-servo {args} created files'
+    assert files == [], f'dob-servo {args} created files'
 
 
 def test_parameters_doc_is_generated_from_the_tables():

@@ -293,7 +293,7 @@ def test_params_file_changes_the_models(paper_dir, tmp_path, report_main):
 
 # -- existing output ---------------------------------------------------------------------------
 
-def test_refuses_an_earlier_report_and_keeps_user_files(paper_dir, tmp_path):
+def test_refuses_an_earlier_report_and_keeps_user_files(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
     bags = (out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob')
     target = tmp_path / 'thesis'
@@ -301,16 +301,16 @@ def test_refuses_an_earlier_report_and_keeps_user_files(paper_dir, tmp_path):
     user = {'thesis.txt': b'chapter 1\n', 'sub/data.csv': b't,y\n'}
     for name, data in user.items():
         (target / name).write_bytes(data)
-    proc = run_report(*bags, '--out', f'{target}/', '--no-figures')  # other files: allowed
+    proc = report_main(*bags, '--out', f'{target}/', '--no-figures')  # other files: allowed
     assert proc.returncode == 0, f'report refused a directory of other files: {proc.stderr}'
     earlier = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
     assert set(earlier) == {'thesis.txt', 'report.md', 'report.json'}, f'files {set(earlier)}'
-    proc = run_report(*bags, '--out', target, '--no-figures')
+    proc = report_main(*bags, '--out', target, '--no-figures')
     assert_one_line_error(proc, target, 'report.json', '--overwrite')
     after = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
     assert after == earlier, 'a refused report changed files'
     (target / 'report.md').write_text('an edited report\n', encoding='utf-8')
-    proc = run_report(*bags, '--out', target, '--no-figures', '--overwrite')
+    proc = report_main(*bags, '--out', target, '--no-figures', '--overwrite')
     assert proc.returncode == 0, f'report --overwrite failed: {proc.stderr}'
     text = (target / 'report.md').read_text(encoding='utf-8')
     assert text != 'an edited report\n', 'report --overwrite did not replace report.md'
@@ -318,12 +318,12 @@ def test_refuses_an_earlier_report_and_keeps_user_files(paper_dir, tmp_path):
         assert (target / name).read_bytes() == data, f'report changed the user file {name}'
 
 
-def test_refuses_earlier_figures(paper_dir, tmp_path):
+def test_refuses_earlier_figures(paper_dir, tmp_path, report_main):
     out, _ = paper_dir
     (tmp_path / 'r').mkdir()
     (tmp_path / 'r' / 'fig_bode.png').write_bytes(b'an earlier figure')
-    proc = run_report(out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob',
-                      '--out', tmp_path / 'r')
+    proc = report_main(out / 'sine_disturbance' / 'pid', out / 'sine_disturbance' / 'pid_dob',
+                       '--out', tmp_path / 'r')
     assert_one_line_error(proc, 'fig_bode.png', '--overwrite')
     assert (tmp_path / 'r' / 'fig_bode.png').read_bytes() == b'an earlier figure', \
         'a refused report replaced a figure'
