@@ -28,15 +28,20 @@ A topic that may have other writers but should not (the plant's
 """
 
 import os
+import time
 
 from rclpy.clock import Clock, ClockType
 
 from .node import EXIT_CROSS_TALK, NodeExit
 
-__all__ = ['CHECK_PERIOD', 'SingleWriterGuard', 'writer_name']
+__all__ = ['CHECK_PERIOD', 'NAME_WAIT', 'SingleWriterGuard', 'writer_name']
 
 #: Seconds between two looks at the graph (wall clock, also under use_sim_time).
 CHECK_PERIOD = 0.5
+#: Seconds a second writer may stay nameless before the node stops anyway: discovery
+#: can report a publisher before the name of its node (``_NODE_NAME_UNKNOWN_``).
+NAME_WAIT = 3.0
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 
 
 def writer_name(info):
@@ -70,6 +75,7 @@ class SingleWriterGuard:
         self.watched = tuple(node.resolve_topic_name(topic) for topic in watched)
         self.expected = {}  # topic: GIDs of the writers no warning is needed for
         self.warned = set()
+        self.nameless_since = {}  # topic: monotonic time a nameless second writer was seen
         self.rounds = [(topic, self.check_topic) for topic in self.topics] + \
             [(topic, self.warn_new_writers) for topic in self.watched]
         self.next = 0
@@ -110,6 +116,11 @@ class SingleWriterGuard:
     def check_topic(self, topic):
         """Raise NodeExit if `topic` has a publisher beside this node (see :meth:`check`)."""
         others = self.others(topic)
+        if others and any(info.node_name == UNKNOWN_NODE for info in others):
+            # Wait (bounded) for discovery to name the writer, so the error can name it.
+            first = self.nameless_since.setdefault(topic, time.monotonic())
+            if time.monotonic() - first < NAME_WAIT:
+                return
         if others:
             domain = os.environ.get('ROS_DOMAIN_ID', '0')
             me = f'{self.node.get_name()} (namespace {self.node.get_namespace()})'
