@@ -3,12 +3,17 @@
 # Q(s) = 1 / (1e-6 s^2 + 0.002 s + 1) (eq. 13, tau = 1 ms), at a 1 kHz control rate.
 # The offline simulator (`dob-servo simulate`) reads this same file; the values are
 # those of dob_servo/core/paper.py (test/test_paper_config.py checks them).
+# Settings every node shares live once, in /** (ROS 2 applies it to every node; a
+# node's own section may override it, and a node whose sample_time disagrees with
+# the plant's stamps stops with exit 2).
+/**:
+  ros__parameters:
+    sample_time: 0.001
 /plant:
   ros__parameters:
     # P(s) = (15.985 s + 18.75) / (0.239 s^3 + 10.107 s^2 + 0.634 s + 0.00677), rad/V
     model.num: [15.985, 18.75]
     model.den: [0.239, 10.107, 0.634, 0.00677]
-    sample_time: 0.001
     substeps: 1
     mode: lockstep
     duration: 8.0
@@ -40,14 +45,11 @@
     # Pn(s) = 1.53 / (0.0254 s^2 + s), rad/V
     nominal.num: [1.53]
     nominal.den: [0.0254, 1.0, 0.0]
-    sample_time: 0.001
 /reference:
   ros__parameters:
     use_sim_time: true
-    sample_time: 0.001
     lookahead_steps: 20
 /disturbance:
   ros__parameters:
     use_sim_time: true
-    sample_time: 0.001
     lookahead_steps: 20

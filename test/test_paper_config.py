@@ -20,17 +20,17 @@ at a time, so that a value is checked where it is written.
 """
 
 from dob_servo.core import paper
-from dob_servo.core.config import config_dir, load_params_file
+from dob_servo.core.config import config_dir, load_params_file, merge_params_files
 import pytest
 
 CONFIG = config_dir()
 
 #: paper.yaml: node -> {parameter: value of the paper module}.
 PAPER_YAML = {
+    '**': {'sample_time': paper.PAPER_SAMPLE_TIME},
     'plant': {
         'model.num': list(paper.PAPER_PLANT_NUM),
         'model.den': list(paper.PAPER_PLANT_DEN),
-        'sample_time': paper.PAPER_SAMPLE_TIME,
         'duration': paper.PAPER_DURATION,
     },
     'controller': {
@@ -43,11 +43,11 @@ PAPER_YAML = {
         'dob.relative_degree': paper.PAPER_RELATIVE_DEGREE,
         'nominal.num': list(paper.PAPER_NOMINAL_NUM),
         'nominal.den': list(paper.PAPER_NOMINAL_DEN),
-        'sample_time': paper.PAPER_SAMPLE_TIME,
     },
-    'reference': {'sample_time': paper.PAPER_SAMPLE_TIME},
-    'disturbance': {'sample_time': paper.PAPER_SAMPLE_TIME},
 }
+
+#: Settings every node shares: written once, in paper.yaml's /** section.
+SHARED = ('sample_time',)
 
 
 def assert_values(path, params, expected):
@@ -65,6 +65,21 @@ def test_paper_yaml_is_the_paper_module():
     """config/paper.yaml: P(s), Pn(s), the PID gains, Q(s) of eq. (13) and dt."""
     path = CONFIG / 'paper.yaml'
     assert_values(path, load_params_file(path), PAPER_YAML)
+
+
+def test_shared_settings_are_written_once():
+    """sample_time is in /** only: no node section of any config file repeats it."""
+    for path in sorted(CONFIG.rglob('*.yaml')):
+        for node, params in load_params_file(path).items():
+            if node == '**':
+                continue
+            repeated = sorted(set(SHARED) & set(params))
+            assert not repeated, f'{path.name}: /{node} repeats {repeated} (set it in /**)'
+    merged = merge_params_files([CONFIG / 'paper.yaml'])
+    for node, params in merged.items():
+        value = params.get('sample_time')
+        assert value == paper.PAPER_SAMPLE_TIME, \
+            f'/{node} does not get the paper sample time from /**: {value}'
 
 
 @pytest.mark.parametrize('variant', sorted(paper.PAPER_CONTROLLERS))

@@ -114,8 +114,8 @@ def test_checked_reconfigure_runs_the_check_once(monkeypatch):
     """The node's path: check() in the on-set callback, reconfigure(checked=True) at apply."""
     from dob_servo.core import stability
     calls = []
-    original = stability.check_sampled_stability
-    monkeypatch.setattr(stability, 'check_sampled_stability',
+    original = stability.check_design_stability
+    monkeypatch.setattr(stability, 'check_design_stability',
                         lambda *args: calls.append(args) or original(*args))
     controller = ServoController(PAPER, delay_steps=1)
     controller.step(0.0, 0.0)
@@ -130,14 +130,23 @@ def test_checked_reconfigure_runs_the_check_once(monkeypatch):
 
 
 def test_paper_design_accepted_where_the_loop_holds():
-    """Nominal check: accepted at delays 0..2; the real plant: 0 and 1, refused at 2."""
+    """
+    Nominal check: accepted at delays 0..2; the real plant: 0 and 1, refused at 2.
+
+    The controller's check (Pn x/ 1.25) accepts the paper's design at 0 and 1
+    steps and refuses 2 (1.0445 with Pn x 1.25), as the real plant does (1.0154).
+    """
     for delay in (0, 1, 2):
         assert check_sampled_stability(PAPER, delay) < 0.9928, f'nominal, delay {delay}'
-        ServoController(PAPER, delay_steps=delay)
+        ServoController(PAPER, delay_steps=delay, gain_margin=1.0)
     for delay in (0, 1):
         assert check_sampled_stability(PAPER, delay, P) < 0.9989, f'real plant, delay {delay}'
+        ServoController(PAPER, delay_steps=delay)
     with pytest.raises(ConfigError, match='spectral radius 1.0154'):
         check_sampled_stability(PAPER, 2, P)
+    with pytest.raises(ConfigError, match=r'spectral radius 1\.0445 >= 1 with the nominal model '
+                       r'Pn x 1\.25.* delay 2'):
+        ServoController(PAPER, delay_steps=2)
     with pytest.raises(ConfigError, match='delay 3'):
         ServoController(PAPER, delay_steps=3)
 

@@ -225,25 +225,30 @@ class ServoController:
     config : ControllerConfig
     delay_steps : int
         Command delay (steps) the loop is expected to have; the sampled loop
-        with the nominal model and this delay must be stable
-        (:func:`dob_servo.core.stability.check_sampled_stability`).
+        with this delay must be stable for every plant of the model-error set
+        (:func:`dob_servo.core.stability.check_design_stability`).
     check_stability : bool
         False skips that check (the analysis builds its loops this way).
+    gain_margin : float, optional
+        g >= 1: the set is Pn, Pn x g and Pn / g (default
+        :data:`~dob_servo.core.stability.DEFAULT_GAIN_MARGIN`, 1.25; 1 = Pn only).
 
     Raises
     ------
     ConfigError
-        An invalid `config`, or one whose sampled nominal loop is not stable.
+        An invalid `config`, or one whose sampled loop is not stable for a
+        plant of the set (the message names the radius and that plant).
 
     """
 
     def __init__(self, config: Optional[ControllerConfig] = None, delay_steps: int = 0,
-                 check_stability: bool = True) -> None:
+                 check_stability: bool = True, gain_margin: Optional[float] = None) -> None:
+        from .stability import check_design_stability, DEFAULT_GAIN_MARGIN
         self.config = (config or ControllerConfig()).validate()
         self.delay_steps = delay_steps
+        self.gain_margin = DEFAULT_GAIN_MARGIN if gain_margin is None else gain_margin
         if check_stability:
-            from .stability import check_sampled_stability
-            check_sampled_stability(self.config, delay_steps)
+            check_design_stability(self.config, delay_steps, self.gain_margin)
         c = self.config
         self.pid = Pid(c.gains(), c.sample_time, c.u_min, c.u_max, c.anti_windup,
                        c.tracking_time, c.derivative_on)
@@ -300,7 +305,8 @@ class ServoController:
         ------
         ConfigError
             If `config` is invalid, changes the sample time or gives an unstable
-            sampled loop at :attr:`delay_steps` (the reason names the spectral radius).
+            sampled loop at :attr:`delay_steps` for a plant of the model-error set
+            (:attr:`gain_margin`; the reason names the spectral radius and the plant).
 
         """
         config = config.validate()
@@ -308,8 +314,8 @@ class ServoController:
             raise ConfigError(
                 f'sample_time cannot change at runtime '
                 f'({self.config.sample_time} -> {config.sample_time})')
-        from .stability import check_sampled_stability
-        check_sampled_stability(config, self.delay_steps)
+        from .stability import check_design_stability
+        check_design_stability(config, self.delay_steps, self.gain_margin)
         return config
 
     def reconfigure(self, config: ControllerConfig, checked: bool = False) -> None:

@@ -220,8 +220,11 @@ CONTROLLER_PARAMETERS = (
        "applied structure: extrapolate the estimate over this many steps (the loop's "
        'command delay; 0 = none)', 'steps', 0.0, 100.0, field='dob_prediction_steps'),
     _p('dob.design_delay', 0, 'command delay the design must tolerate: a design whose sampled '
-       'loop (nominal model Pn, this delay) is not stable is refused, at start-up and on any '
-       'change', 'steps', 0, 100, read_only=_RO),
+       'loop (this delay, every plant of the dob.check_gain_margin set) is not stable is '
+       'refused, at start-up and on any change', 'steps', 0, 100, read_only=_RO),
+    _p('dob.check_gain_margin', 1.25, 'model gain error the design must tolerate: its sampled '
+       'loop must be stable with Pn, Pn x this and Pn / this (1 = Pn only)', '', 1.0, 100.0,
+       read_only=_RO),
     _p('nominal.num', list(PAPER_NOMINAL_NUM),
        'numerator of the nominal model Pn(s), descending powers of s', 'rad/V',
        field='nominal_num'),

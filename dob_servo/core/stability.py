@@ -30,9 +30,18 @@ discretisation (Tustin DOB, Euler integral, Tustin derivative filter) and the
 delay, which the continuous-time analysis of :mod:`dob_servo.core.loops`
 cannot: N = 4, r = 2 at tau = 1 ms and 1 kHz is stable in continuous time and
 has a spectral radius of 1.054 sampled.
+
+The controller knows only its nominal model Pn, so it checks a model-error
+set around it (:func:`check_design_stability`): Pn, Pn x g and Pn / g for the
+gain margin g (``dob.check_gain_margin``, default 1.25). A DOB design's
+stability hinges on the plant's high-frequency gain (the paper's P is 1.11x Pn
+there; N = 4 / r = 2 at 1 ms: 0.99277 with Pn, 1.0543 with P, 1.1398 with
+Pn x 1.25), much less on its time constant (the paper's design stays at
+0.9926-0.9928 for time constants x0.5..x2), hence a gain set.
 """
 
-from typing import Optional
+import math
+from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,12 +52,16 @@ from .errors import ConfigError
 from .simulate import ClosedLoop
 from .xferfcn import TransferFunction
 
-__all__ = ['check_sampled_stability', 'sampled_loop_matrix', 'sampled_loop_spectral_radius',
+__all__ = ['check_design_stability', 'check_sampled_stability', 'DEFAULT_GAIN_MARGIN',
+           'model_error_set', 'sampled_loop_matrix', 'sampled_loop_spectral_radius',
            'STABILITY_TOLERANCE']
 
 #: A spectral radius above 1 - STABILITY_TOLERANCE counts as >= 1 (a pure integrator
 #: left open, e.g. all PID gains 0, is not stable).
 STABILITY_TOLERANCE = 1e-9
+
+#: Gain error of the nominal model a design must tolerate (``dob.check_gain_margin``).
+DEFAULT_GAIN_MARGIN = 1.25
 
 
 def _loop(config: ControllerConfig, delay_steps: int,
@@ -152,3 +165,74 @@ def check_sampled_stability(config: ControllerConfig, delay_steps: int = 0,
             f'PID {c.kp:g}/{c.ki:g}/{c.kd:g}, {dob}, dt={c.sample_time:g} s, '
             f'command delay {delay_steps} step(s)')
     return radius
+
+
+def model_error_set(nominal: TransferFunction, gain_margin: float) -> List[TransferFunction]:
+    """
+    Return the plants a design is checked against: Pn, Pn x g, Pn / g.
+
+    Parameters
+    ----------
+    nominal : TransferFunction
+        Pn(s) (rad/V).
+    gain_margin : float
+        g >= 1; 1 gives Pn alone.
+
+    Raises
+    ------
+    ConfigError
+        If `gain_margin` is not a finite number >= 1.
+
+    """
+    if not (isinstance(gain_margin, (int, float)) and 1.0 <= gain_margin < math.inf):
+        raise ConfigError(f'dob.check_gain_margin must be a finite number >= 1, got '
+                          f'{gain_margin!r}')
+    plants = [TransferFunction(nominal.num, nominal.den, name='nominal model Pn')]
+    if gain_margin > 1.0:
+        for factor, text in ((gain_margin, f'x {gain_margin:g}'),
+                             (1.0 / gain_margin, f'/ {gain_margin:g}')):
+            plants.append(TransferFunction(np.asarray(nominal.num) * factor, nominal.den,
+                                           name=f'nominal model Pn {text}'))
+    return plants
+
+
+def check_design_stability(config: ControllerConfig, delay_steps: int = 0,
+                           gain_margin: float = DEFAULT_GAIN_MARGIN) -> float:
+    """
+    Refuse a design that is not stable for every plant of the model-error set.
+
+    The controller's check: :func:`check_sampled_stability` for each plant of
+    :func:`model_error_set` (Pn, Pn x g, Pn / g) at `delay_steps`. Results are
+    cached per (config, delay, margin): a repeated on-set check costs nothing.
+
+    Returns
+    -------
+    float
+        The largest spectral radius of the set (< 1).
+
+    Raises
+    ------
+    ConfigError
+        For the first plant whose loop has a spectral radius >= 1; the message
+        names the radius, that plant (e.g. ``Pn x 1.25``) and the delay.
+
+    """
+    key = (config.validate(), int(delay_steps), float(gain_margin))
+    cached = _CHECKED.get(key)
+    if cached is None:
+        try:
+            cached = max(check_sampled_stability(config, delay_steps, plant)
+                         for plant in model_error_set(config.nominal(), gain_margin))
+        except ConfigError as error:
+            cached = error
+        if len(_CHECKED) >= _CACHE_SIZE:
+            _CHECKED.pop(next(iter(_CHECKED)))
+        _CHECKED[key] = cached
+    if isinstance(cached, ConfigError):
+        raise ConfigError(str(cached))
+    return cached
+
+
+#: Outcome of check_design_stability per (config, delay, margin): radius or the refusal.
+_CHECKED: Dict[Tuple[ControllerConfig, int, float], Union[float, ConfigError]] = {}
+_CACHE_SIZE = 64

@@ -19,9 +19,11 @@ Time is carried as integer nanoseconds, so a ROS stamp and the offline loop map
 to the very same float for the same step.
 """
 
+from typing import Optional
+
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'ns_to_step', 'ns_to_time', 'step_ns', 'step_time']
+__all__ = ['dt_to_ns', 'ns_to_step', 'ns_to_time', 'SampleTimeCheck', 'step_ns', 'step_time']
 
 
 def dt_to_ns(dt: float) -> int:
@@ -65,3 +67,73 @@ def ns_to_step(ns: int, dt: float) -> int:
     """Return the sample index of a time in nanoseconds (nearest step)."""
     dt_ns = dt_to_ns(dt)
     return (int(ns) + dt_ns // 2) // dt_ns
+
+
+class SampleTimeCheck:
+    """
+    Check a node's own sample time against the stamps of the plant's steps.
+
+    The plant stamps step k with k * dt_plant exactly, in lockstep and in
+    realtime (its grid, not the wall clock), so the smallest interval between
+    consecutive stamps is dt_plant; a skipped or lost sample only makes one
+    interval a multiple of it. The check takes the smallest of the first
+    `intervals` intervals: one shorter than the node's dt refuses at once, and
+    after `intervals` intervals the smallest must equal the node's dt (within
+    `tolerance`, relative). Stamps that go back (a new run) start the
+    interval over.
+
+    Parameters
+    ----------
+    node : str
+        Name of the checking node, for the message.
+    sample_time : float
+        The node's `sample_time` (s).
+    topic : str
+        Topic of the stamps, for the message.
+    intervals : int
+        Intervals to see before accepting.
+    tolerance : float
+        Relative difference still taken as equal.
+
+    """
+
+    def __init__(self, node: str, sample_time: float, topic: str, intervals: int = 10,
+                 tolerance: float = 1e-3) -> None:
+        self.node = node
+        self.sample_time = sample_time
+        self.dt_ns = dt_to_ns(sample_time)
+        self.topic = topic
+        self.intervals = intervals
+        self.tolerance = tolerance
+        self.done = False
+        self.seen = 0
+        self.smallest: Optional[int] = None
+        self._last: Optional[int] = None
+
+    def observe(self, ns: int) -> None:
+        """
+        Take the stamp (ns) of one more plant step.
+
+        Raises
+        ------
+        ConfigError
+            If the stamps advance by another step than the node's sample time;
+            the message names both.
+
+        """
+        if self.done:
+            return
+        last, self._last = self._last, int(ns)
+        if last is None or ns <= last:
+            return
+        interval = int(ns) - last
+        self.smallest = interval if self.smallest is None else min(self.smallest, interval)
+        self.seen += 1
+        slack = self.tolerance * self.dt_ns
+        if self.smallest < self.dt_ns - slack or self.seen >= self.intervals:
+            self.done = True
+            if abs(self.smallest - self.dt_ns) > slack:
+                raise ConfigError(
+                    f'{self.node} sample_time {self.sample_time:g} s but {self.topic} stamps '
+                    f'advance by {self.smallest / 1e9:g} s (the plant\'s sample_time); set '
+                    f'sample_time once, in the params file\'s /** section')

@@ -21,11 +21,14 @@ state it answers. With ``dob.input: applied`` the DOB estimates from the joint
 state's ``effort[0]``, the command the plant applied over the last step (the
 servo amplifier's report; held, late or zeroed commands included).
 
-The design must keep the sampled loop with the nominal model and
-``dob.design_delay`` steps of command delay stable: an unstable design stops
-the node at start-up (exit 2, one line naming the spectral radius), and a
-runtime change that makes it unstable is refused by the on-set callback, with
-that reason. Accepted changes take effect, bumplessly, at the next step.
+The design must keep the sampled loop with ``dob.design_delay`` steps of
+command delay stable for the nominal model Pn and for Pn x g and Pn / g
+(g = ``dob.check_gain_margin``): an unstable design stops the node at start-up
+(exit 2, one line naming the spectral radius and the plant), and a runtime
+change that makes it unstable is refused by the on-set callback, with that
+reason. Accepted changes take effect, bumplessly, at the next step. A
+``sample_time`` other than the step of the plant's /joint_states stamps stops
+the node (exit 2, naming both; ``core.timebase.SampleTimeCheck``).
 """
 
 from array import array
@@ -39,6 +42,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from ..core.config import controller_config_from_params
 from ..core.parameters import CONTROLLER_PARAMETERS
+from ..core.timebase import SampleTimeCheck
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.node import run_node
@@ -63,8 +67,12 @@ class ControllerNode(Node):
         self.controller_config = controller_config_from_params(values)
         from ..core.controller import ServoController
         # An unstable design raises ConfigError here: exit 2 with the spectral radius.
-        self.controller = ServoController(self.controller_config,
-                                          delay_steps=self.get_parameter('dob.design_delay').value)
+        self.controller = ServoController(
+            self.controller_config, delay_steps=self.get_parameter('dob.design_delay').value,
+            gain_margin=self.get_parameter('dob.check_gain_margin').value)
+        # A sample_time other than the step of the plant's stamps stops the node (exit 2).
+        self.sample_check = SampleTimeCheck(self.NODE_NAME, self.controller_config.sample_time,
+                                            JOINT_STATES)
         self.pending_config = None
         # The config the on-set callback built and validated, staged once the set succeeds.
         self.candidate_config = None
@@ -97,7 +105,8 @@ class ControllerNode(Node):
             f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {state} '
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}, input '
             f'{c.dob_input}), dt={c.sample_time}; sampled loop stable at '
-            f'{self.controller.delay_steps} step(s) of command delay')
+            f'{self.controller.delay_steps} step(s) of command delay for Pn x/ '
+            f'{self.controller.gain_margin:g}')
 
     def _controller_params(self, overrides=None):
         params = {p.name: parameter_value(self.get_parameter(p.name))
@@ -174,6 +183,7 @@ class ControllerNode(Node):
                                              effort=[self.last_u]))
             return
         ns = stamp_to_ns(msg.header.stamp)
+        self.sample_check.observe(ns)
         # The command applied over the last step (None: no finite effort[0]).
         applied, _ = first_value(msg, 'effort', self.joint)
         if self.wait_for_reference:

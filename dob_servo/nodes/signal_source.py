@@ -38,6 +38,12 @@ What marks a step is the ``trigger`` parameter:
   over when the stamps go back (a new run).
 - ``auto`` (default): ``clock`` under ``use_sim_time``, else ``joint_states``.
 
+With ``joint_states``, a ``sample_time`` other than the step of the plant's
+stamps stops the node with exit 2 naming both (``core.timebase.SampleTimeCheck``).
+With ``clock`` the node sees /clock only every ``clock_every`` steps and cannot
+tell; the controller's check and the plant's wait for the disturbance of every
+step catch a source on another grid there.
+
 In lockstep, ``clock`` spares the plant one delivery per source per step and
 each source one wake-up per step.
 """
@@ -53,7 +59,7 @@ from ..core.config import profile_spec
 from ..core.errors import DobServoError
 from ..core.parameters import MAX_CATCH_UP, SOURCE_PARAMETERS
 from ..core.signals import make_profile
-from ..core.timebase import dt_to_ns
+from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.params import check_parameters, declare_parameters, parameter_value
@@ -76,7 +82,10 @@ class SignalSourceNode(Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         values = declare_parameters(self, SOURCE_PARAMETERS)
-        self.dt_ns = dt_to_ns(self.get_parameter('sample_time').value)
+        sample_time = self.get_parameter('sample_time').value
+        self.dt_ns = dt_to_ns(sample_time)
+        # Trigger joint_states: a sample_time other than the plant's stops the node (exit 2).
+        self.sample_check = SampleTimeCheck(self.NODE_NAME, sample_time, JOINT_STATES)
         self.lookahead = self.get_parameter('lookahead').value
         self.lead_ns = self.get_parameter('lookahead_steps').value * self.dt_ns \
             if self.lookahead else 0
@@ -187,6 +196,7 @@ class SignalSourceNode(Node):
                                    throttle_duration_sec=1.0)
             return
         ns = stamp_to_ns(msg.header.stamp)
+        self.sample_check.observe(ns)
         if ns + self.dt_ns < self.next_ns - self.lead_ns or \
                 ns - self.next_ns > MAX_CATCH_UP * self.dt_ns:
             self.next_ns = ns  # a new run (time went back) or a far jump ahead

@@ -19,6 +19,8 @@ Every console script (``plant``, ``controller``, ``reference``,
 ``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``.
 ``--help`` or ``-h`` (before any ``--ros-args``) prints the usage, the node's
 description and its parameter table and exits 0, without initialising ROS.
+A name in a ``--params-file`` that no node knows is a warning; with ``--strict``
+(before any ``--ros-args``) or ``DOB_SERVO_STRICT=1`` it is exit 2, naming it.
 
 Exit codes
 ----------
@@ -57,7 +59,8 @@ from ..core.parameters import parameter_help
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
            'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'help_text', 'init_ros', 'make_executor',
-           'NodeExit', 'params_file_warnings', 'run_node', 'wants_help']
+           'NodeExit', 'params_file_warnings', 'run_node', 'STRICT_VARIABLE', 'strict_mode',
+           'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -69,6 +72,8 @@ EXIT_USER_ERROR = 2
 EXIT_PEER_TIMEOUT = 3
 #: Another publisher of a topic only this node of the run may write (cross-talk).
 EXIT_CROSS_TALK = 4
+#: Set to 1: unknown names in a params file stop every node (see :func:`strict_mode`).
+STRICT_VARIABLE = 'DOB_SERVO_STRICT'
 
 
 def make_executor(stepped=False):
@@ -117,7 +122,8 @@ def help_text(node_class):
     name = node_class.NODE_NAME
     doc = sys.modules[node_class.__module__].__doc__ or node_class.__doc__ or ''
     description = ' '.join(doc.strip().split('\n\n')[0].split())
-    return (f'usage: {name} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...]]\n'
+    return (f'usage: {name} [-h] [--strict] '
+            f'[--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...]]\n'
             f'\n{description}\n\nparameters (set with -p or a params file section '
             f'/{name}):\n{parameter_help(node_class.PARAMETERS)}\n')
 
@@ -139,6 +145,17 @@ def params_file_warnings(args, node_name):
             continue
         warnings += [f'{path}: {text}' for text in unknown_names(sections, (node_name,))]
     return warnings
+
+
+def strict_mode(args):
+    """
+    Return whether unknown names in a params file stop the node (exit 2).
+
+    Strict: the argument ``--strict`` before any ``--ros-args``, or the
+    environment variable ``DOB_SERVO_STRICT`` set to ``1`` (for a whole run).
+    """
+    ros_args = args.index('--ros-args') if '--ros-args' in args else len(args)
+    return '--strict' in args[1:ros_args] or os.environ.get(STRICT_VARIABLE, '') == '1'
 
 
 def run_node(node_class, args=None):
@@ -167,7 +184,12 @@ def run_node(node_class, args=None):
     if wants_help(argv):
         print(help_text(node_class), end='')
         return EXIT_OK
-    for warning in params_file_warnings(argv, node_class.NODE_NAME):
+    warnings = params_file_warnings(argv, node_class.NODE_NAME)
+    if warnings and strict_mode(argv):
+        print(f'[{node_class.NODE_NAME}] error: unknown names in a params file (strict): '
+              + '; '.join(warnings), file=sys.stderr, flush=True)
+        return EXIT_USER_ERROR
+    for warning in warnings:
         print(f'[{node_class.NODE_NAME}] warning: {warning}', file=sys.stderr, flush=True)
     try:
         return _run_node(node_class, args)
