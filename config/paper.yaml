@@ -3,12 +3,6 @@
 # Q(s) = 1 / (1e-6 s^2 + 0.002 s + 1) (eq. 13, tau = 1 ms), at a 1 kHz control rate.
 # The offline simulator (`dob-servo simulate`) reads this same file; the values are
 # those of dob_servo/core/paper.py (test/test_paper_config.py checks them).
-# Settings every node shares live once, in /** (ROS 2 applies it to every node; a
-# node's own section may override it, and a node whose sample_time disagrees with
-# the plant's stamps stops with exit 2).
-/**:
-  ros__parameters:
-    sample_time: 0.001
 /plant:
   ros__parameters:
     # P(s) = (15.985 s + 18.75) / (0.239 s^3 + 10.107 s^2 + 0.634 s + 0.00677), rad/V
@@ -53,3 +47,11 @@
   ros__parameters:
     use_sim_time: true
     lookahead_steps: 20
+# Settings every node shares, written once: ROS 2 applies /** to every node. It comes
+# last: ROS applies the sections in the order they first appear (and -p NAME:=VALUE
+# joins /**), so a /** section ahead of /controller would let /controller's values beat
+# every -p. Change sample_time in a /** section of your own file (or with -p); a node
+# whose sample_time disagrees with the plant's stamps stops with exit 2.
+/**:
+  ros__parameters:
+    sample_time: 0.001

@@ -22,6 +22,7 @@ simulated full loop.
 """
 
 import dataclasses
+import math
 
 import control
 from dob_servo import cli
@@ -29,7 +30,8 @@ from dob_servo.core.config import ExperimentConfig, PlantConfig
 from dob_servo.core.controller import ControllerConfig, ServoController
 from dob_servo.core.errors import ConfigError
 from dob_servo.core.simulate import simulate
-from dob_servo.core.stability import check_sampled_stability, sampled_loop_spectral_radius
+from dob_servo.core.stability import (check_design_stability, check_sampled_stability,
+                                      model_error_set, sampled_loop_spectral_radius)
 import numpy as np
 import pytest
 
@@ -176,3 +178,76 @@ def test_simulate_cli_stops_an_unstable_loop(tmp_path, capsys):
     assert 'spectral radius 1.0154' in capsys.readouterr().err, 'reason at delay 2'
     assert cli.main(['simulate', 'sine_disturbance', '--delay', '5', '--dob-input',
                      'applied', '--dob-prediction', '5']) == 0, 'applied at 5 steps runs'
+
+
+# -- the controller's check against model error (Pn, Pn x g, Pn / g) ----------------------------
+GAIN_SET = [('Pn', 1.0), ('Pn x 1.25', 1.25), ('Pn / 1.25', 0.8)]
+
+
+@pytest.mark.parametrize('label, gain', GAIN_SET)
+@pytest.mark.parametrize('delay', [0, 2])
+def test_model_error_set_radius_matches_python_control(label, gain, delay):
+    """DOB off: each plant of the set gives the PID loop's radius of python-control."""
+    config = dataclasses.replace(PAPER, dob_enabled=False)
+    plants = {p.name.replace('nominal model ', ''): p
+              for p in model_error_set(config.nominal(), 1.25)}
+    assert sorted(plants) == sorted(name for name, _ in GAIN_SET), f'set {sorted(plants)}'
+    nominal = config.nominal()
+    scaled = nominal.__class__(np.asarray(nominal.num) * gain, nominal.den)
+    expected = pid_only_radius(config, scaled, delay)
+    measured = sampled_loop_spectral_radius(config, delay, plants[label])
+    np.testing.assert_allclose(measured, expected, rtol=1e-9, err_msg=f'{label}, delay {delay}')
+
+
+@pytest.mark.parametrize('changes, radius, plant', [
+    ({'dob_order': 4}, '1.1398', 'Pn x 1.25'),
+    ({'dob_order': 3, 'dob_tau': 5e-4}, '1.1521', 'Pn,'),
+])
+def test_controller_refuses_designs_unstable_under_model_error(changes, radius, plant):
+    """N = 4 / r = 2 at 1 ms (stable with Pn alone: 0.99277) and N = 3 / r = 2 at 0.5 ms."""
+    bad = PAPER.with_changes(**changes)
+    pattern = f'spectral radius {radius} >= 1 with the nominal model {plant}'
+    with pytest.raises(ConfigError, match=pattern.replace('.', r'\.')):
+        ServoController(bad)
+    controller = ServoController()
+    controller.step(0.0, 0.1)
+    before = controller.state().copy()
+    with pytest.raises(ConfigError, match=f'spectral radius {radius}'):
+        controller.check(bad)
+    with pytest.raises(ConfigError, match=f'spectral radius {radius}'):
+        controller.reconfigure(bad)
+    assert controller.config == PAPER, 'a refused change must keep the old design'
+    np.testing.assert_array_equal(controller.state(), before, err_msg='state changed')
+    # Pn alone (g = 1) accepts N = 4 / r = 2: only the model-error set refuses it.
+    if changes == {'dob_order': 4}:
+        ServoController(bad, gain_margin=1.0)
+
+
+@pytest.mark.parametrize('changes', [{}, {'dob_tau': 2e-3}, {'dob_input': 'applied'}])
+def test_controller_accepts_robust_designs(changes):
+    """The paper's design, tau = 2 ms and the applied structure hold for Pn x/ 1.25 (and 2)."""
+    config = PAPER.with_changes(**changes)
+    for margin in (1.25, 2.0):
+        radius = check_design_stability(config, 0, margin)
+        assert radius < 0.993, f'{changes}, margin {margin}: radius {radius}'
+    ServoController(config)
+
+
+def test_model_error_check_is_cached_and_validates_the_margin():
+    """A repeated check of one (config, delay, margin) runs no loop again; g < 1 is refused."""
+    from dob_servo.core import stability
+    config = PAPER.with_changes(kp=11.0)
+    first = check_design_stability(config, 1, 1.25)
+    calls = []
+    original = stability.sampled_loop_spectral_radius
+    try:
+        stability.sampled_loop_spectral_radius = lambda *a: calls.append(a) or original(*a)
+        assert check_design_stability(config, 1, 1.25) == first, 'cached radius differs'
+        assert not calls, f'the cached check ran {len(calls)} loop(s)'
+        check_design_stability(config, 1, 1.5)
+        assert len(calls) == 3, f'a new margin ran {len(calls)} loops, expected 3'
+    finally:
+        stability.sampled_loop_spectral_radius = original
+    for bad in (0.9, math.inf, math.nan):
+        with pytest.raises(ConfigError, match='check_gain_margin'):
+            check_design_stability(config, 0, bad)

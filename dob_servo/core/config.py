@@ -39,7 +39,7 @@ from .xferfcn import TransferFunction
 __all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
            'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
-           'paper_experiment', 'PlantConfig', 'profile_spec', 'unknown_names']
+           'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'unknown_names']
 
 #: Parameters of one node, flattened to dotted names.
 Params = Dict[str, Any]
@@ -165,9 +165,57 @@ def unknown_names(sections: Mapping[str, Params],
     return found
 
 
+def overridden_names(paths: Iterable[PathLike],
+                     nodes: Optional[Iterable[str]] = None) -> List[str]:
+    """
+    Return the values of node sections that a ``/**`` section silently overrides.
+
+    rcl applies the sections in the order they first appear, so a node's own
+    value loses to ``/**`` when ``/**`` first appeared after that node's
+    section: ``sample_time`` in a user's ``/controller`` section after
+    ``config/paper.yaml`` (whose ``/**`` comes last) never takes effect.
+
+    Parameters
+    ----------
+    paths : iterable of path
+        The params files, in order.
+    nodes : iterable of str, optional
+        The node sections to check (default: NODE_NAMES).
+
+    Returns
+    -------
+    list of str
+        One text per overridden value, naming both values and files.
+
+    """
+    order: List[str] = []
+    values: Dict[str, Dict[str, Tuple[Any, str]]] = {}
+    for path in paths:
+        for node, params in load_params_file(path).items():
+            if node not in values:
+                order.append(node)
+                values[node] = {}
+            values[node].update({key: (value, str(path)) for key, value in params.items()})
+    wild = values.get('**', {})
+    found = []
+    for node in NODE_NAMES if nodes is None else nodes:
+        if node not in values or not wild or order.index(node) > order.index('**'):
+            continue
+        for key, (value, path) in values[node].items():
+            if key in wild and wild[key][0] != value:
+                found.append(
+                    f'{key} {value!r} in /{node} of {path} is overridden by /** '
+                    f'({wild[key][0]!r}, {wild[key][1]}): ROS applies sections in the order '
+                    f'they first appear; set {key} in a /** section or with -p')
+    return found
+
+
 def check_known_names(paths: Iterable[PathLike]) -> None:
     """
     Raise if a params file names a parameter or node section no node knows.
+
+    Also if a node section's value is overridden by ``/**``
+    (:func:`overridden_names`): that value would never take effect.
 
     Raises
     ------
@@ -175,10 +223,14 @@ def check_known_names(paths: Iterable[PathLike]) -> None:
         Naming every unknown key and the file.
 
     """
+    paths = list(paths)
     for path in paths:
         found = unknown_names(load_params_file(path))
         if found:
             raise ConfigError(f'{path}: ' + '; '.join(found))
+    found = overridden_names(paths)
+    if found:
+        raise ConfigError('; '.join(found))
 
 
 def controller_config_from_params(params: Params,

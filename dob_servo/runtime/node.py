@@ -53,7 +53,7 @@ from rclpy.signals import SignalHandlerOptions
 from .executor import LeanExecutor
 from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 from .exit_signals import sigint_without_keyboard_interrupt
-from ..core.config import load_params_file, unknown_names
+from ..core.config import load_params_file, overridden_names, unknown_names
 from ..core.errors import DobServoError
 from ..core.parameters import parameter_help
 
@@ -133,18 +133,22 @@ def params_file_warnings(args, node_name):
     Return a warning for each name in the ``--params-file`` files of `args` no node knows.
 
     Only the node's own section, ``/**`` and unknown node sections are checked
-    (a section of another known node is that node's business). A file that
-    cannot be read is left to ``rclpy.init`` to report.
+    (a section of another known node is that node's business), and values of
+    the node's section that a later-applied ``/**`` overrides
+    (``core.config.overridden_names``). A file that cannot be read is left to
+    ``rclpy.init`` to report.
     """
     paths = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
     warnings = []
+    readable = []
     for path in paths:
         try:
             sections = load_params_file(path)
         except DobServoError:
             continue
+        readable.append(path)
         warnings += [f'{path}: {text}' for text in unknown_names(sections, (node_name,))]
-    return warnings
+    return warnings + overridden_names(readable, (node_name,))
 
 
 def strict_mode(args):
@@ -186,7 +190,7 @@ def run_node(node_class, args=None):
         return EXIT_OK
     warnings = params_file_warnings(argv, node_class.NODE_NAME)
     if warnings and strict_mode(argv):
-        print(f'[{node_class.NODE_NAME}] error: unknown names in a params file (strict): '
+        print(f'[{node_class.NODE_NAME}] error: params file (strict): '
               + '; '.join(warnings), file=sys.stderr, flush=True)
         return EXIT_USER_ERROR
     for warning in warnings:

@@ -1,0 +1,118 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Shared settings and checked designs in real node processes (issue 10, requirements 5, 6).
+
+A controller whose sample_time is not the step of the plant's stamps stops
+with exit 2 naming both, whichever node was set apart; with the one
+``/**`` value changed for every node the loop runs and equals the simulator.
+A design unstable under a model gain error stops the controller at start-up.
+"""
+
+from dob_servo.core.config import experiment_files
+from dob_servo.core.simulate import simulate
+import numpy as np
+import pytest
+
+import ros_helpers
+from ros_helpers import FIELD, Loop, PATIENCE
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+@pytest.fixture(scope='module')
+def probe():
+    test_probe = ros_helpers.Probe()
+    yield test_probe
+    test_probe.close()
+
+
+def paper_args():
+    """Return the --params-file arguments of sine_disturbance/pid_dob."""
+    return [a for f in experiment_files('sine_disturbance', 'pid_dob')
+            for a in ('--params-file', str(f))]
+
+
+def test_design_unstable_under_gain_error_stops_the_controller():
+    """N = 4 / r = 2 at 1 ms: stable with Pn (0.99277), 1.1398 with Pn x 1.25: exit 2."""
+    code, out, err = ros_helpers.run_executable(
+        ros_helpers.BIN / 'controller', ['--ros-args', *paper_args(), '-p', 'dob.order:=4'],
+        timeout=PATIENCE)
+    text = out + err
+    assert code == 2, f'controller exit {code}, expected 2:\n{text}'
+    assert 'Traceback' not in text, f'traceback:\n{text}'
+    errors = [line for line in err.splitlines() if '[controller] error:' in line]
+    assert len(errors) == 1 and 'spectral radius 1.1398' in errors[0] \
+        and 'Pn x 1.25' in errors[0], f'expected one line naming 1.1398 and Pn x 1.25:\n{text}'
+
+
+def run_until_controller_exits(probe, workdir, extra_args):
+    """Start sine_disturbance/pid_dob with `extra_args`; return the controller's code, logs."""
+    loop = Loop(probe, workdir, 'sine_disturbance', 'pid_dob',
+                overrides={'plant': {'duration': 1.0, 'peer_timeout': 2.0}},
+                extra_args=extra_args)
+    try:
+        loop.start()
+        code = loop.nodes['controller'].wait(PATIENCE)
+        loop.stop()
+        return code, loop.nodes['controller'].output(), loop.logs()
+    finally:
+        loop.close()
+
+
+@pytest.mark.parametrize('node, words', [
+    ('controller', ('controller sample_time 0.002 s', '/joint_states stamps advance by 0.001 s')),
+    ('plant', ('controller sample_time 0.001 s', '/joint_states stamps advance by 0.002 s')),
+])
+def test_a_sample_time_set_on_one_node_stops_the_controller(probe, tmp_path, node, words):
+    """-p sample_time:=0.002 on the controller or on the plant alone: controller exit 2."""
+    code, out, logs = run_until_controller_exits(
+        probe, tmp_path, {node: ['-p', 'sample_time:=0.002']})
+    assert code == 2, f'controller exit {code}, expected 2:\n{logs}'
+    missing = [w for w in words if w not in out]
+    assert not missing and 'Traceback' not in out, f'the error lacks {missing}:\n{out}'
+
+
+def test_one_shared_sample_time_changed_for_every_node_runs(probe, tmp_path):
+    """/** sample_time 0.002 (a params file after paper.yaml): runs; equals the simulator."""
+    loop = Loop(probe, tmp_path, 'sine_disturbance', 'pid_dob',
+                overrides={'**': {'sample_time': 0.002}, 'plant': {'duration': 1.0}})
+    experiment = loop.experiment()
+    assert experiment.plant.sample_time == 0.002 == experiment.controller.sample_time, \
+        'the simulator does not read /**'
+    try:
+        states = loop.run()
+        codes = loop.stop()
+    finally:
+        loop.close()
+    assert codes['controller'] == 0, f'controller exit {codes}:\n{loop.logs()}'
+    result = simulate(experiment)
+    assert states.shape[0] == len(result.t) == 500, f'{states.shape[0]} states, 500 expected'
+    np.testing.assert_allclose(states[:, FIELD['t']], result.t, rtol=0, atol=1e-12,
+                               err_msg='stamps are not k * 2 ms')
+    for name, sim in (('y', result.y), ('u', result.u), ('delta', result.delta)):
+        np.testing.assert_allclose(states[:, FIELD[name]], sim, rtol=0, atol=1e-9,
+                                   err_msg=f'{name} differs from the simulator at dt = 2 ms')
+
+
+def test_strict_node_stops_on_an_unknown_name(tmp_path):
+    """DOB_SERVO_STRICT=1 in a real process: exit 2 naming the misspelt parameter."""
+    path = tmp_path / 'typo.yaml'
+    path.write_text('/controller:\n  ros__parameters:\n    kp_typo: 3.0\n', encoding='utf-8')
+    code, out, err = ros_helpers.run_executable(
+        ros_helpers.BIN / 'controller', ['--ros-args', *paper_args(), '--params-file', str(path)],
+        timeout=PATIENCE, DOB_SERVO_STRICT='1')
+    assert code == 2 and "'kp_typo'" in err and 'Traceback' not in err, \
+        f'strict controller exit {code}:\n{out}{err}'
