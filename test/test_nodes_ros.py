@@ -216,6 +216,8 @@ REJECTED = [
     ({'dob.relative_degree': 3}, False, ('3',)),
     # Valid alone, unstable sampled (core.stability: radius 1.1521 with Pn, no delay).
     ({'dob.tau': 0.0005, 'dob.order': 3}, True, ('spectral radius 1.1521', 'N=3', 'tau=0.0005')),
+    # Stable with Pn alone (0.99277), 1.1398 with Pn x 1.25 (dob.check_gain_margin).
+    ({'dob.order': 4}, False, ('spectral radius 1.1398', 'Pn x 1.25', 'N=4')),
 ]
 
 

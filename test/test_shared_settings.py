@@ -26,14 +26,8 @@ from dob_servo.nodes.controller import ControllerNode
 from dob_servo.runtime import node as runtime_node
 import pytest
 
-TYPO = """\
-/controller:
-  ros__parameters:
-    kp_typo: 3.0
-/controler:
-  ros__parameters:
-    kp: 3.0
-"""
+from test_parameters import TYPOS
+
 
 
 def feed(check, dt, steps):
@@ -82,7 +76,7 @@ def test_a_new_run_restarts_the_interval():
 def test_strict_mode_makes_unknown_names_an_error(tmp_path, capsys, monkeypatch, how):
     """--strict or DOB_SERVO_STRICT=1: exit 2 before ROS starts, naming every unknown name."""
     path = tmp_path / 'typo.yaml'
-    path.write_text(TYPO, encoding='utf-8')
+    path.write_text(TYPOS, encoding='utf-8')
     args = ['controller', '--ros-args', '--params-file', str(path)]
     if how == 'flag':
         args.insert(1, '--strict')
