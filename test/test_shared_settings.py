@@ -29,7 +29,6 @@ import pytest
 from test_parameters import TYPOS
 
 
-
 def feed(check, dt, steps):
     """Feed the stamps of `steps` (step indices) of a plant at `dt` (s)."""
     for k in steps:
