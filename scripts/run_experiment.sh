@@ -79,7 +79,9 @@ fi
 
 # shellcheck disable=SC1091
 source "$venv/bin/activate"
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# DOB_SERVO_DISCOVERY_RANGE: SUBNET when the nodes are on different hosts or network
+# namespaces (scripts/netns_loop.sh); this host's nodes only by default.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${DOB_SERVO_DISCOVERY_RANGE:-LOCALHOST}"
 # shellcheck source=scripts/domain.sh
 source "$repo/scripts/domain.sh"
 claim_domain run_experiment.sh  # a domain no other live run uses (ROS_DOMAIN_ID if set)
@@ -140,9 +142,12 @@ fi
 # In realtime the DOB estimates from the input the plant applied (joint state effort[0]):
 # commands arrive late or are held there, and the paper's structure (dob.input
 # commanded, the lockstep default) diverges from two steps of delay (docs/DELAY.md).
+# DOB_SERVO_CONTROLLER_PREFIX: words put before the controller's command, such as
+# "ip netns exec NS" (scripts/netns_loop.sh runs it in another network namespace).
+read -r -a controller_prefix <<<"${DOB_SERVO_CONTROLLER_PREFIX:-}"
 controller_args=()
 [ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60 -p dob.input:=applied)
-start controller "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
+start controller ${controller_prefix[@]+"${controller_prefix[@]}"} "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
 # The sources have a whole step to answer, the plant and the controller do not:
 # without a recorder, at a lower CPU priority they stay off the critical path
 # (~20 % more steps/s here). With one they would queue behind the busy recorder

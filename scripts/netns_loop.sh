@@ -1,0 +1,118 @@
+#!/usr/bin/env bash
+# Run one realtime experiment across two network namespaces, as across two hosts:
+#   scripts/netns_loop.sh [--delay-ms X] [--overwrite] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT
+# The plant, reference, disturbance and recorder run in one namespace, the controller in
+# the other; a veth pair joins them (10.231.0.1/24 and 10.231.0.2/24), and DDS finds its
+# peers over it (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET, multicast on the veth). The
+# controller talks UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS), so no shared-memory path
+# bypasses the veth. --delay-ms X adds `tc qdisc ... netem delay Xms` on both ends of the
+# veth: X ms one way, 2X ms round trip (joint state out, command back). Mode realtime,
+# dob.input applied (scripts/run_experiment.sh does the run inside the namespaces).
+# Writes the bag OUT, OUT.log (the nodes' output), OUT.stats.json (the plant's timing
+# and command-age statistics) and OUT.netns.json (delay, veth packet counters).
+# Needs root and `ip netns` (exit 2 otherwise), and tc with sch_netem for X > 0 (exit 2
+# if the kernel lacks it). Touches only the veth pair and the two namespaces it
+# creates (names with this script's PID), and removes them on any exit.
+set -euo pipefail
+
+usage() {
+  echo "usage: $0 [--delay-ms X] [--overwrite] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT" >&2
+  exit 2
+}
+delay_ms=0
+passed=()
+while [ $# -gt 0 ]; do
+  arg=$1; shift
+  case "$arg" in
+    --delay-ms) [ $# -gt 0 ] || usage; delay_ms=$1; shift ;;
+    --delay-ms=*) delay_ms=${arg#--delay-ms=} ;;
+    -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
+    --params-file) [ $# -gt 0 ] || usage; passed+=("$arg" "$1"); shift ;;
+    *) passed+=("$arg") ;;
+  esac
+done
+[[ "$delay_ms" =~ ^[0-9]+([.][0-9]+)?$ ]] || {
+  echo "netns_loop.sh: --delay-ms must be a number of milliseconds >= 0, got '$delay_ms'" >&2; exit 2; }
+[ "$(id -u)" -eq 0 ] || { echo "netns_loop.sh: needs root (network namespaces, veth, tc); run it as root" >&2; exit 2; }
+command -v ip >/dev/null && ip netns list >/dev/null 2>&1 || {
+  echo "netns_loop.sh: 'ip netns' is not available (iproute2 with network namespace support needed)" >&2; exit 2; }
+zero_delay=$(awk -v d="$delay_ms" 'BEGIN { print (d == 0) ? 1 : 0 }')
+if [ "$zero_delay" -eq 0 ]; then
+  command -v tc >/dev/null || { echo "netns_loop.sh: --delay-ms $delay_ms needs tc (iproute2)" >&2; exit 2; }
+fi
+out=
+for arg in ${passed[@]+"${passed[@]}"}; do out=$arg; done  # OUT is the last argument
+out="${out%"${out##*[!/]}"}"
+[ "${#passed[@]}" -ge 3 ] && [ -n "$out" ] || usage
+overwrite=0
+for arg in "${passed[@]}"; do [ "$arg" = --overwrite ] && overwrite=1; done
+stats="$out.stats.json" report="$out.netns.json"
+for file in "$stats" "$report"; do
+  if [ -e "$file" ] && [ "$overwrite" -eq 0 ]; then
+    echo "netns_loop.sh: $file exists, will not overwrite it (--overwrite replaces it)" >&2; exit 2
+  fi
+done
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+
+plant_ns="dob_plant_$$" controller_ns="dob_ctrl_$$"
+plant_veth="dobp$$" controller_veth="dobc$$"  # at most 15 characters
+plant_ip=10.231.0.1 controller_ip=10.231.0.2
+cleanup() {  # deleting a namespace deletes its end of the veth, and so the pair
+  ip netns del "$plant_ns" 2>/dev/null || true
+  ip netns del "$controller_ns" 2>/dev/null || true
+}
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+ip netns add "$plant_ns"
+ip netns add "$controller_ns"
+ip link add "$plant_veth" netns "$plant_ns" type veth peer name "$controller_veth" netns "$controller_ns"
+for end in "$plant_ns $plant_veth $plant_ip" "$controller_ns $controller_veth $controller_ip"; do
+  read -r ns dev address <<<"$end"
+  ip -n "$ns" link set lo up
+  ip -n "$ns" addr add "$address/24" dev "$dev"
+  ip -n "$ns" link set "$dev" multicast on up
+  ip -n "$ns" route add 224.0.0.0/4 dev "$dev"  # DDS discovery multicast goes over the veth
+  if [ "$zero_delay" -eq 0 ]; then
+    ip netns exec "$ns" tc qdisc add dev "$dev" root netem delay "${delay_ms}ms" 2>/dev/null || {
+      echo "netns_loop.sh: tc netem is not available here (kernel without sch_netem," \
+        "CONFIG_NET_SCH_NETEM): cannot add ${delay_ms} ms of delay" >&2
+      exit 2; }
+  fi
+done
+
+counters() {  # counters NS DEV: "tx_packets rx_packets" of DEV
+  ip netns exec "$1" cat "/sys/class/net/$2/statistics/tx_packets" \
+    "/sys/class/net/$2/statistics/rx_packets" | tr '\n' ' '
+}
+echo "netns_loop.sh: plant side $plant_ns ($plant_ip), controller $controller_ns" \
+  "($controller_ip), netem delay ${delay_ms} ms each way"
+set +e
+ip netns exec "$plant_ns" env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET \
+  DOB_SERVO_DISCOVERY_RANGE=SUBNET \
+  DOB_SERVO_CONTROLLER_PREFIX="ip netns exec $controller_ns env FASTDDS_BUILTIN_TRANSPORTS=UDPv4" \
+  DOB_SERVO_PLANT_ARGS="${DOB_SERVO_PLANT_ARGS:-} -p stats_file:=$stats" \
+  bash "$repo/scripts/run_experiment.sh" "${passed[@]}" realtime
+rc=$?
+set -e
+read -r tx rx <<<"$(counters "$plant_ns" "$plant_veth")"
+cat >"$report" <<EOF
+{
+  "delay_ms_one_way": $delay_ms,
+  "plant_namespace": "$plant_ns",
+  "controller_namespace": "$controller_ns",
+  "plant_veth_tx_packets": $tx,
+  "plant_veth_rx_packets": $rx,
+  "run_experiment_exit_code": $rc
+}
+EOF
+echo "netns_loop.sh: veth packets plant->controller $tx, controller->plant $rx; $report"
+if [ "$rc" -eq 0 ] && [ -f "$stats" ]; then
+  "${DOB_SERVO_VENV:-$repo/.venv}/bin/python" -c '
+import json, sys
+s = json.load(open(sys.argv[1]))
+print("netns_loop.sh: command age p50 %s, p99 %s periods; %s steps" % (
+    s.get("command_age_p50_periods"), s.get("command_age_p99_periods"), s.get("steps")))
+' "$stats"
+fi
+exit "$rc"

@@ -1,0 +1,148 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The loop across two network namespaces (issue 12, requirement 9): scripts/netns_loop.sh.
+
+The plant's side (plant, reference, disturbance, recorder) runs in one namespace,
+the controller in another, joined by a veth pair; realtime, ``dob.input:
+applied``, 4 s of the sine disturbance (3 V at 1 Hz). Each step sends one joint
+state to the controller and one command back, so both directions of the veth
+carry at least one UDP packet per step: the veth's packet counters show that the
+loop ran across it, not over loopback or shared memory. With pid_dob the DOB
+holds |y| to about 0.34 rad / 48 = 7 mrad (docs/DELAY.md, applied, one step of
+delay); PID alone gives 0.34 rad, so the 0.05-rad bound fails if the DOB does
+not act. With ``--delay-ms 2`` tc netem delays each direction by 2 ms, so the
+command the plant applies is 4 ms = 4 periods older at 1 kHz than without; the
+median command age (the plant's stats_file) must rise by 3 to 6 periods (the
+median moves by whole periods; one period either side for where in its period
+a message lands, plus one for load on this shared host).
+Skipped, with the reason, when not root, without ``ip netns``, or (the delay
+case) without sch_netem in the kernel.
+"""
+
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+
+from dob_servo.bag.series import load_run
+import numpy as np
+import pytest
+
+from ros_helpers import node_env, REPO
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+NETNS_LOOP = REPO / 'scripts' / 'netns_loop.sh'
+DURATION_S = 4.0
+STEPS = int(DURATION_S * 1000)
+#: |y| (rad) the applied-input DOB must stay under; PID alone reaches 0.34 rad.
+Y_BOUND = 0.05
+DELAY_MS = 2
+#: Range (periods) of the rise of the median command age with DELAY_MS each way.
+AGE_RISE = (3.0, 6.0)
+SCRIPT_TIMEOUT = 300.0
+
+
+def netns_available():
+    """Return None if this host can run netns_loop.sh, else the reason it cannot."""
+    if os.geteuid() != 0:
+        return 'netns_loop.sh needs root (network namespaces, veth, tc)'
+    if shutil.which('ip') is None:
+        return 'no ip command (iproute2)'
+    listed = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True)
+    if listed.returncode != 0:
+        return f'ip netns is not available: {listed.stderr.strip()}'
+    return None
+
+
+@pytest.fixture(scope='module', autouse=True)
+def needs_netns():
+    reason = netns_available()
+    if reason:
+        pytest.skip(reason)
+
+
+def run_loop(out, delay_ms):
+    """Run netns_loop.sh (pid_dob, 4 s); return (code, stdout, stderr)."""
+    env = node_env(DOB_SERVO_PLANT_ARGS=f'-p duration:={DURATION_S}')
+    proc = subprocess.Popen(
+        ['bash', str(NETNS_LOOP), '--delay-ms', str(delay_ms), 'sine_disturbance', 'pid_dob',
+         str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=SCRIPT_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+        raise AssertionError(f'netns_loop.sh did not end in {SCRIPT_TIMEOUT} s:\n'
+                             f'{stdout}\n{stderr}') from None
+    return proc.returncode, stdout, stderr
+
+
+def checked(out, delay_ms, code, stdout, stderr):
+    """Assert the loop's run worked across the veth; return the plant's stats."""
+    log = Path(f'{out}.log').read_text(encoding='utf-8') if Path(f'{out}.log').exists() else ''
+    assert code == 0, f'netns_loop.sh exit {code}:\n{stdout}\n{stderr}\n{log[-3000:]}'
+    stats = json.loads(Path(f'{out}.stats.json').read_text(encoding='utf-8'))
+    netns = json.loads(Path(f'{out}.netns.json').read_text(encoding='utf-8'))
+    assert stats['steps'] >= STEPS, f'{delay_ms} ms: the plant stepped {stats}'
+    for direction in ('tx', 'rx'):
+        packets = netns[f'plant_veth_{direction}_packets']
+        assert packets >= STEPS, (
+            f'{delay_ms} ms: {packets} {direction} packets on the plant\'s veth for '
+            f'{STEPS} steps: the loop did not run across the namespaces ({netns})')
+    run = load_run(str(out))
+    y = run.plant['y_true']
+    assert y.size >= STEPS - 100, f'{delay_ms} ms: {y.size} plant states recorded'
+    assert np.all(np.isfinite(y)), f'{delay_ms} ms: non-finite y'
+    assert np.max(np.abs(y)) < Y_BOUND, (
+        f'{delay_ms} ms: |y| reached {np.max(np.abs(y)):.4f} rad >= {Y_BOUND} '
+        f'(the DOB did not hold the disturbance)')
+    return stats
+
+
+def test_loop_across_namespaces_with_and_without_netem(tmp_path):
+    direct = checked(tmp_path / 'direct', 0, *run_loop(tmp_path / 'direct', 0))
+    code, stdout, stderr = run_loop(tmp_path / 'delayed', DELAY_MS)
+    if code == 2 and 'netem is not available' in stderr:
+        pytest.skip(f'0 ms across namespaces passed; the {DELAY_MS}-ms case needs '
+                    f'netem: {stderr.strip()}')
+    delayed = checked(tmp_path / 'delayed', DELAY_MS, code, stdout, stderr)
+    rise = delayed['command_age_p50_periods'] - direct['command_age_p50_periods']
+    assert AGE_RISE[0] <= rise <= AGE_RISE[1], (
+        f'median command age rose by {rise} periods with {DELAY_MS} ms each way '
+        f'(expected {AGE_RISE}; without: {direct["command_age_p50_periods"]}, '
+        f'with: {delayed["command_age_p50_periods"]})')
+
+
+def test_refuses_a_bad_delay(tmp_path):
+    code, _, stderr = run_loop(tmp_path / 'bad', 'x')
+    assert code == 2, f'exit {code} for --delay-ms x: {stderr}'
+    assert '--delay-ms must be a number' in stderr, f'message: {stderr}'
+
+
+@pytest.mark.skipif(shutil.which('setpriv') is None, reason='no setpriv to drop root')
+def test_refuses_without_root(tmp_path):
+    tmp_path.chmod(0o777)
+    proc = subprocess.run(
+        ['setpriv', '--reuid=65534', '--regid=65534', '--clear-groups', 'bash',
+         str(NETNS_LOOP), 'sine_disturbance', 'pid_dob', str(tmp_path / 'out')],
+        env=node_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, f'exit {proc.returncode} as nobody: {proc.stderr}'
+    assert 'needs root' in proc.stderr, f'message: {proc.stderr}'
+    assert not list(tmp_path.iterdir()), f'wrote {list(tmp_path.iterdir())} as nobody'
