@@ -23,13 +23,15 @@ carry at least one UDP packet per step: the veth's packet counters show that the
 loop ran across it, not over loopback or shared memory. With pid_dob the DOB
 holds |y| to about 0.34 rad / 48 = 7 mrad (docs/DELAY.md, applied, one step of
 delay); PID alone gives 0.34 rad, so the 0.05-rad bound fails if the DOB does
-not act. With ``--delay-ms 2`` tc netem delays each direction by 2 ms, so the
-command the plant applies is 4 ms = 4 periods older at 1 kHz than without; the
-median command age (the plant's stats_file) must rise by 3 to 6 periods (the
-median moves by whole periods; one period either side for where in its period
-a message lands, plus one for load on this shared host).
-Skipped, with the reason, when not root, without ``ip netns``, or (the delay
-case) without sch_netem in the kernel.
+not act. With ``--delay-ms 2`` each direction is
+2 ms late (tc netem on the veth; without netem in the kernel, ``--link tun`` and
+scripts/tun_delay.py, compared with a 0-ms tun run), so the command the plant
+applies is 4 ms = 4 periods older at 1 kHz. The 5th percentile of the command
+age (from the plant's stats_file histogram) must rise by 3 to 6 periods: a low
+percentile, because load only adds age (a loaded host moves the median by
+hundreds of periods, the 5th percentile hardly), and it moves by whole periods,
+one either side for where in its period a message lands, one more for load.
+Skipped, with the reason, when not root or without ``ip netns``.
 """
 
 import json
@@ -53,8 +55,9 @@ STEPS = int(DURATION_S * 1000)
 #: |y| (rad) the applied-input DOB must stay under; PID alone reaches 0.34 rad.
 Y_BOUND = 0.05
 DELAY_MS = 2
-#: Range (periods) of the rise of the median command age with DELAY_MS each way.
-AGE_RISE = (3.0, 6.0)
+#: Range (periods) of the rise of the 5th-percentile command age with DELAY_MS each way.
+AGE_RISE = (3, 6)
+AGE_PERCENTILE = 5
 SCRIPT_TIMEOUT = 300.0
 
 
@@ -77,12 +80,13 @@ def needs_netns():
         pytest.skip(reason)
 
 
-def run_loop(out, delay_ms):
+def run_loop(out, delay_ms, link='veth'):
     """Run netns_loop.sh (pid_dob, 4 s); return (code, stdout, stderr)."""
     env = node_env(DOB_SERVO_PLANT_ARGS=f'-p duration:={DURATION_S}')
     proc = subprocess.Popen(
-        ['bash', str(NETNS_LOOP), '--delay-ms', str(delay_ms), 'sine_disturbance', 'pid_dob',
-         str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        ['bash', str(NETNS_LOOP), '--delay-ms', str(delay_ms), '--link', link,
+         'sine_disturbance', 'pid_dob', str(out)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         stdin=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
         stdout, stderr = proc.communicate(timeout=SCRIPT_TIMEOUT)
@@ -102,7 +106,7 @@ def checked(out, delay_ms, code, stdout, stderr):
     netns = json.loads(Path(f'{out}.netns.json').read_text(encoding='utf-8'))
     assert stats['steps'] >= STEPS, f'{delay_ms} ms: the plant stepped {stats}'
     for direction in ('tx', 'rx'):
-        packets = netns[f'plant_veth_{direction}_packets']
+        packets = netns[f'plant_link_{direction}_packets']
         assert packets >= STEPS, (
             f'{delay_ms} ms: {packets} {direction} packets on the plant\'s veth for '
             f'{STEPS} steps: the loop did not run across the namespaces ({netns})')
@@ -116,18 +120,36 @@ def checked(out, delay_ms, code, stdout, stderr):
     return stats
 
 
-def test_loop_across_namespaces_with_and_without_netem(tmp_path):
-    direct = checked(tmp_path / 'direct', 0, *run_loop(tmp_path / 'direct', 0))
+def age_percentile(stats, percent):
+    """Return the `percent` percentile (periods) of the command age histogram."""
+    counts = stats['command_age_counts']
+    ages = sorted((int(age.rstrip('+')), count) for age, count in counts.items())
+    wanted = percent / 100 * sum(counts.values())
+    seen = 0
+    for age, count in ages:
+        seen += count
+        if seen >= wanted:
+            return age
+    raise AssertionError(f'empty command age histogram: {counts}')
+
+
+def test_loop_across_namespaces_and_delay(tmp_path):
+    direct = checked(tmp_path / 'veth', 0, *run_loop(tmp_path / 'veth', 0))
     code, stdout, stderr = run_loop(tmp_path / 'delayed', DELAY_MS)
     if code == 2 and 'netem is not available' in stderr:
-        pytest.skip(f'0 ms across namespaces passed; the {DELAY_MS}-ms case needs '
-                    f'netem: {stderr.strip()}')
-    delayed = checked(tmp_path / 'delayed', DELAY_MS, code, stdout, stderr)
-    rise = delayed['command_age_p50_periods'] - direct['command_age_p50_periods']
-    assert AGE_RISE[0] <= rise <= AGE_RISE[1], (
-        f'median command age rose by {rise} periods with {DELAY_MS} ms each way '
-        f'(expected {AGE_RISE}; without: {direct["command_age_p50_periods"]}, '
-        f'with: {delayed["command_age_p50_periods"]})')
+        # This kernel has no sch_netem: the same delay in user space, over tun devices.
+        direct = checked(tmp_path / 'tun', 0, *run_loop(tmp_path / 'tun', 0, 'tun'))
+        code, stdout, stderr = run_loop(tmp_path / 'tun_delayed', DELAY_MS, 'tun')
+        out = tmp_path / 'tun_delayed'
+    else:
+        out = tmp_path / 'delayed'
+    delayed = checked(out, DELAY_MS, code, stdout, stderr)
+    before, after = (age_percentile(stats, AGE_PERCENTILE) for stats in (direct, delayed))
+    assert AGE_RISE[0] <= after - before <= AGE_RISE[1], (
+        f'{AGE_PERCENTILE}th-percentile command age rose by {after - before} periods with '
+        f'{DELAY_MS} ms each way ({out.name}; expected {AGE_RISE}; without: {before}, '
+        f"with: {after}; histograms {direct['command_age_counts']}, "
+        f"{delayed['command_age_counts']})")
 
 
 def test_refuses_a_bad_delay(tmp_path):
