@@ -26,7 +26,8 @@ each run, the attenuation (pid / pid_dob), the plant's command age p5/p50/p99
 prediction: ``core.simulate`` with the applied-input DOB at a constant delay of
 the pid_dob run's median command age (docs/DELAY.md). Run as root, inside the
 .venv: ``python bench/bench_netem.py``; writes ``bench/results/netem.json`` and
-prints the Markdown table of the README. Runs in a scratch directory it removes.
+prints the Markdown table of the README (``--table``: only the table of an existing
+result). Runs in a scratch directory it removes.
 """
 
 import argparse
@@ -133,16 +134,19 @@ def measure(delays_ms, link, scratch):
 
 def markdown(results):
     """Return the Markdown table of the README."""
-    lines = ['| one-way delay (ms) | command age p5 / p50 / p99 (periods) | attenuation '
-             '| offline at the median age | load avg |',
-             '| --- | --- | --- | --- | --- |']
+    lines = ['| one-way delay (ms) | command age p5 / p50 / p99 (periods) | missed periods '
+             '| amplitude pid / pid_dob (rad) | attenuation | offline at the median age '
+             '| load avg |',
+             '| --- | --- | --- | --- | --- | --- | --- |']
     for row in results['rows']:
-        dob = row['pid_dob']
+        pid, dob = row['pid'], row['pid_dob']
         lines.append(
             f"| {row['delay_ms_one_way']} | {dob['command_age_p5_periods']} / "
             f"{dob['command_age_p50_periods']:.0f} / {dob['command_age_p99_periods']:.0f} | "
-            f"{row['attenuation']:.1f}x | {row['offline_attenuation']:.1f}x "
-            f"({row['offline_delay_steps']} steps) | {row['load_average_before']:.1f} |")
+            f"{pid['missed_percent']:.0f} % / {dob['missed_percent']:.0f} % | "
+            f"{pid['amplitude_rad']:.4g} / {dob['amplitude_rad']:.4g} | "
+            f"{row['attenuation']:.3g}x | {row['offline_attenuation']:.1f}x "
+            f"({row['offline_delay_steps']} steps) | {row['load_average_before']:.0f} |")
     return '\n'.join(lines)
 
 
@@ -151,7 +155,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--delays-ms', type=float, nargs='*', default=[0, 1, 2, 5])
     parser.add_argument('--output', default=os.path.join(HERE, 'results', 'netem.json'))
+    parser.add_argument('--table', action='store_true',
+                        help='only print the table of an existing --output')
     args = parser.parse_args()
+    if args.table:
+        with open(args.output, encoding='utf-8') as handle:
+            print(markdown(json.load(handle)))
+        return
     if os.geteuid() != 0:
         raise SystemExit('bench_netem: needs root (network namespaces)')
     with tempfile.TemporaryDirectory(prefix='bench_netem_') as scratch:

@@ -4,18 +4,19 @@
 # The plant, reference, disturbance and recorder run in one namespace, the controller in
 # the other; a veth pair joins them (10.231.0.1/24 and 10.231.0.2/24), and DDS finds its
 # peers over it (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET, multicast on the veth). The
-# controller talks UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS), so no shared-memory path
-# bypasses the veth. --delay-ms X adds `tc qdisc ... netem delay Xms` on both ends of the
-# veth: X ms one way, 2X ms round trip (joint state out, command back). --link tun (for
-# kernels without sch_netem) joins the namespaces by two tun devices instead, and
-# scripts/tun_delay.py copies the packets between them, each X ms late (in user space,
-# SCHED_FIFO 75; its lateness statistics go to OUT.netns.json). Mode realtime,
-# dob.input applied (scripts/run_experiment.sh does the run inside the namespaces).
-# Writes the bag OUT, OUT.log (the nodes' output), OUT.stats.json (the plant's timing
-# and command-age statistics) and OUT.netns.json (delay, veth packet counters).
-# Needs root and `ip netns` (exit 2 otherwise), and tc with sch_netem for X > 0 (exit 2
-# if the kernel lacks it). Touches only the veth pair and the two namespaces it
-# creates (names with this script's PID), and removes them on any exit.
+# controller talks UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS): no shared-memory path
+# (/dev/shm is shared) can bypass the veth.
+# --delay-ms X: `tc qdisc ... netem delay Xms` on both ends of the veth, X ms one way,
+# 2X ms round trip (joint state out, command back). Needs sch_netem in the kernel (exit 2
+# if missing). --link tun (kernels without sch_netem): two tun devices instead of the
+# veth, and scripts/tun_delay.py copies the packets between them, each X ms late (user
+# space, SCHED_FIFO 75).
+# Mode realtime, dob.input applied (scripts/run_experiment.sh does the run inside the
+# namespaces). Writes the bag OUT, OUT.log (the nodes' output), OUT.stats.json (the
+# plant's timing and command-age statistics) and OUT.netns.json (delay, link packet
+# counters, the tun delay line's lateness).
+# Needs root and `ip netns` (exit 2 otherwise). Touches only the link and the two
+# namespaces it creates (names with this script's PID), and removes them on any exit.
 set -euo pipefail
 
 usage() {

@@ -20,10 +20,11 @@ the controller in another, joined by a veth pair; realtime, ``dob.input:
 applied``, 4 s of the sine disturbance (3 V at 1 Hz). Each step sends one joint
 state to the controller and one command back, so both directions of the veth
 carry at least one UDP packet per step: the veth's packet counters show that the
-loop ran across it, not over loopback or shared memory. With pid_dob the DOB
-holds |y| to about 0.34 rad / 48 = 7 mrad (docs/DELAY.md, applied, one step of
-delay); PID alone gives 0.34 rad, so the 0.05-rad bound fails if the DOB does
-not act. With ``--delay-ms 2`` each direction is
+loop ran across it, not over loopback or shared memory. With pid_dob the
+applied-input DOB keeps |y| (offline, ``core.simulate``, first 4 s) under 7 mrad
+at 1 step of command age, 17 mrad at 6 (2 ms each way) and 26 mrad at 10; PID
+alone reaches 0.34 rad. The 0.05-rad bound leaves twice the 10-step value for a
+loaded host and fails if the DOB does not act. With ``--delay-ms 2`` each direction is
 2 ms late (tc netem on the veth; without netem in the kernel, ``--link tun`` and
 scripts/tun_delay.py, compared with a 0-ms tun run), so the command the plant
 applies is 4 ms = 4 periods older at 1 kHz. The 5th percentile of the command
@@ -52,7 +53,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 NETNS_LOOP = REPO / 'scripts' / 'netns_loop.sh'
 DURATION_S = 4.0
 STEPS = int(DURATION_S * 1000)
-#: |y| (rad) the applied-input DOB must stay under; PID alone reaches 0.34 rad.
+#: |y| (rad) the applied-input DOB must stay under (offline: 0.026 at 10 steps of delay).
 Y_BOUND = 0.05
 DELAY_MS = 2
 #: Range (periods) of the rise of the 5th-percentile command age with DELAY_MS each way.
