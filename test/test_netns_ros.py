@@ -169,3 +169,18 @@ def test_refuses_without_root(tmp_path):
     assert proc.returncode == 2, f'exit {proc.returncode} as nobody: {proc.stderr}'
     assert 'needs root' in proc.stderr, f'message: {proc.stderr}'
     assert not list(tmp_path.iterdir()), f'wrote {list(tmp_path.iterdir())} as nobody'
+
+
+def test_refuses_without_ip_netns(tmp_path):
+    """A PATH with only ``id`` (the script's check runs before anything else) hides ip."""
+    bin_dir = tmp_path / 'bin'
+    bin_dir.mkdir()
+    (bin_dir / 'id').symlink_to(shutil.which('id'))
+    out = tmp_path / 'out'
+    proc = subprocess.run(['/bin/bash', str(NETNS_LOOP), 'sine_disturbance', 'pid_dob',
+                           str(out)], env=node_env(PATH=str(bin_dir)), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, f'exit {proc.returncode} without ip: {proc.stderr}'
+    assert "'ip netns' is not available" in proc.stderr, f'message: {proc.stderr}'
+    written = list(tmp_path.glob('out*'))
+    assert not written, f'wrote {written} without ip'
