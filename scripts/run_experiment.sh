@@ -140,8 +140,10 @@ fi
 # In realtime the DOB estimates from the input the plant applied (joint state effort[0]):
 # commands arrive late or are held there, and the paper's structure (dob.input
 # commanded, the lockstep default) diverges from two steps of delay (docs/DELAY.md).
-controller_args=()
-[ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60 -p dob.input:=applied)
+# The controller follows the plant's mode: in realtime it answers the newest joint state
+# (keep-last 1) and skips, and counts, those it could not answer in time.
+controller_args=(-p "mode:=$mode")
+[ "$mode" = realtime ] && controller_args+=(-p realtime_priority:=60 -p dob.input:=applied)
 start controller "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
 # The sources have a whole step to answer, the plant and the controller do not:
 # without a recorder, at a lower CPU priority they stay off the critical path

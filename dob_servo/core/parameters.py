@@ -34,8 +34,8 @@ from .signals import PROFILE_KINDS
 
 __all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values', 'MAX_CATCH_UP',
            'NODE_PARAMETERS', 'Parameter', 'parameter_help', 'parameters_markdown',
-           'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS', 'SOURCE_PARAMETERS',
-           'table_names', 'unknown_parameters']
+           'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS', 'RUN_MODES',
+           'SOURCE_PARAMETERS', 'table_names', 'unknown_parameters']
 
 #: Most steps a clock-triggered source publishes at once to catch up with the clock.
 MAX_CATCH_UP = 1000
@@ -128,6 +128,8 @@ def _p(name: str, default: Any, description: str, unit: str = '', minimum: Any =
 
 
 _RO = True
+#: The run modes of the plant, and of the controller that follows it.
+RUN_MODES = ('lockstep', 'realtime')
 _MAX_INT32 = 2**31 - 1
 
 #: Parameters of the plant node (``PlantConfig`` fields where ``field`` is set).
@@ -149,7 +151,7 @@ PLANT_PARAMETERS = (
     _p('noise.seed', 0, 'measurement noise seed', '', 0, _MAX_INT32, read_only=_RO,
        field='noise_seed'),
     _p('mode', 'lockstep', 'run mode: stepped by the controller, or on wall time',
-       choices=('lockstep', 'realtime'), read_only=_RO),
+       choices=RUN_MODES, read_only=_RO),
     _p('duration', PAPER_DURATION, 'run length, then the node exits (0 = no end)', 's', 0.0,
        None, read_only=_RO, field='duration'),
     _p('command_timeout', 0.05, 'realtime: zero the command after this long without one', 's',
@@ -185,6 +187,9 @@ PLANT_PARAMETERS = (
 #: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).
 CONTROLLER_PARAMETERS = (
     _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('mode', 'lockstep', "the plant's run mode: lockstep answers every joint state in order; "
+       'realtime answers the newest one (those it could not answer in time are skipped and '
+       'counted) and never waits for a reference', choices=RUN_MODES, read_only=_RO),
     _p('wait_for_reference', True,
        'wait for the reference stamped like each joint state (false: use the latest)'),
     _p('realtime_priority', 0, 'SCHED_FIFO priority of the executor thread from the first '

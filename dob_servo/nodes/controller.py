@@ -21,6 +21,13 @@ state it answers. With ``dob.input: applied`` the DOB estimates from the joint
 state's ``effort[0]``, the command the plant applied over the last step (the
 servo amplifier's report; held, late or zeroed commands included).
 
+In lockstep (``mode``) it answers every joint state, in order. In realtime it
+answers the newest: its /joint_states reader keeps only the last sample, and
+the joint states it could not answer in time are skipped and counted
+(``skipped_joint_states``, from the gaps of the stamps); it never waits for a
+reference, but drains the reference queue at each step and uses the one
+stamped like the joint state, else the newest before it (``late_reference``).
+
 The design must keep the sampled loop with the nominal model and
 ``dob.design_delay`` steps of command delay stable: an unstable design stops
 the node at start-up (exit 2, one line naming the spectral radius), and a
@@ -39,11 +46,14 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from ..core.config import controller_config_from_params
 from ..core.parameters import CONTROLLER_PARAMETERS
+from ..core.timebase import dt_to_ns
+from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SingleWriterGuard
-from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
+from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
+from ..runtime.messages import stamp_to_ns
 from ..runtime.node import run_node
 from ..runtime.params import check_parameters, declare_parameters, parameter_value
-from ..runtime.realtime import realtime_scheduling
+from ..runtime.realtime import middleware_scheduling, realtime_scheduling
 from ..wire.topics import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
 from ..wire.topics import REFERENCE
 
@@ -60,6 +70,8 @@ class ControllerNode(Node):
         super().__init__(self.NODE_NAME)
         values = declare_parameters(self, CONTROLLER_PARAMETERS)
         self.joint = self.get_parameter('joint_name').value
+        mode = self.get_parameter('mode').value
+        self.realtime = mode == 'realtime'
         self.controller_config = controller_config_from_params(values)
         from ..core.controller import ServoController
         # An unstable design raises ConfigError here: exit 2 with the spectral radius.
@@ -72,7 +84,11 @@ class ControllerNode(Node):
         self.references = {}
         self.pending_state = None
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
-                       'non_finite': 0, 'no_applied_input': 0}
+                       'non_finite': 0, 'no_applied_input': 0, 'skipped_joint_states': 0,
+                       'late_reference': 0}
+        # Realtime: the stamp of the last joint state answered (ns) and the step (ns).
+        self.answered_ns = None
+        self.dt_ns = dt_to_ns(self.controller_config.sample_time)
         self.last_u = 0.0
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
@@ -84,8 +100,10 @@ class ControllerNode(Node):
         self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,))
         self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
                                                 SERVO_QOS)
+        if self.realtime:
+            poll_subscription(self.ref_sub)  # drained at each step (take_references)
         self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
-                                               SERVO_QOS)
+                                               control_path_qos(mode))
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
         # One layout for every controller state message (built once, not per step).
         size = len(CONTROLLER_STATE_FIELDS)
@@ -97,7 +115,8 @@ class ControllerNode(Node):
             f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {state} '
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}, input '
             f'{c.dob_input}), dt={c.sample_time}; sampled loop stable at '
-            f'{self.controller.delay_steps} step(s) of command delay')
+            f'{self.controller.delay_steps} step(s) of command delay; {mode}: answers '
+            + ('the newest joint state' if self.realtime else 'every joint state'))
 
     def _controller_params(self, overrides=None):
         params = {p.name: parameter_value(self.get_parameter(p.name))
@@ -143,39 +162,54 @@ class ControllerNode(Node):
                 f'{p.name}={parameter_value(p)}' for p in parameters))
 
     # -- inputs ---------------------------------------------------------------
-    def on_reference(self, msg):
-        """Store the set-point r of a step."""
+    def read_reference(self, msg):
+        """Return (stamp ns, set-point r) of a reference, or None (counted, warned)."""
         r, reason = first_value(msg, 'position', self.joint)
         if reason:
             self.faults['bad_reference'] += 1
             self.get_logger().warn(f'ignored reference: {reason}', throttle_duration_sec=1.0)
+            return None
+        return stamp_to_ns(msg.header.stamp), r
+
+    def store_reference(self, ns, r):
+        """Keep the set-point of a step until its joint state comes (at most 1000)."""
+        self.references[ns] = r
+        if len(self.references) > 1000:
+            self.references.pop(next(iter(self.references)))
+
+    def on_reference(self, msg):
+        """Lockstep: store the set-point r of a step, or answer the joint state waiting for it."""
+        entry = self.read_reference(msg)
+        if entry is None:
             return
-        ns = stamp_to_ns(msg.header.stamp)
+        ns, r = entry
         self.reference = r
         if self.pending_state is not None and self.pending_state[0] == ns:
             _, y, applied, stamp = self.pending_state
             self.pending_state = None
             self.step(ns, stamp, y, r, applied)
         else:
-            self.references[ns] = r
-            if len(self.references) > 1000:
-                self.references.pop(next(iter(self.references)))
+            self.store_reference(ns, r)
 
     def on_joint_state(self, msg):
         """Run one controller step for this measurement."""
         if self.realtime_priority:
             self.enter_realtime()
+        ns = stamp_to_ns(msg.header.stamp)
+        if self.realtime:
+            self.count_skipped(ns)
         y, reason = first_value(msg, 'position', self.joint)
         if reason:
             self.faults['bad_joint_state'] += 1
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
-            self.cmd_pub.publish(joint_state(self.joint, stamp_to_ns(msg.header.stamp),
-                                             effort=[self.last_u]))
+            self.cmd_pub.publish(joint_state(self.joint, ns, effort=[self.last_u]))
             return
-        ns = stamp_to_ns(msg.header.stamp)
         # The command applied over the last step (None: no finite effort[0]).
         applied, _ = first_value(msg, 'effort', self.joint)
+        if self.realtime:
+            self.step(ns, msg.header.stamp, y, self.reference_for(ns), applied)
+            return
         if self.wait_for_reference:
             if ns in self.references:
                 self.step(ns, msg.header.stamp, y, self.references.pop(ns), applied)
@@ -188,17 +222,46 @@ class ControllerNode(Node):
             return
         self.step(ns, msg.header.stamp, y, self.reference, applied)
 
+    def count_skipped(self, ns):
+        """Realtime: count the joint states between the last one answered and `ns` (skipped)."""
+        if self.answered_ns is not None and ns > self.answered_ns:
+            self.faults['skipped_joint_states'] += (ns - self.answered_ns) // self.dt_ns - 1
+        self.answered_ns = ns
+
+    def reference_for(self, ns):
+        """
+        Realtime: return the set-point for the joint state stamped `ns`, without waiting.
+
+        The reference queue is drained first. The reference stamped `ns` if it
+        has arrived, else the newest one stamped before it (counted as
+        ``late_reference``), else the last one used; references due by `ns` are
+        dropped.
+        """
+        for msg in take_messages(self.ref_sub):
+            entry = self.read_reference(msg)
+            if entry is not None:
+                self.store_reference(*entry)
+        due = [stamp for stamp in self.references if stamp <= ns]
+        if ns not in self.references:
+            self.faults['late_reference'] += 1
+        if due:
+            self.reference = self.references[max(due)]
+            for stamp in due:
+                del self.references[stamp]
+        return self.reference
+
     def enter_realtime(self):
         """
         Raise the executor thread to SCHED_FIFO (once, at the first joint state).
 
-        Only now, after discovery: the middleware's threads keep ordinary
-        scheduling. Start-up objects are frozen out of the garbage collector's
-        way (shorter pauses).
+        Only now, after discovery; the middleware's threads too, below it
+        (``runtime.realtime.middleware_scheduling``). Start-up objects are frozen
+        out of the garbage collector's way (shorter pauses).
         """
         priority, self.realtime_priority = self.realtime_priority, 0
         gc.freeze()
-        self.get_logger().info(f'executor thread: {realtime_scheduling(priority)}')
+        policy = realtime_scheduling(priority)
+        self.get_logger().info(f'executor thread: {policy}; {middleware_scheduling()}')
 
     def step(self, ns, stamp, y, r, applied=None):
         """

@@ -26,7 +26,9 @@ lockstep
 realtime
     A dedicated thread steps the plant at absolute wall-clock deadlines
     start + k dt (sleep, then a short spin; SCHED_FIFO when permitted); the last
-    command is held, and zeroed after ``command_timeout`` s without one
+    command is held (the newest that has arrived: the command reader keeps
+    the last sample only, a command stamped before the held one is counted
+    ``stale`` and dropped), and zeroed after ``command_timeout`` s without one
     (watchdog). A deadline missed by more than a period is counted and the
     thread resynchronises to the grid (no burst of catch-up steps). That
     thread takes the command and disturbance messages itself at each step; the
@@ -48,13 +50,13 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
 from ..core.errors import ConfigError
-from ..core.parameters import PLANT_PARAMETERS
+from ..core.parameters import PLANT_PARAMETERS, RUN_MODES
 from ..core.plant import MeasurementNoise, Plant
 from ..core.timebase import dt_to_ns
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.graph import SingleWriterGuard
-from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
-from ..runtime.messages import SERVO_QOS, stamp_to_ns
+from ..runtime.messages import control_path_qos, first_value, joint_state, joint_value
+from ..runtime.messages import ns_to_stamp, SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.params import declare_parameters
 from ..wire.cdr import decode_joint_state
@@ -77,7 +79,7 @@ class PlantNode(Node):
             p['initial_state'] = []
         self.config = PlantConfig.from_params(p)
         self.mode = self.get_parameter('mode').value
-        if self.mode not in ('lockstep', 'realtime'):
+        if self.mode not in RUN_MODES:
             raise ConfigError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         self.joint = self.get_parameter('joint_name').value
         self.plant = Plant(self.config.model(), self.config.sample_time, self.config.substeps,
@@ -103,10 +105,11 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
-        # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper).
+        # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
+        # the newest command only (keep-last 1), every disturbance (each waits for its step).
         realtime = self.mode == 'realtime'
-        self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command, SERVO_QOS,
-                                                raw=realtime)
+        self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command,
+                                                control_path_qos(self.mode), raw=realtime)
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
                                                  SERVO_QOS, raw=realtime)
         self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None

@@ -29,7 +29,8 @@ import threading
 import time
 
 from ..runtime.executor import poll_subscription, take_messages
-from ..runtime.realtime import lock_memory, pin_to_cpu, realtime_scheduling
+from ..runtime.realtime import lock_memory, middleware_scheduling, pin_to_cpu
+from ..runtime.realtime import realtime_scheduling
 from ..runtime.realtime import REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
 from ..runtime.realtime import REALTIME_SPIN_NS, REALTIME_SWITCH_INTERVAL, wait_for_deadline
 
@@ -103,6 +104,9 @@ class RealtimeStepper:
             self.affinity = plant.log_outcome(*pin_to_cpu(cpu))
         self.major_faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt
         self.executor_policy = realtime_scheduling(REALTIME_EXECUTOR_PRIORITY)
+        self.middleware_policy = middleware_scheduling()
+        plant.get_logger().info(f'executor thread: {self.executor_policy}; '
+                                f'{self.middleware_policy}')
         self.periods = array('q')  # ns between successive steps
         self.lateness = array('q')  # ns after the step's deadline
         self.ages = array('q')  # command age at each step (periods)
@@ -159,12 +163,18 @@ class RealtimeStepper:
         these two subscriptions alone), so no other thread holds the GIL at a
         deadline, and decodes only what it needs. The newest command is held,
         received at `now` (the watchdog's clock, within a period of its
-        arrival); each disturbance waits for its step.
+        arrival), unless it is stamped before the held one (counted ``stale``);
+        each disturbance waits for its step.
         """
         read = self.plant.read_raw_input
         for data in take_messages(self.command_sub):
             entry = read(data, 'bad_command')
-            if entry is not None:
+            if entry is None:
+                continue
+            held_stamp = self.held_command[2]
+            if held_stamp is not None and entry[1] < held_stamp:
+                self.plant.faults['stale'] += 1
+            else:
                 self.held_command = (entry[0], now, entry[1])
         for data in take_messages(self.disturbance_sub):
             entry = read(data, 'bad_disturbance')
@@ -237,6 +247,7 @@ class RealtimeStepper:
         lost = max(0, int(round(wall / dt)) - steps)
         faults = resource.getrusage(resource.RUSAGE_SELF).ru_majflt - self.major_faults
         stats = {'scheduling': self.policy, 'executor_scheduling': self.executor_policy,
+                 'middleware_scheduling': self.middleware_policy,
                  'memory': self.memory, 'cpu_affinity': self.affinity,
                  'major_page_faults': faults,
                  'spin_us': REALTIME_SPIN_NS / 1e3,

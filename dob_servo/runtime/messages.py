@@ -27,8 +27,8 @@ import math
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-__all__ = ['first_value', 'get_message', 'joint_state', 'joint_value', 'ns_to_stamp',
-           'SERVO_QOS', 'stamp_to_ns', 'type_hash_string']
+__all__ = ['control_path_qos', 'first_value', 'get_message', 'joint_state', 'joint_value',
+           'NEWEST_QOS', 'ns_to_stamp', 'SERVO_QOS', 'stamp_to_ns', 'type_hash_string']
 
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
@@ -36,6 +36,20 @@ __all__ = ['first_value', 'get_message', 'joint_state', 'joint_value', 'ns_to_st
 SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: QoS of the realtime control path's readers (the controller's /joint_states, the
+#: plant's /servo/command): keep-last 1, so a reader that fell behind takes the newest
+#: sample, never a backlog. Compatible with SERVO_QOS publishers, which keep their deep
+#: history for the other readers (the recorder) and never block on this one: a keep-last
+#: writer does not wait for acknowledgements, and this reader acknowledges what it drops.
+NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def control_path_qos(mode):
+    """Return the QoS of a control-path reader in `mode`: every sample, or the newest."""
+    return NEWEST_QOS if mode == 'realtime' else SERVO_QOS
 
 
 def stamp_to_ns(stamp):

@@ -23,21 +23,25 @@ import ctypes
 import os
 import time
 
-__all__ = ['lock_memory', 'MCL_CURRENT', 'MCL_FUTURE', 'pin_to_cpu',
-           'REALTIME_CONTROLLER_PRIORITY', 'REALTIME_EXECUTOR_PRIORITY', 'REALTIME_PRIORITY',
-           'realtime_scheduling', 'REALTIME_SPIN_NS', 'REALTIME_SWITCH_INTERVAL',
-           'wait_for_deadline']
+__all__ = ['lock_memory', 'MCL_CURRENT', 'MCL_FUTURE', 'middleware_scheduling', 'pin_to_cpu',
+           'REALTIME_CONTROLLER_PRIORITY', 'REALTIME_EXECUTOR_PRIORITY',
+           'REALTIME_MIDDLEWARE_PRIORITY', 'REALTIME_PRIORITY', 'realtime_scheduling',
+           'REALTIME_SPIN_NS', 'REALTIME_SWITCH_INTERVAL', 'wait_for_deadline']
 
 #: SCHED_FIFO priority of the stepping thread (when permitted).
 REALTIME_PRIORITY = 80
 #: The executor thread shares the GIL with the stepping thread: preempted by
-#: ordinary load while it holds the GIL, it would stall the stepping thread. The
-#: middleware's threads stay as they are (under SCHED_FIFO, Fast DDS start-up
-#: spins and starved this 2-CPU machine).
+#: ordinary load while it holds the GIL, it would stall the stepping thread.
 REALTIME_EXECUTOR_PRIORITY = 70
 #: The controller's executor thread in realtime runs (``realtime_priority``; set by
 #: scripts/run_experiment.sh and bench_realtime): below the plant's threads.
 REALTIME_CONTROLLER_PRIORITY = 60
+#: The middleware's threads (Fast DDS receive, event, discovery) of the plant and the
+#: controller once the loop runs (``middleware_scheduling``): every sample of the
+#: control path passes a receive thread, which ordinary load (two CPU hogs, other
+#: jobs) would otherwise hold up for hundreds of ms. Not from the start: under
+#: SCHED_FIFO, Fast DDS start-up spins and starved this 2-CPU machine.
+REALTIME_MIDDLEWARE_PRIORITY = 50
 #: Busy-wait this long before each deadline (ns): sleeping closer overshoots by
 #: the timer slack.
 REALTIME_SPIN_NS = 100_000
@@ -118,6 +122,34 @@ def realtime_scheduling(priority, tid=0):
     except (AttributeError, OSError):
         return 'SCHED_OTHER (SCHED_FIFO not permitted)'
     return f'SCHED_FIFO {priority}'
+
+
+def middleware_scheduling(priority=REALTIME_MIDDLEWARE_PRIORITY):
+    """
+    Make every SCHED_OTHER thread of the process SCHED_FIFO `priority` if permitted.
+
+    Called once the loop runs (after discovery) by a thread already raised: the
+    threads left at ordinary scheduling are the middleware's, and those it starts
+    later inherit the policy of their creator.
+
+    Returns
+    -------
+    str
+        What happened, for the log and the statistics.
+
+    """
+    raised = 0
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            if os.sched_getscheduler(int(tid)) != os.SCHED_OTHER:
+                continue
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            raised += 1
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+        except (AttributeError, OSError) as error:
+            return f'middleware threads SCHED_OTHER (SCHED_FIFO not permitted: {error})'
+    return f'{raised} middleware thread(s) SCHED_FIFO {priority}'
 
 
 def wait_for_deadline(deadline, period, spin_ns=REALTIME_SPIN_NS, clock=time.monotonic_ns):
