@@ -1,0 +1,100 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The controller answers the newest joint state in realtime, every one in lockstep (issue 11 req 1).
+
+Once the controller has answered joint state 0, the probe publishes states 1
+to BACKLOG - 1 (1-ms stamps) in one burst, faster than a controller step. In
+realtime (keep-last 1) the controller answers fewer than all, in stamp order,
+ends with the newest, and its closing summary counts every one it skipped; in
+lockstep it answers them all, in order, and skips none.
+"""
+
+import ast
+import re
+
+from dob_servo.core.config import experiment_files
+from dob_servo.wire.topics import JOINT_STATES
+import numpy as np
+import pytest
+
+import ros_helpers
+from ros_helpers import FIELD, NodeProcess, PATIENCE
+
+rclpy = pytest.importorskip('rclpy')
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+BACKLOG = 500
+
+
+@pytest.fixture
+def probe():
+    test_probe = ros_helpers.Probe()
+    yield test_probe
+    test_probe.close()
+
+
+def answer_backlog(probe, tmp_path, mode):
+    """Publish the backlog, start the controller in `mode`; return (answered steps, faults)."""
+    from sensor_msgs.msg import JointState
+
+    from dob_servo.runtime.messages import joint_state, SERVO_QOS
+    pub = probe.node.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
+    files = [a for f in experiment_files('sine_disturbance', 'pid_dob')
+             for a in ('--params-file', str(f))]
+    controller = NodeProcess('controller', ros_helpers.BIN / 'controller',
+                             [*files, '-p', f'mode:={mode}', '-p', 'wait_for_reference:=false'],
+                             tmp_path)
+
+    def answered(k):
+        return lambda: any(abs(row[FIELD['t']] - k / 1e3) < 1e-9 for row in probe.rows)
+    try:
+        pub.publish(joint_state('servo', 0, [0.0], [0.0], [0.0]))
+        probe.wait_for(answered(0), PATIENCE, 'the answer to joint state 0', (controller,))
+        for k in range(1, BACKLOG):
+            pub.publish(joint_state('servo', k * 1_000_000, [0.0], [0.0], [0.0]))
+        probe.wait_for(answered(BACKLOG - 1), PATIENCE,
+                       f'the answer to joint state {BACKLOG - 1}', (controller,))
+        code = controller.stop()
+        text = controller.output()
+    finally:
+        controller.close()
+        probe.node.destroy_publisher(pub)
+    assert code == 0, f'controller exit {code}:\n{text}'
+    found = re.search(r'\[controller\] (\d+) steps; faults (\{[^}]*\})', text)
+    assert found, f'no closing summary:\n{text}'
+    steps = np.rint(np.array([row[FIELD['t']] for row in probe.rows]) * 1e3).astype(int)
+    assert int(found.group(1)) == steps.size, \
+        f'summary says {found.group(1)} steps, the probe got {steps.size} states'
+    return steps, ast.literal_eval(found.group(2))
+
+
+def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, tmp_path):
+    steps, faults = answer_backlog(probe, tmp_path, 'realtime')
+    assert np.all(np.diff(steps) > 0), f'answered out of order or twice: {steps[:20]}...'
+    assert steps[-1] == BACKLOG - 1, f'the last answer is to step {steps[-1]}'
+    assert steps.size < BACKLOG, \
+        f'all {BACKLOG} joint states of the backlog answered: they were queued'
+    skipped = int(np.sum(np.diff(steps) - 1))
+    assert faults['skipped_joint_states'] == skipped, \
+        f'skip count {faults["skipped_joint_states"]}, the stamps\' gaps say {skipped}'
+    assert skipped > 0, 'no joint state skipped'
+
+
+def test_lockstep_answers_every_joint_state(probe, tmp_path):
+    steps, faults = answer_backlog(probe, tmp_path, 'lockstep')
+    np.testing.assert_array_equal(steps, np.arange(BACKLOG),
+                                  err_msg='lockstep must answer every joint state, in order')
+    assert faults['skipped_joint_states'] == 0, f'lockstep skipped: {faults}'
