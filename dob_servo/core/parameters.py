@@ -191,7 +191,8 @@ CONTROLLER_PARAMETERS = (
        'realtime answers the newest one (those it could not answer in time are skipped and '
        'counted) and never waits for a reference', choices=RUN_MODES, read_only=_RO),
     _p('wait_for_reference', True,
-       'wait for the reference stamped like each joint state (false: use the latest)'),
+       'lockstep: wait for the reference stamped like each joint state (false: use the '
+       'latest); realtime never waits'),
     _p('realtime_priority', 0, 'SCHED_FIFO priority of the executor thread from the first '
        'joint state on, when permitted (0: ordinary scheduling); for a realtime plant', '', 0,
        99, read_only=_RO),

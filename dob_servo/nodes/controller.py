@@ -101,7 +101,7 @@ class ControllerNode(Node):
         self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
                                                 SERVO_QOS)
         if self.realtime:
-            poll_subscription(self.ref_sub)  # drained at each step (take_references)
+            poll_subscription(self.ref_sub)  # drained at each step (reference_for)
         self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
                                                control_path_qos(mode))
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
