@@ -88,8 +88,8 @@ def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, t
     assert steps.size < BACKLOG, \
         f'all {BACKLOG} joint states of the backlog answered: they were queued'
     skipped = int(np.sum(np.diff(steps) - 1))
-    assert faults['skipped_joint_states'] == skipped, \
-        f'skip count {faults["skipped_joint_states"]}, the stamps\' gaps say {skipped}'
+    counted = faults['skipped_joint_states']
+    assert counted == skipped, f'skip count {counted}, the gaps of the stamps say {skipped}'
     assert skipped > 0, 'no joint state skipped'
 
 

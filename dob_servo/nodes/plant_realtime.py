@@ -30,8 +30,8 @@ import time
 
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.realtime import lock_memory, middleware_scheduling, pin_to_cpu
-from ..runtime.realtime import realtime_scheduling
 from ..runtime.realtime import REALTIME_EXECUTOR_PRIORITY, REALTIME_PRIORITY
+from ..runtime.realtime import realtime_scheduling
 from ..runtime.realtime import REALTIME_SPIN_NS, REALTIME_SWITCH_INTERVAL, wait_for_deadline
 
 __all__ = ['RealtimeStepper', 'STALLS_KEPT']
