@@ -144,9 +144,11 @@ fi
 # commanded, the lockstep default) diverges from two steps of delay (docs/DELAY.md).
 # DOB_SERVO_CONTROLLER_PREFIX: words put before the controller's command, such as
 # "ip netns exec NS" (scripts/netns_loop.sh runs it in another network namespace).
+# The controller follows the plant's mode: in realtime it answers the newest joint state
+# (keep-last 1) and skips, and counts, those it could not answer in time.
 read -r -a controller_prefix <<<"${DOB_SERVO_CONTROLLER_PREFIX:-}"
-controller_args=()
-[ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60 -p dob.input:=applied)
+controller_args=(-p "mode:=$mode")
+[ "$mode" = realtime ] && controller_args+=(-p realtime_priority:=60 -p dob.input:=applied)
 start controller ${controller_prefix[@]+"${controller_prefix[@]}"} "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
 # The sources have a whole step to answer, the plant and the controller do not:
 # without a recorder, at a lower CPU priority they stay off the critical path
