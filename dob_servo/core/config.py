@@ -207,6 +207,12 @@ class PlantConfig:
     noise_seed : int
     duration : float
         Run length (s); 0 = no end.
+    input_limit : float
+        The amplifier's output limit (V): the command is clipped to it
+        (:func:`~dob_servo.core.plausibility.saturate`); inf for none.
+    command_plausible_limit : float
+        Commands with a larger ``|u|`` (V) are rejected by the plant node;
+        > 0 and >= a finite `input_limit`.
 
     """
 
@@ -218,6 +224,8 @@ class PlantConfig:
     noise_stddev: float = 0.0
     noise_seed: int = 0
     duration: float = PAPER_DURATION
+    input_limit: float = math.inf
+    command_plausible_limit: float = 1e4
 
     def model(self) -> TransferFunction:
         """Return P(s)."""
@@ -240,6 +248,15 @@ class PlantConfig:
         self.model()
         if not (self.duration >= 0.0 and math.isfinite(self.duration)):
             raise ConfigError(f'plant duration must be >= 0 and finite, got {self.duration}')
+        if not self.input_limit > 0.0:
+            raise ConfigError(f'plant input_limit must be > 0 V, got {self.input_limit}')
+        if not self.command_plausible_limit > 0.0 or (
+                math.isfinite(self.input_limit)
+                and not self.command_plausible_limit >= self.input_limit):
+            raise ConfigError(
+                f'plant command_plausible_limit ({self.command_plausible_limit} V) must be >= '
+                f'a finite input_limit ({self.input_limit} V) and > 0: a command the amplifier '
+                'can apply is plausible')
         return self
 
     @classmethod
@@ -247,7 +264,8 @@ class PlantConfig:
         """Build a validated config from plant node parameters (missing ones: defaults)."""
         values = config_values(PLANT_PARAMETERS, params)
         scalars = {'sample_time': float, 'substeps': int, 'noise_stddev': float,
-                   'noise_seed': int, 'duration': float}
+                   'noise_seed': int, 'duration': float, 'input_limit': float,
+                   'command_plausible_limit': float}
         for name, kind in scalars.items():
             if name in values:
                 values[name] = kind(values[name])

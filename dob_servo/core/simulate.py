@@ -21,8 +21,9 @@ u_applied,k + d_k held for dt. The nodes run the same sequence in lockstep mode.
 
 u_applied,k is u_k unless the experiment has a command delay
 (:class:`~dob_servo.core.delay.CommandDelay`: the newest command that has
-arrived); the controller gets the input applied over the last step,
-u_applied,k-1, as the servo amplifier's report.
+arrived), clipped to the plant's ``input_limit`` (the amplifier's saturation,
+:func:`~dob_servo.core.plausibility.saturate`); the controller gets the input
+applied over the last step, u_applied,k-1, as the servo amplifier's report.
 """
 
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ from .delay import CommandDelay
 from .errors import DobServoError
 from .metrics import fit_sine
 from .plant import MeasurementNoise, Plant
+from .plausibility import saturate
 from .signals import make_profile
 from .timebase import step_time
 
@@ -103,7 +105,12 @@ class ClosedLoop:
                                   experiment.delay_seed)
         self.reference = make_profile(experiment.reference)
         self.disturbance = make_profile(experiment.disturbance)
+        self.input_limit = plant_config.input_limit
         self.k = 0
+
+    def applied(self) -> float:
+        """Return the input applied over the last step (V): delayed, clipped (the report)."""
+        return saturate(self.delay.last_applied, self.input_limit)
 
     def step(self) -> Tuple[float, ...]:
         """Run step k and return its row, in the order of RESULT_FIELDS."""
@@ -113,8 +120,8 @@ class ClosedLoop:
         y = y_true + self.noise.sample(k)
         r = self.reference(t)
         d = self.disturbance(t)
-        out = self.controller.step(r, y, self.delay.last_applied)
-        self.plant.step(self.delay.apply(k, out.u) + d)
+        out = self.controller.step(r, y, self.applied())
+        self.plant.step(saturate(self.delay.apply(k, out.u), self.input_limit) + d)
         self.k += 1
         return (t, r, y, y_true, out.error, out.u_r, out.p, out.i, out.d, out.delta, out.u, d,
                 float(out.dob_enabled), float(out.saturated))

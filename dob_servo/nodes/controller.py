@@ -71,8 +71,10 @@ class ControllerNode(Node):
         self.reference = 0.0
         self.references = {}
         self.pending_state = None
+        # bad_joint_state / bad_reference: all rejections; joint_state_<kind>: each kind.
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
                        'non_finite': 0, 'no_applied_input': 0}
+        self.position_limit = self.get_parameter('position_plausible_limit').value
         self.last_u = 0.0
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
@@ -145,9 +147,9 @@ class ControllerNode(Node):
     # -- inputs ---------------------------------------------------------------
     def on_reference(self, msg):
         """Store the set-point r of a step."""
-        r, reason = first_value(msg, 'position', self.joint)
+        r, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
-            self.faults['bad_reference'] += 1
+            self.count_rejection('reference', kind)
             self.get_logger().warn(f'ignored reference: {reason}', throttle_duration_sec=1.0)
             return
         ns = stamp_to_ns(msg.header.stamp)
@@ -165,9 +167,9 @@ class ControllerNode(Node):
         """Run one controller step for this measurement."""
         if self.realtime_priority:
             self.enter_realtime()
-        y, reason = first_value(msg, 'position', self.joint)
+        y, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
-            self.faults['bad_joint_state'] += 1
+            self.count_rejection('joint_state', kind)
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
             self.cmd_pub.publish(joint_state(self.joint, stamp_to_ns(msg.header.stamp),
@@ -175,7 +177,7 @@ class ControllerNode(Node):
             return
         ns = stamp_to_ns(msg.header.stamp)
         # The command applied over the last step (None: no finite effort[0]).
-        applied, _ = first_value(msg, 'effort', self.joint)
+        applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.wait_for_reference:
             if ns in self.references:
                 self.step(ns, msg.header.stamp, y, self.references.pop(ns), applied)
@@ -187,6 +189,12 @@ class ControllerNode(Node):
                 self.pending_state = (ns, y, applied, msg.header.stamp)
             return
         self.step(ns, msg.header.stamp, y, self.reference, applied)
+
+    def count_rejection(self, what, kind):
+        """Count a rejected `what` (joint_state, reference) in bad_<what> and <what>_<kind>."""
+        self.faults[f'bad_{what}'] += 1
+        key = f'{what}_{kind}'
+        self.faults[key] = self.faults.get(key, 0) + 1
 
     def enter_realtime(self):
         """

@@ -50,6 +50,7 @@ from ..core.config import PlantConfig
 from ..core.errors import ConfigError
 from ..core.parameters import PLANT_PARAMETERS
 from ..core.plant import MeasurementNoise, Plant
+from ..core.plausibility import saturate
 from ..core.timebase import dt_to_ns
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.graph import SingleWriterGuard
@@ -87,7 +88,12 @@ class PlantNode(Node):
         self.steps = self.config.steps() if self.config.duration > 0 else math.inf
         self.k = 0
         self.started = False
+        # bad_command / bad_disturbance: all rejections; command_<kind>: each kind of them.
         self.faults = {'bad_command': 0, 'bad_disturbance': 0, 'watchdog': 0, 'stale': 0}
+        self.input_limit = self.config.input_limit
+        self.plausible_limits = {'bad_command': self.config.command_plausible_limit,
+                                 'bad_disturbance': math.inf}
+        self.saturated_steps = 0
         self.commands = {}
         self.disturbances = {}
         self.applied = None
@@ -173,23 +179,27 @@ class PlantNode(Node):
     # -- inputs -------------------------------------------------------------
     def read_input(self, msg, fault):
         """Return (value, stamp ns) of a command or disturbance, or None (counted as `fault`)."""
-        value, reason = first_value(msg, 'effort', self.joint)
-        return self.accept_input(value, reason, fault, stamp_to_ns(msg.header.stamp))
+        value, kind, reason = first_value(msg, 'effort', self.joint, self.plausible_limits[fault])
+        return self.accept_input(value, kind, reason, fault, stamp_to_ns(msg.header.stamp))
 
     def read_raw_input(self, data, fault):
         """As :meth:`read_input`, from the CDR bytes of a JointState (realtime)."""
         try:
             stamp, names, _, _, effort = decode_joint_state(data)
         except WireError as error:
-            return self.accept_input(None, f'undecodable JointState ({error})', fault, None)
-        value, reason = joint_value(names, effort, 'effort', self.joint)
-        return self.accept_input(value, reason, fault, stamp)
+            return self.accept_input(None, 'undecodable', f'undecodable JointState ({error})',
+                                     fault, None)
+        value, kind, reason = joint_value(names, effort, 'effort', self.joint,
+                                          self.plausible_limits[fault])
+        return self.accept_input(value, kind, reason, fault, stamp)
 
-    def accept_input(self, value, reason, fault, ns):
-        """Return (value, ns), or count `fault`, warn (throttled) and return None."""
+    def accept_input(self, value, kind, reason, fault, ns):
+        """Return (value, ns), or count `fault` and its `kind`, warn (throttled), return None."""
         if reason:
             self.faults[fault] += 1
             what = fault.split('_', 1)[1]
+            key = f'{what}_{kind}'
+            self.faults[key] = self.faults.get(key, 0) + 1
             self.get_logger().warn(f'ignored {what}: {reason}', throttle_duration_sec=1.0)
             return None
         return value, ns
@@ -257,8 +267,9 @@ class PlantNode(Node):
         Parameters
         ----------
         u : float
-            The command applied over the step (V): held, late or watchdog-zeroed
-            included. The next joint state reports it in ``effort[0]``.
+            The command for the step (V): held, late or watchdog-zeroed included.
+            The amplifier clips it to ``input_limit``; the clipped value is applied,
+            in the plant state, and reported in the next joint state's ``effort[0]``.
         d : float
             The input disturbance of the step (V).
         command_ns : int or None
@@ -269,6 +280,10 @@ class PlantNode(Node):
         y_measured = y_true + self.noise.sample(self.k)
         velocity = self.plant.velocity()
         t = self.k * self.dt_ns / 1e9
+        clipped = saturate(u, self.input_limit)
+        if clipped != u:
+            self.saturated_steps += 1
+            u = clipped
         self.plant.step(u + d)
         self.last_command = u
         command_t = math.nan if command_ns is None else command_ns / 1e9
@@ -319,6 +334,8 @@ class PlantNode(Node):
                                                 ('disturbance', self.disturbances))
                        if ns not in store]
             what = ' or '.join(missing) or 'reply'
+            if 'command' in missing and self.faults['bad_command']:
+                what += f" ({self.faults['bad_command']} commands rejected: {self.faults})"
             hint = ''
             if self.clock_every > 1 and self.k % self.clock_every:
                 hint = (f' (with clock_every={self.clock_every} the sources need '
@@ -339,7 +356,9 @@ class PlantNode(Node):
             if timer is not None:
                 timer.cancel()
         self.summary = (f'done: {self.k} steps in {wall:.3f} s wall '
-                        f'({self.k / wall:.0f} steps/s); faults {self.faults}')
+                        f'({self.k / wall:.0f} steps/s); faults {self.faults}; '
+                        f'{self.saturated_steps} steps saturated at input_limit '
+                        f'{self.input_limit:g} V')
         self.wall = wall
         self.create_timer(0.5, self.exit_done, clock=self.steady)
 
@@ -354,6 +373,7 @@ class PlantNode(Node):
         if not path:
             return
         stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
+                 'saturated_steps': self.saturated_steps,
                  'wall_s': getattr(self, 'wall', None),
                  'clock_every': self.clock_every, 'cpu_latency': self.cpu_latency.status}
         if self.stepper is not None and self.stepper.thread is not None:

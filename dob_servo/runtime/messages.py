@@ -27,6 +27,8 @@ import math
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from ..core.plausibility import joint_entry
+
 __all__ = ['first_value', 'get_message', 'joint_state', 'joint_value', 'ns_to_stamp',
            'SERVO_QOS', 'stamp_to_ns', 'type_hash_string']
 
@@ -61,27 +63,29 @@ def joint_state(joint, ns, position=(), velocity=(), effort=()):
     return msg
 
 
-def first_value(msg, field, joint):
+def first_value(msg, field, joint, limit=math.inf):
     """
-    Return ``msg.<field>[index of joint]`` as a float, or None with a reason.
+    Return ``msg.<field>`` of `joint` as a float, or None with why (see :func:`joint_value`).
 
     Returns
     -------
     tuple
-        ``(value, None)`` or ``(None, reason)`` for a wrong joint name, a
-        missing entry or a non-finite value.
+        ``(value, '', '')`` or ``(None, kind, reason)``.
 
     """
-    return joint_value(list(msg.name), getattr(msg, field), field, joint)
+    return joint_value(msg.name, getattr(msg, field), field, joint, limit)
 
 
-def joint_value(names, values, field, joint):
+def joint_value(names, values, field, joint, limit=math.inf):
     """
-    Return ``values[names.index(joint)]`` as a float, or None with a reason.
+    Return the entry of `joint` in `values` as a float, or None with why it is rejected.
+
+    The checks of :func:`dob_servo.core.plausibility.joint_entry`: one joint, one
+    entry, finite, ``|value| <= limit``.
 
     Parameters
     ----------
-    names : list of str
+    names : sequence of str
         The message's joint names.
     values : sequence of float
         One of its ``position``, ``velocity``, ``effort`` arrays.
@@ -89,22 +93,17 @@ def joint_value(names, values, field, joint):
         That array's name (for the reason).
     joint : str
         The joint wanted.
+    limit : float, optional
+        Plausibility bound of ``|value|`` (the field's unit).
 
     Returns
     -------
     tuple
-        ``(value, None)`` or ``(None, reason)``, as :func:`first_value`.
+        ``(value, '', '')`` or ``(None, kind, reason)``, `kind` one of
+        :data:`~dob_servo.core.plausibility.REJECTION_KINDS`.
 
     """
-    if joint not in names:
-        return None, f'joint {joint!r} not in {names}'
-    index = names.index(joint)
-    if index >= len(values):
-        return None, f'{field} has no entry for joint {joint!r}'
-    value = float(values[index])
-    if not math.isfinite(value):
-        return None, f'non-finite {field} {value!r} for joint {joint!r}'
-    return value, None
+    return joint_entry(names, values, field, joint, limit)
 
 
 def get_message(type_name):
