@@ -34,7 +34,7 @@ import threading
 import time
 
 from dob_servo.core.config import experiment_files, experiment_from_files
-from dob_servo.wire.topics import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
+from dob_servo.wire.topics import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, PLANT_STATE_FIELDS
 import numpy as np
 import yaml
 
@@ -90,6 +90,7 @@ BIN = VENV / 'bin'
 #: Where ``ros2 run dob_servo <exe>`` looks (``<prefix>/lib/<package>/<exe>``).
 ROS2_RUN_DIR = VENV / 'lib' / 'dob_servo'
 FIELD = {name: index for index, name in enumerate(CONTROLLER_STATE_FIELDS)}
+PLANT = {name: index for index, name in enumerate(PLANT_STATE_FIELDS)}
 NODES = ('plant', 'controller', 'reference', 'disturbance')
 #: Upper bound (s) of a wait for a node or a sample: a loaded host may need tens of
 #: seconds for what takes a fraction of one on an idle one. Never a timing.
@@ -315,6 +316,43 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
+
+
+class PlantTopics:
+    """The probe's readers of /joint_states (stamp ns, effort[0]) and /servo/plant_state rows."""
+
+    def __init__(self, probe):
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        from dob_servo.runtime.messages import stamp_to_ns
+        from dob_servo.wire.topics import JOINT_STATES, PLANT_STATE
+        self.node = probe.node
+        self.joint_states = []
+        self.plant_states = []
+        qos = deep_servo_qos()
+        self.subs = [
+            self.node.create_subscription(
+                JointState, JOINT_STATES,
+                lambda m: self.joint_states.append((stamp_to_ns(m.header.stamp), m.effort[0])),
+                qos),
+            self.node.create_subscription(
+                Float64MultiArray, PLANT_STATE, lambda m: self.plant_states.append(list(m.data)),
+                qos)]
+
+    def efforts(self):
+        """Return ``{step k: effort[0]}`` of the joint states (1 kHz stamps)."""
+        return {round(ns / 1_000_000): effort for ns, effort in self.joint_states}
+
+    def rows(self):
+        """Return the plant states as an array sorted by t."""
+        data = np.array(self.plant_states, dtype=float).reshape(-1, len(PLANT_STATE_FIELDS))
+        return data[np.argsort(data[:, PLANT['t']], kind='stable')]
+
+    def close(self):
+        """Destroy the two readers."""
+        for sub in self.subs:
+            self.node.destroy_subscription(sub)
 
 
 class Loop:

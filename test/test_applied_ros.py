@@ -25,18 +25,16 @@ params files. The unstable design is N = 3, r = 2, tau = 0.5 ms at 1 kHz
 
 from dob_servo.core.config import experiment_files
 from dob_servo.core.simulate import simulate
-from dob_servo.wire.topics import JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import FIELD, Loop, PATIENCE
+from ros_helpers import FIELD, Loop, PATIENCE, PLANT, PlantTopics
 
 rclpy = pytest.importorskip('rclpy')
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 APPLIED = {'dob.input': 'applied'}
-PLANT = {name: index for index, name in enumerate(PLANT_STATE_FIELDS)}
 
 
 @pytest.fixture(scope='module')
@@ -44,41 +42,6 @@ def probe():
     test_probe = ros_helpers.Probe()
     yield test_probe
     test_probe.close()
-
-
-class PlantTopics:
-    """The probe's readers of /joint_states (stamp ns, effort[0]) and /servo/plant_state rows."""
-
-    def __init__(self, probe):
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-
-        from dob_servo.runtime.messages import stamp_to_ns
-        self.node = probe.node
-        self.joint_states = []
-        self.plant_states = []
-        qos = ros_helpers.deep_servo_qos()
-        self.subs = [
-            self.node.create_subscription(
-                JointState, JOINT_STATES,
-                lambda m: self.joint_states.append((stamp_to_ns(m.header.stamp), m.effort[0])),
-                qos),
-            self.node.create_subscription(
-                Float64MultiArray, PLANT_STATE, lambda m: self.plant_states.append(list(m.data)),
-                qos)]
-
-    def efforts(self):
-        """Return ``{step k: effort[0]}`` of the joint states (1 kHz stamps)."""
-        return {round(ns / 1_000_000): effort for ns, effort in self.joint_states}
-
-    def rows(self):
-        """Return the plant states as an array sorted by t."""
-        data = np.array(self.plant_states, dtype=float).reshape(-1, len(PLANT_STATE_FIELDS))
-        return data[np.argsort(data[:, PLANT['t']], kind='stable')]
-
-    def close(self):
-        for sub in self.subs:
-            self.node.destroy_subscription(sub)
 
 
 @pytest.fixture

@@ -152,12 +152,12 @@ PLANT_PARAMETERS = (
        choices=('lockstep', 'realtime'), read_only=_RO),
     _p('duration', PAPER_DURATION, 'run length, then the node exits (0 = no end)', 's', 0.0,
        None, read_only=_RO, field='duration'),
-    _p('input_limit', math.inf, "the amplifier's output limit: the command is clipped to "
+    _p('input_limit', math.inf, "the amplifier's output limit, > 0: the command is clipped to "
        '[-input_limit, input_limit], and the clipped value is applied and reported (inf: none; '
-       "the paper's runs need up to 386 V, the derivative kick of the step)", 'V', 1e-9, None,
+       "the paper's runs need up to 386 V, the derivative kick of the step)", 'V',
        read_only=_RO, field='input_limit'),
     _p('command_plausible_limit', 1e4, 'a command with |u| beyond this is rejected (not '
-       'applied, counted as command_implausible); >= a finite input_limit', 'V', 1e-9, None,
+       'applied, counted as command_implausible); > 0, >= a finite input_limit', 'V',
        read_only=_RO, field='command_plausible_limit'),
     _p('command_timeout', 0.05, 'realtime: zero the command after this long without one', 's',
        0.0, None),
@@ -199,7 +199,7 @@ CONTROLLER_PARAMETERS = (
        99, read_only=_RO),
     _p('position_plausible_limit', 1e3, 'a joint state or reference with |position| beyond '
        'this is rejected (counted as joint_state_implausible / reference_implausible)', 'rad',
-       1e-9, None, read_only=_RO),
+       1e-9, 1e300, read_only=_RO),
     _p('kp', PAPER_KP, 'proportional gain', 'V/rad', 0.0, None, field='kp'),
     _p('ki', PAPER_KI, 'integral gain', 'V/(rad s)', 0.0, None, field='ki'),
     _p('kd', PAPER_KD, 'derivative gain', 'V s/rad', 0.0, None, field='kd'),

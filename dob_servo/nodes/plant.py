@@ -50,11 +50,11 @@ from ..core.config import PlantConfig
 from ..core.errors import ConfigError
 from ..core.parameters import PLANT_PARAMETERS
 from ..core.plant import MeasurementNoise, Plant
-from ..core.plausibility import saturate
+from ..core.plausibility import joint_entry, saturate
 from ..core.timebase import dt_to_ns
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.graph import SingleWriterGuard
-from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
+from ..runtime.messages import first_value, joint_state, ns_to_stamp
 from ..runtime.messages import SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.params import declare_parameters
@@ -189,7 +189,7 @@ class PlantNode(Node):
         except WireError as error:
             return self.accept_input(None, 'undecodable', f'undecodable JointState ({error})',
                                      fault, None)
-        value, kind, reason = joint_value(names, effort, 'effort', self.joint,
+        value, kind, reason = joint_entry(names, effort, 'effort', self.joint,
                                           self.plausible_limits[fault])
         return self.accept_input(value, kind, reason, fault, stamp)
 

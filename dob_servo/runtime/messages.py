@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.plausibility import joint_entry
 
-__all__ = ['first_value', 'get_message', 'joint_state', 'joint_value', 'ns_to_stamp',
+__all__ = ['first_value', 'get_message', 'joint_state', 'ns_to_stamp',
            'SERVO_QOS', 'stamp_to_ns', 'type_hash_string']
 
 
@@ -65,36 +65,10 @@ def joint_state(joint, ns, position=(), velocity=(), effort=()):
 
 def first_value(msg, field, joint, limit=math.inf):
     """
-    Return ``msg.<field>`` of `joint` as a float, or None with why (see :func:`joint_value`).
-
-    Returns
-    -------
-    tuple
-        ``(value, '', '')`` or ``(None, kind, reason)``.
-
-    """
-    return joint_value(msg.name, getattr(msg, field), field, joint, limit)
-
-
-def joint_value(names, values, field, joint, limit=math.inf):
-    """
-    Return the entry of `joint` in `values` as a float, or None with why it is rejected.
+    Return ``msg.<field>`` of `joint` as a float, or None with why it is rejected.
 
     The checks of :func:`dob_servo.core.plausibility.joint_entry`: one joint, one
-    entry, finite, ``|value| <= limit``.
-
-    Parameters
-    ----------
-    names : sequence of str
-        The message's joint names.
-    values : sequence of float
-        One of its ``position``, ``velocity``, ``effort`` arrays.
-    field : str
-        That array's name (for the reason).
-    joint : str
-        The joint wanted.
-    limit : float, optional
-        Plausibility bound of ``|value|`` (the field's unit).
+    entry, finite, ``|value| <= limit`` (the field's unit).
 
     Returns
     -------
@@ -103,7 +77,7 @@ def joint_value(names, values, field, joint, limit=math.inf):
         :data:`~dob_servo.core.plausibility.REJECTION_KINDS`.
 
     """
-    return joint_entry(names, values, field, joint, limit)
+    return joint_entry(msg.name, getattr(msg, field), field, joint, limit)
 
 
 def get_message(type_name):

@@ -1,0 +1,340 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Implausible input and dead peers in running loops (issue 12, requirements 3 and 5).
+
+Real processes over DDS (``ros_helpers``), sine_disturbance with PID + the
+applied-input DOB (the realtime structure of ``scripts/run_experiment.sh``):
+
+- a hostile publisher in this process sends NaN, +-Inf, [], 1e12, a wrong joint
+  and wrong lengths into ``/servo/command`` and ``/servo/reference`` of a
+  realtime loop: each is rejected and counted by its kind, |y| stays small and
+  every output finite; the plant warns once about the second command writer,
+  the reference node stops on the second writer of its topic (exit 4);
+- SIGKILL of the realtime controller: the plant's watchdog zeroes u, and a
+  restarted controller takes the loop back, its commands clipped to the
+  amplifier's limit;
+- a dead controller in lockstep: the plant stops with exit 3 and a clear
+  error within ``peer_timeout`` plus a margin.
+"""
+
+import ast
+import json
+import math
+import re
+import time
+
+import numpy as np
+import pytest
+
+import ros_helpers
+from ros_helpers import BIN, FIELD, Loop, NodeProcess, PATIENCE, PLANT, PlantTopics
+
+rclpy = pytest.importorskip('rclpy')
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+JOINT = 'servo'
+#: (kind the nodes count it as, names, values) of each hostile message.
+HOSTILE = (
+    ('non_finite', [JOINT], [math.nan]),
+    ('non_finite', [JOINT], [math.inf]),
+    ('non_finite', [JOINT], [-math.inf]),
+    ('empty', [JOINT], []),
+    ('implausible', [JOINT], [1e12]),
+    ('wrong_joint', ['other'], [1.0]),
+    ('wrong_joint', [], [1.0, 2.0]),
+    ('wrong_length', [JOINT], [1.0, 2.0, 3.0, 4.0, 5.0]),
+)
+#: Rounds of HOSTILE sent to each topic.
+ROUNDS = 40
+APPLIED = {'dob.input': 'applied'}
+#: The amplifier limit of the restart test (V): the SRV02's +-10 V command range.
+AMPLIFIER_LIMIT = 10.0
+#: Step of the paper's loop (s).
+DT = 1e-3
+
+
+@pytest.fixture(scope='module')
+def probe():
+    test_probe = ros_helpers.Probe()
+    yield test_probe
+    test_probe.close()
+
+
+@pytest.fixture
+def plant_topics(probe):
+    topics = PlantTopics(probe)
+    yield topics
+    topics.close()
+
+
+def realtime_loop(probe, workdir, duration, stats, plant_args=(), controller=None):
+    """Return the (unstarted) realtime Loop of sine_disturbance/pid_dob, as run_experiment.sh."""
+    controller = dict(APPLIED, realtime_priority=60, **(controller or {}))
+    return Loop(probe, workdir, 'sine_disturbance', 'pid_dob',
+                overrides={'plant': {'duration': duration}, 'controller': controller},
+                extra_args={'plant': ['-p', 'mode:=realtime', '-p', f'stats_file:={stats}',
+                                      '-p', 'wait_for_subscribers:=2',
+                                      '-p', 'wait_for_state_subscribers:=1', *plant_args]})
+
+
+def hostile_message(names, values, field, stamp_ns):
+    """Return a JointState with `values` in `field` (the other arrays empty)."""
+    from sensor_msgs.msg import JointState
+
+    from dob_servo.runtime.messages import ns_to_stamp
+    msg = JointState()
+    ns_to_stamp(stamp_ns, msg.header.stamp)
+    msg.name = list(names)
+    setattr(msg, field, [float(v) for v in values])
+    return msg
+
+
+def summary_faults(output, node):
+    """Return the faults dict of a node's closing summary line."""
+    found = re.findall(rf'\[{node}\].*faults (\{{[^}}]*\}})', output)
+    assert found, f'no closing summary with faults from {node}:\n{output}'
+    return ast.literal_eval(found[-1])
+
+
+def expected_counts(what):
+    """Return ``{<what>_<kind>: count}`` of ROUNDS rounds of HOSTILE."""
+    counts = {}
+    for kind, _, _ in HOSTILE:
+        counts[f'{what}_{kind}'] = counts.get(f'{what}_{kind}', 0) + ROUNDS
+    return counts
+
+
+def test_hostile_stream_into_a_realtime_loop_is_survived(probe, plant_topics, tmp_path):
+    from sensor_msgs.msg import JointState
+
+    from dob_servo.runtime.messages import SERVO_QOS
+    from dob_servo.wire.topics import COMMAND, REFERENCE
+    stats = tmp_path / 'plant_stats.json'
+    # The reference node stops on the hostile writer of its topic: use the latest reference.
+    loop = realtime_loop(probe, tmp_path, 5.0, stats, controller={'wait_for_reference': False})
+    publishers = []
+    try:
+        loop.start()
+        plant = loop.nodes['plant']
+        probe.wait_for(lambda: probe.count() >= 1000, PATIENCE, '1 s of the loop',
+                       loop.nodes.values())
+        for topic in (COMMAND, REFERENCE):
+            publishers.append(probe.node.create_publisher(JointState, topic, SERVO_QOS))
+        probe.wait_for(lambda: all(pub.get_subscription_count() >= 1 for pub in publishers),
+                       PATIENCE, 'the plant and the controller to match the hostile writers')
+        for round_index in range(ROUNDS):
+            stamp = int(probe.states()[-1, FIELD['t']] * 1e9) if probe.count() else 0
+            for _, names, values in HOSTILE:
+                publishers[0].publish(hostile_message(names, values, 'effort', stamp))
+                publishers[1].publish(hostile_message(names, values, 'position', stamp))
+            time.sleep(0.01)
+        assert plant.poll() is None, \
+            f'the run ended before the hostile stream did; make it longer:\n{loop.logs()}'
+        code = plant.wait(PATIENCE * 2)
+        states = loop.finish()
+        codes = loop.stop()
+        logs = loop.logs()
+        reference_log = loop.nodes['reference'].output()
+    finally:
+        for pub in publishers:
+            probe.node.destroy_publisher(pub)
+        loop.close()
+    assert code == 0, f'the plant did not survive the hostile stream (exit {code}):\n{logs}'
+    assert codes['controller'] == 0 and codes['disturbance'] == 0, f'exit codes {codes}:\n{logs}'
+    assert codes['reference'] == 4 and 'a second writer of /servo/reference: ' \
+        'dob_servo_test_probe' in reference_log, \
+        f'the reference node should stop (4) naming the hostile writer:\n{reference_log}'
+
+    t, y = states[:, FIELD['t']], states[:, FIELD['y']]
+    assert np.all(np.isfinite(states)), 'a non-finite controller state'
+    worst = float(np.max(np.abs(y[t > 1.0])))
+    assert worst < 0.1, f'|y| reached {worst:.3g} rad past 1 s under the hostile stream'
+    probe.wait_for(lambda: len(plant_topics.plant_states) >= len(states), PATIENCE,
+                   'the plant states')
+    rows = plant_topics.rows()
+    no_command = np.isnan(rows[:, PLANT['command_t']])
+    assert np.all(rows[no_command, PLANT['u']] == 0.0), 'u applied without a command stamp'
+    others = [i for name, i in PLANT.items() if name != 'command_t']
+    assert np.all(np.isfinite(rows[:, others])), 'a non-finite plant state'
+    applied = rows[:, PLANT['u']]
+    commanded = np.append(states[:, FIELD['u']], 0.0)
+    assert np.all(np.isin(applied, commanded)), \
+        f'the plant applied a u the controller never sent: {applied[~np.isin(applied, commanded)]}'
+    assert np.all(np.isfinite([e for _, e in plant_topics.joint_states])), \
+        'a non-finite joint state effort'
+
+    plant_faults = json.loads(stats.read_text(encoding='utf-8'))['faults']
+    expected = expected_counts('command')
+    got = {key: plant_faults.get(key, 0) for key in expected}
+    assert got == expected and plant_faults['bad_command'] == ROUNDS * len(HOSTILE), \
+        f'plant rejections by kind {plant_faults}, expected {expected}'
+    controller_faults = summary_faults(logs, 'controller')
+    expected = expected_counts('reference')
+    got = {key: controller_faults.get(key, 0) for key in expected}
+    assert got == expected and controller_faults['bad_joint_state'] == 0, \
+        f'controller rejections by kind {controller_faults}, expected {expected}'
+    warnings = re.findall(r'another writer of /servo/command: (\S+)', logs)
+    assert warnings == ['dob_servo_test_probe'], \
+        f'expected one warning naming the second /servo/command writer, got {warnings}'
+
+
+def first_zero_after(rows, start):
+    """Return the index of the first plant state at or after `start` with u == 0, or None."""
+    zeros = np.flatnonzero(rows[start:, PLANT['u']] == 0.0)
+    return None if zeros.size == 0 else start + int(zeros[0])
+
+
+#: A Fast DDS profile with a 3 s lease (announced every 0.5 s): the graph forgets a
+#: SIGKILLed node 3 s after its last announcement, not 20 s (the default), and only then
+#: may a node of the same name come back (else it is a second writer of its topics).
+SHORT_LEASE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="dob_servo_short_lease" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseDuration><sec>3</sec></leaseDuration>
+      <leaseAnnouncement><nanosec>500000000</nanosec></leaseAnnouncement>
+      <initialAnnouncements><count>20</count><period><nanosec>50000000</nanosec></period>
+      </initialAnnouncements>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
+
+
+def test_killed_realtime_controller_is_zeroed_and_restarted(probe, plant_topics, tmp_path,
+                                                            monkeypatch):
+    profile = tmp_path / 'short_lease.xml'
+    profile.write_text(SHORT_LEASE_PROFILE, encoding='utf-8')
+    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile))
+    stats = tmp_path / 'plant_stats.json'
+    timeout = 0.05
+    # duration 0: the plant steps until SIGINT (a clean stop, exit 0).
+    # The controller's limits are the amplifier's, with anti-windup: a controller restarted
+    # far from y = 0 saturates, and without anti-windup its integral runs away.
+    limits = {'u_min': -AMPLIFIER_LIMIT, 'u_max': AMPLIFIER_LIMIT,
+              'anti_windup': 'back_calculation'}
+    loop = realtime_loop(probe, tmp_path, 0.0, stats, controller=limits, plant_args=[
+        '-p', f'command_timeout:={timeout}', '-p', f'input_limit:={AMPLIFIER_LIMIT}'])
+    try:
+        loop.start()
+        plant = loop.nodes['plant']
+        probe.wait_for(lambda: probe.count() >= 1500, PATIENCE, '1.5 s of the loop',
+                       loop.nodes.values())
+        loop.nodes['controller'].kill()
+        killed_at = len(plant_topics.plant_states)
+        probe.wait_for(lambda: len(plant_topics.plant_states) > killed_at + 300, PATIENCE,
+                       '0.3 s of plant states after the kill', [plant])
+        # Restart once the dead controller has left the graph (else it is a second writer).
+        probe.wait_for(lambda: probe.publisher_count() == 0, PATIENCE,
+                       'the killed controller to leave the graph', [plant])
+        restarted_from = len(plant_topics.plant_states)
+        restart_t = plant_topics.plant_states[-1][PLANT['t']]
+        loop.nodes['restarted'] = NodeProcess('restarted', BIN / 'controller',
+                                              loop.ros_args('controller'), tmp_path)
+        try:
+            probe.wait_for(lambda: probe.rows[-1][FIELD['t']] >= restart_t + 3.0, PATIENCE,
+                           '3 s of the restarted controller', [plant, loop.nodes['restarted']])
+        except AssertionError as error:
+            loop.stop()
+            raise AssertionError(f'{error}:\n{loop.logs()}') from None
+        codes = loop.stop()
+        logs = loop.logs()
+    finally:
+        loop.close()
+    assert codes['plant'] == 0 and codes['restarted'] == 0, f'exit codes {codes}:\n{logs}'
+    probe.wait_for(lambda: len(plant_topics.plant_states) >= probe.count(), PATIENCE,
+                   'the plant states')
+    states = probe.states()
+    rows = plant_topics.rows()
+    t, u, command_t = rows[:, PLANT['t']], rows[:, PLANT['u']], rows[:, PLANT['command_t']]
+    # The watchdog: the last command of the killed controller is held, then u = 0.
+    last_stamp = float(np.nanmax(command_t[:restarted_from]))
+    start = int(np.flatnonzero(command_t == last_stamp)[0])  # its first step applied
+    zero = first_zero_after(rows, start)
+    assert zero is not None and zero < restarted_from, \
+        f'the watchdog never zeroed u after the last command (t={last_stamp:.3f} s)'
+    assert np.all(command_t[start:zero] == last_stamp), \
+        'between the last command and the zero the plant must hold the last command'
+    # command_timeout counts from the arrival of the last command: the step it was first
+    # applied at (the plant takes commands at its steps). Steps are never early and at most
+    # a period late (later ones resynchronise), so in step time the zero comes within
+    # command_timeout + 2 dt of that step, whatever the load. From the command's stamp it
+    # is later by the command's age (its delay in the middleware), which load sets.
+    zeroed_after = t[zero] - t[start]
+    bound = timeout + 2 * DT
+    assert zeroed_after <= bound + 1e-9, \
+        f'u zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived; ' \
+        f'command_timeout is {timeout * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms)'
+    after_stamp = t[zero] - last_stamp
+    faults = json.loads(stats.read_text(encoding='utf-8'))['faults']
+    assert faults['watchdog'] > 0, f'no watchdog steps counted: {faults}'
+    # After the restart: the loop resumes; the amplifier bounds the fresh controller's kick.
+    resumed = np.flatnonzero(np.isfinite(command_t) & (np.arange(len(t)) > zero))
+    assert resumed.size > 0, 'no command applied after the restart'
+    assert np.all(np.abs(u) <= AMPLIFIER_LIMIT), \
+        f'|u| reached {np.max(np.abs(u))} V beyond the amplifier limit {AMPLIFIER_LIMIT} V'
+    commanded = {float(row[FIELD['t']]): float(row[FIELD['u']]) for row in states}
+    after = resumed[resumed >= restarted_from]
+    expected = [np.clip(commanded[command_t[i]], -AMPLIFIER_LIMIT, AMPLIFIER_LIMIT)
+                for i in after if command_t[i] in commanded]
+    np.testing.assert_array_equal(
+        [u[i] for i in after if command_t[i] in commanded], expected,
+        err_msg='after the restart the plant must apply the clipped commands')
+    y = rows[:, PLANT['y_true']]
+    worst = float(np.max(np.abs(y)))
+    # While no controller runs, y drifts with the disturbance (open loop) for as long as
+    # the restart takes; bounded here means finite, and small again once the loop is back.
+    assert np.all(np.isfinite(y)), f'a non-finite y (max |y| {worst:.3g} rad)'
+    settled = t >= t[resumed[0]] + 2.0
+    assert settled.any(), 'the run ended less than 2 s after the restart'
+    late = float(np.max(np.abs(y[settled])))
+    assert late < 0.1, f'|y| {late:.3g} rad 2 s after the restart: the loop did not resume'
+    kick = commanded.get(float(command_t[resumed[0]]), math.nan)
+    print(f'zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived, '
+          f'{after_stamp * 1e3:.1f} ms after its stamp; dead for '
+          f'{t[resumed[0]] - last_stamp:.2f} s; restarted controller first u {kick:.3g} V '
+          f'(applied {u[resumed[0]]:.3g} V); max |y| {worst:.3g} rad, {late:.3g} rad 2 s on')
+
+
+def test_dead_lockstep_controller_stops_the_plant_with_exit_3(probe, tmp_path):
+    peer_timeout = 2.0
+    loop = Loop(probe, tmp_path, 'sine_disturbance', 'pid_dob',
+                overrides={'plant': {'duration': 60.0}},
+                extra_args={'plant': ['-p', f'peer_timeout:={peer_timeout}']})
+    try:
+        loop.start()
+        plant = loop.nodes['plant']
+        probe.wait_for(lambda: probe.count() >= 200, PATIENCE, '200 lockstep steps',
+                       loop.nodes.values())
+        loop.nodes['controller'].kill()
+        killed = time.monotonic()
+        code = plant.wait(peer_timeout + PATIENCE)
+        elapsed = time.monotonic() - killed
+        out = plant.output()
+    finally:
+        loop.stop()
+        loop.close()
+    assert code == 3, f'plant exit {code} with a dead controller, expected 3:\n{out}'
+    errors = [line for line in out.splitlines() if '[plant] error: no command for step' in line]
+    silent = [float(x) for x in re.findall(r'within ([0-9.]+) s; is a peer dead\?', out)]
+    assert len(errors) == 1 and len(silent) == 1 and silent[0] >= peer_timeout, \
+        f'expected one clear error naming the missing command after {peer_timeout} s:\n{out}'
+    assert 'Traceback' not in out, f'the plant printed a traceback:\n{out}'
+    # The watchdog looks every 50 ms; the margin is for a loaded host's scheduling.
+    margin = 5.0
+    assert elapsed <= peer_timeout + margin, \
+        f'the plant stopped {elapsed:.1f} s after the kill; peer_timeout is {peer_timeout} s'
+    print(f'lockstep plant stopped {elapsed:.2f} s after the controller was killed')
