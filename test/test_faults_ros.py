@@ -283,7 +283,9 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, plant_topics,
     assert faults['watchdog'] > 0, f'no watchdog steps counted: {faults}'
     # After the restart: the loop resumes; the amplifier bounds the fresh controller's kick.
     resumed = np.flatnonzero(np.isfinite(command_t) & (np.arange(len(t)) > zero))
-    assert resumed.size > 0, 'no command applied after the restart'
+    assert resumed.size > 0, \
+        f'no command applied after the restart: {len(rows)} plant states (zero at {zero}, ' \
+        f'restart at {restarted_from}), last t {t[-1]:.3f} s; a starved probe drops samples'
     assert np.all(np.abs(u) <= AMPLIFIER_LIMIT), \
         f'|u| reached {np.max(np.abs(u))} V beyond the amplifier limit {AMPLIFIER_LIMIT} V'
     commanded = {float(row[FIELD['t']]): float(row[FIELD['u']]) for row in states}
