@@ -90,9 +90,11 @@ class ControllerNode(Node):
         self.reference = 0.0
         self.references = {}
         self.pending_state = None
+        # bad_joint_state / bad_reference: all rejections; joint_state_<kind>: each kind.
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
                        'non_finite': 0, 'no_applied_input': 0, 'skipped_joint_states': 0,
                        'late_reference': 0}
+        self.position_limit = self.get_parameter('position_plausible_limit').value
         # Realtime: the stamp of the last joint state answered (ns) and the step (ns).
         self.answered_ns = None
         self.dt_ns = dt_to_ns(self.controller_config.sample_time)
@@ -172,9 +174,9 @@ class ControllerNode(Node):
     # -- inputs ---------------------------------------------------------------
     def read_reference(self, msg):
         """Return (stamp ns, set-point r) of a reference, or None (counted, warned)."""
-        r, reason = first_value(msg, 'position', self.joint)
+        r, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
-            self.faults['bad_reference'] += 1
+            self.count_rejection('reference', kind)
             self.get_logger().warn(f'ignored reference: {reason}', throttle_duration_sec=1.0)
             return None
         return stamp_to_ns(msg.header.stamp), r
@@ -206,16 +208,16 @@ class ControllerNode(Node):
         ns = stamp_to_ns(msg.header.stamp)
         if self.realtime:
             self.count_skipped(ns)
-        y, reason = first_value(msg, 'position', self.joint)
+        y, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
-            self.faults['bad_joint_state'] += 1
+            self.count_rejection('joint_state', kind)
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
             self.cmd_pub.publish(joint_state(self.joint, ns, effort=[self.last_u]))
             return
         self.sample_check.observe(ns)
         # The command applied over the last step (None: no finite effort[0]).
-        applied, _ = first_value(msg, 'effort', self.joint)
+        applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.realtime:
             self.step(ns, msg.header.stamp, y, self.reference_for(ns), applied)
             return
@@ -258,6 +260,12 @@ class ControllerNode(Node):
             for stamp in due:
                 del self.references[stamp]
         return self.reference
+
+    def count_rejection(self, what, kind):
+        """Count a rejected `what` (joint_state, reference) in bad_<what> and <what>_<kind>."""
+        self.faults[f'bad_{what}'] += 1
+        key = f'{what}_{kind}'
+        self.faults[key] = self.faults.get(key, 0) + 1
 
     def enter_realtime(self):
         """
