@@ -17,7 +17,8 @@ The machine's floor for realtime mode: a bare 1-kHz loop, no ROS, with and witho
 
 One thread steps at absolute deadlines with the plant's own
 ``dob_servo.runtime.realtime.wait_for_deadline`` (sleep until ``REALTIME_SPIN_NS`` before
-each deadline, then spin; SCHED_FIFO 80 when permitted) and does nothing else.
+each deadline, then spin; SCHED_FIFO 80 when permitted) and does nothing else: the loop
+of the plant's start-up self-check, ``dob_servo.runtime.host_check.timer_floor_loop``.
 It runs once with no CPU latency request and once holding ``/dev/cpu_dma_latency`` at 0 us
 (``dob_servo.runtime.cpu_latency``). Same statistics as ``bench_realtime``: the error
 |period - dt| (p50, p99, max) and the missed periods,
@@ -30,42 +31,14 @@ Run: ``python bench/bench_timer_floor.py [--duration 60]`` (inside the .venv).
 import argparse
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import RESULTS, write_result  # noqa: E402, I100
+from dob_servo.core.hostcheck import timer_floor_statistics  # noqa: E402
 from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
-from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
-from dob_servo.runtime.realtime import wait_for_deadline  # noqa: E402
-import numpy as np  # noqa: E402
+from dob_servo.runtime.host_check import timer_floor_loop  # noqa: E402
 
 DT_NS = 1_000_000
-
-
-def bare_loop(steps):
-    """Step `steps` times at absolute 1-ms deadlines; return the periods (ns) and the policy."""
-    policy = realtime_scheduling(REALTIME_PRIORITY)
-    periods = np.empty(steps, dtype=np.int64)
-    deadline = last = time.monotonic_ns()
-    for k in range(steps):
-        now, deadline, _ = wait_for_deadline(deadline + DT_NS, DT_NS)
-        periods[k] = now - last
-        last = now
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError):
-        pass
-    return periods, policy
-
-
-def statistics(periods):
-    """Return the period error percentiles (ms) and the missed periods of `periods` (ns)."""
-    error = np.abs(periods - DT_NS) / 1e6
-    missed = int(np.maximum(np.rint(periods / DT_NS) - 1, 0).sum())
-    return {'period_error_p50_ms': float(np.percentile(error, 50)),
-            'period_error_p99_ms': float(np.percentile(error, 99)),
-            'period_error_max_ms': float(error.max()),
-            'missed_periods': missed, 'missed_percent': 100.0 * missed / len(periods)}
 
 
 def main():
@@ -79,8 +52,8 @@ def main():
               'duration_s': opts.duration, 'runs': {}}
     for label, microseconds in (('no_request', -1), ('cpu_latency_0us', 0)):
         with CpuLatencyRequest(microseconds) as request:
-            periods, policy = bare_loop(steps)
-        stats = statistics(periods)
+            periods, policy = timer_floor_loop(steps, DT_NS)
+        stats = timer_floor_statistics(periods, DT_NS)
         stats.update(scheduling=policy, cpu_latency=request.status)
         result['runs'][label] = stats
         print(f"{label}: p99 {stats['period_error_p99_ms']:.3f} ms, max "

@@ -43,7 +43,7 @@ from rclpy.clock import Clock as RclpyClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, String
 
 from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
@@ -53,6 +53,7 @@ from ..core.plant import MeasurementNoise, Plant
 from ..core.timebase import dt_to_ns
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.graph import SingleWriterGuard
+from ..runtime.host_check import HostSelfCheck, PLANT_STATS_QOS
 from ..runtime.messages import first_value, joint_state, joint_value, ns_to_stamp
 from ..runtime.messages import SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
@@ -60,6 +61,7 @@ from ..runtime.params import declare_parameters
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
+from ..wire.topics import PLANT_STATS
 
 __all__ = ['main', 'PlantNode']
 
@@ -110,6 +112,10 @@ class PlantNode(Node):
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
                                                  SERVO_QOS, raw=realtime)
         self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None
+        # Realtime: the self-check at the start and the run's statistics at the end (latched).
+        self.stats_pub = self.create_publisher(String, PLANT_STATS, PLANT_STATS_QOS) \
+            if realtime else None
+        self.self_check = None
         self.writer_guard = SingleWriterGuard(self, ('/clock', JOINT_STATES, PLANT_STATE),
                                               watched=(COMMAND,))
         self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
@@ -160,6 +166,9 @@ class PlantNode(Node):
             self.watchdog = self.create_timer(0.05, self.check_peers, clock=self.steady)
             self.publish_step()
         else:
+            self.self_check = HostSelfCheck(self, self.dt_ns, self.cpu_latency,
+                                            self.publish_stats)
+            self.self_check.start_round_trip()
             self.publish_step()
             self.stepper.start(self.get_parameter('lock_memory').value,
                                self.get_parameter('realtime_cpu').value, self.on_realtime_done)
@@ -341,7 +350,27 @@ class PlantNode(Node):
         self.summary = (f'done: {self.k} steps in {wall:.3f} s wall '
                         f'({self.k / wall:.0f} steps/s); faults {self.faults}')
         self.wall = wall
+        if self.self_check is not None:
+            self.self_check.finish()  # if the run ended before the round trip was measured
+            self.publish_stats(self.run_stats(), kind='run')
         self.create_timer(0.5, self.exit_done, clock=self.steady)
+
+    def publish_stats(self, stats, kind='self_check'):
+        """Publish `stats` as JSON on ``/servo/plant_stats`` (latched: the recorder's record)."""
+        self.stats_pub.publish(String(data=json.dumps({'kind': kind, **stats})))
+
+    def run_stats(self):
+        """Return the run's statistics: steps, faults and, in realtime, timing and self-check."""
+        stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
+                 'wall_s': getattr(self, 'wall', None),
+                 'clock_every': self.clock_every, 'cpu_latency': self.cpu_latency.status}
+        if self.stepper is not None and self.stepper.thread is not None:
+            self.stepper.stop(timeout=2.0)
+            stats.update(self.stepper.stats(self.config.sample_time, self.k,
+                                            getattr(self, 'wall', None)))
+        if self.self_check is not None:
+            stats['self_check'] = self.self_check.result
+        return stats
 
     def exit_done(self):
         """Leave the executor with exit code 0."""
@@ -353,13 +382,7 @@ class PlantNode(Node):
         path = self.get_parameter('stats_file').value
         if not path:
             return
-        stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
-                 'wall_s': getattr(self, 'wall', None),
-                 'clock_every': self.clock_every, 'cpu_latency': self.cpu_latency.status}
-        if self.stepper is not None and self.stepper.thread is not None:
-            self.stepper.stop(timeout=2.0)
-            stats.update(self.stepper.stats(self.config.sample_time, self.k,
-                                            getattr(self, 'wall', None)))
+        stats = self.run_stats()
         with open(path, 'w', encoding='utf-8') as handle:
             json.dump(stats, handle, indent=2)
 

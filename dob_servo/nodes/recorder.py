@@ -43,6 +43,7 @@ node's stamp and the recorder's log time.
 
 import collections
 import datetime
+import json
 import sys
 import threading
 import time
@@ -51,21 +52,25 @@ from dob_servo.bag import qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.parameters import (encode_parameter_events, encode_parameters,
                                       PARAMETER_EVENTS_RECORD, PARAMETERS_RECORD)
+from dob_servo.bag.plant_stats import encode_plant_stats, PLANT_STATS_RECORD
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
 from dob_servo.core.parameters import RECORDER_PARAMETERS
+from dob_servo.runtime.executor import take_messages
+from dob_servo.runtime.host_check import PLANT_STATS_QOS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
 from dob_servo.runtime.params import declare_parameters
 from dob_servo.runtime.qos import request_for_offers
-from dob_servo.wire.topics import SERVO_TOPICS
+from dob_servo.wire.topics import PLANT_STATS, SERVO_TOPICS
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy
+from std_msgs.msg import String
 
-__all__ = ['DiskThread', 'IGNORED', 'main', 'ParameterCapture',
+__all__ = ['DiskThread', 'IGNORED', 'main', 'ParameterCapture', 'PlantStatsCapture',
            'RecorderNode']
 
 IGNORED = ('/rosout', '/parameter_events')
@@ -307,6 +312,40 @@ class ParameterCapture:
         return encode_parameters(self.nodes, self.missing)
 
 
+class PlantStatsCapture:
+    """
+    Keep the newest statistics of each kind the realtime plant publishes (latched JSON).
+
+    Stored at the end as the bag's :data:`~dob_servo.bag.plant_stats.PLANT_STATS_RECORD`.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The recorder node.
+
+    """
+
+    def __init__(self, node):
+        self.stats = {}
+        self.subscription = node.create_subscription(String, PLANT_STATS, self.on_message,
+                                                     PLANT_STATS_QOS)
+
+    def on_message(self, msg):
+        """Keep a statistics message by its ``kind`` (one that is not a JSON object is ignored)."""
+        try:
+            value = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(value, dict):
+            self.stats[str(value.pop('kind', 'run'))] = value
+
+    def finish(self):
+        """Take what is still queued; return the record's content, or None if none came."""
+        for msg in take_messages(self.subscription):
+            self.on_message(msg)
+        return encode_plant_stats(self.stats) if self.stats else None
+
+
 class RecorderNode(Node):
     """
     Record topics into a bag directory.
@@ -363,6 +402,7 @@ class RecorderNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = self.create_timer(period, self._discover, clock=steady)
         self.done = False
+        self.plant_stats = PlantStatsCapture(self)
         self._start_parameter_capture([n for n in values['parameter_nodes'] if n],
                                       values['parameter_timeout'],
                                       steady)
@@ -573,6 +613,9 @@ class RecorderNode(Node):
         finally:
             self._record_parameters()
             self._record_parameter_events()
+            plant_stats = self.plant_stats.finish()
+            if plant_stats is not None:
+                self.disk.put_metadata(PLANT_STATS_RECORD, plant_stats)
             self.disk.stopping = True
             self.disk.wake.set()
             self.disk.join()

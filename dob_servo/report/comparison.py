@@ -124,8 +124,10 @@ def compare(sections, models):
     Returns
     -------
     list of dict
-        One entry per pair with measured and predicted attenuation entries and,
-        for a sine disturbance, the exact frequency-domain ratio.
+        One entry per pair with measured and predicted attenuation entries,
+        ``untrustworthy`` (``{run: reasons}`` of a run of the pair whose timing
+        makes its numbers untrustworthy) and, for a sine disturbance, the exact
+        frequency-domain ratio.
 
     """
     groups = {}
@@ -145,7 +147,10 @@ def compare(sections, models):
         for other in others:
             entry = {'group': key, 'without': base['label'], 'with': other['label'],
                      'measured': attenuation_entries(base, other, 'measured'),
-                     'predicted': attenuation_entries(base, other, 'predicted')}
+                     'predicted': attenuation_entries(base, other, 'predicted'),
+                     'untrustworthy': {s['label']: s['timing']['untrustworthy']
+                                       for s in (base, other)
+                                       if s.get('timing', {}).get('untrustworthy')}}
             dist = other['disturbance']
             if dist['kind'] == 'sine':
                 entry['frequency_domain'] = frequency_domain_attenuation(

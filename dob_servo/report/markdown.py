@@ -23,6 +23,7 @@ import math
 
 from .models import loop_key
 from .sections import BAND
+from .timing import RULE, timing_text
 
 __all__ = ['EFFORT_ROWS', 'fmt', 'METRIC_ROWS', 'models_text', 'render', 'terminal_summary']
 
@@ -219,8 +220,26 @@ def _comparison_lines(comparisons, group):
             lines += ['', 'Exact continuous \\|T_yd(j 2 pi f)\\| at f = {frequency_hz:.6g} Hz: '
                       '{gain_without:.5g} rad/V without DOB, {gain_with:.5g} rad/V with DOB, '
                       'ratio {ratio:.4g} ({ratio_db:.2f} dB).'.format(**fd)]
+        for label, reasons in c.get('untrustworthy', {}).items():
+            lines += ['', f'**Untrustworthy timing:** `{label}`: ' + '; '.join(reasons) +
+                      "; the ratios above are not the design's."]
         lines.append('')
     return lines
+
+
+def _timing_lines(runs):
+    """Return the realtime timing section (empty when no run has statistics)."""
+    timed = [s for s in runs if s.get('timing', {}).get('recorded')]
+    if not timed:
+        return []
+    lines = ['## Realtime timing', '',
+             "The realtime plant's statistics, recorded in each bag (self-check at the "
+             'start, statistics at the end); ' + RULE + '.', '']
+    for s in timed:
+        lines.append(f"- `{s['label']}`: " + timing_text(s['timing']))
+        for problem in s['timing'].get('self_check', {}).get('problems', []):
+            lines.append(f'  - self-check: {problem}')
+    return lines + ['']
 
 
 def _estimate_lines(runs):
@@ -357,6 +376,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         lines += _comparison_lines(report['comparisons'], group)
     lines += _estimate_lines(runs)
     lines += _stability_lines(report['robust_stability'], figures.get('bode', 'fig_bode.png'))
+    lines += _timing_lines(runs)
     lines += ['## Runs', '']
     rows = []
     for s in runs:
@@ -364,9 +384,10 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         if s['dob_changed_during_run']:
             flag += ' (changed during the run)'
         rows.append([s['label'], '`{bag}`'.format(**s), s['steps'], s['missing_steps'],
-                     fmt(s['dt'], 's'), flag,
+                     fmt(s['dt'], 's'), flag, s.get('timing', {}).get('note', ''),
                      ', '.join(f'{k} {v}' for k, v in sorted(s['topics'].items()))])
-    lines += _table(['run', 'bag', 'steps', 'missing steps', 'dt', 'DOB', 'messages'], rows)
+    lines += _table(['run', 'bag', 'steps', 'missing steps', 'dt', 'DOB', 'timing', 'messages'],
+                    rows)
     lines += ['', '`report.json` holds every number above; non-finite values are the strings '
               "'inf' (not reached within the record, e.g. never settles) and 'nan'.", '']
     return '\n'.join(lines)
@@ -405,6 +426,9 @@ def terminal_summary(report, claims=None):
             lines.append('{0}: {1}: {2} -> {3}, ratio {4} ({5})'.format(
                 c['group'], e['quantity'], fmt(e['without_dob'], e['unit']),
                 fmt(e['with_dob'], e['unit']), fmt(e['ratio']), fmt(e['ratio_db'], 'dB')))
+        for label, reasons in c.get('untrustworthy', {}).items():
+            lines.append('{0}: UNTRUSTWORTHY timing of {1}: {2}'.format(
+                c['group'], label, '; '.join(reasons)))
     if not lines:
         lines.append('{0} run(s), no comparison'.format(len(report['runs'])))
     return '\n'.join(lines)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.parameters import read_parameters
+from dob_servo.bag.plant_stats import read_plant_stats
 from dob_servo.bag.series import load_states
 from dob_servo.wire import topics
 import numpy as np
@@ -73,6 +74,9 @@ class Run:
     reference, disturbance : SignalInfo
     parameters : RecordedParameters or None
         The parameters the nodes ran with, recorded in the bag; None if it holds none.
+    plant_stats : dict or None
+        The realtime plant's statistics recorded in the bag, ``{kind: statistics}``
+        (:mod:`dob_servo.bag.plant_stats`); None if it holds none (lockstep, older bags).
 
     """
 
@@ -96,6 +100,7 @@ class Run:
     reference: SignalInfo = None
     disturbance: SignalInfo = None
     parameters: object = None
+    plant_stats: object = None
 
     @property
     def variant(self):
@@ -163,6 +168,7 @@ def load(bag_dir, label=None, experiment=None, require=()):
               dob_mixed=bool(enabled.any() and not enabled.all()), missing_steps=missing,
               topics=dict(data.topics), **values)
     run.parameters = read_parameters(bag_dir)
+    run.plant_stats = read_plant_stats(bag_dir)
     run.reference = recognise(run.t, run.r)
     run.disturbance = recognise(run.t, run.d)
     return run

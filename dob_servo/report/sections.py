@@ -33,6 +33,7 @@ from .comparison import compare, group_key
 from .predictions import predict_output
 from .robustness import robust_stability
 from .signals import fit_sines
+from .timing import timing_section
 
 __all__ = ['BAND', 'build', 'estimate_error', 'json_safe', 'response_metrics', 'run_section',
            'tracking_section']
@@ -198,7 +199,8 @@ def run_section(run, models):
     -------
     dict
         Identification, recognised signals, ``measured`` and ``predicted``
-        response metrics, effort, saturation and the estimate error.
+        response metrics, effort, saturation, the estimate error and the
+        timing (:func:`dob_servo.report.timing.timing_section`).
 
     """
     peak_u, rms_u = metrics.control_effort(run.t, run.u)
@@ -215,6 +217,7 @@ def run_section(run, models):
         'effort': {'peak': peak_u, 'rms': rms_u},
         'saturation': {'seconds': sat_s, 'fraction': sat_frac},
         'estimate_error': estimate_error(run),
+        'timing': timing_section(run),
     }
 
 

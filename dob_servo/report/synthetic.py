@@ -23,6 +23,7 @@ report reads), in the layout of ``docs/DESIGN.md``, log time = step time.
 import os
 
 from dob_servo.bag.parameters import encode_parameters, PARAMETERS_RECORD
+from dob_servo.bag.plant_stats import encode_plant_stats, PLANT_STATS_RECORD
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS, paper_experiment
 from dob_servo.core.simulate import simulate
@@ -51,7 +52,7 @@ def plant_rows(result):
                             result.u + result.d, result.t))
 
 
-def write_result_bag(result, path, compression='zstd', parameters=None):
+def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None):
     """
     Write a simulated run as a bag directory.
 
@@ -67,6 +68,9 @@ def write_result_bag(result, path, compression='zstd', parameters=None):
         ``{node: {parameter: value}}`` (node names without the slash, as
         :func:`dob_servo.core.config.merge_params_files` gives them), stored as
         the recorder stores the nodes' parameters; none by default.
+    plant_stats : dict, optional
+        ``{kind: statistics}``, stored as the recorder stores the realtime
+        plant's statistics (:mod:`dob_servo.bag.plant_stats`); none by default.
 
     """
     c_label = ','.join(topics.CONTROLLER_STATE_FIELDS)
@@ -84,6 +88,8 @@ def write_result_bag(result, path, compression='zstd', parameters=None):
         if parameters is not None:
             bag.add_metadata(PARAMETERS_RECORD, encode_parameters(
                 {f'/{node}': params for node, params in parameters.items()}, {}))
+        if plant_stats is not None:
+            bag.add_metadata(PLANT_STATS_RECORD, encode_plant_stats(plant_stats))
 
 
 def write_paper_bags(out, compression='zstd'):

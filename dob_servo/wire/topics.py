@@ -21,7 +21,7 @@ it. The contract is fixed in ``docs/DESIGN.md``.
 
 __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STATE_FIELDS',
            'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
-           'PLANT_STATE_FIELDS', 'REFERENCE', 'SERVO_TOPICS']
+           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'SERVO_TOPICS', 'STRING_TYPE']
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``.
 CONTROLLER_STATE_FIELDS = (
@@ -41,10 +41,14 @@ REFERENCE = '/servo/reference'
 CONTROLLER_STATE = '/servo/controller_state'
 PLANT_STATE = '/servo/plant_state'
 CLOCK = '/clock'
+#: The realtime plant's self-check and run statistics (JSON, latched; not a servo
+#: topic: the recorder stores them as the bag's ``dob_servo.plant_stats`` record).
+PLANT_STATS = '/servo/plant_stats'
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+STRING_TYPE = 'std_msgs/msg/String'
 
 #: Every topic of a running experiment with its message type, ``{topic: type}``.
 SERVO_TOPICS = {

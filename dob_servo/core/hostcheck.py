@@ -1,0 +1,167 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+What a host allows a realtime run, and whether a run's timing leaves its numbers trustworthy.
+
+No ROS here: the plant's start-up self-check (``dob_servo.runtime.host_check``)
+measures, this module turns the measurements into statistics and plain words,
+and the report applies the same rule to the statistics a bag holds.
+
+Rules
+-----
+The period cannot be met (the plant warns once) when the timer floor's period
+error p99, or the median round trip to the controller, is at least the period.
+A realtime run's numbers are untrustworthy (the report flags it) when more than
+:data:`MISSED_PERCENT_LIMIT` % of its periods were missed, or when its command
+age p99 exceeds the delay its design tolerates: :data:`COMMANDED_DOB_TOLERATED_AGE`
+period for the paper's commanded DOB (its sampled loop with the real plant has
+spectral radius 0.99883 at one step of delay, 1.0154 at two: ``docs/DELAY.md``),
+:data:`TOLERATED_AGE` periods otherwise (issue 11's realtime target).
+"""
+
+import math
+
+import numpy as np
+
+__all__ = ['COMMANDED_DOB_TOLERATED_AGE', 'MISSED_PERCENT_LIMIT', 'period_problems',
+           'round_trip_statistics', 'timer_floor_statistics', 'timing_verdict',
+           'tolerated_command_age', 'TOLERATED_AGE']
+
+#: A run that missed more than this share of its periods (%) is flagged.
+MISSED_PERCENT_LIMIT = 1.0
+#: Command age (periods) the paper's commanded DOB survives: it diverges from 2.
+COMMANDED_DOB_TOLERATED_AGE = 1
+#: Command age (periods) tolerated by the other designs (PID, applied-input DOB).
+TOLERATED_AGE = 3
+
+
+def timer_floor_statistics(periods_ns, dt_ns):
+    """
+    Return the statistics of a bare absolute-deadline loop.
+
+    Parameters
+    ----------
+    periods_ns : array_like of int
+        Intervals between successive wake-ups (ns).
+    dt_ns : int
+        The period (ns).
+
+    Returns
+    -------
+    dict
+        ``period_error_p50_ms``, ``period_error_p99_ms``, ``period_error_max_ms``
+        (|period - dt|, ms), ``missed_periods`` = sum(max(round(period / dt) - 1, 0))
+        and ``missed_percent`` (of the intervals), ``periods``.
+
+    """
+    periods = np.asarray(periods_ns, dtype=np.int64)
+    error = np.abs(periods - dt_ns) / 1e6
+    missed = int(np.maximum(np.rint(periods / dt_ns) - 1, 0).sum())
+    return {'periods': int(periods.size),
+            'period_error_p50_ms': float(np.percentile(error, 50)),
+            'period_error_p99_ms': float(np.percentile(error, 99)),
+            'period_error_max_ms': float(error.max()),
+            'missed_periods': missed, 'missed_percent': 100.0 * missed / periods.size}
+
+
+def round_trip_statistics(round_trips_ns):
+    """
+    Return p50, p99 and max (ms) of round trips (ns) and their number (``pairs``).
+
+    An empty sequence gives ``pairs`` 0 and no percentiles.
+    """
+    trips = np.asarray(round_trips_ns, dtype=np.int64) / 1e6
+    stats = {'pairs': int(trips.size)}
+    if trips.size:
+        stats.update(round_trip_p50_ms=float(np.percentile(trips, 50)),
+                     round_trip_p99_ms=float(np.percentile(trips, 99)),
+                     round_trip_max_ms=float(trips.max()))
+    return stats
+
+
+def period_problems(timer_floor, round_trip, dt_ns):
+    """
+    Return why the period cannot be met, as plain sentences (empty: it can).
+
+    Parameters
+    ----------
+    timer_floor : dict
+        :func:`timer_floor_statistics` of the start-up burst.
+    round_trip : dict
+        :func:`round_trip_statistics` of the first joint state -> command pairs.
+    dt_ns : int
+        The period (ns).
+
+    """
+    period_ms = dt_ns / 1e6
+    problems = []
+    p99 = timer_floor.get('period_error_p99_ms')
+    if p99 is not None and p99 >= period_ms:
+        problems.append(
+            f"the timer floor's period error p99 {p99:.2f} ms (over "
+            f"{timer_floor['periods']} periods) is not below the {period_ms:.2f} ms period: "
+            'this host misses more than 1 % of its deadlines even without ROS')
+    trip = round_trip.get('round_trip_p50_ms')
+    if trip is not None and trip >= period_ms:
+        old = math.ceil(trip / period_ms)
+        problems.append(
+            f"round trip to the controller {trip:.2f} ms (median of {round_trip['pairs']}) is "
+            f'longer than the {period_ms:.2f} ms period: commands will be at least {old} '
+            'periods old; the applied-input DOB tolerates this, the commanded one does not')
+    elif round_trip.get('pairs', 0) == 0:
+        problems.append('no command answered a joint state during the self-check, so the '
+                        'round trip to the controller is unknown')
+    return problems
+
+
+def tolerated_command_age(dob_enabled, dob_input):
+    """Return the command age p99 (periods) a design tolerates (see the module's rules)."""
+    if dob_enabled and dob_input == 'commanded':
+        return COMMANDED_DOB_TOLERATED_AGE
+    return TOLERATED_AGE
+
+
+def timing_verdict(stats, dob_enabled, dob_input):
+    """
+    Return the reasons (plain sentences) why a realtime run's numbers are untrustworthy.
+
+    Parameters
+    ----------
+    stats : dict
+        The plant's run statistics (``missed_percent``, ``command_age_p99_periods``).
+    dob_enabled : bool
+        Whether the run's DOB compensated.
+    dob_input : str
+        The DOB's input structure, ``commanded`` or ``applied``.
+
+    Returns
+    -------
+    list of str
+        Empty when the run's timing leaves its numbers trustworthy.
+
+    """
+    reasons = []
+    missed = stats.get('missed_percent')
+    if missed is not None and missed > MISSED_PERCENT_LIMIT:
+        reasons.append(f'{missed:.2f} % of the periods missed (limit {MISSED_PERCENT_LIMIT:g} %)')
+    age = stats.get('command_age_p99_periods')
+    tolerated = tolerated_command_age(dob_enabled, dob_input)
+    design = f'{dob_input} DOB' if dob_enabled else 'PID'
+    if age is not None and age > tolerated:
+        reasons.append(f'command age p99 {age:g} periods, above the {tolerated} the {design} '
+                       'design tolerates')
+    if stats.get('command_age_p99_periods') is None and stats.get('steps', 0):
+        reasons.append('no command reached the plant')
+    return reasons
