@@ -119,7 +119,10 @@ def period_problems(timer_floor, round_trip, dt_ns):
         problems.append(
             f"round trip to the controller {trip:.2f} ms (median of {round_trip['pairs']}) is "
             f'longer than the {period_ms:.2f} ms period: commands will be at least {old} '
-            'periods old; the applied-input DOB tolerates this, the commanded one does not')
+            'periods old; ' + ('the applied-input DOB tolerates this, the commanded one does not'
+                               if old <= TOLERATED_AGE else
+                               f'more than any design tolerates (applied-input DOB '
+                               f'{TOLERATED_AGE}, commanded {COMMANDED_DOB_TOLERATED_AGE})'))
     elif round_trip.get('pairs', 0) == 0:
         problems.append('no command answered a joint state during the self-check, so the '
                         'round trip to the controller is unknown')

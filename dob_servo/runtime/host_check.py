@@ -23,8 +23,10 @@ Three measurements, each what the run itself will meet:
 - the **round trip to the controller**: over the run's first joint state ->
   command pairs, the command's arrival (the middleware's receive time) minus the
   joint state's publication (its source time), matched on the stamp the command
-  answers; the plant reads both topics through its own volatile readers, created
-  once the run starts and destroyed when done, so the stepping thread is untouched;
+  answers; the plant reads both topics through its own best-effort readers, created
+  once the run starts and left out of the executor's wait set once done (they stay
+  until the node ends: ``LeanExecutor`` keeps the handles of its cached wait set, so
+  an entity is not destroyed in a callback), so the stepping thread is untouched;
 - whether the **CPU latency request** is held.
 
 :class:`HostSelfCheck` runs them, warns once in plain words when the period cannot
@@ -40,6 +42,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from .executor import poll_subscription
 from .realtime import REALTIME_PRIORITY, realtime_scheduling, wait_for_deadline
 from ..core.hostcheck import period_problems, round_trip_statistics, timer_floor_statistics
 from ..wire.cdr import decode_joint_state
@@ -121,7 +124,7 @@ class RoundTripMonitor:
     Parameters
     ----------
     node : rclpy.node.Node
-        The plant: its readers and timer are created on it, and destroyed when done.
+        The plant: its readers and timer are created on it.
     pairs : int
         Pairs to measure.
     timeout : float
@@ -139,7 +142,7 @@ class RoundTripMonitor:
         self.arrived = {}  # answered stamp -> arrival of its first command (receive time, ns)
         self.deadline = time.monotonic() + timeout
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=pairs,
-                         reliability=ReliabilityPolicy.RELIABLE,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
         self.subscriptions = [
             node.create_subscription(JointState, JOINT_STATES, self.on_joint_state, qos,
@@ -181,14 +184,16 @@ class RoundTripMonitor:
         self.on_done(trips[:self.pairs])
 
     def close(self):
-        """Destroy the readers and the timer (idempotent)."""
+        """Stop: cancel the timer, leave the readers out of the executor's wait (idempotent)."""
         if self.timer is None:
             return
         self.timer.cancel()
-        self.node.destroy_timer(self.timer)
         for subscription in self.subscriptions:
-            self.node.destroy_subscription(subscription)
-        self.timer, self.subscriptions = None, []
+            poll_subscription(subscription)
+        executor = self.node.executor
+        if executor is not None:
+            executor.wake()  # rebuild the wait set without them
+        self.timer = None
 
 
 class HostSelfCheck:
