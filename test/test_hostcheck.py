@@ -105,7 +105,7 @@ def _stats(age_p99, missed_percent):
 
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
-    """A pid and a pid_dob run of sine_disturbance; the pid_dob bag with bad timing."""
+    """Write a pid and a pid_dob run of sine_disturbance; the pid_dob bag with bad timing."""
     work = tmp_path_factory.mktemp('timing')
     paths = {}
     for variant, stats in (('pid', _stats(1.0, 0.05)), ('pid_dob', _stats(5.0, 2.0)),
@@ -123,7 +123,7 @@ def test_report_flags_bad_timing(bags):
     assert cli.main([str(paths['pid']), str(paths['pid_dob']), '--out', str(out)]) == 0
     data = json.loads((out / 'report.json').read_text())
     timing = {s['label']: s['timing'] for s in data['runs']}
-    assert timing['pid']['untrustworthy'] == [], f'good timing flagged: {timing["pid"]}'
+    assert timing['pid']['untrustworthy'] == [], f"good timing flagged: {timing['pid']}"
     reasons = ' '.join(timing['pid_dob']['untrustworthy'])
     assert '2.00 % of the periods missed' in reasons, f'missed not flagged: {reasons}'
     assert 'command age p99 5 periods, above the 1' in reasons, f'age not flagged: {reasons}'
