@@ -32,6 +32,7 @@ spectral radius 0.99883 at one step of delay, 1.0154 at two: ``docs/DELAY.md``),
 """
 
 import math
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -47,7 +48,7 @@ COMMANDED_DOB_TOLERATED_AGE = 1
 TOLERATED_AGE = 3
 
 
-def timer_floor_statistics(periods_ns, dt_ns):
+def timer_floor_statistics(periods_ns: Sequence[int], dt_ns: int) -> dict[str, Any]:
     """
     Return the statistics of a bare absolute-deadline loop.
 
@@ -76,14 +77,14 @@ def timer_floor_statistics(periods_ns, dt_ns):
             'missed_periods': missed, 'missed_percent': 100.0 * missed / periods.size}
 
 
-def round_trip_statistics(round_trips_ns):
+def round_trip_statistics(round_trips_ns: Sequence[int]) -> dict[str, Any]:
     """
     Return p50, p99 and max (ms) of round trips (ns) and their number (``pairs``).
 
     An empty sequence gives ``pairs`` 0 and no percentiles.
     """
     trips = np.asarray(round_trips_ns, dtype=np.int64) / 1e6
-    stats = {'pairs': int(trips.size)}
+    stats: dict[str, Any] = {'pairs': int(trips.size)}
     if trips.size:
         stats.update(round_trip_p50_ms=float(np.percentile(trips, 50)),
                      round_trip_p99_ms=float(np.percentile(trips, 99)),
@@ -91,7 +92,8 @@ def round_trip_statistics(round_trips_ns):
     return stats
 
 
-def period_problems(timer_floor, round_trip, dt_ns):
+def period_problems(timer_floor: Mapping[str, Any], round_trip: Mapping[str, Any],
+                    dt_ns: int) -> list[str]:
     """
     Return why the period cannot be met, as plain sentences (empty: it can).
 
@@ -129,14 +131,14 @@ def period_problems(timer_floor, round_trip, dt_ns):
     return problems
 
 
-def tolerated_command_age(dob_enabled, dob_input):
+def tolerated_command_age(dob_enabled: bool, dob_input: str) -> int:
     """Return the command age p99 (periods) a design tolerates (see the module's rules)."""
     if dob_enabled and dob_input == 'commanded':
         return COMMANDED_DOB_TOLERATED_AGE
     return TOLERATED_AGE
 
 
-def timing_verdict(stats, dob_enabled, dob_input):
+def timing_verdict(stats: Mapping[str, Any], dob_enabled: bool, dob_input: str) -> list[str]:
     """
     Return the reasons (plain sentences) why a realtime run's numbers are untrustworthy.
 
