@@ -100,12 +100,17 @@ start() {  # start NAME EXE ARGS...: a node in the background, output to the log
   local name=$1; shift
   "$@" >>"$log" 2>&1 &
   pids+=("$!"); names+=("$name")
+  echo "run_experiment.sh: started $name, pid $!" >>"$log"
 }
 stop_all() {  # SIGTERM: the nodes end cleanly on it, and unlike SIGINT it raises no
   local pid    # KeyboardInterrupt traceback in a node that is still importing
   for pid in "${pids[@]}"; do kill -TERM -- "-$pid" 2>/dev/null || true; done
 }
 trap 'stop_all' EXIT
+recover_hint() {  # the recorder died: its bag has no summary, but its closed chunks are on disk
+  echo "run_experiment.sh: the recorder died, $out is not finalised; recover what it wrote" \
+    "(beside it, in $out.recovered) with: dob-servo bag recover $(printf '%q' "$out")" >&2
+}
 stop_one() {  # stop_one INDEX: SIGTERM, wait up to 30 s, then SIGKILL; sets rc
   local pid=${pids[$1]} waited=0
   kill -TERM -- "-$pid" 2>/dev/null || true
@@ -157,7 +162,9 @@ if [ "$recording" -eq 1 ]; then
     [ -f "$ready" ] && break
     for i in "${!pids[@]}"; do
       kill -0 "${pids[$i]}" 2>/dev/null || {
-        echo "run_experiment.sh: node ${names[$i]} died at start-up (see $log)" >&2; exit 1; }
+        echo "run_experiment.sh: node ${names[$i]} died at start-up (see $log)" >&2
+        [ "$i" -eq 0 ] && compgen -G "$out/*.mcap" >/dev/null && recover_hint
+        exit 1; }
     done
     sleep 0.05
   done
@@ -174,10 +181,12 @@ wait "$plant_pid"
 plant_rc=$?
 set -e
 failed=0
+recorder_failed=0
 for i in "${!pids[@]}"; do
   if ! kill -0 "${pids[$i]}" 2>/dev/null; then
     echo "run_experiment.sh: node ${names[$i]} died during the run (see $log)" >&2
     failed=1
+    [ "${names[$i]}" = recorder ] && recorder_failed=1
   fi
 done
 # One node at a time: Fast DDS 2.14 can deadlock deleting a participant while a
@@ -190,8 +199,11 @@ for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
     echo "run_experiment.sh: node ${names[$i]} exited with code $rc (see $log)" >&2
     failed=1
   fi
+  # The recorder finalises its bag on SIGTERM (exit 0); any other end leaves it unfinalised.
+  [ "${names[$i]}" = recorder ] && [ "$rc" -ne 0 ] && recorder_failed=1
 done
 trap - EXIT
+[ "$recorder_failed" -eq 0 ] || { failed=1; recover_hint; }
 if [ "$plant_rc" -ne 0 ]; then
   echo "run_experiment.sh: plant failed (code $plant_rc): $(grep -m1 'error' "$log" || tail -n 1 "$log")" >&2
   exit 1

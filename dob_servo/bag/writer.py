@@ -33,6 +33,7 @@ Examples
 """
 
 import os
+import time
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
 from dob_servo import __version__
@@ -92,6 +93,9 @@ class _UnbufferedFile:
 
     def flush(self) -> None:
         pass
+
+    def sync(self) -> None:
+        os.fsync(self._fd)
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -333,6 +337,11 @@ class BagWriter:
         Chunk compression.
     chunk_size : int
         Uncompressed chunk size (bytes) at which a chunk is closed.
+    chunk_period : float
+        Age (s, monotonic clock) at which the open chunk is closed whatever
+        its size: :meth:`write_many` and :meth:`close_chunk_if_due` close it,
+        so a killed writer loses at most about this long of messages; 0
+        closes on size only.
     overwrite : bool
         Write into an existing directory that holds files, replacing its bag
         files (:func:`prepare_bag_dir`); false refuses it.
@@ -354,11 +363,16 @@ class BagWriter:
     Notes
     -----
     Not thread safe: call it from one thread (the recorder's disk thread).
+    A closed chunk is written with one ``write`` to the unbuffered file, so
+    it is in the OS page cache, which outlives the process (a SIGKILL loses
+    only the open chunk); the file is fsynced once, at :meth:`close`, not
+    per chunk (a power loss may lose what the OS has not written back).
 
     """
 
     def __init__(self, path: str, compression: str = 'zstd', chunk_size: int = 1024 * 1024,
-                 overwrite: bool = False, ros_distro: Optional[str] = None,
+                 chunk_period: float = 0.0, overwrite: bool = False,
+                 ros_distro: Optional[str] = None,
                  custom_data: Optional[Mapping[str, str]] = None, create_dir: bool = True,
                  temp_suffix: str = '', file_name: Optional[str] = None) -> None:
         if compression not in COMPRESSIONS:
@@ -366,9 +380,14 @@ class BagWriter:
                            '(use one of ' + ', '.join(COMPRESSIONS) + ')')
         if int(chunk_size) <= 0:
             raise BagError(f'{path}: chunk_size must be positive, got {chunk_size}')
+        if not float(chunk_period) >= 0.0:
+            raise BagError(f'{path}: chunk_period must be >= 0 s, got {chunk_period}')
         self.path = path
         self.compression = compression
         self.chunk_size = int(chunk_size)
+        self.chunk_period = float(chunk_period)
+        #: Monotonic time (s) of the first message of the open chunk; None: no open chunk.
+        self._chunk_opened: Optional[float] = None
         self.overwrite = overwrite
         self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
         self.custom_data = dict(custom_data or {})
@@ -454,6 +473,7 @@ class BagWriter:
         try:
             self._write_metadata_record()
             self._writer.finish()
+            self._stream.sync()
         finally:
             self._stream.close()
         write_metadata_yaml(self.path, self.metadata())
@@ -569,12 +589,7 @@ class BagWriter:
             Source time stamp (ns), 0 if unknown.
 
         """
-        record = self._by_channel[channel_id]
-        if record['first'] is None:
-            record['first'] = log_time
-        record['last'] = log_time
-        record['message_count'] += 1
-        self._writer.add_message(channel_id, log_time, data, publish_time)
+        self.write_many(((channel_id, log_time, data, publish_time),))
 
     def write_many(self, batch: Iterable[tuple[int, int, bytes, int]]) -> None:
         """
@@ -588,6 +603,8 @@ class BagWriter:
         """
         add = self._writer.add_message
         by_channel = self._by_channel
+        written_before = self._stream.tell()
+        added = False
         for channel_id, log_time, data, publish_time in batch:
             record = by_channel[channel_id]
             if record['first'] is None:
@@ -595,3 +612,35 @@ class BagWriter:
             record['last'] = log_time
             record['message_count'] += 1
             add(channel_id, log_time, data, publish_time)
+            added = True
+        if not added:
+            return
+        now = time.monotonic()
+        if self._chunk_opened is None or self._stream.tell() != written_before:
+            # A chunk closed on size within this batch: the open one began in it.
+            self._chunk_opened = now
+        self.close_chunk_if_due(now)
+
+    def close_chunk_if_due(self, now: Optional[float] = None) -> bool:
+        """
+        Close the open chunk if it is `chunk_period` old (the file then holds it whole).
+
+        Parameters
+        ----------
+        now : float, optional
+            ``time.monotonic()`` (s), taken if None.
+
+        Returns
+        -------
+        bool
+            Whether a chunk was closed.
+
+        """
+        opened = self._chunk_opened
+        if opened is None or self.chunk_period <= 0.0 or self._closed:
+            return False
+        if (time.monotonic() if now is None else now) - opened < self.chunk_period:
+            return False
+        self._writer.flush()
+        self._chunk_opened = None
+        return True

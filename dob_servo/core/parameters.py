@@ -269,6 +269,9 @@ RECORDER_PARAMETERS = (
        read_only=_RO),
     _p('chunk_size', 1024 * 1024, 'Uncompressed size at which a chunk is written', 'bytes', 1,
        None, read_only=_RO),
+    _p('chunk_period', 0.5, 'Age at which the open chunk is written whatever its size, so a '
+       'killed recorder loses at most about this long (bag recover); 0: on size only', 's',
+       0.0, None, read_only=_RO),
     _p('overwrite', False, 'Replace an existing bag directory', read_only=_RO),
     _p('storage_id', 'mcap', 'Storage plugin', choices=('mcap',), read_only=_RO),
     _p('queue_depth', 1000, 'Keep-last depth of each subscription', 'messages', 1, None,

@@ -74,7 +74,8 @@ IGNORED = ('/rosout', '/parameter_events')
 class _Topic:
     """A recorded topic: subscription, type, offered QoS and channel (once written)."""
 
-    __slots__ = ('name', 'type', 'subscription', 'offers', 'type_hash', 'channel_id', 'msgs')
+    __slots__ = ('name', 'type', 'subscription', 'offers', 'type_hash', 'channel_id', 'msgs',
+                 'largest_take')
 
     def __init__(self, name, type_name):
         self.name = name
@@ -84,6 +85,8 @@ class _Topic:
         self.type_hash = ''
         self.channel_id = None
         self.msgs = 0
+        #: Most messages one callback found waiting (the recorder's worst lag, in messages).
+        self.largest_take = 0
 
 
 class DiskThread(threading.Thread):
@@ -139,13 +142,14 @@ class DiskThread(threading.Thread):
         self.wake.set()
 
     def run(self):
-        """Write until stopped, then write what is left."""
+        """Write until stopped, then write what is left; close chunks on time."""
         while True:
             self.wake.wait(0.02)
             self.wake.clear()
             stopping = self.stopping
             try:
                 self._write_pending()
+                self.writer.close_chunk_if_due()
             except Exception as error:  # noqa: B902 - reported by the node, not lost
                 self.error = error
                 return
@@ -329,6 +333,7 @@ class RecorderNode(Node):
         selected = values['topics']
         self.compression = values['compression']
         chunk_size = values['chunk_size']
+        chunk_period = values['chunk_period']
         overwrite = values['overwrite']
         storage_id = values['storage_id']
         self.queue_depth = values['queue_depth']
@@ -349,9 +354,14 @@ class RecorderNode(Node):
                 raise BagError(f'{self.output}: topic {name!r} is not an absolute name')
         self.use_sim_time = self.get_parameter('use_sim_time').value
         self.writer = BagWriter(self.output, compression=self.compression,
-                                chunk_size=chunk_size, overwrite=overwrite,
+                                chunk_size=chunk_size, chunk_period=chunk_period,
+                                overwrite=overwrite,
                                 custom_data={'recorder': 'dob_servo'})
-        self.writer.open()
+        try:
+            self.writer.open()
+        except OSError as error:  # a full disk: a fault, as later in the recording
+            self.writer.discard()
+            raise NodeExit(EXIT_FAULT, 'error: ' + self._write_failure(error)) from None
         self.disk = DiskThread(self.writer)
         self.disk.start()
         self.topics = {}
@@ -466,6 +476,8 @@ class RecorderNode(Node):
             if topic.offers is None:
                 self._offers(topic)
             topic.msgs += len(items)
+            if len(items) > topic.largest_take:
+                topic.largest_take = len(items)
             put(topic, items)
 
         topic.subscription = self.create_subscription(
@@ -537,8 +549,14 @@ class RecorderNode(Node):
         """
         executor.spin_once(timeout_sec=0.05)
         if self.disk.error is not None:
-            raise NodeExit(EXIT_FAULT,
-                           f'error: {self.output}: cannot write bag ({self.disk.error})')
+            raise NodeExit(EXIT_FAULT, 'error: ' + self._write_failure(self.disk.error))
+
+    def _write_failure(self, error):
+        """Return the one-line message of a bag that could not be written."""
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else \
+            ' '.join(str(error).split()) or type(error).__name__
+        return (f'{self.output}: cannot write bag ({reason}); recording stopped, the chunks '
+                f'written so far are kept: dob-servo bag recover {self.output}')
 
     def drain(self, quiet=0.05, limit=2.0):
         """
@@ -565,27 +583,51 @@ class RecorderNode(Node):
                     last = time.monotonic()
 
     def on_shutdown(self):
-        """Take what is left, finalise the bag (summary, indexes, metadata.yaml)."""
+        """
+        Take what is left, finalise the bag (summary, indexes, metadata.yaml).
+
+        After a write error (a full disk) the file is closed as it is, for
+        ``bag recover``: the error was reported already, or a
+        :class:`BagError` reports it here (a fault, exit 1).
+        """
         if self.writer is None:
             return
+        failed = self.disk.error is not None
         try:
-            self.drain()
+            if not failed:
+                self.drain()
         finally:
             self._record_parameters()
             self._record_parameter_events()
             self.disk.stopping = True
             self.disk.wake.set()
             self.disk.join()
-            for topic in self.topics.values():
-                if topic.channel_id is None:
-                    if topic.offers is None:
-                        self._offers(topic)
-                    self.writer.add_topic(topic.name, topic.type, topic.offers or [],
-                                          type_hash=topic.type_hash or None)
-            self.writer.close()
-            written = self.disk.written
-            self.writer = None
-        sys.stderr.write(f'[recorder] finalised {self.output}: {written} messages\n')
+            writer, self.writer = self.writer, None
+            error = self.disk.error
+            if error is None:
+                try:
+                    self._finalise(writer)
+                except OSError as close_error:
+                    error = close_error
+            if error is not None:
+                writer.discard()
+                if failed:
+                    return  # reported by run_once
+                raise BagError(self._write_failure(error))
+        lag = max(self.topics.values(), key=lambda t: t.largest_take, default=None)
+        backlog = f'; largest backlog {lag.largest_take} messages ({lag.name}, keep-last ' \
+            f'{self.queue_depth})' if lag is not None else ''
+        sys.stderr.write(f'[recorder] finalised {self.output}: {self.disk.written} messages'
+                         f'{backlog}\n')
+
+    def _finalise(self, writer):
+        for topic in self.topics.values():
+            if topic.channel_id is None:
+                if topic.offers is None:
+                    self._offers(topic)
+                writer.add_topic(topic.name, topic.type, topic.offers or [],
+                                 type_hash=topic.type_hash or None)
+        writer.close()
 
 
 def main(args=None):
