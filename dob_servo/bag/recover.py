@@ -216,8 +216,8 @@ def _write_recovered(scan: Any, topics: dict[int, dict[str, Any]], dest: str, na
     writer = BagWriter(dest, compression=compression, chunk_size=chunk_size,
                        ros_distro=ros_distro, custom_data=custom, create_dir=False,
                        temp_suffix=RECOVERING_SUFFIX, file_name=name)
-    writer.open()
     try:
+        writer.open()  # on a full disk even the header may fail: the file goes too
         for channel_id in sorted(topics):
             topic = topics[channel_id]
             schema = scan.schemas.get(scan.channels[channel_id].schema_id)
