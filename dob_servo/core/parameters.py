@@ -274,7 +274,9 @@ RECORDER_PARAMETERS = (
        0.0, None, read_only=_RO),
     _p('overwrite', False, 'Replace an existing bag directory', read_only=_RO),
     _p('storage_id', 'mcap', 'Storage plugin', choices=('mcap',), read_only=_RO),
-    _p('queue_depth', 1000, 'Keep-last depth of each subscription', 'messages', 1, None,
+    _p('queue_depth', 10000, 'Keep-last depth of each subscription: how far (messages) the '
+       'recorder may fall behind a topic before it loses one (10 s at 1 kHz)', 'messages', 1,
+       None,
        read_only=_RO),
     _p('discovery_period', 0.5, 'Period of topic discovery (types, offered QoS), > 0', 's', 0.0,
        None, read_only=_RO),
