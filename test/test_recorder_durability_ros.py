@@ -130,12 +130,38 @@ class Run:
         return f'--- stdout ---\n{stdout}\n--- stderr ---\n{stderr}\n--- log ---\n{log}'
 
     def close(self):
-        """Kill the script's session if it still runs, close the files."""
+        """Kill every process of the script's session still running, close the files."""
         if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
+            os.killpg(self.proc.pid, signal.SIGTERM)  # its EXIT trap stops its nodes
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                pass
+        for pid in session_members(self.proc.pid):  # nodes in their own process groups
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if self.proc.poll() is None:
             self.proc.wait(timeout=10)
         self._stdout.close()
         self._stderr.close()
+
+
+def session_members(session):
+    """Return the PIDs of the live processes of session `session` (from /proc)."""
+    members = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text(encoding='utf-8')
+        except OSError:
+            continue
+        fields = stat.rsplit(')', 1)[1].split()
+        if int(fields[3]) == session:  # after the name: state, ppid, pgrp, session
+            members.append(int(entry.name))
+    return members
 
 
 def kill_seed():
