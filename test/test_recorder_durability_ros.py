@@ -62,9 +62,10 @@ RUN_EXPERIMENT = REPO / 'scripts' / 'run_experiment.sh'
 CHUNK_PERIOD = next(p.default for p in RECORDER_PARAMETERS if p.name == 'chunk_period')
 #: Beyond ``chunk_period``, what a SIGKILL may lose (s): messages not yet taken from
 #: DDS or still in the disk thread's queue (woken every 20 ms), on a loaded 2-core host
-#: where the recorder shares a core with the loop and the hogs. Measured losses:
-#: ``docs/BAGS.md`` (Durability).
-MARGIN = 0.5
+#: where the recorder shares a core with the loop and the hogs: its largest backlog was
+#: 762 messages of one 1-kHz topic (0.76 s). The test's 64-MiB chunks make a size-only
+#: recorder lose everything, far beyond. Measured losses: ``docs/BAGS.md`` (Durability).
+MARGIN = 1.0
 #: The servo topics every step of the loop publishes once (the plant's step count).
 STEP_TOPICS = (topics.JOINT_STATES, topics.PLANT_STATE, topics.COMMAND,
                topics.CONTROLLER_STATE)
