@@ -48,6 +48,7 @@ setup(
             'controller = dob_servo.nodes.controller:main',
             'disturbance = dob_servo.nodes.disturbance:main',
             'reference = dob_servo.nodes.reference:main',
+            'servo = dob_servo.nodes.servo:main',
             'recorder = dob_servo.nodes.recorder:main',
             'player = dob_servo.nodes.player:main',
             'report = dob_servo.report.cli:main',

@@ -34,7 +34,11 @@ plant and the controller alone (no sources: the floor of the loop). The nodes ru
 ``dob_servo.runtime.executor.LeanExecutor`` (``run_node``'s default); with
 ``--compare-stock`` each repeat also runs the loop on the stock executor
 (``DOB_SERVO_EXECUTOR=SingleThreadedExecutor``), interleaved, so both are
-measured under the same load. Results go to ``bench/results/lockstep.json``.
+measured under the same load. Each repeat also runs the composed loop
+(``servo``: the four nodes in one process, the control path by direct calls;
+``composed`` in the JSON, target >= 2x the steps/s of the separate processes,
+per repeat against the separate loop run just before it). Results go to
+``bench/results/lockstep.json``.
 
 Run: ``python bench/bench_lockstep.py [--duration 8] [--repeats 3] [--compare-stock]
 [--baseline --output bench/results/lockstep_baseline.json]`` (inside the .venv).
@@ -57,6 +61,8 @@ REPO = os.path.dirname(HERE)
 BIN = os.path.join(os.environ.get('DOB_SERVO_VENV', os.path.join(REPO, '.venv')), 'bin')
 RESULTS = os.path.join(HERE, 'results')
 TARGET_RATIO = 1.5
+#: The composed loop's steps/s over the separate processes' (issue 11, requirement 3).
+TARGET_COMPOSED_SPEEDUP = 2.0
 #: As scripts/run_experiment.sh starts them without a recorder: the sources at nice 19.
 SOURCE_NICE = {'reference': ('nice', '-n', '19'), 'disturbance': ('nice', '-n', '19')}
 
@@ -121,7 +127,8 @@ def shipped_settings():
 PAIR = ('controller',)
 
 
-def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source_params=()):
+def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source_params=(),
+             composed=False):
     """
     Run the plant and its peers until the plant exits; return (exit code, stats, log text).
 
@@ -142,6 +149,9 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source
         waits for no reference and the plant for no disturbance).
     source_params : sequence of str
         ``name:=value`` settings for the reference and the disturbance.
+    composed : bool
+        Run the loop of `names` as one ``servo`` process (`source_params`
+        then apply to every node that declares them).
 
     """
     stats_path = os.path.join(workdir, f'stats_{time.monotonic_ns()}.json')
@@ -153,10 +163,13 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source
         if 'mode:=realtime' in plant_params:  # as scripts/run_experiment.sh
             alone += ['-p', f'realtime_priority:={REALTIME_CONTROLLER_PRIORITY}']
         sources = [a for param in source_params for a in ('-p', param)]
-        peers = [start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
-                        *files, *(alone if name == 'controller' else sources)], env, log)
-                 for name in names]
-        plant_args = [os.path.join(BIN, 'plant'), '--ros-args', *files,
+        peers = [] if composed else [
+            start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
+                   *files, *(alone if name == 'controller' else sources)], env, log)
+            for name in names]
+        executable = 'servo' if composed else 'plant'
+        plant_args = [os.path.join(BIN, executable), '--ros-args', *files,
+                      *(sources if composed else ()),
                       '-p', f'wait_for_subscribers:={min(len(names), 1)}',
                       '-p', f'wait_for_clock_subscribers:={len(names)}',
                       '-p', f'stats_file:={stats_path}']
@@ -203,12 +216,12 @@ def ping_pong(env, workdir, count, warmup=200, cpu_latency_us=-1):
     return result
 
 
-def loop_run(opts, env, workdir, names=LOOP):
+def loop_run(opts, env, workdir, names=LOOP, composed=False):
     """Run the loop once; return its entry (steps, wall time, steps/s, ms/step, faults)."""
     plant, sources = BASELINE if opts.baseline else ((), ())
     code, stats, log = run_loop([f'duration:={opts.duration}', *plant], env, workdir,
                                 timeout=60.0 + 30.0 * opts.duration, names=names,
-                                source_params=sources)
+                                source_params=sources, composed=composed)
     if code != 0 or not stats.get('wall_s'):
         raise SystemExit(f'bench_lockstep: plant exited with {code}:\n{log[-3000:]}')
     step_s = stats['wall_s'] / stats['steps']
@@ -255,7 +268,7 @@ def main():
     env = bench_env(190 + os.getpid() % 40 if opts.domain is None else opts.domain)
     workdir = tempfile.mkdtemp(prefix='bench_lockstep_')
     stock_env = dict(env, DOB_SERVO_EXECUTOR='SingleThreadedExecutor')
-    pings, loops, stock_loops, pairs = [], [], [], []
+    pings, loops, stock_loops, pairs, composed = [], [], [], [], []
     settings = shipped_settings()
     if opts.baseline:
         settings = {'clock_every': 1, 'cpu_latency_us': -1, 'lookahead_steps': 1}
@@ -275,6 +288,12 @@ def main():
             print(f'loop {repeat + 1}/{opts.repeats} ({label} executor): '
                   f"{entry['steps_per_s']:.0f} steps/s ({entry['step_ms']:.3f} ms/step)",
                   flush=True)
+        composed.append(loop_run(opts, env, workdir, composed=True))
+        composed[-1]['speedup_over_separate'] = \
+            composed[-1]['steps_per_s'] / loops[-1]['steps_per_s']
+        print(f'composed {repeat + 1}/{opts.repeats} (servo): '
+              f"{composed[-1]['steps_per_s']:.0f} steps/s "
+              f"({composed[-1]['speedup_over_separate']:.2f}x the separate loop)", flush=True)
     pings.append(ping_pong(env, workdir, opts.round_trips, cpu_latency_us=latency))
     rtt = sum(p['mean_s'] for p in pings) / len(pings)
     step = median_step(loops)
@@ -306,6 +325,15 @@ def main():
             'median_step_ms': median_step(pairs) * 1e3,
             'ratio_step_over_round_trip': median_step(pairs) / rtt},
     }
+    speedups = sorted(run['speedup_over_separate'] for run in composed)
+    speedup = speedups[len(speedups) // 2]
+    result['composed'] = {
+        'loop_runs': composed, 'median_steps_per_s': 1.0 / median_step(composed),
+        'median_step_ms': median_step(composed) * 1e3,
+        'ratio_step_over_round_trip': median_step(composed) / rtt,
+        'speedup_per_repeat': speedups, 'median_speedup_over_separate': speedup,
+        'target_speedup': TARGET_COMPOSED_SPEEDUP,
+        'meets_target': speedup >= TARGET_COMPOSED_SPEEDUP}
     if stock_loops:
         stock = median_step(stock_loops)
         result['stock_executor'] = {
@@ -317,7 +345,9 @@ def main():
     write_result(opts.output, result)
     print(f'bench_lockstep: {1.0 / step:.0f} steps/s, step {step * 1e3:.3f} ms, round trip '
           f'{rtt * 1e3:.3f} ms, ratio {ratio:.2f} (target <= {TARGET_RATIO}); plant + '
-          f'controller alone ratio {median_step(pairs) / rtt:.2f} -> {opts.output}')
+          f'controller alone ratio {median_step(pairs) / rtt:.2f}; composed '
+          f'{1.0 / median_step(composed):.0f} steps/s, {speedup:.2f}x the separate loop '
+          f'(target >= {TARGET_COMPOSED_SPEEDUP}) -> {opts.output}')
     return 0
 
 

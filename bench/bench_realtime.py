@@ -54,8 +54,15 @@ without that request. (Running every node under SCHED_FIFO, inherited from this
 process, was tried and removed: the nodes spun at ~95 % CPU in start-up and
 starved the 2-CPU machine for minutes.)
 
-Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--domain N]``
-(inside the .venv).
+With ``--composed`` the full loop is the composed ``servo`` (the four nodes in one
+process, the control path by direct calls), and before each repeat this process
+runs the machine's floor (``bench_timer_floor``: the bare stepping loop holding
+the CPU latency request at 0 us) for as long: the targets are then a command age
+p99 <= 1 period and a median missed-period rate <= 2x the floor's median, in the
+same run (``bench/results/realtime_composed.json``).
+
+Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--domain N]
+[--composed]`` (inside the .venv).
 """
 
 import argparse
@@ -74,10 +81,15 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
+from bench_timer_floor import bare_loop, DT_NS, statistics  # noqa: E402
+from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
 
 TARGET_P99_MS = 0.2
 TARGET_MISSED_PERCENT = 0.1
+#: Composed loop, idle host: command age p99 (periods) and missed periods over the floor's.
+TARGET_COMPOSED_AGE_P99 = 1
+TARGET_COMPOSED_MISSED_OVER_FLOOR = 2.0
 DT = 1e-3
 PLANT_KEYS = ('period_error_p50_ms', 'period_error_p99_ms', 'period_error_max_ms',
               'deadline_lateness_p99_ms', 'deadline_lateness_max_ms', 'late_periods',
@@ -195,15 +207,25 @@ def missed_in(interval):
     return max(round(interval['period_ms'] / (DT * 1e3)) - 1, 0)
 
 
-def measure(duration, env, peers):
-    """Run the realtime loop (or the plant alone) once; return the result dict."""
+def timer_floor(duration):
+    """Run the bare stepping loop (no ROS, CPU latency request 0 us); return its statistics."""
+    with CpuLatencyRequest(0) as request:
+        periods, policy = bare_loop(int(duration * 1e9 / DT_NS))
+    stats = statistics(periods)
+    stats.update(scheduling=policy, cpu_latency=request.status)
+    return stats
+
+
+def measure(duration, env, peers, composed=False):
+    """Run the realtime loop (or the plant alone; `composed`: ``servo``) once; return it."""
     workdir = tempfile.mkdtemp(prefix='bench_realtime_')
     sampler = StealSampler()
     sampler.start()
     witnesses = StallWitnesses(env)
     try:
         code, stats, log = run_loop(['mode:=realtime', f'duration:={duration}'], env,
-                                    workdir, timeout=120.0 + 3.0 * duration, peers=peers)
+                                    workdir, timeout=120.0 + 3.0 * duration, peers=peers,
+                                    composed=composed and peers)
     finally:
         witnesses.stop()
         sampler.stop.set()
@@ -221,7 +243,10 @@ def measure(duration, env, peers):
         stall['witness_gap_ms'] = witnesses.longest_gap_ms(start, end)
     long_stalls = [s for s in stalls if s['period_ms'] > 5.0]
     witnessed = [s for s in stalls if any(s['witness_gap_ms'].values())]
-    result = {'nodes': 'plant, controller, reference, disturbance' if peers else 'plant alone',
+    nodes = 'plant, controller, reference, disturbance' if peers else 'plant alone'
+    if composed and peers:
+        nodes += ' (composed: one servo process)'
+    result = {'nodes': nodes,
               'host_steal_ms': sampler.total_ms(),
               'stalls_over_5_ms': long_stalls,
               'stalls_over_5_ms_every_witness_saw': sum(
@@ -248,6 +273,25 @@ def measure(duration, env, peers):
     return result
 
 
+def composed_summary(repeats, floors):
+    """Return the composed loop's targets against the timer floors of the same run."""
+    def median(values):
+        return sorted(values)[len(values) // 2]
+    missed = median([run['missed_percent'] for run in repeats])
+    floor = median([run['missed_percent'] for run in floors])
+    ages = [run.get('command_age_p99_periods', float('inf')) for run in repeats]
+    over_floor = missed / floor if floor > 0 else (0.0 if missed == 0 else float('inf'))
+    return {'timer_floor_repeats': floors, 'floor_missed_percent_median': floor,
+            'missed_percent_median': missed, 'missed_over_floor': over_floor,
+            'target_missed_over_floor': TARGET_COMPOSED_MISSED_OVER_FLOOR,
+            'meets_missed_target': over_floor <= TARGET_COMPOSED_MISSED_OVER_FLOOR,
+            'command_age_p99_periods': ages, 'command_age_p99_median': median(ages),
+            'target_command_age_p99': TARGET_COMPOSED_AGE_P99,
+            'meets_age_target': median(ages) <= TARGET_COMPOSED_AGE_P99,
+            'skipped_joint_states': [(run['controller_faults'] or {}).get(
+                'skipped_joint_states') for run in repeats]}
+
+
 def main():
     """Run the benchmark and write bench/results/realtime.json."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
@@ -259,14 +303,24 @@ def main():
                         help='runs of the full loop; the targets use their medians')
     parser.add_argument('--skip-plant-only', action='store_true',
                         help='do not also time the plant alone (the timer without load)')
+    parser.add_argument('--composed', action='store_true',
+                        help='the full loop as one servo process, against the timer floor '
+                             'measured before each repeat')
     opts = parser.parse_args()
+    if opts.composed and opts.output == parser.get_default('output'):
+        opts.output = os.path.join(RESULTS, 'realtime_composed.json')
     env = bench_env(opts.domain)
-    repeats = []
+    repeats, floors = [], []
     for repeat in range(opts.repeats):
-        repeats.append(measure(opts.duration, env, peers=True))
+        if opts.composed:
+            floors.append(timer_floor(opts.duration))
+            print(f"timer floor {repeat + 1}/{opts.repeats}: "
+                  f"{floors[-1]['missed_percent']:.3f} % missed", flush=True)
+        repeats.append(measure(opts.duration, env, peers=True, composed=opts.composed))
         print(f"full loop {repeat + 1}/{opts.repeats}: p99 "
               f"{repeats[-1]['period_error_p99_ms']:.3f} ms, "
-              f"{repeats[-1]['missed_percent']:.3f} % missed", flush=True)
+              f"{repeats[-1]['missed_percent']:.3f} % missed, command age p99 "
+              f"{repeats[-1].get('command_age_p99_periods')} periods", flush=True)
     by_missed = sorted(repeats, key=lambda run: run['missed_percent'])
     runs = {'full_loop': by_missed[len(by_missed) // 2]}  # the median run, in full
     if not opts.skip_plant_only:
@@ -303,6 +357,9 @@ def main():
         'steps_command_older_than_1_period': full.get('steps_command_older_than_1_period'),
         'runs': runs,
     }
+    if opts.composed:
+        result['composed'] = composed_summary(repeats, floors)
+        print(f"composed: {result['composed']}", flush=True)
     write_result(opts.output, result)
     for name, run in runs.items():
         print(f"bench_realtime {name}: period error p50 {run['period_error_p50_ms']:.3f} ms, "

@@ -1,22 +1,25 @@
 #!/usr/bin/env bash
 # The main job: the paper's three experiments, each with PID and PID+DOB, run over
 # ROS 2 with the real nodes (lockstep), recorded as MCAP bags, then the report.
-#   scripts/paper.sh [--overwrite] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
+#   scripts/paper.sh [--overwrite] [--composed] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
 # Lays out OUT/<experiment>/<pid|pid_dob>/ (bag directories) and OUT/report.md.
 # An OUT that is not empty is refused (exit 2) unless --overwrite, which replaces
 # the files the runs and the report write and keeps every other file in OUT.
 # --params-file FILE (repeatable) is passed to every run (scripts/run_experiment.sh -h):
 # its values override the package's; the report predicts from what each run recorded.
+# --composed runs each experiment's loop as one `servo` process (scripts/run_experiment.sh -h).
 # Without ROS_DOMAIN_ID it picks one free domain for all its runs (scripts/domain.sh).
 set -euo pipefail
 overwrite=()
+composed=()
 user_params=()
 positional=()
-usage() { echo "usage: $0 [--overwrite] [--params-file FILE]... [OUT]" >&2; exit 2; }
+usage() { echo "usage: $0 [--overwrite] [--composed] [--params-file FILE]... [OUT]" >&2; exit 2; }
 while [ $# -gt 0 ]; do
   arg=$1; shift
   case "$arg" in
     --overwrite) overwrite=(--overwrite) ;;
+    --composed) composed=(--composed) ;;
     --params-file)
       [ $# -gt 0 ] || { echo "paper.sh: --params-file needs a FILE" >&2; usage; }
       [ -f "$1" ] && [ -r "$1" ] || { echo "paper.sh: params file '$1' is not a readable file" >&2; exit 2; }
@@ -58,6 +61,7 @@ for experiment in "${experiments[@]}"; do
     echo "paper.sh: [$n/$total] $experiment / $controller ..."
     mkdir -p "$out/$experiment"
     bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} \
+      ${composed[@]+"${composed[@]}"} \
       ${user_params[@]+"${user_params[@]}"} "$experiment" \
       "$controller" "$out/$experiment/$controller" lockstep | sed 's/^/    /'
   done

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run one experiment over ROS 2 with the real nodes, no launch file:
-#   scripts/run_experiment.sh [--overwrite] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
+#   scripts/run_experiment.sh [--overwrite] [--composed] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
 # EXPERIMENT: step_disturbance | sine_disturbance | sine_tracking (config/experiments/)
 # CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
 # OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output
@@ -8,6 +8,9 @@
 # An OUT that is not empty, or an existing OUT.log, is refused (exit 2) unless --overwrite;
 # --overwrite replaces only the bag's metadata.yaml and *.mcap (the recorder's
 # overwrite) and OUT.log, every other file in OUT stays.
+# --composed: run plant, controller, reference and disturbance as one `servo` process
+# (four nodes, their control path by direct calls, every topic still on DDS); the recorder
+# stays a process of its own. Lockstep gives the same samples, faster.
 # --params-file FILE (repeatable): your own ROS 2 params file, given to every node after
 # the package's config/paper.yaml, controllers/CONTROLLER.yaml and experiments/EXPERIMENT.yaml,
 # so its values override theirs (node-sectioned: /plant, /controller, /reference,
@@ -19,16 +22,18 @@ set -euo pipefail
 set -m  # each background node in its own process group, so a signal reaches all of it
 
 usage() {
-  echo "usage: $0 [--overwrite] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
+  echo "usage: $0 [--overwrite] [--composed] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
   exit 2
 }
 overwrite=0
+composed=0
 positional=()
 user_params=()
 while [ $# -gt 0 ]; do
   arg=$1; shift
   case "$arg" in
     --overwrite) overwrite=1 ;;
+    --composed) composed=1 ;;
     --params-file|--params-file=*)
       if [ "$arg" = --params-file ]; then
         [ $# -gt 0 ] || { echo "run_experiment.sh: --params-file needs a FILE" >&2; usage; }
@@ -140,35 +145,54 @@ fi
 # In realtime the DOB estimates from the input the plant applied (joint state effort[0]):
 # commands arrive late or are held there, and the paper's structure (dob.input
 # commanded, the lockstep default) diverges from two steps of delay (docs/DELAY.md).
+wait_for_recorder() {  # the recorder has seen the publishers of the other nodes (ready file)
+  if [ "$recording" -eq 1 ]; then
+    for _ in $(seq 600); do
+      [ -f "$ready" ] && break
+      for i in "${!pids[@]}"; do
+        kill -0 "${pids[$i]}" 2>/dev/null || {
+          echo "run_experiment.sh: node ${names[$i]} died at start-up (see $log)" >&2; exit 1; }
+      done
+      sleep 0.05
+    done
+    [ -f "$ready" ] || { echo "run_experiment.sh: the recorder did not see the nodes within 30 s (see $log)" >&2; exit 1; }
+    rm -f "$ready"
+  fi
+}
 controller_args=()
 [ "$mode" = realtime ] && controller_args=(-p realtime_priority:=60 -p dob.input:=applied)
-start controller "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
-# The sources have a whole step to answer, the plant and the controller do not:
-# without a recorder, at a lower CPU priority they stay off the critical path
-# (~20 % more steps/s here). With one they would queue behind the busy recorder
-# (~15 % fewer), so then they keep the default priority.
-default_nice=19
-[ "$recording" -eq 1 ] && default_nice=0
-source_nice="${DOB_SERVO_SOURCE_NICE:-$default_nice}"
-start reference nice -n "$source_nice" "$venv/bin/reference" --ros-args "${params[@]}"
-start disturbance nice -n "$source_nice" "$venv/bin/disturbance" --ros-args "${params[@]}"
-if [ "$recording" -eq 1 ]; then
-  for _ in $(seq 600); do
-    [ -f "$ready" ] && break
-    for i in "${!pids[@]}"; do
-      kill -0 "${pids[$i]}" 2>/dev/null || {
-        echo "run_experiment.sh: node ${names[$i]} died at start-up (see $log)" >&2; exit 1; }
-    done
-    sleep 0.05
-  done
-  [ -f "$ready" ] || { echo "run_experiment.sh: the recorder did not see the nodes within 30 s (see $log)" >&2; exit 1; }
-  rm -f "$ready"
+plant_args=(-p "mode:=$mode" -p "wait_for_subscribers:=$js_subscribers"
+            -p "wait_for_clock_subscribers:=$clock_subscribers"
+            -p "wait_for_state_subscribers:=$state_subscribers")
+if [ "$composed" -eq 1 ]; then
+  # One process: the plant in it starts once the recorder has matched its topics.
+  # shellcheck disable=SC2086  # DOB_SERVO_PLANT_ARGS: words, as for the plant below
+  "$venv/bin/servo" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"} \
+    "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
+  plant_pid=$!
+  pids+=("$plant_pid"); names+=(servo)
+  wait_for_recorder
+  unset 'pids[-1]' 'names[-1]'
+else
+  start controller "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
+  # The sources have a whole step to answer, the plant and the controller do not:
+  # without a recorder, at a lower CPU priority they stay off the critical path
+  # (~20 % more steps/s here). With one they would queue behind the busy recorder
+  # (~15 % fewer), so then they keep the default priority.
+  default_nice=19
+  [ "$recording" -eq 1 ] && default_nice=0
+  source_nice="${DOB_SERVO_SOURCE_NICE:-$default_nice}"
+  start reference nice -n "$source_nice" "$venv/bin/reference" --ros-args "${params[@]}"
+  start disturbance nice -n "$source_nice" "$venv/bin/disturbance" --ros-args "${params[@]}"
+  wait_for_recorder
+  # shellcheck disable=SC2086
+  "$venv/bin/plant" --ros-args "${params[@]}" "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} \
+    >>"$log" 2>&1 &
+  plant_pid=$!
 fi
-"$venv/bin/plant" --ros-args "${params[@]}" -p "mode:=$mode" \
-  -p "wait_for_subscribers:=$js_subscribers" -p "wait_for_clock_subscribers:=$clock_subscribers" \
-  -p "wait_for_state_subscribers:=$state_subscribers" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
-plant_pid=$!
-echo "run_experiment.sh: $experiment/$controller ($mode), domain $ROS_DOMAIN_ID, log $log"
+form=""
+[ "$composed" -eq 1 ] && form=", composed"
+echo "run_experiment.sh: $experiment/$controller ($mode$form), domain $ROS_DOMAIN_ID, log $log"
 set +e
 wait "$plant_pid"
 plant_rc=$?

@@ -9,7 +9,7 @@ step() { printf '\nsetup.sh [%s/5] %s (%ds so far)\n' "$1" "$2" "$SECONDS"; }
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
-executables=(plant controller disturbance reference recorder player report dob-servo)
+executables=(plant controller disturbance reference servo recorder player report dob-servo)
 
 find_python() {
   local candidate

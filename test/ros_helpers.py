@@ -34,7 +34,7 @@ import threading
 import time
 
 from dob_servo.core.config import experiment_files, experiment_from_files
-from dob_servo.wire.topics import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
+from dob_servo.wire.topics import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, PLANT_STATE
 import numpy as np
 import yaml
 
@@ -336,11 +336,14 @@ class Loop:
         not seen by the simulator.
     exe_dir : Path, optional
         Where the executables are (``.venv/bin`` by default).
+    composed : bool, optional
+        Run the four nodes as one ``servo`` process (``nodes['plant']``, named
+        ``servo``); every node's extra arguments go to it.
 
     """
 
     def __init__(self, probe, workdir, experiment, variant, overrides=None, extra_args=None,
-                 exe_dir=BIN):
+                 exe_dir=BIN, composed=False):
         self.probe = probe
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -354,6 +357,8 @@ class Loop:
         self.name = f'{experiment}/{variant}'
         self.extra_args = extra_args or {}
         self.exe_dir = Path(exe_dir)
+        self.composed = composed
+        self.gate = None
         self.nodes = {}
 
     def ros_args(self, node, defaults=()):
@@ -370,15 +375,28 @@ class Loop:
     def start(self, timeout=PATIENCE):
         """Start the peers, wait until the probe sees the controller, then start the plant."""
         self.probe.reset()
+        plant_defaults = ['-p', 'wait_for_subscribers:=1', '-p', 'wait_for_clock_subscribers:=3']
+        if self.composed:
+            # One process, no peer to wait for before the plant: the plant waits for a
+            # reader of its state in the probe instead, matched with the probe's other readers.
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+            from std_msgs.msg import Float64MultiArray
+            self.gate = self.probe.node.create_subscription(
+                Float64MultiArray, PLANT_STATE, lambda msg: None,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            args = self.ros_args('plant', plant_defaults + ['-p', 'wait_for_state_subscribers:=1'])
+            for node in ('controller', 'reference', 'disturbance'):
+                args += self.extra_args.get(node, ())
+            self.nodes['plant'] = NodeProcess('servo', self.exe_dir / 'servo', args,
+                                              self.workdir)
+            return self
         for node in ('controller', 'reference', 'disturbance'):
             self.nodes[node] = NodeProcess(node, self.exe_dir / node, self.ros_args(node),
                                            self.workdir)
         self.probe.wait_for(lambda: self.probe.publisher_count() > 0, timeout,
                             'the controller state publisher', self.nodes.values())
-        self.nodes['plant'] = NodeProcess(
-            'plant', self.exe_dir / 'plant',
-            self.ros_args('plant', ['-p', 'wait_for_subscribers:=1',
-                                    '-p', 'wait_for_clock_subscribers:=3']), self.workdir)
+        self.nodes['plant'] = NodeProcess('plant', self.exe_dir / 'plant',
+                                          self.ros_args('plant', plant_defaults), self.workdir)
         return self
 
     def run(self, timeout=120.0):
@@ -410,6 +428,9 @@ class Loop:
         """Kill whatever still runs (by process group) and close the logs."""
         for proc in self.nodes.values():
             proc.close()
+        if self.gate is not None:
+            self.probe.node.destroy_subscription(self.gate)
+            self.gate = None
 
 
 def run_executable(exe, args, timeout=30.0, **env):

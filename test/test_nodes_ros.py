@@ -165,9 +165,13 @@ def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
 
 
 # -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
-def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops):
+# Composed (one servo process): the parameter services of /controller in it; its faster
+# loop runs longer, so that both sets land in the run.
+@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 4.0)],
+                         ids=['separate', 'composed'])
+def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, composed, duration):
     loop = loops(probe, experiment='sine_disturbance', variant='pid',
-                 overrides={'plant': {'duration': 2.0}}).start()
+                 overrides={'plant': {'duration': duration}}, composed=composed).start()
     plant = loop.nodes['plant']
     for when, value in ((300, True), (700, False)):
         probe.wait_for(lambda: probe.count() >= when, PATIENCE, f'{when} states', [plant])
@@ -258,7 +262,7 @@ def test_ros2_run_finds_every_executable():
         f'ament index prefix of dob_servo is {prefix}, expected {ros_helpers.VENV}'
     scripts = {ep.name for ep in distribution('dob_servo').entry_points
                if ep.group == 'console_scripts'}
-    executables = NODES + ('recorder', 'player')
+    executables = NODES + ('servo', 'recorder', 'player')
     assert set(executables) <= scripts, f'console scripts {sorted(scripts)} lack a node'
     for name in executables:
         path = prefix / 'lib' / 'dob_servo' / name

@@ -112,6 +112,9 @@ def run(args, cwd):
 
 
 HELP_CASES = [(executable, flag) for flag in ('--help', '-h') for executable in EXECUTABLES]
+#: The composed loop: the tables of its four nodes.
+SERVO_HELP_CASES = [('servo', flag) for flag in ('--help', '-h')]
+SERVO_NODES = ('plant', 'controller', 'reference', 'disturbance')
 DOB_SERVO_HELP_CASES = [(['bag', '--help'], 'usage'), (['bag', 'info', '--help'], 'usage'),
                         (['bag', 'recover', '--help'], 'usage'), (['params', '--help'], 'usage'),
                         (['params', 'controller'], 'dob.tau'), (['--help'], 'params')]
@@ -125,7 +128,7 @@ def help_runs(tmp_path_factory):
     Returns ``{case: (exit code, stdout + stderr, files left in its directory)}``; the
     processes are the real executables, only started side by side.
     """
-    commands = {case: [BIN / case[0], case[1]] for case in HELP_CASES}
+    commands = {case: [BIN / case[0], case[1]] for case in HELP_CASES + SERVO_HELP_CASES}
     commands.update({tuple(args): [BIN / 'dob-servo', *args] for args, _ in DOB_SERVO_HELP_CASES})
     started = {}
     for case, args in commands.items():
@@ -151,6 +154,21 @@ def test_help_prints_the_table_without_starting_ros(executable, flag, help_runs)
     # A started node logs "[INFO] [<time>] [<name>]: ..." (rclpy); help must not get there.
     assert '[INFO]' not in text and f'[{executable}]' not in text, \
         f'{executable} {flag} started a ROS node:\n{text}'
+
+
+@pytest.mark.parametrize('executable, flag', SERVO_HELP_CASES)
+def test_servo_help_prints_every_node_table_without_starting_ros(executable, flag, help_runs):
+    code, text, files = help_runs[(executable, flag)]
+    assert code == 0, f'servo {flag} exited {code}:\n{text}'
+    assert text.startswith('usage: servo'), f'servo: no usage line:\n{text}'
+    for node in SERVO_NODES:
+        section = text.split(f'parameters of /{node} ', 1)
+        assert len(section) == 2, f'servo {flag} has no table of /{node}:\n{text}'
+        missing = [p.name for p in NODE_PARAMETERS[node] if p.name not in section[1]]
+        assert missing == [], f'servo {flag}: the /{node} table lacks {missing}'
+    assert files == [], f'servo {flag} created {files}'
+    assert '[INFO]' not in text and '[servo]' not in text, \
+        f'servo {flag} started a ROS node:\n{text}'
 
 
 @pytest.mark.parametrize('args, word', DOB_SERVO_HELP_CASES)

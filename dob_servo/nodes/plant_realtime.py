@@ -171,6 +171,19 @@ class RealtimeStepper:
             if entry is not None:
                 self.early_disturbances.append((entry[1], entry[0]))
 
+    def hold_command(self, u, stamp_ns, received_ns):
+        """
+        Hold command `u` (V), stamped `stamp_ns`, received at `received_ns` (monotonic ns).
+
+        Callable from any thread (one tuple assignment): the composed ``servo``
+        hands the controller's commands in here directly.
+        """
+        self.held_command = (u, received_ns, stamp_ns)
+
+    def add_disturbance(self, d, stamp_ns):
+        """Queue disturbance `d` (V) for the step stamped `stamp_ns`; from any thread."""
+        self.early_disturbances.append((stamp_ns, d))
+
     def step(self, now):
         """
         Apply step k with the held command (watchdog-zeroed when stale) and publish.

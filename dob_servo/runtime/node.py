@@ -16,7 +16,10 @@
 The main of every dob_servo node: init, spin, shut down, exit code.
 
 Every console script (``plant``, ``controller``, ``reference``,
-``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``.
+``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``; a
+composition of several nodes in one process (``servo``) is a class with
+``COMPONENTS`` (the node classes, for ``--help`` and the params-file checks)
+and ``create_nodes()`` (the nodes, wired), run the same way.
 ``--help`` or ``-h`` (before any ``--ros-args``) prints the usage, the node's
 description and its parameter table and exits 0, without initialising ROS.
 
@@ -56,8 +59,8 @@ from ..core.errors import DobServoError
 from ..core.parameters import parameter_help
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
-           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'help_text', 'init_ros', 'make_executor',
-           'NodeExit', 'params_file_warnings', 'run_node', 'wants_help']
+           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'components', 'help_text', 'init_ros',
+           'make_executor', 'NodeExit', 'params_file_warnings', 'run_node', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -107,26 +110,36 @@ def wants_help(args):
     return False
 
 
+def components(node_class):
+    """Return the node classes `node_class` runs: its ``COMPONENTS``, or itself alone."""
+    return getattr(node_class, 'COMPONENTS', (node_class,))
+
+
 def help_text(node_class):
     """
-    Return the ``--help`` text of a node: usage, description, parameter table.
+    Return the ``--help`` text of a node: usage, description, parameter tables.
 
     The description is the first paragraph of the node module's docstring; the
-    table is the class's ``PARAMETERS`` (a ``core.parameters`` table).
+    table is the class's ``PARAMETERS`` (a ``core.parameters`` table), one per
+    component of a composition.
     """
     name = node_class.NODE_NAME
     doc = sys.modules[node_class.__module__].__doc__ or node_class.__doc__ or ''
     description = ' '.join(doc.strip().split('\n\n')[0].split())
+    tables = ''.join(
+        f'\nparameters of /{part.NODE_NAME} (set with -p or a params file section '
+        f'/{part.NODE_NAME}):\n{parameter_help(part.PARAMETERS)}\n'
+        for part in components(node_class))
     return (f'usage: {name} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...]]\n'
-            f'\n{description}\n\nparameters (set with -p or a params file section '
-            f'/{name}):\n{parameter_help(node_class.PARAMETERS)}\n')
+            f'\n{description}\n{tables}')
 
 
-def params_file_warnings(args, node_name):
+def params_file_warnings(args, node_names):
     """
     Return a warning for each name in the ``--params-file`` files of `args` no node knows.
 
-    Only the node's own section, ``/**`` and unknown node sections are checked
+    Only the sections of `node_names` (the nodes of the process), ``/**`` and
+    unknown node sections are checked
     (a section of another known node is that node's business). A file that
     cannot be read is left to ``rclpy.init`` to report.
     """
@@ -137,7 +150,7 @@ def params_file_warnings(args, node_name):
             sections = load_params_file(path)
         except DobServoError:
             continue
-        warnings += [f'{path}: {text}' for text in unknown_names(sections, (node_name,))]
+        warnings += [f'{path}: {text}' for text in unknown_names(sections, tuple(node_names))]
     return warnings
 
 
@@ -167,7 +180,8 @@ def run_node(node_class, args=None):
     if wants_help(argv):
         print(help_text(node_class), end='')
         return EXIT_OK
-    for warning in params_file_warnings(argv, node_class.NODE_NAME):
+    names = [part.NODE_NAME for part in components(node_class)]
+    for warning in params_file_warnings(argv, names):
         print(f'[{node_class.NODE_NAME}] warning: {warning}', file=sys.stderr, flush=True)
     try:
         return _run_node(node_class, args)
@@ -195,16 +209,16 @@ def init_ros(args, prefix, signal_handler_options):
     return True
 
 
-def destroy_and_shut_down(node, name, code):
+def destroy_and_shut_down(nodes, name, code):
     """
-    Destroy `node` (if any) and shut rclpy down, under the teardown watchdog.
+    Destroy `nodes` (a list) and shut rclpy down, under the teardown watchdog.
 
     If the middleware hangs in there (with the GIL held), the process still ends
     with `code` after :data:`~dob_servo.runtime.exit_signals.TEARDOWN_TIMEOUT` s
     (see :func:`~dob_servo.runtime.exit_signals.exit_if_teardown_hangs`).
     """
     watchdog = exit_if_teardown_hangs(name, code)
-    if node is not None:
+    for node in nodes:
         node.destroy_node()
     rclpy.try_shutdown()
     watchdog.cancel()
@@ -234,12 +248,15 @@ def _run_node(node_class, args):
         options = SignalHandlerOptions.ALL
     if not init_ros(args, f'[{name}]', options):
         return EXIT_USER_ERROR
-    node = None
+    nodes = []
     code = EXIT_OK
     try:
-        node = node_class()
+        create = getattr(node_class, 'create_nodes', None)
+        nodes = create() if create is not None else [node_class()]
+        node = nodes[0]
         executor = make_executor(stepped)
-        executor.add_node(node)
+        for part in nodes:
+            executor.add_node(part)
         if stepped:
             while not stop.raised and not node.done and rclpy.ok():
                 node.run_once(executor)
@@ -266,9 +283,10 @@ def _run_node(node_class, args):
     finally:
         if not stepped:
             ignore_stop_signals()
-        code = _shut_down(node, name, code)
+        for part in nodes:
+            code = _shut_down(part, part.NODE_NAME, code)
         ignore_stop_signals()
-        destroy_and_shut_down(node, name, code)
+        destroy_and_shut_down(nodes, name, code)
     return code
 
 

@@ -1,0 +1,109 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The composed loop, ``servo``: four nodes in one process, the control path by direct calls.
+
+Real processes over DDS (``ros_helpers``): the controller states come from
+this process's rclpy subscription, the reference values from
+``dob_servo.core.simulate.simulate`` on the same params files; the realtime run
+goes through ``scripts/run_experiment.sh --composed`` with the recorder, and is
+read back from its bag and the plant's ``stats_file``.
+"""
+
+import json
+import os
+import subprocess
+
+from dob_servo.bag.series import load_run
+from dob_servo.core.simulate import simulate
+import numpy as np
+import pytest
+
+import ros_helpers
+from ros_helpers import FIELD, Loop, PATIENCE, REPO
+from test_nodes_ros import assert_matches
+
+rclpy = pytest.importorskip('rclpy')
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+#: Periods of command age the composed realtime loop may reach at p99 on an idle host:
+#: 0 is the answer within the period; a busy host delays some answers by a period or two.
+COMPOSED_AGE_P99 = 3
+
+
+@pytest.fixture(scope='module')
+def probe():
+    test_probe = ros_helpers.Probe()
+    yield test_probe
+    test_probe.close()
+
+
+@pytest.fixture
+def loops(tmp_path):
+    started = []
+
+    def make(*args, **kwargs):
+        loop = Loop(*args, workdir=tmp_path / f'run{len(started)}', composed=True, **kwargs)
+        started.append(loop)
+        return loop
+    yield make
+    for loop in started:
+        loop.close()
+
+
+@pytest.mark.parametrize('experiment,variant', [('step_disturbance', 'pid_dob'),
+                                                ('sine_disturbance', 'pid_dob')])
+def test_composed_lockstep_equals_offline_simulator(probe, loops, experiment, variant):
+    loop = loops(probe, experiment=experiment, variant=variant,
+                 overrides={'plant': {'duration': 1.0}, 'disturbance': {'start_time': 0.5}}
+                 if experiment == 'step_disturbance' else {'plant': {'duration': 1.0}})
+    states = loop.run()
+    codes = loop.stop()
+    out = loop.nodes['plant'].output()
+    assert codes['plant'] == 0 and 'Traceback' not in out, f'servo failed:\n{out}'
+    assert_matches(states, simulate(loop.experiment()), f'composed {experiment}/{variant}')
+    # Every message between the four went by direct call: none came late over DDS.
+    # (Runtime parameters of the composed /controller: test_nodes_ros, composed case.)
+    assert "'stale': 0" in out, f'the plant saw stale inputs (a DDS copy too):\n{out}'
+
+
+def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_path):
+    """run_experiment.sh --composed ... realtime: |y| < 0.1 rad past 1 s, command age p99."""
+    override = tmp_path / 'short.yaml'
+    override.write_text('/plant:\n  ros__parameters:\n    duration: 4.0\n', encoding='utf-8')
+    stats_file = tmp_path / 'plant_stats.json'
+    bag = tmp_path / 'bag'
+    env = ros_helpers.node_env(DOB_SERVO_PLANT_ARGS=f'-p stats_file:={stats_file}')
+    result = subprocess.run(
+        ['bash', str(REPO / 'scripts' / 'run_experiment.sh'), '--composed', '--params-file',
+         str(override), 'sine_disturbance', 'pid_dob', str(bag), 'realtime'],
+        env=env, capture_output=True, text=True, timeout=4 * PATIENCE)
+    log = (tmp_path / 'bag.log').read_text(encoding='utf-8', errors='replace') \
+        if (tmp_path / 'bag.log').exists() else ''
+    assert result.returncode == 0, \
+        f'run_experiment.sh --composed failed:\n{result.stdout}{result.stderr}\n{log}'
+    assert 'composed' in result.stdout, f'not a composed run:\n{result.stdout}'
+    run = load_run(bag)
+    t, y = np.asarray(run.controller['t']), np.asarray(run.controller['y'])
+    assert t.size > 3000, f'{t.size} controller states in the bag of a 4-s run'
+    assert np.all(np.isfinite(y)), 'non-finite y in a composed realtime run'
+    worst = float(np.max(np.abs(y[t >= 1.0])))
+    assert worst < 0.1, f'|y| reached {worst:.3g} rad past 1 s in the composed realtime loop'
+    stats = json.loads(stats_file.read_text(encoding='utf-8'))
+    age = stats['command_age_p99_periods']
+    load = os.getloadavg()[0]
+    assert age <= COMPOSED_AGE_P99, (
+        f'command age p99 {age} periods > {COMPOSED_AGE_P99} (counts '
+        f"{stats['command_age_counts']}, load average {load:.1f})")
