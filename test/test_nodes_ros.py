@@ -114,14 +114,25 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize('experiment,variant,overrides', CASES,
-                         ids=[f'{c[0]}-{c[1]}' for c in CASES])
-def test_lockstep_run_equals_offline_simulator(probe, loops, experiment, variant, overrides):
-    loop = loops(probe, experiment=experiment, variant=variant, overrides=overrides)
+#: Every case as separate processes, the DOB cases also composed (one servo process).
+RUNS = [(*case, False) for case in CASES] + [(*case, True) for case in CASES
+                                             if case[1] == 'pid_dob']
+
+
+@pytest.mark.parametrize('experiment,variant,overrides,composed', RUNS,
+                         ids=[f'{c[0]}-{c[1]}' + ('-composed' if c[3] else '') for c in RUNS])
+def test_lockstep_run_equals_offline_simulator(probe, loops, experiment, variant, overrides,
+                                               composed):
+    loop = loops(probe, experiment=experiment, variant=variant, overrides=overrides,
+                 composed=composed)
     states = loop.run()
     codes = loop.stop()
-    for name in ('controller', 'reference', 'disturbance'):
-        assert_clean_exit(loop.nodes[name], codes[name], f'{loop.name} SIGINT after the run')
+    for name, code in codes.items():
+        assert_clean_exit(loop.nodes[name], code, f'{loop.name} SIGINT after the run')
+    if composed:
+        # Every message between the four went by direct call: none came late over DDS.
+        out = loop.nodes['plant'].output()
+        assert "'stale': 0" in out, f'the composed plant saw stale inputs:\n{out}'
     result = simulate(loop.experiment())
     assert np.ptp(result.u) > 0.5, f'{loop.name}: the reference run does not move u'
     assert_matches(states, result, loop.name)
@@ -167,7 +178,7 @@ def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
 # -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
 # Composed (one servo process): the parameter services of /controller in it; its faster
 # loop runs longer, so that both sets land in the run.
-@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 4.0)],
+@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 8.0)],
                          ids=['separate', 'composed'])
 def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, composed, duration):
     loop = loops(probe, experiment='sine_disturbance', variant='pid',

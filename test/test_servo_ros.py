@@ -13,13 +13,12 @@
 # limitations under the License.
 
 """
-The composed loop, ``servo``: four nodes in one process, the control path by direct calls.
+The composed loop ``servo`` in realtime: four nodes in one process, control path by direct call.
 
-Real processes over DDS (``ros_helpers``): the controller states come from
-this process's rclpy subscription, the reference values from
-``dob_servo.core.simulate.simulate`` on the same params files; the realtime run
-goes through ``scripts/run_experiment.sh --composed`` with the recorder, and is
-read back from its bag and the plant's ``stats_file``.
+The run goes through ``scripts/run_experiment.sh --composed`` with the
+recorder (real processes over DDS) and is read back from its bag and the
+plant's ``stats_file``. Composed lockstep against the offline simulator and the
+runtime parameters of the composed /controller: ``test_nodes_ros.py``.
 """
 
 import json
@@ -27,13 +26,11 @@ import os
 import subprocess
 
 from dob_servo.bag.series import load_run
-from dob_servo.core.simulate import simulate
 import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import FIELD, Loop, PATIENCE, REPO
-from test_nodes_ros import assert_matches
+from ros_helpers import PATIENCE, REPO
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -41,42 +38,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #: Periods of command age the composed realtime loop may reach at p99 on an idle host:
 #: 0 is the answer within the period; a busy host delays some answers by a period or two.
 COMPOSED_AGE_P99 = 3
-
-
-@pytest.fixture(scope='module')
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
-
-
-@pytest.fixture
-def loops(tmp_path):
-    started = []
-
-    def make(*args, **kwargs):
-        loop = Loop(*args, workdir=tmp_path / f'run{len(started)}', composed=True, **kwargs)
-        started.append(loop)
-        return loop
-    yield make
-    for loop in started:
-        loop.close()
-
-
-@pytest.mark.parametrize('experiment,variant', [('step_disturbance', 'pid_dob'),
-                                                ('sine_disturbance', 'pid_dob')])
-def test_composed_lockstep_equals_offline_simulator(probe, loops, experiment, variant):
-    loop = loops(probe, experiment=experiment, variant=variant,
-                 overrides={'plant': {'duration': 1.0}, 'disturbance': {'start_time': 0.5}}
-                 if experiment == 'step_disturbance' else {'plant': {'duration': 1.0}})
-    states = loop.run()
-    codes = loop.stop()
-    out = loop.nodes['plant'].output()
-    assert codes['plant'] == 0 and 'Traceback' not in out, f'servo failed:\n{out}'
-    assert_matches(states, simulate(loop.experiment()), f'composed {experiment}/{variant}')
-    # Every message between the four went by direct call: none came late over DDS.
-    # (Runtime parameters of the composed /controller: test_nodes_ros, composed case.)
-    assert "'stale': 0" in out, f'the plant saw stale inputs (a DDS copy too):\n{out}'
 
 
 def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_path):
