@@ -138,7 +138,9 @@ def help_runs(tmp_path_factory):
                                                stderr=subprocess.STDOUT))
     runs = {}
     for case, (cwd, proc) in started.items():
-        out, _ = proc.communicate(timeout=60)
+        # A guard against a hang, not a timing: 22 imports of rclpy, numpy and scipy at
+        # once on a 2-core host shared with others took over 60 s (load average 40).
+        out, _ = proc.communicate(timeout=300)
         runs[case] = (proc.returncode, out, sorted(cwd.iterdir()))
     return runs
 
