@@ -176,9 +176,10 @@ def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
 
 
 # -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
-# Composed (one servo process): the parameter services of /controller in it; its faster
-# loop runs longer, so that both sets land in the run.
-@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 8.0)],
+# Composed (one servo process): the parameter services of /controller in it. Its faster
+# loop runs 3 s, so that both sets land in the run; not longer: a loaded probe falls
+# more than the writers' 1000 samples of history behind a long fast run and loses some.
+@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 3.0)],
                          ids=['separate', 'composed'])
 def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, composed, duration):
     loop = loops(probe, experiment='sine_disturbance', variant='pid',
