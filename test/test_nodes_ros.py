@@ -114,14 +114,25 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize('experiment,variant,overrides', CASES,
-                         ids=[f'{c[0]}-{c[1]}' for c in CASES])
-def test_lockstep_run_equals_offline_simulator(probe, loops, experiment, variant, overrides):
-    loop = loops(probe, experiment=experiment, variant=variant, overrides=overrides)
+#: Every case as separate processes, the DOB cases also composed (one servo process).
+RUNS = [(*case, False) for case in CASES] + [(*case, True) for case in CASES
+                                             if case[1] == 'pid_dob']
+
+
+@pytest.mark.parametrize('experiment,variant,overrides,composed', RUNS,
+                         ids=[f'{c[0]}-{c[1]}' + ('-composed' if c[3] else '') for c in RUNS])
+def test_lockstep_run_equals_offline_simulator(probe, loops, experiment, variant, overrides,
+                                               composed):
+    loop = loops(probe, experiment=experiment, variant=variant, overrides=overrides,
+                 composed=composed)
     states = loop.run()
     codes = loop.stop()
-    for name in ('controller', 'reference', 'disturbance'):
-        assert_clean_exit(loop.nodes[name], codes[name], f'{loop.name} SIGINT after the run')
+    for name, code in codes.items():
+        assert_clean_exit(loop.nodes[name], code, f'{loop.name} SIGINT after the run')
+    if composed:
+        # Every message between the four went by direct call: none came late over DDS.
+        out = loop.nodes['plant'].output()
+        assert "'stale': 0" in out, f'the composed plant saw stale inputs:\n{out}'
     result = simulate(loop.experiment())
     assert np.ptp(result.u) > 0.5, f'{loop.name}: the reference run does not move u'
     assert_matches(states, result, loop.name)
@@ -165,9 +176,14 @@ def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
 
 
 # -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
-def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops):
+# Composed (one servo process): the parameter services of /controller in it. Its faster
+# loop runs 3 s, so that both sets land in the run; not longer: a loaded probe falls
+# more than the writers' 1000 samples of history behind a long fast run and loses some.
+@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 3.0)],
+                         ids=['separate', 'composed'])
+def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, composed, duration):
     loop = loops(probe, experiment='sine_disturbance', variant='pid',
-                 overrides={'plant': {'duration': 2.0}}).start()
+                 overrides={'plant': {'duration': duration}}, composed=composed).start()
     plant = loop.nodes['plant']
     for when, value in ((300, True), (700, False)):
         probe.wait_for(lambda: probe.count() >= when, PATIENCE, f'{when} states', [plant])
@@ -260,7 +276,7 @@ def test_ros2_run_finds_every_executable():
         f'ament index prefix of dob_servo is {prefix}, expected {ros_helpers.VENV}'
     scripts = {ep.name for ep in distribution('dob_servo').entry_points
                if ep.group == 'console_scripts'}
-    executables = NODES + ('recorder', 'player')
+    executables = NODES + ('servo', 'recorder', 'player')
     assert set(executables) <= scripts, f'console scripts {sorted(scripts)} lack a node'
     for name in executables:
         path = prefix / 'lib' / 'dob_servo' / name

@@ -131,4 +131,4 @@ def test_a_node_section_value_hidden_by_the_wildcard_is_refused(tmp_path):
     args = ['controller', '--strict', '--ros-args', '--params-file', str(paper_yaml),
             '--params-file', str(mine)]
     assert runtime_node.run_node(ControllerNode, args) == 2, 'strict: exit 2'
-    assert runtime_node.params_file_warnings(args, 'controller') == found, 'node warning'
+    assert runtime_node.params_file_warnings(args, ['controller']) == found, 'node warning'

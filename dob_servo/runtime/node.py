@@ -16,7 +16,10 @@
 The main of every dob_servo node: init, spin, shut down, exit code.
 
 Every console script (``plant``, ``controller``, ``reference``,
-``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``.
+``disturbance``, ``recorder``, ``player``) is ``run_node(NodeClass)``; a
+composition of several nodes in one process (``servo``) is a class with
+``COMPONENTS`` (the node classes, for ``--help`` and the params-file checks)
+and ``create_nodes()`` (the nodes, wired), run the same way.
 ``--help`` or ``-h`` (before any ``--ros-args``) prints the usage, the node's
 description and its parameter table and exits 0, without initialising ROS.
 A name in a ``--params-file`` that no node knows is a warning; with ``--strict``
@@ -58,9 +61,9 @@ from ..core.errors import DobServoError
 from ..core.parameters import parameter_help
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
-           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'help_text', 'init_ros', 'make_executor',
-           'NodeExit', 'params_file_warnings', 'run_node', 'STRICT_VARIABLE', 'strict_mode',
-           'wants_help']
+           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'components', 'help_text', 'init_ros',
+           'make_executor', 'NodeExit', 'params_file_warnings', 'run_node', 'STRICT_VARIABLE',
+           'strict_mode', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -112,31 +115,40 @@ def wants_help(args):
     return False
 
 
+def components(node_class):
+    """Return the node classes `node_class` runs: its ``COMPONENTS``, or itself alone."""
+    return getattr(node_class, 'COMPONENTS', (node_class,))
+
+
 def help_text(node_class):
     """
-    Return the ``--help`` text of a node: usage, description, parameter table.
+    Return the ``--help`` text of a node: usage, description, parameter tables.
 
     The description is the first paragraph of the node module's docstring; the
-    table is the class's ``PARAMETERS`` (a ``core.parameters`` table).
+    table is the class's ``PARAMETERS`` (a ``core.parameters`` table), one per
+    component of a composition.
     """
     name = node_class.NODE_NAME
     doc = sys.modules[node_class.__module__].__doc__ or node_class.__doc__ or ''
     description = ' '.join(doc.strip().split('\n\n')[0].split())
+    tables = ''.join(
+        f'\nparameters of /{part.NODE_NAME} (set with -p or a params file section '
+        f'/{part.NODE_NAME}):\n{parameter_help(part.PARAMETERS)}\n'
+        for part in components(node_class))
     return (f'usage: {name} [-h] [--strict] '
             f'[--ros-args [-p NAME:=VALUE ...] [--params-file FILE ...]]\n'
-            f'\n{description}\n\nparameters (set with -p or a params file section '
-            f'/{name}):\n{parameter_help(node_class.PARAMETERS)}\n')
+            f'\n{description}\n{tables}')
 
 
-def params_file_warnings(args, node_name):
+def params_file_warnings(args, node_names):
     """
     Return a warning for each name in the ``--params-file`` files of `args` no node knows.
 
-    Only the node's own section, ``/**`` and unknown node sections are checked
-    (a section of another known node is that node's business), and values of
-    the node's section that a later-applied ``/**`` overrides
-    (``core.config.overridden_names``). A file that cannot be read is left to
-    ``rclpy.init`` to report.
+    Only the sections of `node_names` (the nodes of the process), ``/**`` and
+    unknown node sections are checked (a section of another known node is that
+    node's business), and values of those sections that a later-applied ``/**``
+    overrides (``core.config.overridden_names``). A file that cannot be read is
+    left to ``rclpy.init`` to report.
     """
     paths = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
     warnings = []
@@ -147,8 +159,8 @@ def params_file_warnings(args, node_name):
         except DobServoError:
             continue
         readable.append(path)
-        warnings += [f'{path}: {text}' for text in unknown_names(sections, (node_name,))]
-    return warnings + overridden_names(readable, (node_name,))
+        warnings += [f'{path}: {text}' for text in unknown_names(sections, tuple(node_names))]
+    return warnings + overridden_names(readable, tuple(node_names))
 
 
 def strict_mode(args):
@@ -188,7 +200,8 @@ def run_node(node_class, args=None):
     if wants_help(argv):
         print(help_text(node_class), end='')
         return EXIT_OK
-    warnings = params_file_warnings(argv, node_class.NODE_NAME)
+    names = [part.NODE_NAME for part in components(node_class)]
+    warnings = params_file_warnings(argv, names)
     if warnings and strict_mode(argv):
         print(f'[{node_class.NODE_NAME}] error: params file (strict): '
               + '; '.join(warnings), file=sys.stderr, flush=True)
@@ -221,16 +234,16 @@ def init_ros(args, prefix, signal_handler_options):
     return True
 
 
-def destroy_and_shut_down(node, name, code):
+def destroy_and_shut_down(nodes, name, code):
     """
-    Destroy `node` (if any) and shut rclpy down, under the teardown watchdog.
+    Destroy `nodes` (a list) and shut rclpy down, under the teardown watchdog.
 
     If the middleware hangs in there (with the GIL held), the process still ends
     with `code` after :data:`~dob_servo.runtime.exit_signals.TEARDOWN_TIMEOUT` s
     (see :func:`~dob_servo.runtime.exit_signals.exit_if_teardown_hangs`).
     """
     watchdog = exit_if_teardown_hangs(name, code)
-    if node is not None:
+    for node in nodes:
         node.destroy_node()
     rclpy.try_shutdown()
     watchdog.cancel()
@@ -260,12 +273,15 @@ def _run_node(node_class, args):
         options = SignalHandlerOptions.ALL
     if not init_ros(args, f'[{name}]', options):
         return EXIT_USER_ERROR
-    node = None
+    nodes = []
     code = EXIT_OK
     try:
-        node = node_class()
+        create = getattr(node_class, 'create_nodes', None)
+        nodes = create() if create is not None else [node_class()]
+        node = nodes[0]
         executor = make_executor(stepped)
-        executor.add_node(node)
+        for part in nodes:
+            executor.add_node(part)
         if stepped:
             while not stop.raised and not node.done and rclpy.ok():
                 node.run_once(executor)
@@ -292,9 +308,10 @@ def _run_node(node_class, args):
     finally:
         if not stepped:
             ignore_stop_signals()
-        code = _shut_down(node, name, code)
+        for part in nodes:
+            code = _shut_down(part, part.NODE_NAME, code)
         ignore_stop_signals()
-        destroy_and_shut_down(node, name, code)
+        destroy_and_shut_down(nodes, name, code)
     return code
 
 
