@@ -62,24 +62,19 @@ class IntraProcess:
     a delivery runs, queued behind it (so the lockstep loop runs as a loop, not
     as a recursion). A message published in another thread (the realtime
     plant's stepping thread) replaces any one of its kind still waiting and
-    wakes the executor; the replaced one is counted in `skipped`.
+    wakes the executor (the realtime controller counts the joint states so
+    skipped from the gaps of the stamps it answers, ``skipped_joint_states``).
 
     Parameters
     ----------
     node : rclpy.node.Node
         The node that owns the guard condition waking the executor.
-    skipped : dict
-        A fault-counter dict; ``skipped[SKIPPED_KEY]`` counts the replaced messages.
 
     """
 
-    SKIPPED_KEY = 'skipped_joint_states'
-
-    def __init__(self, node, skipped):
+    def __init__(self, node):
         self.queue = deque()
         self.newest = deque(maxlen=1)  # append and popleft are atomic across threads
-        self.skipped = skipped
-        self.skipped[self.SKIPPED_KEY] = 0
         self.delivering = False
         self.wake = node.create_guard_condition(self.deliver)
 
@@ -91,8 +86,6 @@ class IntraProcess:
 
     def post_newest(self, callbacks, msg):
         """Hand `msg` over from any thread, replacing the one waiting; wake the executor."""
-        if self.newest:
-            self.skipped[self.SKIPPED_KEY] += 1
         self.newest.append((callbacks, msg))
         self.wake.trigger()
 
@@ -208,7 +201,7 @@ def compose(plant, controller, reference, disturbance):
     Called once, after the nodes are built and before the executor has them.
     """
     realtime = plant.mode == 'realtime'
-    intra = IntraProcess(controller, controller.faults)
+    intra = IntraProcess(controller)
     sources = (reference, disturbance)
     local_joint_states = _replace_subscription(controller, 'js_sub')
     for source in sources:
