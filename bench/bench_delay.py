@@ -57,6 +57,9 @@ def measure(max_delay, seeds, random_bound):
     from dob_servo.core.stability import sampled_loop_spectral_radius
     pid = paper_experiment('sine_disturbance', 'pid')
     dob = paper_experiment('sine_disturbance', 'pid_dob')
+    # The raw DOB structures: the supervisor would switch a divergent one off.
+    dob = dataclasses.replace(dob, controller=dob.controller.with_changes(
+        supervisor_enabled=False))
     plant = dob.plant.model()
 
     def ratio(amplitude_pid, amplitude):

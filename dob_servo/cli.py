@@ -39,6 +39,7 @@ from .core.errors import DobServoError
 from .core.parameters import NODE_PARAMETERS, parameter_help, parameters_markdown
 from .core.simulate import simulate
 from .core.stability import check_sampled_stability
+from .core.supervisor import FAULT_NAMES
 
 __all__ = ['main', 'params_main', 'simulate_main']
 
@@ -59,8 +60,9 @@ def simulate_main(argv=None):
                         choices=list(CONTROLLER_VARIANTS) + ['both'])
     parser.add_argument('--params-file', action='append', default=[],
                         help='extra ROS 2 params file applied after the experiment files')
-    parser.add_argument('--delay', type=int, default=0, metavar='N',
-                        help='constant command delay (steps)')
+    parser.add_argument('--delay', type=int, metavar='N',
+                        help="constant command delay (steps; default: the plant's "
+                             'command_delay of the params files, 0)')
     parser.add_argument('--random-delay', type=int, default=0, metavar='MAX',
                         help='further random command delay of 0..MAX steps per command')
     parser.add_argument('--seed', type=int, default=0, help='seed of the random delay')
@@ -80,16 +82,20 @@ def simulate_main(argv=None):
             for variant in variants:
                 files = experiment_files(experiment, variant) + args.params_file
                 config = experiment_from_files(files, f'{experiment}/{variant}')
+                delay = config.delay_steps if args.delay is None else args.delay
                 config = dataclasses.replace(
                     config, controller=config.controller.with_changes(**controller_changes),
-                    delay_steps=args.delay, random_delay=args.random_delay,
+                    delay_steps=delay, random_delay=args.random_delay,
                     delay_seed=args.seed)
-                for delay in range(args.delay, args.delay + args.random_delay + 1):
-                    check_sampled_stability(config.controller, delay, config.plant.model())
+                for steps in range(delay, delay + args.random_delay + 1):
+                    check_sampled_stability(config.controller, steps, config.plant.model())
                 result = simulate(config)
+                tripped = np.flatnonzero(result.supervisor_fault)
                 rows.append({
                     'experiment': experiment, 'controller': variant,
-                    'delay_steps': args.delay, 'random_delay': args.random_delay,
+                    'delay_steps': delay, 'random_delay': args.random_delay,
+                    'supervisor_fault': int(np.max(result.supervisor_fault, initial=0)),
+                    'supervisor_trip_t': float(result.t[tripped[0]]) if tripped.size else None,
                     'peak_y': float(np.max(result.y)),
                     'amplitude_y_after_4s': _amplitude(result.y, result.t, 4.0),
                     'rms_error_after_4s': float(np.sqrt(np.mean(result.error[result.t >= 4.0]
@@ -99,11 +105,15 @@ def simulate_main(argv=None):
     except DobServoError as error:
         print(f'dob-servo simulate: {error}', file=sys.stderr)
         return 2
-    header = ('experiment', 'controller', 'peak y', 'amp y (t>4s)', 'rms e (t>4s)', 'peak |u|')
-    print('{:18} {:10} {:>10} {:>13} {:>13} {:>9}'.format(*header))
+    header = ('experiment', 'controller', 'peak y', 'amp y (t>4s)', 'rms e (t>4s)', 'peak |u|',
+              'supervisor')
+    print('{:18} {:10} {:>10} {:>13} {:>13} {:>9}  {}'.format(*header))
     for row in rows:
+        trip = row['supervisor_trip_t']
+        supervisor = ('ok' if trip is None else
+                      f"{FAULT_NAMES[row['supervisor_fault']]} (tripped at t={trip:.3f} s)")
         print('{experiment:18} {controller:10} {peak_y:10.5f} {amplitude_y_after_4s:13.6f} '
-              '{rms_error_after_4s:13.6f} {peak_abs_u:9.2f}'.format(**row))
+              '{rms_error_after_4s:13.6f} {peak_abs_u:9.2f}  '.format(**row) + supervisor)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as handle:
             json.dump(rows, handle, indent=2)

@@ -35,7 +35,11 @@ import numpy as np
 import pytest
 
 PID = paper_experiment('sine_disturbance', 'pid')
-DOB = paper_experiment('sine_disturbance', 'pid_dob')
+# The raw structures, without the supervisor (it would catch the divergent ones:
+# test/test_supervisor.py).
+_PAPER_DOB = paper_experiment('sine_disturbance', 'pid_dob')
+DOB = dataclasses.replace(_PAPER_DOB,
+                          controller=_PAPER_DOB.controller.with_changes(supervisor_enabled=False))
 APPLIED = dataclasses.replace(DOB.controller, dob_input='applied')
 
 

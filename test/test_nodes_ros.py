@@ -184,17 +184,24 @@ def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops):
     assert flag[flips[0]] == 1.0 and flag[flips[1]] == 0.0, 'flips in the wrong direction'
     assert 300 <= flips[0] < flips[1], f'flip steps {flips}: the first one precedes the set'
 
-    u, delta = states[:, FIELD['u']], states[:, FIELD['delta']]
-    du = np.diff(u)
-    for k in flips:
-        jump = abs(du[k - 1])
-        neighbours = max(abs(du[k - 2]), abs(du[k]))
-        assert jump <= 2.0 * neighbours, (f'bump at k={k}: |u_k - u_k-1| = {jump:.3e} vs '
-                                          f'neighbouring increments {neighbours:.3e}')
-        # Without bumpless transfer u would jump by the estimate delta (1-3 V here);
-        # a normal step changes u by about 1 % of it, depending on where the switch lands.
-        assert jump <= 0.1 * abs(delta[k - 1]), \
-            f'bump at k={k}: {jump:.3e} V against delta {delta[k - 1]:.3e} V'
+    # Bumpless transfer, exactly, wherever the switch lands: beyond its Euler step
+    # (ki dt e_k-1) the integral takes over the estimate, +delta_k-1 when the DOB comes on
+    # and -delta_k-1 when it goes off, so u_k - u_k-1 is one step of the loop: the change
+    # of the rest of u_r plus that of delta. Without it u jumps by delta_k-1 itself (0-3 V;
+    # a bound relative to delta failed near the disturbance's zero crossings, where delta
+    # is small and its rate, which the switch doubles for a step, largest).
+    u, delta, u_r = states[:, FIELD['u']], states[:, FIELD['delta']], states[:, FIELD['u_r']]
+    i, error = states[:, FIELD['i']], states[:, FIELD['error']]
+    ki_dt = loop.experiment().controller.ki * loop.experiment().plant.sample_time
+    for k, sign in zip(flips, (1.0, -1.0)):
+        absorbed = i[k] - i[k - 1] - ki_dt * error[k - 1]
+        assert abs(absorbed - sign * delta[k - 1]) <= 1e-9, (
+            f'switch at k={k}: the integral took over {absorbed:.6e} V, the estimate in use '
+            f'was {sign * delta[k - 1]:.6e} V')
+        rest = abs(u_r[k] - absorbed - u_r[k - 1]) + abs(delta[k] - delta[k - 1])
+        jump = abs(u[k] - u[k - 1])
+        assert jump <= rest + 1e-9, (f'bump at k={k}: |u_k - u_k-1| = {jump:.3e} V, one step of '
+                                     f'the loop is {rest:.3e} V')
 
     toggles = {flips[0]: True, flips[1]: False}
 

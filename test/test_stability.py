@@ -72,7 +72,9 @@ def test_full_loop_radius_matches_the_simulated_growth(changes, expected):
     radius = sampled_loop_spectral_radius(config, 0, P)
     np.testing.assert_allclose(radius, expected, atol=1e-5, err_msg=f'radius for {changes}')
     if radius > 1.0:
-        result = simulate(ExperimentConfig(controller=config,
+        # The raw loop: the supervisor would switch this DOB off (test_supervisor.py).
+        raw = config.with_changes(supervisor_enabled=False)
+        result = simulate(ExperimentConfig(controller=raw,
                                            reference={'profile': 'step', 'amplitude': 1.0}),
                           steps=3000)
         envelope = [np.max(np.abs(result.y[k - 100:k] - 1.0)) for k in (2000, 3000)]

@@ -270,7 +270,8 @@ class ExperimentConfig:
     ----------
     delay_steps : int
         Constant command delay (steps) between controller and plant
-        (:class:`~dob_servo.core.delay.CommandDelay`).
+        (:class:`~dob_servo.core.delay.CommandDelay`); from params files, the
+        plant's ``command_delay``.
     random_delay : int
         If > 0, each command is delayed by a further 0..random_delay steps,
         drawn with `delay_seed`.
@@ -307,6 +308,7 @@ def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> Ex
         controller=controller_config_from_params(params['controller']),
         reference=profile_spec(params['reference']),
         disturbance=profile_spec(params['disturbance']),
+        delay_steps=int(params['plant'].get('command_delay', 0)),
     )
 
 

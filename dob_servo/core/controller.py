@@ -23,7 +23,7 @@ by integral re-initialisation).
 
 from dataclasses import dataclass, field, fields, replace
 import math
-from typing import Any, Optional, Tuple
+from typing import Any, Callable, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,6 +37,9 @@ from .paper import (PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN, PAPER_NOMIN
                     SERVO_DERIVATIVE_FILTER_TIME)
 from .pid import AntiWindup, Pid, PidGains
 from .qfilter import check_realizable, umeno_hori
+from .supervisor import DOB_OFF, FAULT_NAMES, HOLD, NO_FAULT, SAFE_COMMAND, Supervisor
+from .supervisor import SupervisorLimits
+from .timebase import step_time
 from .xferfcn import TransferFunction
 
 __all__ = ['ControllerConfig', 'ControllerOutput', 'ServoController']
@@ -79,6 +82,11 @@ class ControllerConfig:
     dob_prediction_steps : float
         Horizon (steps) over which the ``applied`` DOB extrapolates its
         estimate: the expected command delay; 0 with ``commanded``.
+    supervisor_enabled, supervisor_delta_limit, supervisor_delta_step_floor, \
+    supervisor_window, supervisor_growth_ratio, supervisor_growth_windows, \
+    supervisor_command_limit, supervisor_error_floor
+        The fields of :class:`~dob_servo.core.supervisor.SupervisorLimits`
+        (V, V per step, steps, -, windows, V, rad).
 
     """
 
@@ -101,6 +109,22 @@ class ControllerConfig:
     sample_time: float = PAPER_SAMPLE_TIME
     dob_input: str = 'commanded'
     dob_prediction_steps: float = 0.0
+    supervisor_enabled: bool = SupervisorLimits.enabled
+    supervisor_delta_limit: float = SupervisorLimits.delta_limit
+    supervisor_delta_step_floor: float = SupervisorLimits.delta_step_floor
+    supervisor_window: int = SupervisorLimits.window
+    supervisor_growth_ratio: float = SupervisorLimits.growth_ratio
+    supervisor_growth_windows: int = SupervisorLimits.growth_windows
+    supervisor_command_limit: float = SupervisorLimits.command_limit
+    supervisor_error_floor: float = SupervisorLimits.error_floor
+
+    def supervisor_limits(self) -> SupervisorLimits:
+        """Return the supervisor's bounds (not validated)."""
+        return SupervisorLimits(
+            self.supervisor_enabled, self.supervisor_delta_limit,
+            self.supervisor_delta_step_floor, self.supervisor_window,
+            self.supervisor_growth_ratio, self.supervisor_growth_windows,
+            self.supervisor_command_limit, self.supervisor_error_floor)
 
     def gains(self) -> PidGains:
         """Build the validated PID gains."""
@@ -168,15 +192,21 @@ class ControllerConfig:
             raise ConfigError(
                 f"dob_prediction_steps needs dob.input 'applied', got {prediction} with "
                 f'{self.dob_input!r}')
+        self.supervisor_limits().validate()
         q, nominal = self.q_filter(), self.nominal()
         check_realizable(q, nominal)
         # Not a dataclass field: left out of ==, repr and replace() (a copy validates anew).
         object.__setattr__(self, '_models', (q, nominal))
         return self
 
-    def without_limits(self) -> 'ControllerConfig':
-        """Return a validated copy with u_min, u_max = -inf, +inf (the same Q and Pn)."""
-        unlimited = replace(self.validate(), u_min=-math.inf, u_max=math.inf)
+    def linear(self) -> 'ControllerConfig':
+        """
+        Return a validated copy whose loop is linear: no command limits, no supervisor.
+
+        u_min, u_max = -inf, +inf and the supervisor off; the same Q and Pn.
+        """
+        unlimited = replace(self.validate(), u_min=-math.inf, u_max=math.inf,
+                            supervisor_enabled=False)
         # Only the limits differ, and +-inf are valid limits: keep the built models.
         object.__setattr__(unlimited, '_models', self.__dict__['_models'])
         return unlimited
@@ -195,7 +225,8 @@ class ControllerOutput:
     One controller step; all voltages in V, positions in rad.
 
     The field order follows ``dob_servo.wire.topics.CONTROLLER_STATE_FIELDS``
-    (without the time).
+    (without the time). `supervisor_fault` is the supervisor's latched fault
+    code (:mod:`dob_servo.core.supervisor`: 0 none, 1 DOB off, 2 command held).
     """
 
     r: float
@@ -209,11 +240,13 @@ class ControllerOutput:
     u: float
     dob_enabled: bool
     saturated: bool
+    supervisor_fault: int = NO_FAULT
 
     def as_row(self, t: float) -> Tuple[float, ...]:
-        """Return the row ``(t, r, y, error, u_r, p, i, d, delta, u, dob_enabled, saturated)``."""
+        """Return ``(t, r, y, error, u_r, p, i, d, delta, u, dob_enabled, saturated, fault)``."""
         return (float(t), self.r, self.y, self.error, self.u_r, self.p, self.i, self.d,
-                self.delta, self.u, float(self.dob_enabled), float(self.saturated))
+                self.delta, self.u, float(self.dob_enabled), float(self.saturated),
+                float(self.supervisor_fault))
 
 
 class ServoController:
@@ -229,6 +262,15 @@ class ServoController:
         (:func:`dob_servo.core.stability.check_sampled_stability`).
     check_stability : bool
         False skips that check (the analysis builds its loops this way).
+
+    Attributes
+    ----------
+    supervisor : Supervisor
+        Watches every step (:mod:`dob_servo.core.supervisor`); on a trip the
+        DOB is switched off bumplessly (fault 1), then the command held at
+        0 V (fault 2). :meth:`rearm` clears the latch.
+    trip : str
+        The reason of a trip in the last step, '' if none (the node logs it).
 
     Raises
     ------
@@ -249,8 +291,16 @@ class ServoController:
                        c.tracking_time, c.derivative_on)
         self.dob = DisturbanceObserver(c.nominal(), c.q_filter(), c.sample_time, c.dob_method,
                                        c.dob_input, c.dob_prediction_steps)
+        self.supervisor = Supervisor(c.supervisor_limits())
+        self.trip = ''
         self._last_inputs: Optional[Tuple[float, float]] = None
+        self._last_u = 0.0
         self.steps = 0
+
+    @property
+    def dob_active(self) -> bool:
+        """Return True if the DOB compensates: enabled, not switched off by the supervisor."""
+        return self.config.dob_enabled and self.supervisor.fault == NO_FAULT
 
     def step(self, r: float, y: float, u_applied: Optional[float] = None) -> ControllerOutput:
         """
@@ -266,20 +316,40 @@ class ServoController:
 
         """
         terms = self.pid.compute(r, y)
-        enabled = self.config.dob_enabled
+        enabled = self.dob_active
         u_unsat = self.dob.solve(terms.u_r, y, enabled, u_applied)
         u = self.pid.saturate(u_unsat)
+        if self.supervisor.fault == HOLD:
+            u = SAFE_COMMAND
         delta = self.dob.commit(y, u, u_applied)
         self.pid.advance(terms, u_unsat, u)
         self._last_inputs = (r, y)
+        self._last_u = u
+        self.trip = ''
+        fault, reason = self.supervisor.observe(
+            self.steps, step_time(self.steps, self.config.sample_time), delta, u, terms.error,
+            enabled)
+        if fault != NO_FAULT:
+            self.trip = f'supervisor: {FAULT_NAMES[fault]}: {reason}'
+            if not (math.isfinite(delta) and math.isfinite(u)):
+                # Nothing non-finite may leave: restart the filters, hold from now on.
+                self.supervisor.latch(fault, reason)
+                self.pid.reset()
+                self.dob.reset()
+                u = self._last_u = SAFE_COMMAND
+            elif fault == DOB_OFF:
+                # The same bumpless switch as a change of dob.enabled.
+                self._bumpless(lambda: self.supervisor.latch(fault, reason))
+            else:
+                self.supervisor.latch(fault, reason)
         self.steps += 1
         return ControllerOutput(r, y, terms.error, terms.u_r, terms.p, terms.i, terms.d,
-                                delta, u, enabled, u != u_unsat)
+                                delta, u, enabled, u != u_unsat, self.supervisor.fault)
 
     def peek(self, r: float, y: float, u_applied: Optional[float] = None) -> float:
         """Return the unsaturated command for (r, y) without changing any state (V)."""
         terms = self.pid.compute(r, y)
-        return self.dob.solve(terms.u_r, y, self.config.dob_enabled, u_applied)
+        return self.dob.solve(terms.u_r, y, self.dob_active, u_applied)
 
     def state(self) -> NDArray[np.float64]:
         """Return the dynamic state as one vector: the PID's, then the DOB's."""
@@ -332,19 +402,10 @@ class ServoController:
         """
         if not checked:
             config = self.check(config)
+        self._bumpless(lambda: self._apply_config(config))
+
+    def _apply_config(self, config: ControllerConfig) -> None:
         old = self.config
-
-        def applied_u_r() -> float:
-            # u_r of the last step under the current gains: its error and its filtered
-            # rate. (compute() at the held inputs would give the derivative pole * rate,
-            # -0.67 rate for Tf = 0.1 ms, dt = 1 ms, and a bump on any change of Kd or Tf.)
-            assert self._last_inputs is not None, 'called only after a step'
-            r, y = self._last_inputs
-            gains = self.pid.gains
-            return gains.kp * (r - y) + self.pid.integral + gains.kd * self.pid.last_rate()
-
-        pid_before = applied_u_r() if self._last_inputs else 0.0
-        delta_before = self.dob.estimate if old.dob_enabled else 0.0
         if (config.nominal_num, config.nominal_den, config.dob_tau, config.dob_order,
                 config.dob_relative_degree, config.dob_method, config.dob_input,
                 config.dob_prediction_steps) != (
@@ -359,16 +420,58 @@ class ServoController:
         self.pid.anti_windup = AntiWindup.parse(config.anti_windup)
         self.pid.tracking_time = config.tracking_time
         self.pid.derivative_on = config.derivative_on
+        if config.supervisor_limits() != old.supervisor_limits():
+            self.supervisor.set_limits(config.supervisor_limits())
         self.config = config
-        if self._last_inputs:
-            # Keep u = u_r - delta: absorb the change of both parts into the integral.
-            pid_after = applied_u_r()
-            delta_after = self.dob.estimate if config.dob_enabled else 0.0
-            self.pid.integral += (pid_before - pid_after) + (delta_after - delta_before)
+
+    def _command_parts(self) -> Tuple[float, float]:
+        """
+        Return (u_r, delta in use) of the last step under the current settings (V).
+
+        u_r from the last error and filtered rate (compute() at the held inputs would
+        give the derivative pole * rate, -0.67 rate for Tf = 0.1 ms, dt = 1 ms, and a
+        bump on any change of Kd or Tf). A held command is all u_r: (0 V, 0 V).
+        """
+        if self.supervisor.fault == HOLD:
+            return SAFE_COMMAND, 0.0
+        assert self._last_inputs is not None, 'called only after a step'
+        r, y = self._last_inputs
+        gains = self.pid.gains
+        u_r = gains.kp * (r - y) + self.pid.integral + gains.kd * self.pid.last_rate()
+        return u_r, self.dob.estimate if self.dob_active else 0.0
+
+    def _bumpless(self, change: Callable[[], None]) -> None:
+        """Run `change`; keep u = u_r - delta where it was by moving the PID integral."""
+        if not self._last_inputs:
+            change()
+            return
+        pid_before, delta_before = self._command_parts()
+        change()
+        pid_after, delta_after = self._command_parts()
+        self.pid.integral += (pid_before - pid_after) + (delta_after - delta_before)
+
+    def rearm(self) -> bool:
+        """
+        Clear the supervisor's latched fault; the DOB comes back on if enabled, bumplessly.
+
+        The command continues from the last one sent (a held 0 V too).
+
+        Returns
+        -------
+        bool
+            True if a fault was latched.
+
+        """
+        if self.supervisor.fault == NO_FAULT:
+            return False
+        self._bumpless(self.supervisor.clear)
+        return True
 
     def reset(self) -> None:
         """Return to the initial state (zero integral, filters and history)."""
         self.pid.reset()
         self.dob.reset()
+        self.supervisor.clear()
         self._last_inputs = None
+        self._last_u = 0.0
         self.steps = 0

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Command delay line between the controller and the plant (offline simulator).
+Command delay line between the controller and the plant (simulator, lockstep plant).
 
 Command u_k, computed at step k, is delayed by d_k >= 0 whole steps: it
 arrives at step k + d_k. Over [t_j, t_j+1] the plant applies the newest
@@ -115,6 +115,11 @@ class CommandDelay:
         pending.extend(still)
         self.last_applied = self._current[1]
         return self.last_applied
+
+    @property
+    def last_applied_step(self) -> int:
+        """Return the step whose command is :attr:`last_applied` (< 0: none yet, 0 V)."""
+        return self._current[0]
 
     # -- linear state of a constant delay (stability analysis) -------------------------------
     def state(self) -> NDArray[np.float64]:

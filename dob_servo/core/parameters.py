@@ -180,6 +180,9 @@ PLANT_PARAMETERS = (
        'of the run (-1 = any CPU); skipped with a warning if the CPU is not available', '', -1,
        4095, read_only=_RO),
     _p('stats_file', '', 'write timing statistics (JSON) here at the end', read_only=_RO),
+    _p('command_delay', 0, 'lockstep: apply each command this many steps late (as '
+       '`dob-servo simulate --delay`; the same core CommandDelay)', 'steps', 0, 1000,
+       read_only=_RO),
 )
 
 #: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).
@@ -222,6 +225,25 @@ CONTROLLER_PARAMETERS = (
     _p('dob.design_delay', 0, 'command delay the design must tolerate: a design whose sampled '
        'loop (nominal model Pn, this delay) is not stable is refused, at start-up and on any '
        'change', 'steps', 0, 100, read_only=_RO),
+    _p('supervisor.enabled', True, 'watch the loop; on divergence switch the DOB off '
+       'bumplessly, then hold 0 V (latched; cleared by setting dob.enabled)',
+       field='supervisor_enabled'),
+    _p('supervisor.delta_limit', 500.0, 'switch the DOB off when |delta| exceeds this', 'V',
+       1e-6, None, field='supervisor_delta_limit'),
+    _p('supervisor.delta_step_floor', 1.0, 'switch the DOB off when |delta_k - delta_k-1| '
+       'grows for growth_windows windows in a row and exceeds this', 'V/step', 1e-6, None,
+       field='supervisor_delta_step_floor'),
+    _p('supervisor.window', 10, 'steps per window of the growth tests', 'steps', 1, 100000,
+       field='supervisor_window'),
+    _p('supervisor.growth_ratio', 1.1, "growth of a window's peak over the last one's that "
+       'counts (> 1)', '', 1.0, None, field='supervisor_growth_ratio'),
+    _p('supervisor.growth_windows', 4, 'growing windows in a row that trip', 'windows', 1, 1000,
+       field='supervisor_growth_windows'),
+    _p('supervisor.command_limit', 1000.0, 'with the DOB switched off: hold 0 V when |u| '
+       'exceeds this', 'V', 1e-6, None, field='supervisor_command_limit'),
+    _p('supervisor.error_floor', 0.5, 'with the DOB switched off: hold 0 V when |y - r| grows '
+       'for growth_windows windows in a row and exceeds this', 'rad', 1e-6, None,
+       field='supervisor_error_floor'),
     _p('nominal.num', list(PAPER_NOMINAL_NUM),
        'numerator of the nominal model Pn(s), descending powers of s', 'rad/V',
        field='nominal_num'),

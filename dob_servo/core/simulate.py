@@ -47,7 +47,7 @@ __all__ = ['ClosedLoop', 'DIVERGED', 'RESULT_FIELDS', 'simulate', 'SimResult',
 DIVERGED = 1e3
 
 RESULT_FIELDS = ('t', 'r', 'y', 'y_true', 'error', 'u_r', 'p', 'i', 'd_term', 'delta', 'u', 'd',
-                 'dob_enabled', 'saturated')
+                 'dob_enabled', 'saturated', 'supervisor_fault')
 
 
 @dataclass
@@ -60,7 +60,9 @@ class SimResult:
     t : time (s); r, y, y_true : set-point, measured and noise-free position (rad);
     error : r - y (rad); u_r : PID output (V); p, i, d_term : PID terms (V);
     delta : DOB estimate (V); u : command (V); d : input disturbance (V);
-    dob_enabled, saturated : 0/1 flags.
+    dob_enabled, saturated : 0/1 flags (dob_enabled: the DOB compensated the step);
+    supervisor_fault : the supervisor's latched fault code after the step
+    (:mod:`dob_servo.core.supervisor`: 0 none, 1 DOB off, 2 command held).
 
     """
 
@@ -79,6 +81,7 @@ class SimResult:
     d: np.ndarray
     dob_enabled: np.ndarray
     saturated: np.ndarray
+    supervisor_fault: np.ndarray
 
 
 class ClosedLoop:
@@ -117,7 +120,7 @@ class ClosedLoop:
         self.plant.step(self.delay.apply(k, out.u) + d)
         self.k += 1
         return (t, r, y, y_true, out.error, out.u_r, out.p, out.i, out.d, out.delta, out.u, d,
-                float(out.dob_enabled), float(out.saturated))
+                float(out.dob_enabled), float(out.saturated), float(out.supervisor_fault))
 
 
 def simulate(experiment: ExperimentConfig, steps: Optional[int] = None,

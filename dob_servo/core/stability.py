@@ -15,7 +15,8 @@
 """
 Stability of the sampled closed loop, as the controller actually runs it.
 
-With zero set-point, disturbance and noise, and without the command limits,
+With zero set-point, disturbance and noise, and without the command limits
+and the (nonlinear) supervisor (``ControllerConfig.linear``),
 one step of the loop (plant ZOH, the command delay line, the PID and the DOB
 of :class:`~dob_servo.core.controller.ServoController`) is linear in the
 loop's state x = (plant, commands in flight, PID, DOB filters)::
@@ -54,7 +55,7 @@ STABILITY_TOLERANCE = 1e-9
 def _loop(config: ControllerConfig, delay_steps: int,
           plant: Optional[TransferFunction]) -> ClosedLoop:
     model = plant if plant is not None else config.nominal()
-    unlimited = config.without_limits()
+    unlimited = config.linear()
     return ClosedLoop(ExperimentConfig(
         name='stability', plant=PlantConfig(num=tuple(model.num), den=tuple(model.den),
                                             sample_time=config.sample_time),

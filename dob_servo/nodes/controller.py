@@ -26,6 +26,12 @@ The design must keep the sampled loop with the nominal model and
 the node at start-up (exit 2, one line naming the spectral radius), and a
 runtime change that makes it unstable is refused by the on-set callback, with
 that reason. Accepted changes take effect, bumplessly, at the next step.
+
+The core's supervisor (``core.supervisor``) watches every step. A trip (the
+DOB switched off, or the command held at 0 V) shows in the state's
+``supervisor_fault``, in one error line naming the bound, the value and t, and
+in the fault counts of the closing summary; setting ``dob.enabled`` (true)
+again clears the latch and brings the DOB back, bumplessly.
 """
 
 from array import array
@@ -39,6 +45,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from ..core.config import controller_config_from_params
 from ..core.parameters import CONTROLLER_PARAMETERS
+from ..core.supervisor import HOLD
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import first_value, joint_state, SERVO_QOS, stamp_to_ns
 from ..runtime.node import run_node
@@ -72,7 +79,10 @@ class ControllerNode(Node):
         self.references = {}
         self.pending_state = None
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
-                       'non_finite': 0, 'no_applied_input': 0}
+                       'non_finite': 0, 'no_applied_input': 0, 'supervisor_dob_off': 0,
+                       'supervisor_hold': 0}
+        # Set by a set of dob.enabled:=true: clear the supervisor's latch at the next step.
+        self.rearm_pending = False
         self.last_u = 0.0
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
@@ -137,6 +147,8 @@ class ControllerNode(Node):
         for p in parameters:
             if p.name == 'wait_for_reference':
                 self.wait_for_reference = p.value
+            if p.name == 'dob.enabled' and p.value is True:
+                self.rearm_pending = True
         if self.candidate_config is not None:
             self.pending_config, self.candidate_config = self.candidate_config, None
             self.get_logger().info('accepted: ' + ', '.join(
@@ -211,11 +223,21 @@ class ControllerNode(Node):
         if self.pending_config is not None:
             self.controller.reconfigure(self.pending_config, checked=True)
             self.pending_config = None
+        if self.rearm_pending:
+            self.rearm_pending = False
+            reason = self.controller.supervisor.reason
+            if self.controller.rearm():
+                self.get_logger().info(f'supervisor re-armed at t={ns / 1e9:.3f} s by '
+                                       f'dob.enabled (cleared: {reason}); DOB on, bumplessly')
         if applied is None and self.controller.config.dob_input == 'applied':
             self.faults['no_applied_input'] += 1
             self.get_logger().warn('joint state without a finite effort[0]: the DOB estimates '
                                    'from its own last command', throttle_duration_sec=1.0)
         out = self.controller.step(r, y, applied)
+        if self.controller.trip:
+            self.faults['supervisor_hold' if out.supervisor_fault == HOLD
+                        else 'supervisor_dob_off'] += 1
+            self.get_logger().error(f'{self.controller.trip}; set dob.enabled to re-arm')
         if not math.isfinite(out.u):
             # A diverged loop (e.g. a DOB with more delay than it tolerates):
             # restart the controller from rest and hold the last finite command.
@@ -233,7 +255,10 @@ class ControllerNode(Node):
 
     def on_shutdown(self):
         """Return the closing summary: steps and fault counters."""
-        return f'{self.controller.steps} steps; faults {self.faults}'
+        summary = f'{self.controller.steps} steps; faults {self.faults}'
+        if self.controller.supervisor.fault:
+            summary += f'; supervisor fault latched: {self.controller.supervisor.reason}'
+        return summary
 
 
 def main(args=None):

@@ -22,7 +22,10 @@ lockstep
     of step k, and moves to k + 1 only once the command (and the disturbance)
     stamped t_k have arrived. Runs as fast as the middleware allows; results do
     not depend on load. A peer silent for ``peer_timeout`` s stops it with an
-    error (exit code 3).
+    error (exit code 3). ``command_delay`` D > 0 applies each command D steps
+    late (the core ``CommandDelay`` of ``dob-servo simulate --delay D``; 0 V
+    before the first arrives), so a lockstep run reproduces the simulator's
+    delayed loop exactly.
 realtime
     A dedicated thread steps the plant at absolute wall-clock deadlines
     start + k dt (sleep, then a short spin; SCHED_FIFO when permitted); the last
@@ -47,6 +50,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
+from ..core.delay import CommandDelay
 from ..core.errors import ConfigError
 from ..core.parameters import PLANT_PARAMETERS
 from ..core.plant import MeasurementNoise, Plant
@@ -80,6 +84,11 @@ class PlantNode(Node):
         if self.mode not in ('lockstep', 'realtime'):
             raise ConfigError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         self.joint = self.get_parameter('joint_name').value
+        command_delay = self.get_parameter('command_delay').value
+        if command_delay and self.mode != 'lockstep':
+            raise ConfigError(f'command_delay is lockstep only (got {command_delay} steps with '
+                              f'mode {self.mode!r}): a realtime loop has its own delay')
+        self.delay = CommandDelay(command_delay) if command_delay else None
         self.plant = Plant(self.config.model(), self.config.sample_time, self.config.substeps,
                            self.config.initial_state or None)
         self.noise = MeasurementNoise(self.config.noise_stddev, self.config.noise_seed)
@@ -122,7 +131,8 @@ class PlantNode(Node):
         self.wait_timer = self.create_timer(0.01, self.check_start, clock=self.steady)
         self.get_logger().info(
             f'{self.mode} plant, dt={self.config.sample_time} s, '
-            f'{self.config.duration} s run; waiting for peers')
+            f'{self.config.duration} s run, command delay {command_delay} step(s); '
+            'waiting for peers')
 
     # -- start-up -----------------------------------------------------------
     def peers_ready(self):
@@ -233,6 +243,10 @@ class PlantNode(Node):
         else:
             d = self.disturbances.pop(ns)
         u = self.commands.pop(ns)
+        if self.delay is not None:
+            u = self.delay.apply(self.k, u)
+            applied_k = self.delay.last_applied_step
+            ns = applied_k * self.dt_ns if applied_k >= 0 else None
         self.apply(u, d, ns)
         self.last_progress = time.monotonic()
         if self.k >= self.steps:

@@ -34,10 +34,10 @@ __all__ = ['controller_rows', 'plant_rows', 'write_paper_bags', 'write_result_ba
 
 
 def controller_rows(result):
-    """Return the controller-state rows of a SimResult, shape (n, 12)."""
+    """Return the controller-state rows of a SimResult, shape (n, 13)."""
     return np.column_stack((result.t, result.r, result.y, result.error, result.u_r, result.p,
                             result.i, result.d_term, result.delta, result.u,
-                            result.dob_enabled, result.saturated))
+                            result.dob_enabled, result.saturated, result.supervisor_fault))
 
 
 def plant_rows(result):

@@ -23,9 +23,13 @@ __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STA
            'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
            'PLANT_STATE_FIELDS', 'REFERENCE', 'SERVO_TOPICS']
 
-#: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``.
+#: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``:
+#: ``dob_enabled`` is 1 when the DOB compensated the step, ``supervisor_fault`` the
+#: supervisor's latched fault (0 none, 1 DOB switched off, 2 command held at 0 V).
+#: New fields go at the end; readers map older, shorter layouts by their labels.
 CONTROLLER_STATE_FIELDS = (
-    't', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd', 'delta', 'u', 'dob_enabled', 'saturated')
+    't', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd', 'delta', 'u', 'dob_enabled', 'saturated',
+    'supervisor_fault')
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/plant_state``: ``u`` is the
 #: command applied over the step (held, late or watchdog-zeroed included), ``command_t``

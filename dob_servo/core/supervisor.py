@@ -1,0 +1,257 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The controller's supervisor: catch a loop going wrong long before infinity.
+
+:class:`~dob_servo.core.controller.ServoController` shows it every step. Two
+stages, each a latched fault (cleared only by :meth:`Supervisor.clear`, which
+the controller calls on a re-arm: ``dob.enabled`` set again)::
+
+    DOB_OFF (1)  the DOB loop diverges: the controller switches the DOB off,
+                 bumplessly (the PID integral takes over the estimate in use)
+    HOLD (2)     the loop still diverges with the DOB off: the command is held
+                 at 0 V (for the servo, an integrating plant, 0 V lets the axis
+                 coast to rest; the last command would keep driving it away)
+
+Stage 1 trips (DOB on only) on either test:
+
+- **growth of the DOB correction**: the peak of |delta_k - delta_k-1| over
+  each window of ``window`` steps has grown by more than ``growth_ratio``
+  from one window to the next, ``growth_windows`` times in a row, and is
+  above ``delta_step_floor`` (V per step). The first difference removes the
+  slow part of delta (the real disturbance); what is left grows only when
+  the inner loop is unstable. A DOB that diverges through a command delay
+  does so at its bandwidth: the paper's design with 3 steps of delay grows
+  by 1.0676 per step (spectral radius) at 70 Hz, about 3.7x per 20-step
+  window, and is caught at 0.07 s with |y| < 1e-2 rad; 2 steps (1.0154 per
+  step, 1.36x per window) is caught too.
+- **|delta| > delta_limit** (V): a last-resort bound on the correction.
+
+Stage 2 trips (DOB off, after stage 1) on |u| > ``command_limit`` (V), or
+on the same growth test applied to |y - r| (rad) above ``error_floor``.
+Any non-finite delta or u trips at once (DOB off and its filters restarted,
+then the hold), so no non-finite command ever leaves the controller.
+
+Defaults, against the paper's three experiments with both controllers and
+both DOB structures at 0 and 1 step of delay (``bench``: the offline core):
+the largest |delta_k - delta_k-1| is 107 V, a single event (the derivative
+kick of the unit step reference, |u| = 386 V at t = 0), which then decays;
+among the steadily repeating signals the largest is 0.81 V (sine tracking,
+commanded, 1 step). The default floor of 1 V per step and 4 windows of 20
+steps growing by 1.25x each (2.4x over 80 ms) are met by neither. The largest
+|delta| is 102 V (the same kick, commanded, 1 step of delay; 43 V without
+delay; 6.4 V without the kick): the bound of 500 V is 5x that. The largest
+|u| is 386 V: the command bound of 1000 V is 2.6x that.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional, Tuple
+
+from .errors import ConfigError
+
+__all__ = ['DOB_OFF', 'FAULT_NAMES', 'GrowthDetector', 'HOLD', 'NO_FAULT', 'SAFE_COMMAND',
+           'Supervisor', 'SupervisorLimits']
+
+#: Fault codes (``supervisor_fault`` of ``/servo/controller_state``).
+NO_FAULT, DOB_OFF, HOLD = 0, 1, 2
+FAULT_NAMES = {NO_FAULT: 'none', DOB_OFF: 'DOB switched off', HOLD: 'command held'}
+#: The command held in stage 2 (V).
+SAFE_COMMAND = 0.0
+
+
+@dataclass(frozen=True)
+class SupervisorLimits:
+    """
+    The supervisor's bounds (defaults: see the module docstring).
+
+    Attributes
+    ----------
+    enabled : bool
+        Run the supervisor.
+    delta_limit : float
+        Bound on |delta| (V).
+    delta_step_floor : float
+        Growth of |delta_k - delta_k-1| counts above this (V per step).
+    window : int
+        Steps per window of the growth test.
+    growth_ratio : float
+        Growth of a window's peak over the last one that counts (> 1).
+    growth_windows : int
+        Windows in a row that must grow.
+    command_limit : float
+        Bound on |u| with the DOB off (V).
+    error_floor : float
+        Growth of |y - r| with the DOB off counts above this (rad).
+
+    """
+
+    enabled: bool = True
+    delta_limit: float = 500.0
+    delta_step_floor: float = 1.0
+    window: int = 10
+    growth_ratio: float = 1.1
+    growth_windows: int = 4
+    command_limit: float = 1000.0
+    error_floor: float = 0.5
+
+    def validate(self) -> 'SupervisorLimits':
+        """Raise ConfigError naming a bad value; return self."""
+        if self.enabled not in (True, False):
+            raise ConfigError(f'supervisor.enabled must be true or false, got {self.enabled!r}')
+        for name in ('delta_limit', 'delta_step_floor', 'command_limit', 'error_floor'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0):
+                raise ConfigError(f'supervisor.{name} must be > 0, got {value!r}')
+        for name in ('window', 'growth_windows'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ConfigError(f'supervisor.{name} must be an integer >= 1, got {value!r}')
+        ratio = self.growth_ratio
+        if isinstance(ratio, bool) or not (isinstance(ratio, (int, float)) and ratio > 1.0
+                                           and math.isfinite(ratio)):
+            raise ConfigError(f'supervisor.growth_ratio must be > 1 and finite, got {ratio!r}')
+        return self
+
+
+class GrowthDetector:
+    """
+    Sustained growth of a non-negative signal, window by window.
+
+    Parameters
+    ----------
+    window : int
+        Steps per window.
+    ratio : float
+        A window grows if its peak exceeds `ratio` times the last window's.
+    windows : int
+        Growing windows in a row that make a detection.
+    floor : float
+        The last window's peak must also exceed this (the signal's unit).
+
+    """
+
+    def __init__(self, window: int, ratio: float, windows: int, floor: float) -> None:
+        self.window, self.ratio, self.windows, self.floor = int(window), ratio, int(windows), floor
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every window."""
+        self._count = 0
+        self._peak = 0.0
+        self._last_peak = math.inf
+        self._growing = 0
+
+    def update(self, value: float) -> Optional[float]:
+        """Add one sample; return the window peak when growth is detected, else None."""
+        self._peak = max(self._peak, value)
+        self._count += 1
+        if self._count < self.window:
+            return None
+        peak, last = self._peak, self._last_peak
+        self._growing = self._growing + 1 if peak > self.ratio * last else 0
+        self._last_peak, self._peak, self._count = peak, 0.0, 0
+        if self._growing >= self.windows and peak > self.floor:
+            return peak
+        return None
+
+
+class Supervisor:
+    """
+    Watch one controller's loop and latch a fault (module docstring).
+
+    Parameters
+    ----------
+    limits : SupervisorLimits
+
+    Attributes
+    ----------
+    fault : int
+        NO_FAULT, DOB_OFF or HOLD (latched).
+    reason : str
+        The last trip: which bound, the value, the step.
+
+    """
+
+    def __init__(self, limits: Optional[SupervisorLimits] = None) -> None:
+        self.fault = NO_FAULT
+        self.reason = ''
+        self.set_limits(limits or SupervisorLimits())
+
+    def set_limits(self, limits: SupervisorLimits) -> None:
+        """Use new bounds; a latched fault stays latched."""
+        self.limits = limits.validate()
+        self._delta_growth = GrowthDetector(limits.window, limits.growth_ratio,
+                                            limits.growth_windows, limits.delta_step_floor)
+        self._error_growth = GrowthDetector(limits.window, limits.growth_ratio,
+                                            limits.growth_windows, limits.error_floor)
+        self._last_delta: Optional[float] = None
+
+    def clear(self) -> None:
+        """Clear the latch and start watching afresh."""
+        self.fault = NO_FAULT
+        self.reason = ''
+        self.set_limits(self.limits)
+
+    def latch(self, fault: int, reason: str) -> None:
+        """Latch `fault` (a code from :meth:`observe`) with its reason."""
+        self.fault = fault
+        self.reason = reason
+
+    def observe(self, step: int, t: float, delta: float, u: float, error: float,
+                dob_active: bool) -> Tuple[int, str]:
+        """
+        Check step `step` (time `t`, s); return (fault to latch, reason) or (NO_FAULT, '').
+
+        Parameters are the step's DOB estimate `delta` (V), command `u` (V) and
+        error r - y (rad); `dob_active`: the DOB compensated this step. The
+        caller latches the fault (:meth:`latch`) once it has acted on it.
+        """
+        limits = self.limits
+        if not limits.enabled or self.fault == HOLD:
+            return NO_FAULT, ''
+        fault, reason = NO_FAULT, ''
+        if not (math.isfinite(delta) and math.isfinite(u)):
+            fault, reason = HOLD, f'non-finite delta={delta} V or u={u} V'
+        elif dob_active and self.fault == NO_FAULT:
+            last, self._last_delta = self._last_delta, delta
+            if abs(delta) > limits.delta_limit:
+                fault, reason = DOB_OFF, (f'|delta| = {abs(delta):.4g} V > delta_limit '
+                                          f'{limits.delta_limit:g} V')
+            elif last is not None:
+                peak = self._delta_growth.update(abs(delta - last))
+                if peak is not None:
+                    fault, reason = DOB_OFF, self._growth_text(
+                        '|delta_k - delta_k-1|', peak, 'V', 'delta_step_floor')
+        elif self.fault == DOB_OFF:
+            if abs(u) > limits.command_limit:
+                fault, reason = HOLD, (f'|u| = {abs(u):.4g} V > command_limit '
+                                       f'{limits.command_limit:g} V with the DOB off')
+            elif not math.isfinite(error):
+                fault, reason = HOLD, f'non-finite error {error} rad'
+            else:
+                peak = self._error_growth.update(abs(error))
+                if peak is not None:
+                    fault, reason = HOLD, self._growth_text(
+                        '|y - r|', peak, 'rad', 'error_floor') + ' with the DOB off'
+        if fault == NO_FAULT:
+            return NO_FAULT, ''
+        return fault, f'{reason} at step {step} (t={t:.3f} s)'
+
+    def _growth_text(self, what: str, peak: float, unit: str, floor_name: str) -> str:
+        limits = self.limits
+        return (f'{what} grew more than {limits.growth_ratio:g}x per {limits.window}-step '
+                f'window {limits.growth_windows} times in a row, to {peak:.4g} {unit} '
+                f'(> {floor_name} {getattr(limits, floor_name):g} {unit})')
