@@ -23,6 +23,7 @@ detector's loop.
 """
 
 import dataclasses
+import json
 import math
 
 from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS, paper_experiment
@@ -185,3 +186,20 @@ def test_limits_are_checked_and_the_stability_check_ignores_the_supervisor():
     assert not on.linear().supervisor_enabled, 'the linear loop must not contain the supervisor'
     assert sampled_loop_spectral_radius(on, 3, DOB.plant.model()) == \
         sampled_loop_spectral_radius(off, 3, DOB.plant.model()), 'the supervisor changed Phi'
+
+
+def test_simulate_command_reports_a_trip(tmp_path):
+    """A delta_limit of 2 V trips the 3 V sine: near t = asin(2/3) / (2 pi) = 0.116 s."""
+    from dob_servo.cli import simulate_main
+    params = tmp_path / 'limit.yaml'
+    params.write_text('/controller:\n  ros__parameters:\n    supervisor.delta_limit: 2.0\n',
+                      encoding='utf-8')
+    out = tmp_path / 'run.json'
+    code = simulate_main(['sine_disturbance', '--controller', 'pid_dob', '--params-file',
+                          str(params), '--json', str(out)])
+    assert code == 0, f'dob-servo simulate exited {code}'
+    row = json.loads(out.read_text(encoding='utf-8'))[0]
+    assert row['supervisor_fault'] == DOB_OFF, f'no trip reported: {row}'
+    expected = math.asin(2.0 / 3.0) / (2.0 * math.pi)
+    assert expected < row['supervisor_trip_t'] <= expected + 0.005, \
+        f"trip at {row['supervisor_trip_t']} s, |d| passes 2 V at {expected:.4f} s"
