@@ -95,7 +95,7 @@ def test_supervisor_trips_in_lockstep_and_dob_enabled_rearms(probe, tmp_path):
         loop.stop()
         loop.close()
     assert codes['controller'] == 0 and 'Traceback' not in out, \
-        f'controller exit {codes["controller"]}:\n{out}'
+        f'controller exit {codes['controller']}:\n{out}'
     fault, y = states[:, FIELD['supervisor_fault']], states[:, FIELD['y']]
     assert np.all(np.isfinite(states)), 'non-finite controller state'
     assert np.max(np.abs(y)) < 1.0, f'|y| reached {np.max(np.abs(y)):.3g} rad'
