@@ -140,7 +140,9 @@ def test_hostile_stream_into_a_realtime_loop_is_survived(probe, plant_topics, tm
             for _, names, values in HOSTILE:
                 publishers[0].publish(hostile_message(names, values, 'effort', stamp))
                 publishers[1].publish(hostile_message(names, values, 'position', stamp))
-            time.sleep(0.01)
+                # Paced over a few periods: the realtime plant reads only the newest command
+                # (keep-last 1), so a burst would mostly replace itself before a step.
+                time.sleep(0.002)
         assert plant.poll() is None, \
             f'the run ended before the hostile stream did; make it longer:\n{loop.logs()}'
         code = plant.wait(PATIENCE * 2)
@@ -179,8 +181,13 @@ def test_hostile_stream_into_a_realtime_loop_is_survived(probe, plant_topics, tm
     plant_faults = json.loads(stats.read_text(encoding='utf-8'))['faults']
     expected = expected_counts('command')
     got = {key: plant_faults.get(key, 0) for key in expected}
-    assert got == expected and plant_faults['bad_command'] == ROUNDS * len(HOSTILE), \
-        f'plant rejections by kind {plant_faults}, expected {expected}'
+    # The plant reads the newest command at each step (keep-last 1): a hostile command that
+    # the controller's next one replaced before the step was never read. Each kind is read
+    # and rejected in some of its ROUNDS rounds, none more often than it was sent, and the
+    # total is the sum of the kinds (nothing else was rejected).
+    assert all(1 <= got[key] <= expected[key] for key in expected) \
+        and plant_faults['bad_command'] == sum(got.values()), \
+        f'plant rejections by kind {plant_faults}, sent {expected}'
     controller_faults = summary_faults(logs, 'controller')
     expected = expected_counts('reference')
     got = {key: controller_faults.get(key, 0) for key in expected}

@@ -390,10 +390,16 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
                                        ros_helpers.deep_servo_qos())
         probe.wait_for(lambda: len(rows) >= 50, PATIENCE, '50 realtime steps', [plant])
         affinity = thread_cpus(plant.pid)
-        cmd_pub.publish(joint_state('servo', 0, effort=[float('nan')]))  # counted, not applied
-        cmd_pub.publish(joint_state('other_joint', 0, effort=[5.0]))
-        cmd_pub.publish(b'\x00\x01\x00\x00\x07\x00')  # truncated CDR, published raw
-        cmd_pub.publish(joint_state('servo', 0, effort=[2.0]))
+        # The realtime plant reads the newest command (keep-last 1): each one is published
+        # once the plant has stepped a few times since the last, so none replaces another.
+        for command in (joint_state('servo', 0, effort=[float('nan')]),  # counted, not applied
+                        joint_state('other_joint', 0, effort=[5.0]),
+                        b'\x00\x01\x00\x00\x07\x00',  # truncated CDR, published raw
+                        joint_state('servo', 0, effort=[2.0])):
+            seen = len(rows)
+            probe.wait_for(lambda: len(rows) >= seen + 5, PATIENCE, '5 more realtime steps',
+                           [plant])
+            cmd_pub.publish(command)
         code = plant.wait(PATIENCE)
         out = plant.output()
         node.destroy_subscription(sub)

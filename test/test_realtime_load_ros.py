@@ -104,26 +104,29 @@ def sine_amplitude(run, what):
     return fit_sine(t, y, 1.0, t_min=1.0).amplitude
 
 
-def assert_dob_bounded(run, what):
+def assert_dob_bounded(run, what, log=''):
     """Assert |y| < BOUND past the first second; return the 1-Hz amplitude."""
     t, y = past_first_second(run, what)
     worst = float(np.max(np.abs(y)))
-    assert worst < BOUND, f'{what}: |y| reached {worst:.3g} rad past 1 s (bound {BOUND})'
+    notes = '\n'.join(line for line in log.splitlines()
+                      if 'supervisor' in line or 'faults' in line or 'self-check' in line)
+    assert worst < BOUND, \
+        f'{what}: |y| reached {worst:.3g} rad past 1 s (bound {BOUND}); the nodes said:\n{notes}'
     return fit_sine(t, y, 1.0, t_min=1.0).amplitude
 
 
 def test_realtime_pid_dob_idle_stays_bounded(tmp_path):
     run, log = run_realtime(tmp_path, 'pid_dob')
-    assert_dob_bounded(run, 'pid_dob, idle')
+    assert_dob_bounded(run, 'pid_dob, idle', log)
     assert 'skipped_joint_states' in log, \
         f'the controller\'s closing summary lacks its skip count:\n{log}'
 
 
 def test_realtime_under_two_cpu_hogs_bounded_and_attenuated(tmp_path):
     with CpuHogs(2):
-        dob_run, _ = run_realtime(tmp_path, 'pid_dob')
+        dob_run, dob_log = run_realtime(tmp_path, 'pid_dob')
         pid_run, _ = run_realtime(tmp_path, 'pid')
-    dob_amplitude = assert_dob_bounded(dob_run, 'pid_dob, two CPU hogs')
+    dob_amplitude = assert_dob_bounded(dob_run, 'pid_dob, two CPU hogs', dob_log)
     pid_amplitude = sine_amplitude(pid_run, 'pid, two CPU hogs')
     offline = steady_sine_amplitude(paper_experiment('sine_disturbance', 'pid'), 1.0, 1.0)
     assert offline / PID_AMPLITUDE_FACTOR < pid_amplitude < offline * PID_AMPLITUDE_FACTOR, \

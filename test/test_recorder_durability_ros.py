@@ -274,14 +274,28 @@ def test_realtime_under_two_cpu_hogs_records_every_message(tmp_path):
     print(f'realtime under two hogs: {data.topics}; '
           + ''.join(line for line in output.splitlines(keepends=True)
                     if 'largest backlog' in line or 'done:' in line))
-    assert counts == {topic: STEPS for topic in STEP_TOPICS}, \
-        f'messages lost in realtime: {counts}, expected {STEPS} each'
+    # In realtime the controller answers the newest joint state and skips (and counts) the
+    # ones it could not answer in time: it publishes one command and one state for each
+    # joint state it answered, the plant one of each per step.
+    answered = re.search(r"\[controller\] \d+ steps; faults .*'skipped_joint_states': (\d+)",
+                         output)
+    assert answered, f'no closing summary of the controller in the output:\n{output}'
+    controller_steps = STEPS - int(answered.group(1))
+    assert controller_steps > STEPS // 2, f'the controller answered {controller_steps} steps'
+    published = {topics.JOINT_STATES: STEPS, topics.PLANT_STATE: STEPS,
+                 topics.COMMAND: controller_steps, topics.CONTROLLER_STATE: controller_steps}
+    assert counts == {topic: published[topic] for topic in STEP_TOPICS}, \
+        f'messages lost in realtime: recorded {counts}, published {published}'
     series_of = {topics.JOINT_STATES: data.joint_states, topics.PLANT_STATE: data.plant,
                  topics.COMMAND: data.command, topics.CONTROLLER_STATE: data.controller}
     for name, series in series_of.items():
         steps = np.round(np.sort(np.asarray(series['t'])) * 1000).astype(int)
-        np.testing.assert_array_equal(steps, np.arange(STEPS),
-                                      err_msg=f'{name}: stamps missing in realtime')
+        if published[name] == STEPS:
+            np.testing.assert_array_equal(steps, np.arange(STEPS),
+                                          err_msg=f'{name}: stamps missing in realtime')
+        else:  # one per answered joint state: distinct steps of the run
+            assert np.unique(steps).size == steps.size and 0 <= steps[0] \
+                and steps[-1] < STEPS, f'{name}: stamps not distinct steps of the run'
     disturbance = np.round(np.sort(np.asarray(data.disturbance['t'])) * 1000).astype(int)
     np.testing.assert_array_equal(disturbance, np.arange(len(disturbance)),
                                   err_msg='/servo/disturbance: stamps missing in realtime')

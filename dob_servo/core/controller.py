@@ -351,6 +351,30 @@ class ServoController:
         return ControllerOutput(r, y, terms.error, terms.u_r, terms.p, terms.i, terms.d,
                                 delta, u, enabled, u != u_unsat, self.supervisor.fault)
 
+    def step_skipped(self, skipped: int, r: float, y_last: float, y: float,
+                     u_applied: Optional[float] = None) -> str:
+        """
+        Step once for each of `skipped` samples that were never answered (realtime).
+
+        The filters are discrete at ``sample_time``: a measurement `skipped`
+        samples late must not enter them as the next sample (the DOB's inverse
+        model would see a jump of `skipped` periods in one, and its correction
+        spike). Each skipped sample gets y interpolated linearly between the
+        last answered one, `y_last`, and the new one, `y` (rad), the set-point
+        `r` and the applied input `u_applied`; their commands are discarded.
+
+        Returns
+        -------
+        str
+            The first supervisor trip among these steps ('' if none).
+
+        """
+        trip = ''
+        for i in range(1, skipped + 1):
+            self.step(r, y_last + (y - y_last) * i / (skipped + 1), u_applied)
+            trip = trip or self.trip
+        return trip
+
     def peek(self, r: float, y: float, u_applied: Optional[float] = None) -> float:
         """Return the unsaturated command for (r, y) without changing any state (V)."""
         terms = self.pid.compute(r, y)

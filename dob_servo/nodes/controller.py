@@ -74,6 +74,8 @@ class ControllerNode(Node):
     """Servo controller: /joint_states + /servo/reference -> /servo/command."""
 
     NODE_NAME = 'controller'
+    #: Realtime: the most skipped samples stepped through before the next answered one.
+    MAX_CATCH_UP = 200
     PARAMETERS = CONTROLLER_PARAMETERS
 
     def __init__(self):
@@ -104,6 +106,7 @@ class ControllerNode(Node):
         self.position_limit = self.get_parameter('position_plausible_limit').value
         # Realtime: the stamp of the last joint state answered (ns) and the step (ns).
         self.answered_ns = None
+        self.answered_y = None
         self.dt_ns = dt_to_ns(self.controller_config.sample_time)
         # Set by a set of dob.enabled:=true: clear the supervisor's latch at the next step.
         self.rearm_pending = False
@@ -217,8 +220,7 @@ class ControllerNode(Node):
         if self.realtime_priority:
             self.enter_realtime()
         ns = stamp_to_ns(msg.header.stamp)
-        if self.realtime:
-            self.count_skipped(ns)
+        skipped = self.count_skipped(ns) if self.realtime else 0
         y, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
             self.count_rejection('joint_state', kind)
@@ -230,7 +232,11 @@ class ControllerNode(Node):
         # The command applied over the last step (None: no finite effort[0]).
         applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.realtime:
-            self.step(ns, msg.header.stamp, y, self.reference_for(ns), applied)
+            r = self.reference_for(ns)
+            if skipped and self.answered_y is not None:
+                self.catch_up(skipped, r, y, applied)
+            self.answered_y = y
+            self.step(ns, msg.header.stamp, y, r, applied)
             return
         if self.wait_for_reference:
             if ns in self.references:
@@ -245,10 +251,37 @@ class ControllerNode(Node):
         self.step(ns, msg.header.stamp, y, self.reference, applied)
 
     def count_skipped(self, ns):
-        """Realtime: count the joint states between the last one answered and `ns` (skipped)."""
+        """
+        Realtime: count the joint states between the last one answered and `ns` (skipped).
+
+        Returns
+        -------
+        int
+            How many were skipped since the last one answered.
+
+        """
+        skipped = 0
         if self.answered_ns is not None and ns > self.answered_ns:
-            self.faults['skipped_joint_states'] += (ns - self.answered_ns) // self.dt_ns - 1
+            skipped = (ns - self.answered_ns) // self.dt_ns - 1
+            self.faults['skipped_joint_states'] += skipped
         self.answered_ns = ns
+        return skipped
+
+    def catch_up(self, skipped, r, y, applied):
+        """
+        Realtime: step the core through the samples skipped before this one.
+
+        At most ``MAX_CATCH_UP`` steps, spread over the gap (after a longer
+        stall the filters see a coarser grid). A supervisor trip among them is logged
+        and counted as at any step.
+        """
+        steps = min(skipped, self.MAX_CATCH_UP)
+        if self.pending_config is not None:
+            self.controller.reconfigure(self.pending_config, checked=True)
+            self.pending_config = None
+        trip = self.controller.step_skipped(steps, r, self.answered_y, y, applied)
+        if trip:
+            self.count_trip(trip)
 
     def reference_for(self, ns):
         """
@@ -314,9 +347,7 @@ class ControllerNode(Node):
                                    'from its own last command', throttle_duration_sec=1.0)
         out = self.controller.step(r, y, applied)
         if self.controller.trip:
-            self.faults['supervisor_hold' if out.supervisor_fault == HOLD
-                        else 'supervisor_dob_off'] += 1
-            self.get_logger().error(f'{self.controller.trip}; set dob.enabled to re-arm')
+            self.count_trip(self.controller.trip)
         if not math.isfinite(out.u):
             # A diverged loop (e.g. a DOB with more delay than it tolerates):
             # restart the controller from rest and hold the last finite command.
@@ -331,6 +362,12 @@ class ControllerNode(Node):
         self.cmd_pub.publish(joint_state(self.joint, ns, effort=[out.u]))
         row = out.as_row(ns / 1e9)
         self.state_pub.publish(Float64MultiArray(layout=self.state_layout, data=array('d', row)))
+
+    def count_trip(self, trip):
+        """Count and log a supervisor trip (the reason `trip` names the bound and value)."""
+        held = self.controller.supervisor.fault == HOLD
+        self.faults['supervisor_hold' if held else 'supervisor_dob_off'] += 1
+        self.get_logger().error(f'{trip}; set dob.enabled to re-arm')
 
     def on_shutdown(self):
         """Return the closing summary: steps and fault counters."""

@@ -19,7 +19,6 @@ The recorded r and d drive the continuous loop (with the DOB iff the run had
 it enabled); times s, position rad, voltage V.
 """
 
-from dob_servo.core import timeresp
 import numpy as np
 from scipy import linalg, signal
 
@@ -32,18 +31,31 @@ def predict_output(run, models):
 
     The loop (with the DOB iff the run had it enabled) is
     :func:`loops.closed_loop` of the configured models, driven by r and d
-    interpolated linearly between samples, as :func:`timeresp.simulate_closed_loop`
-    (scipy ``lsim``) does; on a uniform grid :func:`foh_response` gives the
-    same samples (to round-off) several times faster.
+    interpolated linearly between samples, as :func:`dob_servo.core.timeresp.simulate_closed_loop`
+    (scipy ``lsim``) does; :func:`foh_response` gives the same samples (to
+    round-off) several times faster. A grid with gaps is simulated on the
+    uniform grid of ``dt`` and read back at the recorded times.
     """
     loop = models.loop(run.dob)
     steps = np.diff(run.t)
-    if not np.allclose(steps, run.dt, rtol=1e-6, atol=0.0):
-        return timeresp.simulate_closed_loop(loop, run.t, r=run.r, d=run.d)
-    y = np.zeros_like(run.t)
-    for model, u in ((loop.t_ry, run.r), (loop.t_yd, run.d)):
+    if np.allclose(steps, run.dt, rtol=1e-6, atol=0.0):
+        return _uniform_response(loop, run.dt, run.r, run.d)
+    # A grid with gaps (a realtime controller skips samples it could not answer in time):
+    # the same straight lines between the recorded samples, on the uniform grid of dt,
+    # read back at the recorded times.
+    n = int(round((run.t[-1] - run.t[0]) / run.dt)) + 1
+    grid = run.t[0] + run.dt * np.arange(n)
+    y = _uniform_response(loop, run.dt, np.interp(grid, run.t, run.r),
+                          np.interp(grid, run.t, run.d))
+    return np.interp(run.t, grid, y)
+
+
+def _uniform_response(loop, dt, r, d):
+    """Return y of `loop` driven by r and d sampled every `dt` (s) and joined by lines."""
+    y = np.zeros_like(r)
+    for model, u in ((loop.t_ry, r), (loop.t_yd, d)):
         if np.any(u):
-            y += foh_response(model, run.dt, u)
+            y += foh_response(model, dt, u)
     return y
 
 
