@@ -56,15 +56,18 @@ def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_p
     assert result.returncode == 0, \
         f'run_experiment.sh --composed failed:\n{result.stdout}{result.stderr}\n{log}'
     assert 'composed' in result.stdout, f'not a composed run:\n{result.stdout}'
+    said = '\n'.join(line for line in log.splitlines()
+                     if 'supervisor' in line or 'faults' in line or 'self-check' in line)
     run = load_run(bag)
     t, y = np.asarray(run.controller['t']), np.asarray(run.controller['y'])
-    assert t.size > 3000, f'{t.size} controller states in the bag of a 4-s run'
+    assert t.size > 3000, f'{t.size} controller states in the bag of a 4-s run:\n{said}'
     assert np.all(np.isfinite(y)), 'non-finite y in a composed realtime run'
     worst = float(np.max(np.abs(y[t >= 1.0])))
-    assert worst < 0.1, f'|y| reached {worst:.3g} rad past 1 s in the composed realtime loop'
+    assert worst < 0.1, \
+        f'|y| reached {worst:.3g} rad past 1 s in the composed realtime loop:\n{said}'
     stats = json.loads(stats_file.read_text(encoding='utf-8'))
     age = stats['command_age_p99_periods']
     load = os.getloadavg()[0]
     assert age <= COMPOSED_AGE_P99, (
         f'command age p99 {age} periods > {COMPOSED_AGE_P99} (counts '
-        f"{stats['command_age_counts']}, load average {load:.1f})")
+        f"{stats['command_age_counts']}, load average {load:.1f}):\n{said}")

@@ -75,7 +75,7 @@ class ControllerNode(Node):
 
     NODE_NAME = 'controller'
     #: Realtime: the most skipped samples stepped through before the next answered one.
-    MAX_CATCH_UP = 200
+    MAX_CATCH_UP = 20
     PARAMETERS = CONTROLLER_PARAMETERS
 
     def __init__(self):
