@@ -283,3 +283,22 @@ def test_realizability_is_enforced():
         'a rejected filter changed the DOB'
     with pytest.raises(ConfigError, match='relative degree'):
         ControllerConfig(dob_order=2, dob_relative_degree=1).validate()
+
+
+@pytest.mark.parametrize('y0', [12.0, -0.3])
+def test_settle_at_starts_at_rest_away_from_zero(y0):
+    """
+    A DOB settled at y0 and fed y0 with no input estimates 0 for good (Q Pn^-1 has no DC gain).
+
+    Without settling, the first sample is a step from 0 to y0, and the estimate
+    spikes by thousands of volts per radian: the reason to settle a restart.
+    """
+    models = paper.paper_models()
+    settled = DisturbanceObserver(models.nominal, paper_q(), 1e-3, dob_input='applied')
+    settled.settle_at(y0)
+    deltas = [settled.commit(y0, 0.0, 0.0) for _ in range(200)]
+    np.testing.assert_allclose(deltas, 0.0, atol=1e-9 * abs(y0),
+                               err_msg='a settled DOB at rest must estimate no disturbance')
+    fresh = DisturbanceObserver(models.nominal, paper_q(), 1e-3, dob_input='applied')
+    spike = abs(fresh.commit(y0, 0.0, 0.0))
+    assert spike > 1000.0 * abs(y0), f'unsettled first estimate {spike:.3g} V for y0={y0}'

@@ -82,7 +82,7 @@ def plant_topics(probe):
 
 def realtime_loop(probe, workdir, duration, stats, plant_args=(), controller=None):
     """Return the (unstarted) realtime Loop of sine_disturbance/pid_dob, as run_experiment.sh."""
-    controller = dict(APPLIED, realtime_priority=60, **(controller or {}))
+    controller = dict(APPLIED, realtime_priority=60, mode='realtime', **(controller or {}))
     return Loop(probe, workdir, 'sine_disturbance', 'pid_dob',
                 overrides={'plant': {'duration': duration}, 'controller': controller},
                 extra_args={'plant': ['-p', 'mode:=realtime', '-p', f'stats_file:={stats}',
@@ -146,10 +146,13 @@ def test_hostile_stream_into_a_realtime_loop_is_survived(probe, plant_topics, tm
         assert plant.poll() is None, \
             f'the run ended before the hostile stream did; make it longer:\n{loop.logs()}'
         code = plant.wait(PATIENCE * 2)
-        states = loop.finish()
         codes = loop.stop()
         logs = loop.logs()
         reference_log = loop.nodes['reference'].output()
+        # The realtime controller answers the newest joint state: one state for each it
+        # answered, the plant's steps less those it skipped (its closing summary).
+        skipped = summary_faults(logs, 'controller')['skipped_joint_states']
+        states = loop.finish(loop.experiment().plant.steps() - skipped)
     finally:
         for pub in publishers:
             probe.node.destroy_publisher(pub)

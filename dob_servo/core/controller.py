@@ -351,6 +351,15 @@ class ServoController:
         return ControllerOutput(r, y, terms.error, terms.u_r, terms.p, terms.i, terms.d,
                                 delta, u, enabled, u != u_unsat, self.supervisor.fault)
 
+    def settle_at(self, y: float) -> None:
+        """
+        Start as if the servo had rested at `y` (rad): the DOB's filters in steady state.
+
+        For a controller that starts on a servo away from 0 (a restart in
+        realtime); ``DisturbanceObserver.settle_at``. Call it before the first step.
+        """
+        self.dob.settle_at(y)
+
     def step_skipped(self, skipped: int, r: float, y_last: float, y: float,
                      u_applied: Optional[float] = None) -> str:
         """

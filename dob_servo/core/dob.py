@@ -305,6 +305,21 @@ class DisturbanceObserver:
         self.last_command = float(values[n_y + n_u])
         self._last_raw = float(values[n_y + n_u + 1])
 
+    def settle_at(self, y: float) -> None:
+        """
+        Start the filters as if the position had rested at `y` (rad), with no input.
+
+        A controller that starts (or restarts) with the servo away from 0 would
+        otherwise see a step from 0 to `y` in its first sample, and Q Pn^-1
+        (a second derivative, band-limited) answers a step with a spike of
+        thousands of volts. At rest at `y` the y-path state is the steady
+        state (I - A)^-1 B y, whose output is Q Pn^-1 at DC times y: 0, as Pn
+        integrates. y = 0 leaves the state at zero.
+        """
+        model = self._y_path.model
+        steady = np.linalg.solve(np.eye(model.A.shape[0]) - model.A, model.B.ravel() * float(y))
+        self._y_path.reset(steady)
+
     def reset(self) -> None:
         """Zero the filter states and the history."""
         self._y_path.reset()

@@ -233,7 +233,10 @@ class ControllerNode(Node):
         applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.realtime:
             r = self.reference_for(ns)
-            if skipped and self.answered_y is not None:
+            if self.answered_y is None and self.controller.steps == 0:
+                # Started on a servo away from 0 (e.g. restarted): no step from 0 in y.
+                self.controller.settle_at(y)
+            elif skipped and self.answered_y is not None:
                 self.catch_up(skipped, r, y, applied)
             self.answered_y = y
             self.step(ns, msg.header.stamp, y, r, applied)
