@@ -58,29 +58,52 @@ def test_design_unstable_under_gain_error_stops_the_controller():
         and 'Pn x 1.25' in errors[0], f'expected one line naming 1.1398 and Pn x 1.25:\n{text}'
 
 
-def run_until_controller_exits(probe, workdir, extra_args):
-    """Start sine_disturbance/pid_dob with `extra_args`; return the controller's code, logs."""
+def run_until_exit(probe, workdir, extra_args, stopped):
+    """Start sine_disturbance/pid_dob with `extra_args`; return `stopped`'s code and logs."""
     loop = Loop(probe, workdir, 'sine_disturbance', 'pid_dob',
                 overrides={'plant': {'duration': 1.0, 'peer_timeout': 2.0}},
                 extra_args=extra_args)
+    # A node of the last test that was stopped by a kill may linger in the graph a while.
+    topics = ('/servo/controller_state', '/servo/reference', '/servo/disturbance', '/clock')
+    probe.wait_for(lambda: not any(probe.node.count_publishers(t) for t in topics), PATIENCE,
+                   'the nodes of the last test to leave the graph')
     try:
         loop.start()
-        code = loop.nodes['controller'].wait(PATIENCE)
+        code = loop.nodes[stopped].wait(PATIENCE)
         loop.stop()
-        return code, loop.nodes['controller'].output(), loop.logs()
+        return code, loop.nodes[stopped].output(), loop.logs()
     finally:
         loop.close()
 
 
-@pytest.mark.parametrize('node, words', [
-    ('controller', ('controller sample_time 0.002 s', '/joint_states stamps advance by 0.001 s')),
-    ('plant', ('controller sample_time 0.001 s', '/joint_states stamps advance by 0.002 s')),
+@pytest.mark.parametrize('node, stopped, words', [
+    # The controller reads the plant's /joint_states and the reference node's set-points:
+    # either stamps (whichever come first) show its 2 ms apart from their 1 ms.
+    ('controller', 'controller', ('controller sample_time 0.002 s', 'stamps advance by 0.001 s')),
+    # The plant reads the disturbance node's samples before it steps.
+    ('plant', 'plant', ('plant sample_time 0.002 s', 'stamps advance by 0.001 s')),
 ])
-def test_a_sample_time_set_on_one_node_stops_the_controller(probe, tmp_path, node, words):
-    """-p sample_time:=0.002 on the controller or on the plant alone: controller exit 2."""
-    code, out, logs = run_until_controller_exits(
-        probe, tmp_path, {node: ['-p', 'sample_time:=0.002']})
-    assert code == 2, f'controller exit {code}, expected 2:\n{logs}'
+def test_a_sample_time_set_on_one_node_stops_the_run(probe, tmp_path, node, stopped, words):
+    """-p sample_time:=0.002 on the controller or on the plant alone: exit 2 naming both."""
+    code, out, logs = run_until_exit(probe, tmp_path, {node: ['-p', 'sample_time:=0.002']},
+                                     stopped)
+    assert code == 2, f'{stopped} exit {code}, expected 2:\n{logs}'
+    missing = [w for w in words if w not in out]
+    assert not missing and 'Traceback' not in out, f'the error lacks {missing}:\n{out}'
+
+
+@pytest.mark.parametrize('source, stopped, words', [
+    ('disturbance', 'plant', ('plant sample_time 0.001 s', '/servo/disturbance stamps advance '
+                              "by 0.002 s (the disturbance node's sample_time)")),
+    ('reference', 'controller', ('controller sample_time 0.001 s', '/servo/reference stamps '
+                                 "advance by 0.002 s (the reference node's sample_time)")),
+])
+def test_a_sample_time_set_on_one_source_stops_its_reader(probe, tmp_path, source, stopped,
+                                                          words):
+    """-p sample_time:=0.002 on a source alone: the node reading its samples exits 2."""
+    code, out, logs = run_until_exit(probe, tmp_path, {source: ['-p', 'sample_time:=0.002']},
+                                     stopped)
+    assert code == 2, f'{stopped} exit {code}, expected 2:\n{logs}'
     missing = [w for w in words if w not in out]
     assert not missing and 'Traceback' not in out, f'the error lacks {missing}:\n{out}'
 

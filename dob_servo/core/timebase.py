@@ -94,12 +94,16 @@ class SampleTimeCheck:
         Intervals to see before accepting.
     tolerance : float
         Relative difference still taken as equal.
+    stamped_by : str
+        Who stamps the topic, for the message (``'the plant'``; the plant and
+        the controller also check the sources' stamps: one sample per step).
 
     """
 
     def __init__(self, node: str, sample_time: float, topic: str, intervals: int = 10,
-                 tolerance: float = 1e-3) -> None:
+                 tolerance: float = 1e-3, stamped_by: str = 'the plant') -> None:
         self.node = node
+        self.stamped_by = stamped_by
         self.sample_time = sample_time
         self.dt_ns = dt_to_ns(sample_time)
         self.topic = topic
@@ -135,5 +139,6 @@ class SampleTimeCheck:
             if abs(self.smallest - self.dt_ns) > slack:
                 raise ConfigError(
                     f'{self.node} sample_time {self.sample_time:g} s but {self.topic} stamps '
-                    f'advance by {self.smallest / 1e9:g} s (the plant\'s sample_time); set '
+                    f'advance by {self.smallest / 1e9:g} s ({self.stamped_by}\'s '
+                    f'sample_time); set '
                     f'sample_time once, in the params file\'s /** section')

@@ -93,6 +93,10 @@ class ControllerNode(Node):
         # A sample_time other than the step of the plant's stamps stops the node (exit 2).
         self.sample_check = SampleTimeCheck(self.NODE_NAME, self.controller_config.sample_time,
                                             JOINT_STATES)
+        # The reference node publishes one set-point per step, stamped on its own grid.
+        self.reference_check = SampleTimeCheck(
+            self.NODE_NAME, self.controller_config.sample_time, REFERENCE,
+            stamped_by='the reference node')
         self.pending_config = None
         # The config the on-set callback built and validated, staged once the set succeeds.
         self.candidate_config = None
@@ -193,7 +197,9 @@ class ControllerNode(Node):
             self.count_rejection('reference', kind)
             self.get_logger().warn(f'ignored reference: {reason}', throttle_duration_sec=1.0)
             return None
-        return stamp_to_ns(msg.header.stamp), r
+        ns = stamp_to_ns(msg.header.stamp)
+        self.reference_check.observe(ns)
+        return ns, r
 
     def store_reference(self, ns, r):
         """Keep the set-point of a step until its joint state comes (at most 1000)."""

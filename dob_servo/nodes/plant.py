@@ -57,7 +57,7 @@ from ..core.errors import ConfigError
 from ..core.parameters import PLANT_PARAMETERS, RUN_MODES
 from ..core.plant import MeasurementNoise, Plant
 from ..core.plausibility import joint_entry, saturate
-from ..core.timebase import dt_to_ns
+from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.host_check import HostSelfCheck, PLANT_STATS_QOS
@@ -98,6 +98,10 @@ class PlantNode(Node):
                            self.config.initial_state or None)
         self.noise = MeasurementNoise(self.config.noise_stddev, self.config.noise_seed)
         self.dt_ns = dt_to_ns(self.config.sample_time)
+        # Lockstep: the disturbance node publishes one sample per step, on its own grid.
+        self.disturbance_check = SampleTimeCheck(
+            self.NODE_NAME, self.config.sample_time, DISTURBANCE,
+            stamped_by='the disturbance node')
         self.steps = self.config.steps() if self.config.duration > 0 else math.inf
         self.k = 0
         self.started = False
@@ -244,6 +248,7 @@ class PlantNode(Node):
         if entry is None:
             return
         d, ns = entry
+        self.disturbance_check.observe(ns)
         if ns < self.k * self.dt_ns:
             self.faults['stale'] += 1
             return
