@@ -41,6 +41,7 @@ from pathlib import Path
 import shutil
 import signal
 import subprocess
+import tempfile
 
 from dob_servo.bag.series import load_run
 import numpy as np
@@ -162,10 +163,19 @@ def test_refuses_a_bad_delay(tmp_path):
 @pytest.mark.skipif(shutil.which('setpriv') is None, reason='no setpriv to drop root')
 def test_refuses_without_root(tmp_path):
     tmp_path.chmod(0o777)
-    proc = subprocess.run(
-        ['setpriv', '--reuid=65534', '--regid=65534', '--clear-groups', 'bash',
-         str(NETNS_LOOP), 'sine_disturbance', 'pid_dob', str(tmp_path / 'out')],
-        env=node_env(), capture_output=True, text=True, timeout=60)
+    # nobody must be able to read the script: a clone may sit in a private directory.
+    readable = Path(tempfile.mkdtemp())
+    try:
+        readable.chmod(0o755)
+        script = readable / NETNS_LOOP.name
+        shutil.copy(NETNS_LOOP, script)
+        script.chmod(0o755)
+        proc = subprocess.run(
+            ['setpriv', '--reuid=65534', '--regid=65534', '--clear-groups', 'bash',
+             str(script), 'sine_disturbance', 'pid_dob', str(tmp_path / 'out')],
+            env=node_env(), capture_output=True, text=True, timeout=60)
+    finally:
+        shutil.rmtree(readable)
     assert proc.returncode == 2, f'exit {proc.returncode} as nobody: {proc.stderr}'
     assert 'needs root' in proc.stderr, f'message: {proc.stderr}'
     assert not list(tmp_path.iterdir()), f'wrote {list(tmp_path.iterdir())} as nobody'

@@ -32,6 +32,7 @@ from pathlib import Path
 import re
 import shlex
 import sys
+import threading
 import time
 
 from dob_servo import __version__
@@ -116,7 +117,10 @@ def load_runs(jobs, processes):
     """
     if processes <= 1 or len(jobs) <= 1:
         return [_load_job(job) for job in jobs]
-    context = multiprocessing.get_context('fork')
+    # fork is the fastest start, but forking a process that runs threads (a test
+    # process with rclpy's) can leave a worker dead on a lock: then a fresh server forks.
+    context = multiprocessing.get_context(
+        'fork' if threading.active_count() == 1 else 'forkserver')
     with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
         return list(pool.map(_load_job, jobs))
 
