@@ -61,8 +61,13 @@ the CPU latency request at 0 us) for as long: the targets are then a command age
 p99 <= 1 period and a median missed-period rate <= 2x the floor's median, in the
 same run (``bench/results/realtime_composed.json``).
 
-Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--domain N]
-[--composed]`` (inside the .venv).
+``--hogs N`` runs N CPU-bound processes beside each full-loop run (results in
+``realtime[_composed]_Nhogs.json``); ``round_trip`` sets each run's command age p99
+against the round trip the plant's self-check measured in that run (target for
+separate processes: at most 2 periods above it).
+
+Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--hogs N]
+[--domain N] [--composed]`` (inside the .venv).
 """
 
 import argparse
@@ -273,6 +278,32 @@ def measure(duration, env, peers, composed=False):
     return result
 
 
+def round_trip_summary(repeats):
+    """
+    Return the command age p99 against the round trip the plant measured in the same runs.
+
+    The plant's start-up self-check times the joint state -> command round trip
+    (median of 200 pairs); a command cannot be younger than that. Target
+    (separate processes): command age p99 <= round trip in periods + 2.
+    """
+    def median(values):
+        return sorted(values)[len(values) // 2] if values else None
+    trips, excess = [], []
+    for run in repeats:
+        check = (run.get('plant_stats') or {}).get('self_check') or {}
+        trip = (check.get('round_trip') or {}).get('round_trip_p50_ms')
+        age = run.get('command_age_p99_periods')
+        if trip is None or age is None:
+            continue
+        periods = trip / check.get('period_ms', 1.0)
+        trips.append(periods)
+        excess.append(age - periods)
+    return {'round_trip_p50_periods': [round(t, 3) for t in trips],
+            'command_age_p99_minus_round_trip_periods': [round(e, 3) for e in excess],
+            'median_excess_periods': median(excess),
+            'meets_separate_target': median(excess) is not None and median(excess) <= 2.0}
+
+
 def composed_summary(repeats, floors):
     """Return the composed loop's targets against the timer floors of the same run."""
     def median(values):
@@ -303,12 +334,16 @@ def main():
                         help='runs of the full loop; the targets use their medians')
     parser.add_argument('--skip-plant-only', action='store_true',
                         help='do not also time the plant alone (the timer without load)')
+    parser.add_argument('--hogs', type=int, default=0,
+                        help='CPU-bound processes competing during the full-loop runs')
     parser.add_argument('--composed', action='store_true',
                         help='the full loop as one servo process, against the timer floor '
                              'measured before each repeat')
     opts = parser.parse_args()
-    if opts.composed and opts.output == parser.get_default('output'):
-        opts.output = os.path.join(RESULTS, 'realtime_composed.json')
+    if opts.output == parser.get_default('output'):
+        name = 'realtime_composed' if opts.composed else 'realtime'
+        opts.output = os.path.join(
+            RESULTS, f'{name}_{opts.hogs}hogs.json' if opts.hogs else f'{name}.json')
     env = bench_env(opts.domain)
     repeats, floors = [], []
     for repeat in range(opts.repeats):
@@ -316,7 +351,14 @@ def main():
             floors.append(timer_floor(opts.duration))
             print(f"timer floor {repeat + 1}/{opts.repeats}: "
                   f"{floors[-1]['missed_percent']:.3f} % missed", flush=True)
-        repeats.append(measure(opts.duration, env, peers=True, composed=opts.composed))
+        hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                for _ in range(opts.hogs)]
+        try:
+            repeats.append(measure(opts.duration, env, peers=True, composed=opts.composed))
+        finally:
+            for hog in hogs:
+                hog.kill()
+                hog.wait()
         print(f"full loop {repeat + 1}/{opts.repeats}: p99 "
               f"{repeats[-1]['period_error_p99_ms']:.3f} ms, "
               f"{repeats[-1]['missed_percent']:.3f} % missed, command age p99 "
@@ -357,9 +399,12 @@ def main():
         'steps_command_older_than_1_period': full.get('steps_command_older_than_1_period'),
         'runs': runs,
     }
+    result['hogs'] = opts.hogs
+    result['round_trip'] = round_trip_summary(repeats)
     if opts.composed:
         result['composed'] = composed_summary(repeats, floors)
         print(f"composed: {result['composed']}", flush=True)
+    print(f"round trip: {result['round_trip']}", flush=True)
     write_result(opts.output, result)
     for name, run in runs.items():
         print(f"bench_realtime {name}: period error p50 {run['period_error_p50_ms']:.3f} ms, "

@@ -76,13 +76,12 @@ def answer_backlog(probe, tmp_path, mode):
     found = re.search(r'\[controller\] (\d+) steps; faults (\{[^}]*\})', text)
     assert found, f'no closing summary:\n{text}'
     steps = np.rint(np.array([row[FIELD['t']] for row in probe.rows]) * 1e3).astype(int)
-    assert int(found.group(1)) == steps.size, \
-        f'summary says {found.group(1)} steps, the probe got {steps.size} states'
-    return steps, ast.literal_eval(found.group(2))
+    return steps, int(found.group(1)), ast.literal_eval(found.group(2))
 
 
 def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, tmp_path):
-    steps, faults = answer_backlog(probe, tmp_path, 'realtime')
+    from dob_servo.nodes.controller import ControllerNode
+    steps, core_steps, faults = answer_backlog(probe, tmp_path, 'realtime')
     assert np.all(np.diff(steps) > 0), f'answered out of order or twice: {steps[:20]}...'
     assert steps[-1] == BACKLOG - 1, f'the last answer is to step {steps[-1]}'
     assert steps.size < BACKLOG, \
@@ -91,10 +90,20 @@ def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, t
     counted = faults['skipped_joint_states']
     assert counted == skipped, f'skip count {counted}, the gaps of the stamps say {skipped}'
     assert skipped > 0, 'no joint state skipped'
+    # The core steps once per answered state and once per skipped one before it (y
+    # interpolated), at most MAX_CATCH_UP per gap: its filters keep their sample time.
+    gaps = np.diff(steps) - 1
+    expected = steps.size + int(np.minimum(gaps, ControllerNode.MAX_CATCH_UP).sum())
+    assert core_steps == expected, \
+        (f'the core ran {core_steps} steps; {steps.size} answered and '
+         f'{int(gaps.sum())} skipped (at most {ControllerNode.MAX_CATCH_UP} a gap) give '
+         f'{expected}')
 
 
 def test_lockstep_answers_every_joint_state(probe, tmp_path):
-    steps, faults = answer_backlog(probe, tmp_path, 'lockstep')
+    steps, core_steps, faults = answer_backlog(probe, tmp_path, 'lockstep')
+    assert core_steps == steps.size, \
+        f'summary says {core_steps} steps, the probe got {steps.size} states'
     np.testing.assert_array_equal(steps, np.arange(BACKLOG),
                                   err_msg='lockstep must answer every joint state, in order')
     assert faults['skipped_joint_states'] == 0, f'lockstep skipped: {faults}'

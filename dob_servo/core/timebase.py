@@ -79,8 +79,9 @@ class SampleTimeCheck:
     interval a multiple of it. The check takes the smallest of the first
     `intervals` intervals: one shorter than the node's dt refuses at once, and
     after `intervals` intervals the smallest must equal the node's dt (within
-    `tolerance`, relative). Stamps that go back (a new run) start the
-    interval over.
+    `tolerance`, relative). A realtime reader that keeps only the newest
+    sample skips some: it looks at more intervals before it decides. Stamps
+    that go back (a new run) start the interval over.
 
     Parameters
     ----------

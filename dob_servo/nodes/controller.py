@@ -91,8 +91,10 @@ class ControllerNode(Node):
             self.controller_config, delay_steps=self.get_parameter('dob.design_delay').value,
             gain_margin=self.get_parameter('dob.check_gain_margin').value)
         # A sample_time other than the step of the plant's stamps stops the node (exit 2).
+        # Realtime keeps only the newest joint state: a skip lengthens an interval, so
+        # it looks at more of them before it decides.
         self.sample_check = SampleTimeCheck(self.NODE_NAME, self.controller_config.sample_time,
-                                            JOINT_STATES)
+                                            JOINT_STATES, intervals=200 if self.realtime else 10)
         # The reference node publishes one set-point per step, stamped on its own grid.
         self.reference_check = SampleTimeCheck(
             self.NODE_NAME, self.controller_config.sample_time, REFERENCE,

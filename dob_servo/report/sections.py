@@ -105,9 +105,12 @@ def response_metrics(run, y):
             section['settling_time'] = metrics.settling_time(
                 t, y, t_step=dist.start_time, initial=ref.offset,
                 final=ref.offset + ref.amplitude, band=BAND)
-        if freq is not None:
-            fit = metrics.fit_sine(t, y - r, freq, t_min=dist.start_time + 0.5 * window)
+        t_fit = dist.start_time + 0.5 * window
+        if freq is not None and (t[-1] - t_fit) * freq >= 1.0:
+            fit = metrics.fit_sine(t, y - r, freq, t_min=t_fit)
             section['periodic'] = fit.as_dict()
+        elif freq is not None:
+            section['periodic'] = None  # less than one whole period in the second half
         out['disturbance'] = section
     if ref.kind == 'sine':
         out['tracking'] = tracking_section(run, y)
