@@ -86,7 +86,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
-from bench_timer_floor import bare_loop, DT_NS, statistics  # noqa: E402
+from bench_timer_floor import DT_NS  # noqa: E402
+from dob_servo.core.hostcheck import timer_floor_statistics  # noqa: E402
+from dob_servo.runtime.host_check import timer_floor_loop  # noqa: E402
 from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
 
@@ -215,8 +217,8 @@ def missed_in(interval):
 def timer_floor(duration):
     """Run the bare stepping loop (no ROS, CPU latency request 0 us); return its statistics."""
     with CpuLatencyRequest(0) as request:
-        periods, policy = bare_loop(int(duration * 1e9 / DT_NS))
-    stats = statistics(periods)
+        periods, policy = timer_floor_loop(int(duration * 1e9 / DT_NS), DT_NS)
+    stats = timer_floor_statistics(periods, DT_NS)
     stats.update(scheduling=policy, cpu_latency=request.status)
     return stats
 
