@@ -198,8 +198,8 @@ def test_sigkill_at_a_random_time_loses_at_most_chunk_period(tmp_path, mode):
         pid = run.pid_of('recorder')
         mcap = out / 'killed_0.mcap'
         end = time.monotonic() + PATIENCE
-        # The loop runs once a chunk with joint states is closed (on time: 64 MiB).
-        while topics.JOINT_STATES not in recorded_topics(mcap):
+        # The loop runs once a closed chunk (on time: 64 MiB) holds every step topic.
+        while not set(STEP_TOPICS) <= set(recorded_topics(mcap)):
             assert run.proc.poll() is None, f'the run ended early:\n{run.output()}'
             assert time.monotonic() < end, f'no chunk written within {PATIENCE} s'
             time.sleep(0.05)
