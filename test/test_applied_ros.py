@@ -60,12 +60,32 @@ def run_loop(probe, workdir, overrides, extra_args=None):
                            *extra_args.get('plant', ())]
     loop = Loop(probe, workdir, 'sine_disturbance', 'pid_dob', overrides=overrides,
                 extra_args=extra_args)
+    realtime = overrides.get('controller', {}).get('mode') == 'realtime'
     try:
-        states = loop.run()
+        if realtime:
+            loop.start()
+            code = loop.nodes['plant'].wait(PATIENCE)
+            assert code == 0, f'plant exit {code}:\n{loop.logs()}'
+            states = loop.finish_answered()
+        else:
+            states = loop.run()
     finally:
         loop.stop()
         loop.close()
     return loop, states
+
+
+def _diagnosis(states):
+    """Where a realtime run went wrong: the supervisor, the gaps and the largest |delta|."""
+    t = states[:, FIELD['t']]
+    fault = states[:, FIELD['supervisor_fault']]
+    tripped = t[fault > 0]
+    gaps = np.diff(np.rint(t * 1e3).astype(int))
+    largest = int(gaps.max()) if gaps.size else 0
+    delta = float(np.max(np.abs(states[:, FIELD['delta']])))
+    return (f'{len(states)} states to t = {t[-1]:.3f} s; supervisor fault {int(fault.max())}'
+            + (f' from t = {tripped[0]:.3f} s' if tripped.size else '')
+            + f'; largest gap {largest} steps; max |delta| {delta:.3g} V')
 
 
 def test_unstable_design_stops_the_controller_at_start_up(tmp_path):
@@ -111,14 +131,19 @@ def test_lockstep_applied_input_is_the_last_command(probe, plant_topics, tmp_pat
 
 def test_realtime_applied_dob_stays_bounded(probe, plant_topics, tmp_path):
     """Realtime, dob.input applied: |y| < 0.1 rad after 0.5 s; effort[0] = last step's u."""
-    _, states = run_loop(probe, tmp_path, {'plant': {'duration': 1.0}, 'controller': APPLIED},
+    # Both nodes in realtime, as run_experiment.sh runs them: a lockstep controller
+    # answers every queued joint state and falls behind a realtime plant (now exit 2).
+    controller = dict(APPLIED, mode='realtime', realtime_priority=60)
+    _, states = run_loop(probe, tmp_path, {'plant': {'duration': 1.0}, 'controller': controller},
                          extra_args={'plant': ['-p', 'mode:=realtime']})
     t, y = states[:, FIELD['t']], states[:, FIELD['y']]
     assert np.all(np.isfinite(y)), 'non-finite y in a realtime run'
     late = t >= 0.5
     assert late.any(), f'no controller state after 0.5 s (last t {t[-1]})'
     worst = float(np.max(np.abs(y[late])))
-    assert worst < 0.1, f'|y| reached {worst:.3g} rad after 0.5 s with the applied DOB'
+    assert worst < 0.1, (
+        f'|y| reached {worst:.3g} rad after 0.5 s with the applied DOB '
+        f'({_diagnosis(states)})')
     probe.wait_for(lambda: len(plant_topics.plant_states) >= len(states), PATIENCE,
                    'the plant states')
     rows = plant_topics.rows()

@@ -18,8 +18,9 @@ The controller answers the newest joint state in realtime, every one in lockstep
 Once the controller has answered joint state 0, the probe publishes states 1
 to BACKLOG - 1 (1-ms stamps) in one burst, faster than a controller step. In
 realtime (keep-last 1) the controller answers fewer than all, in stamp order,
-ends with the newest, and its closing summary counts every one it skipped; in
-lockstep it answers them all, in order, and skips none.
+ends with the newest, and its closing summary counts every one it skipped. In
+lockstep, sent one at a time as a lockstep plant sends them, it answers them
+all, in order, and skips none.
 """
 
 import ast
@@ -46,8 +47,14 @@ def probe():
     test_probe.close()
 
 
-def answer_backlog(probe, tmp_path, mode):
-    """Publish the backlog, start the controller in `mode`; return (answered steps, faults)."""
+def answer_backlog(probe, tmp_path, mode, paced=False):
+    """
+    Publish the backlog to the controller in `mode`; return (answered steps, faults).
+
+    `paced`: each joint state only once the one before it was answered, as a
+    lockstep plant sends them (a lockstep controller refuses a burst: exit 2,
+    ``test_shared_settings_ros``).
+    """
     from sensor_msgs.msg import JointState
 
     from dob_servo.runtime.messages import joint_state, SERVO_QOS
@@ -64,6 +71,9 @@ def answer_backlog(probe, tmp_path, mode):
         pub.publish(joint_state('servo', 0, [0.0], [0.0], [0.0]))
         probe.wait_for(answered(0), PATIENCE, 'the answer to joint state 0', (controller,))
         for k in range(1, BACKLOG):
+            if paced:
+                probe.wait_for(answered(k - 1), PATIENCE, f'the answer to joint state {k - 1}',
+                               (controller,))
             pub.publish(joint_state('servo', k * 1_000_000, [0.0], [0.0], [0.0]))
         probe.wait_for(answered(BACKLOG - 1), PATIENCE,
                        f'the answer to joint state {BACKLOG - 1}', (controller,))
@@ -101,7 +111,8 @@ def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, t
 
 
 def test_lockstep_answers_every_joint_state(probe, tmp_path):
-    steps, core_steps, faults = answer_backlog(probe, tmp_path, 'lockstep')
+    """Joint states sent as a lockstep plant sends them: every one answered, in order."""
+    steps, core_steps, faults = answer_backlog(probe, tmp_path, 'lockstep', paced=True)
     assert core_steps == steps.size, \
         f'summary says {core_steps} steps, the probe got {steps.size} states'
     np.testing.assert_array_equal(steps, np.arange(BACKLOG),

@@ -21,7 +21,7 @@ which stops before ``rclpy.init`` (so it runs in-process here).
 """
 
 from dob_servo.core.errors import ConfigError
-from dob_servo.core.timebase import dt_to_ns, SampleTimeCheck
+from dob_servo.core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from dob_servo.nodes.controller import ControllerNode
 from dob_servo.runtime import node as runtime_node
 import pytest
@@ -69,6 +69,49 @@ def test_a_new_run_restarts_the_interval():
     check = SampleTimeCheck('controller', 0.001, '/joint_states')
     feed(check, 0.001, [0, 1, 2, 0, 1, 2, 3, 4, 5, 6, 7, 8])
     assert check.done and check.smallest == 1_000_000, f'smallest {check.smallest}'
+
+
+DT_NS = 1_000_000
+
+
+def test_a_plant_that_waits_passes_the_lockstep_check():
+    """Joint state k + 1 sent 0.1 ms after command k, for 1000 steps: never refused."""
+    check = LockstepCheck('controller', 0.001)
+    wall = 10**18
+    for k in range(1000):
+        check.joint_state_sent(k * DT_NS, wall)
+        wall += 200_000
+        check.command_sent(k * DT_NS, wall)
+        wall += 100_000
+    assert check.early == 0, f'{check.early} joint states counted as early'
+
+
+def test_a_plant_that_does_not_wait_is_refused_at_the_limit():
+    """Joint states sent 1 ms apart, answered 1.5 ms apart: the 10th early one is refused."""
+    check = LockstepCheck('controller', 0.001)
+    start = 10**18
+    with pytest.raises(ConfigError) as info:
+        for k in range(100):
+            check.joint_state_sent(k * DT_NS, start + k * DT_NS)
+            check.command_sent(k * DT_NS, start + k * 1_500_000 + 100_000)
+    message = str(info.value)
+    # Joint state k (k >= 1) was sent at k ms, command k - 1 at 1.5 (k - 1) + 0.1 ms:
+    # early from k = 3 on (0.6 ms); the 10th early one is k = 12, sent 4.6 ms early.
+    assert check.early == 10 and 'up to 4.6 ms before' in message and 't=0.012 s' in message, \
+        f'early {check.early}, message {message!r}'
+    assert 'set mode:=realtime on the controller too' in message, f'message {message!r}'
+
+
+def test_the_lockstep_check_ignores_what_it_cannot_pair():
+    """A joint state of another step than the last command + 1, or no source time: skipped."""
+    check = LockstepCheck('controller', 0.001, limit=1)
+    check.joint_state_sent(0, 5)
+    check.command_sent(0, 100)
+    check.joint_state_sent(2 * DT_NS, 50)   # a step skipped: not command 0's successor
+    check.joint_state_sent(DT_NS, 0)        # no source time (the middleware gave none)
+    assert check.early == 0, f'{check.early} counted'
+    with pytest.raises(ConfigError):
+        check.joint_state_sent(DT_NS, 99)
 
 
 @pytest.mark.parametrize('how', ['flag', 'environment'])

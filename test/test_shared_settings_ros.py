@@ -27,7 +27,8 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import FIELD, Loop, PATIENCE
+from ros_helpers import FIELD, Loop, NodeProcess, PATIENCE
+import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -139,3 +140,49 @@ def test_strict_node_stops_on_an_unknown_name(tmp_path):
         timeout=PATIENCE, DOB_SERVO_STRICT='1')
     assert code == 2 and "'kp_typo'" in err and 'Traceback' not in err, \
         f'strict controller exit {code}:\n{out}{err}'
+
+
+def test_a_lockstep_controller_stops_when_the_plant_does_not_wait(probe, tmp_path):
+    """
+    60 joint states sent at once, as a realtime plant ahead of its controller: exit 2.
+
+    Each was sent before the controller's command of the step before it, which a
+    lockstep plant cannot do; the controller names the cause and the fix.
+    """
+    from sensor_msgs.msg import JointState
+
+    from dob_servo.runtime.messages import joint_state, SERVO_QOS
+    from dob_servo.wire.topics import JOINT_STATES
+    controller = NodeProcess('controller', ros_helpers.BIN / 'controller',
+                             [*paper_args(), '-p', 'wait_for_reference:=false'], tmp_path)
+    publisher = probe.node.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
+    try:
+        probe.wait_for(lambda: publisher.get_subscription_count() > 0, PATIENCE,
+                       'the controller', [controller])
+        for k in range(60):
+            publisher.publish(joint_state('servo', k * 1_000_000, position=[0.0],
+                                          velocity=[0.0], effort=[0.0]))
+        code = controller.wait(PATIENCE)
+        out = controller.output()
+    finally:
+        probe.node.destroy_publisher(publisher)
+        controller.close()
+    assert code == 2, f'controller exit {code}, expected 2:\n{out}'
+    errors = [line for line in out.splitlines() if '[controller] error:' in line]
+    assert len(errors) == 1 and 'mode lockstep, but the plant does not wait' in errors[0] \
+        and 'set mode:=realtime on the controller too' in errors[0] and 'Traceback' not in out, \
+        f'expected one error line naming the cause and the fix:\n{out}'
+
+
+def test_composed_nodes_of_two_modes_are_refused(tmp_path):
+    """The servo with mode realtime on /plant alone (a params file): exit 2 naming both modes."""
+    path = tmp_path / 'plant_realtime.yaml'
+    path.write_text(yaml.safe_dump({'/plant': {'ros__parameters': {'mode': 'realtime'}}}),
+                    encoding='utf-8')
+    code, out, err = ros_helpers.run_executable(
+        ros_helpers.BIN / 'servo', ['--ros-args', *paper_args(), '--params-file', str(path)],
+        timeout=PATIENCE)
+    text = out + err
+    assert code == 2, f'servo exit {code}, expected 2:\n{text}'
+    assert "the plant's mode is realtime and the controller's lockstep" in text \
+        and 'Traceback' not in text, f'expected the two modes named:\n{text}'

@@ -23,7 +23,8 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'ns_to_step', 'ns_to_time', 'SampleTimeCheck', 'step_ns', 'step_time']
+__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_step', 'ns_to_time', 'SampleTimeCheck', 'step_ns',
+           'step_time']
 
 
 def dt_to_ns(dt: float) -> int:
@@ -143,3 +144,67 @@ class SampleTimeCheck:
                     f'advance by {self.smallest / 1e9:g} s ({self.stamped_by}\'s '
                     f'sample_time); set '
                     f'sample_time once, in the params file\'s /** section')
+
+
+class LockstepCheck:
+    """
+    Check that the plant waits for the commands, as a lockstep controller expects.
+
+    A lockstep plant publishes the joint state of step k + 1 only once it holds
+    the command of step k, so that joint state's source time (the wall clock
+    when the plant sent it) comes after the controller sent command k. A plant
+    in realtime does not wait: once the controller falls behind, every joint
+    state in its queue was sent before the command of the step before it, and
+    the command age grows with the queue (180 ms within 0.5 s under two CPU
+    hogs, the loop oscillating at 0.6 rad). The check counts those samples and
+    refuses after `limit` of them; one clock step of the host's wall clock
+    cannot reach it.
+
+    Parameters
+    ----------
+    node : str
+        Name of the checking node, for the message.
+    sample_time : float
+        The node's `sample_time` (s): step k + 1 is stamped one of it after step k.
+    limit : int
+        Joint states sent before the previous step's command that are refused.
+
+    """
+
+    def __init__(self, node: str, sample_time: float, limit: int = 10) -> None:
+        self.node = node
+        self.dt_ns = dt_to_ns(sample_time)
+        self.limit = limit
+        self.early = 0
+        self.worst_ns = 0
+        self._command: Optional[tuple] = None
+
+    def command_sent(self, stamp_ns: int, wall_ns: int) -> None:
+        """Take the stamp (ns) of a command and the wall time (ns) just before it was sent."""
+        self._command = (int(stamp_ns), int(wall_ns))
+
+    def joint_state_sent(self, stamp_ns: int, source_ns: int) -> None:
+        """
+        Take a joint state's stamp (ns) and its source time (wall clock, ns).
+
+        Raises
+        ------
+        ConfigError
+            On the `limit`-th joint state sent before the command of the step
+            before it; the message names how early and how often.
+
+        """
+        if self._command is None or source_ns <= 0:
+            return
+        stamp, wall = self._command
+        if int(stamp_ns) != stamp + self.dt_ns or source_ns >= wall:
+            return
+        self.early += 1
+        self.worst_ns = max(self.worst_ns, wall - int(source_ns))
+        if self.early >= self.limit:
+            raise ConfigError(
+                f'{self.node} mode lockstep, but the plant does not wait for its commands: '
+                f'{self.early} joint states were sent before the command of the step '
+                f'before them (up to {self.worst_ns / 1e6:.1f} ms before, last at '
+                f't={stamp_ns / 1e9:.3f} s), so the plant runs in realtime; set mode:=realtime '
+                f'on the controller too (or mode once, in the params file\'s /** section)')

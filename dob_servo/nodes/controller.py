@@ -47,6 +47,7 @@ again clears the latch and brings the DOB back, bumplessly.
 from array import array
 import gc
 import math
+import time
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -56,7 +57,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 from ..core.config import controller_config_from_params
 from ..core.parameters import CONTROLLER_PARAMETERS
 from ..core.supervisor import HOLD
-from ..core.timebase import dt_to_ns, SampleTimeCheck
+from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
@@ -74,8 +75,9 @@ class ControllerNode(Node):
     """Servo controller: /joint_states + /servo/reference -> /servo/command."""
 
     NODE_NAME = 'controller'
-    #: Realtime: the most skipped samples stepped through before the next answered one.
-    MAX_CATCH_UP = 20
+    #: Realtime: the most skipped samples stepped through before the next answered one
+    #: (11 us a step on the quiet 2-CPU host: 0.5 s of samples in 5.5 ms).
+    MAX_CATCH_UP = 500
     PARAMETERS = CONTROLLER_PARAMETERS
 
     def __init__(self):
@@ -129,8 +131,14 @@ class ControllerNode(Node):
                                                 SERVO_QOS)
         if self.realtime:
             poll_subscription(self.ref_sub)  # drained at each step (reference_for)
-        self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
-                                               control_path_qos(mode))
+        # Lockstep: a plant that does not wait for the commands (mode realtime on the
+        # plant alone) stops the node (exit 2), from the joint states' source times.
+        self.lockstep_check = None if self.realtime else LockstepCheck(
+            self.NODE_NAME, self.controller_config.sample_time)
+        self.js_sub = self.create_subscription(
+            JointState, JOINT_STATES,
+            self.on_joint_state if self.realtime else self.on_lockstep_joint_state,
+            control_path_qos(mode))
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
         # One layout for every controller state message (built once, not per step).
         size = len(CONTROLLER_STATE_FIELDS)
@@ -223,6 +231,18 @@ class ControllerNode(Node):
         else:
             self.store_reference(ns, r)
 
+    def on_lockstep_joint_state(self, msg, info):
+        """Lockstep, over DDS: check the plant waited for the last command, then step."""
+        self.lockstep_check.joint_state_sent(stamp_to_ns(msg.header.stamp),
+                                             info.get('source_timestamp', 0))
+        self.on_joint_state(msg)
+
+    def publish_command(self, ns, u):
+        """Publish the command `u` (V) stamped `ns`; lockstep notes when it was sent."""
+        if self.lockstep_check is not None:
+            self.lockstep_check.command_sent(ns, time.time_ns())
+        self.cmd_pub.publish(joint_state(self.joint, ns, effort=[u]))
+
     def on_joint_state(self, msg):
         """Run one controller step for this measurement."""
         if self.realtime_priority:
@@ -234,7 +254,7 @@ class ControllerNode(Node):
             self.count_rejection('joint_state', kind)
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
-            self.cmd_pub.publish(joint_state(self.joint, ns, effort=[self.last_u]))
+            self.publish_command(ns, self.last_u)
             return
         self.sample_check.observe(ns)
         # The command applied over the last step (None: no finite effort[0]).
@@ -282,15 +302,15 @@ class ControllerNode(Node):
         """
         Realtime: step the core through the samples skipped before this one.
 
-        At most ``MAX_CATCH_UP`` steps, spread over the gap (after a longer
-        stall the filters see a coarser grid). A supervisor trip among them is logged
-        and counted as at any step.
+        Every one of them, on its own sample, up to ``MAX_CATCH_UP`` (a longer
+        stall: its last ``MAX_CATCH_UP``, ``ServoController.step_skipped``). A
+        supervisor trip among them is logged and counted as at any step.
         """
-        steps = min(skipped, self.MAX_CATCH_UP)
         if self.pending_config is not None:
             self.controller.reconfigure(self.pending_config, checked=True)
             self.pending_config = None
-        trip = self.controller.step_skipped(steps, r, self.answered_y, y, applied)
+        trip = self.controller.step_skipped(skipped, r, self.answered_y, y, applied,
+                                            max_steps=self.MAX_CATCH_UP)
         if trip:
             self.count_trip(trip)
 
@@ -367,10 +387,10 @@ class ControllerNode(Node):
                 f'non-finite command at t={ns / 1e9:.3f} s; controller reset, holding '
                 f'u={self.last_u}', throttle_duration_sec=1.0)
             self.controller.reset()
-            self.cmd_pub.publish(joint_state(self.joint, ns, effort=[self.last_u]))
+            self.publish_command(ns, self.last_u)
             return
         self.last_u = out.u
-        self.cmd_pub.publish(joint_state(self.joint, ns, effort=[out.u]))
+        self.publish_command(ns, out.u)
         row = out.as_row(ns / 1e9)
         self.state_pub.publish(Float64MultiArray(layout=self.state_layout, data=array('d', row)))
 

@@ -201,6 +201,11 @@ def compose(plant, controller, reference, disturbance):
     Called once, after the nodes are built and before the executor has them.
     """
     realtime = plant.mode == 'realtime'
+    if controller.realtime != realtime:
+        raise ConfigError(
+            f"servo: the plant's mode is {plant.mode} and the controller's "
+            f"{'realtime' if controller.realtime else 'lockstep'}; set mode once, for both "
+            "(-p mode:=... joins /**, or a params file's /** section)")
     intra = IntraProcess(controller)
     sources = (reference, disturbance)
     local_joint_states = _replace_subscription(controller, 'js_sub')
