@@ -24,11 +24,14 @@ one experiment with the package's params files plus an override file, which
 the offline simulator reads too (:meth:`Loop.experiment`).
 """
 
+import ast
 import fcntl
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -452,6 +455,18 @@ class Loop:
                             f'{steps} controller states (have {self.probe.count()})')
         return self.probe.states()
 
+    def finish_answered(self, timeout=PATIENCE):
+        """
+        Realtime: stop the peers once the plant has ended; return the states answered.
+
+        The realtime controller answers the newest joint state: one state for each
+        it answered, the plant's steps less those it skipped (its closing summary).
+        """
+        self.stop()
+        skipped = summary_faults(self.nodes['controller'].output(),
+                                 'controller')['skipped_joint_states']
+        return self.finish(self.experiment().plant.steps() - skipped, timeout)
+
     def stop(self, signum=signal.SIGINT, timeout=30.0):
         """Signal every node still running; return ``{node: exit code}``."""
         running = [proc for proc in self.nodes.values() if proc.poll() is None]
@@ -470,6 +485,41 @@ class Loop:
         if self.gate is not None:
             self.probe.node.destroy_subscription(self.gate)
             self.gate = None
+
+
+class CpuHogs:
+    """`count` CPU-bound child processes (``while 1: pass``), killed by their PIDs on exit."""
+
+    def __init__(self, count=2):
+        self.count = count
+        self.procs = []
+
+    def __enter__(self):
+        for _ in range(self.count):
+            self.procs.append(subprocess.Popen([sys.executable, '-c', 'while 1: pass'],
+                                               stdin=subprocess.DEVNULL,
+                                               start_new_session=True))
+        return self
+
+    def __exit__(self, *exc):
+        for proc in self.procs:
+            try:
+                os.kill(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+        return False
+
+    def alive(self):
+        """Return True while every hog still runs."""
+        return all(proc.poll() is None for proc in self.procs)
+
+
+def summary_faults(output, node):
+    """Return the faults dict of a node's closing summary line."""
+    found = re.findall(rf'\[{node}\].*faults (\{{[^}}]*\}})', output)
+    assert found, f'no closing summary with faults from {node}:\n{output}'
+    return ast.literal_eval(found[-1])
 
 
 def run_executable(exe, args, timeout=30.0, **env):

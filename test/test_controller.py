@@ -192,3 +192,55 @@ def test_peek_is_pure_and_reset_restarts():
     a, b = drive([subject, fresh], 100)
     assert a == b, 'a reset controller differs from a fresh one'
     assert np.isfinite([o.u for o in a]).all(), 'outputs must be finite'
+
+
+# -- realtime catch-up (ServoController.step_skipped) -----------------------------------------
+def ramp_twins(gap, max_steps, speed=2.0, u_applied=1.5):
+    """
+    Return (caught_up, twin): the servo on a ramp y = speed * t (rad/s), applied DOB.
+
+    The twin answers every sample; the other answers samples 0..99, skips `gap`,
+    catches up (``step_skipped`` with `max_steps`) and answers the next one.
+    Both are stepped with the same input applied, `u_applied` (V).
+    """
+    config = dataclasses.replace(ControllerConfig(), dob_input='applied')
+    caught_up, twin = ServoController(config), ServoController(config)
+    for k in range(100):
+        y = speed * k * 1e-3
+        caught_up.step(0.0, y, u_applied)
+        twin.step(0.0, y, u_applied)
+    for k in range(100, 100 + gap):
+        twin.step(0.0, speed * k * 1e-3, u_applied)
+    y_last, y_now = speed * 99e-3, speed * (100 + gap) * 1e-3
+    caught_up.step_skipped(gap, 0.0, y_last, y_now, u_applied, max_steps=max_steps)
+    return caught_up, twin, y_now
+
+
+@pytest.mark.parametrize('gap', [1, 7, 20, 343])
+def test_catch_up_of_a_ramp_equals_answering_every_sample(gap):
+    """Interpolation is exact on a ramp: state and the next command as the twin's (1e-9)."""
+    caught_up, twin, y_now = ramp_twins(gap, max_steps=500)
+    assert caught_up.steps == twin.steps == 100 + gap, \
+        f'{caught_up.steps} core steps, the twin {twin.steps}'
+    np.testing.assert_allclose(caught_up.state(), twin.state(), rtol=0, atol=1e-9,
+                               err_msg=f'state after catching up {gap} samples')
+    a, b = caught_up.step(0.0, y_now, 1.5), twin.step(0.0, y_now, 1.5)
+    assert abs(a.u - b.u) < 1e-9 and abs(a.delta - b.delta) < 1e-9, \
+        f'next command {a.u} vs {b.u} V, delta {a.delta} vs {b.delta} V'
+
+
+@pytest.mark.parametrize('gap', [501, 2000])
+def test_catch_up_of_a_long_stall_steps_its_last_samples(gap):
+    """
+    Gap > max_steps: 500 steps, and the DOB's estimate as the twin's (1e-9 V).
+
+    Q's poles (0.33 a step at tau = 1 ms) forget where the filters were
+    settled within the 500 steps; the PID's integral misses the rest of the gap.
+    On a ramp at 2 rad/s with 1.5 V applied, delta = speed / Pn's gain - u = -0.193 V.
+    """
+    caught_up, twin, y_now = ramp_twins(gap, max_steps=500)
+    assert caught_up.steps == 100 + 500, f'{caught_up.steps} core steps, expected 600'
+    a, b = caught_up.step(0.0, y_now, 1.5), twin.step(0.0, y_now, 1.5)
+    assert abs(a.delta - b.delta) < 1e-9, f'delta {a.delta} V, the twin {b.delta} V'
+    assert a.delta == pytest.approx(2.0 / 1.53 - 1.5, abs=1e-6), \
+        f'delta {a.delta} V on a 2 rad/s ramp with 1.5 V applied'

@@ -30,17 +30,19 @@ applied-input DOB (the realtime structure of ``scripts/run_experiment.sh``):
   error within ``peer_timeout`` plus a margin.
 """
 
-import ast
 import json
 import math
 import re
 import time
 
+from dob_servo.bag.series import load_run
+from dob_servo.wire.topics import CONTROLLER_STATE_FIELDS, PLANT_STATE_FIELDS
 import numpy as np
 import pytest
 
 import ros_helpers
 from ros_helpers import BIN, FIELD, Loop, NodeProcess, PATIENCE, PLANT, PlantTopics
+from ros_helpers import summary_faults
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -80,14 +82,27 @@ def plant_topics(probe):
     topics.close()
 
 
-def realtime_loop(probe, workdir, duration, stats, plant_args=(), controller=None):
-    """Return the (unstarted) realtime Loop of sine_disturbance/pid_dob, as run_experiment.sh."""
+def realtime_loop(probe, workdir, duration, stats, plant_args=(), controller=None,
+                  state_subscribers=1, joint_state_subscribers=2):
+    """
+    Return the (unstarted) realtime Loop of sine_disturbance/pid_dob, as run_experiment.sh.
+
+    The plant starts once /joint_states has `joint_state_subscribers` readers
+    (the controller's, and the test's own) and its state `state_subscribers`.
+    """
     controller = dict(APPLIED, realtime_priority=60, mode='realtime', **(controller or {}))
     return Loop(probe, workdir, 'sine_disturbance', 'pid_dob',
                 overrides={'plant': {'duration': duration}, 'controller': controller},
                 extra_args={'plant': ['-p', 'mode:=realtime', '-p', f'stats_file:={stats}',
-                                      '-p', 'wait_for_subscribers:=2',
-                                      '-p', 'wait_for_state_subscribers:=1', *plant_args]})
+                                      '-p', f'wait_for_subscribers:={joint_state_subscribers}',
+                                      '-p', f'wait_for_state_subscribers:={state_subscribers}',
+                                      *plant_args]})
+
+
+def run_for(probe, seconds, what, processes):
+    """Let a realtime loop run `seconds` of wall time (its plant's time), failing if one dies."""
+    end = time.monotonic() + seconds
+    probe.wait_for(lambda: time.monotonic() >= end, seconds + PATIENCE, what, processes)
 
 
 def hostile_message(names, values, field, stamp_ns):
@@ -100,13 +115,6 @@ def hostile_message(names, values, field, stamp_ns):
     msg.name = list(names)
     setattr(msg, field, [float(v) for v in values])
     return msg
-
-
-def summary_faults(output, node):
-    """Return the faults dict of a node's closing summary line."""
-    found = re.findall(rf'\[{node}\].*faults (\{{[^}}]*\}})', output)
-    assert found, f'no closing summary with faults from {node}:\n{output}'
-    return ast.literal_eval(found[-1])
 
 
 def expected_counts(what):
@@ -224,60 +232,85 @@ SHORT_LEASE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'open (issue 12 req 5): the watchdog and restart checks hold, but the test probe loses '
-    'plant states at 1 kHz on a 2-CPU host (9268 of ~12000 seen), so the 2 s after the '
-    'restart are sometimes missing from its record'))
-def test_killed_realtime_controller_is_zeroed_and_restarted(probe, plant_topics, tmp_path,
-                                                            monkeypatch):
+def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, monkeypatch):
+    """
+    SIGKILL of the realtime controller, then a restart: watchdog zero, clipped resume.
+
+    The record comes from a real recorder process (every plant and controller
+    state, reliably). The test paces on the nodes' own lines and the wall clock,
+    which is the realtime plant's: a reader in the test process, starved by the
+    CPU hogs of a loaded run, saw 1500 states in no less than 60 s.
+    """
     profile = tmp_path / 'short_lease.xml'
     profile.write_text(SHORT_LEASE_PROFILE, encoding='utf-8')
     monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile))
     stats = tmp_path / 'plant_stats.json'
+    bag = tmp_path / 'bag'
+    ready = tmp_path / 'recorder.ready'
     timeout = 0.05
     # duration 0: the plant steps until SIGINT (a clean stop, exit 0).
     # The controller's limits are the amplifier's, with anti-windup: a controller restarted
     # far from y = 0 saturates, and without anti-windup its integral runs away.
     limits = {'u_min': -AMPLIFIER_LIMIT, 'u_max': AMPLIFIER_LIMIT,
               'anti_windup': 'back_calculation'}
-    loop = realtime_loop(probe, tmp_path, 0.0, stats, controller=limits, plant_args=[
-        '-p', f'command_timeout:={timeout}', '-p', f'input_limit:={AMPLIFIER_LIMIT}'])
+    # The plant starts once the controller reads its joint states and the recorder its state.
+    loop = realtime_loop(probe, tmp_path, 0.0, stats, controller=limits,
+                         joint_state_subscribers=1,
+                         plant_args=['-p', f'command_timeout:={timeout}',
+                                     '-p', f'input_limit:={AMPLIFIER_LIMIT}'])
+    recorder = NodeProcess('recorder', BIN / 'recorder', [
+        '-p', f'output:={bag}', '-p', 'topics:=[/servo/plant_state, /servo/controller_state]',
+        '-p', "parameter_nodes:=['']", '-p', f'ready_file:={ready}',
+        '-p', 'ready_publishers:=0'], tmp_path)
     try:
+        probe.wait_for(ready.exists, PATIENCE, 'the recorder', [recorder])
         loop.start()
-        plant = loop.nodes['plant']
-        probe.wait_for(lambda: probe.count() >= 1500, PATIENCE, '1.5 s of the loop',
-                       loop.nodes.values())
-        loop.nodes['controller'].kill()
-        killed_at = len(plant_topics.plant_states)
-        probe.wait_for(lambda: len(plant_topics.plant_states) > killed_at + 300, PATIENCE,
-                       '0.3 s of plant states after the kill', [plant])
-        # Restart once the dead controller has left the graph (else it is a second writer).
+        plant, controller = loop.nodes['plant'], loop.nodes['controller']
+        # The controller logs its scheduling at its first joint state: the loop runs.
+        probe.wait_for(lambda: 'executor thread:' in controller.output(), PATIENCE,
+                       'the controller to answer', [*loop.nodes.values(), recorder])
+        run_for(probe, 1.5, '1.5 s of the loop', [*loop.nodes.values(), recorder])
+        controller.kill()
+        # Restart once the dead controller has left the graph (else it is a second writer);
+        # the short lease makes that about 3 s.
         probe.wait_for(lambda: probe.publisher_count() == 0, PATIENCE,
                        'the killed controller to leave the graph', [plant])
-        restarted_from = len(plant_topics.plant_states)
-        restart_t = plant_topics.plant_states[-1][PLANT['t']]
         loop.nodes['restarted'] = NodeProcess('restarted', BIN / 'controller',
                                               loop.ros_args('controller'), tmp_path)
         try:
-            probe.wait_for(lambda: probe.rows[-1][FIELD['t']] >= restart_t + 3.0, PATIENCE,
-                           '3 s of the restarted controller', [plant, loop.nodes['restarted']])
+            restarted = [plant, loop.nodes['restarted'], recorder]
+            probe.wait_for(lambda: 'executor thread:' in loop.nodes['restarted'].output(),
+                           PATIENCE, 'the restarted controller to answer', restarted)
+            run_for(probe, 3.0, '3 s of the restarted controller', restarted)
         except AssertionError as error:
             loop.stop()
             raise AssertionError(f'{error}:\n{loop.logs()}') from None
         codes = loop.stop()
-        logs = loop.logs()
+        codes['recorder'] = recorder.stop()
+        logs = loop.logs() + f'\n--- recorder ---\n{recorder.output()}'
     finally:
         loop.close()
-    assert codes['plant'] == 0 and codes['restarted'] == 0, f'exit codes {codes}:\n{logs}'
-    # The plant states still on their way (the controllers answered fewer than the plant
-    # stepped: they skip in realtime): until none has come for a second.
-    deadline, count, quiet_since = time.monotonic() + PATIENCE, -1, time.monotonic()
-    while time.monotonic() < deadline and time.monotonic() - quiet_since < 1.0:
-        if len(plant_topics.plant_states) != count:
-            count, quiet_since = len(plant_topics.plant_states), time.monotonic()
-        time.sleep(0.05)
-    states = probe.states()
-    rows = plant_topics.rows()
+        recorder.close()
+    assert codes['plant'] == 0 and codes['restarted'] == 0 and codes['recorder'] == 0, \
+        f'exit codes {codes}:\n{logs}'
+    run = load_run(str(bag))
+    steps = int(json.loads(stats.read_text(encoding='utf-8'))['steps'])
+    rows = np.column_stack([run.plant[name] for name in PLANT_STATE_FIELDS])
+    rows = rows[np.argsort(rows[:, PLANT['t']], kind='stable')]
+    # Every step from the first on, in the recorder's bag, but for the last few: SIGINT
+    # shuts the plant's context down at once, before a lagging reader has acknowledged
+    # them (18 and 107 of ~8000 under two CPU hogs; a run that ends by its duration loses
+    # none). The 2 s after the restart are asserted below.
+    made = np.rint(rows[:, PLANT['t']] / DT).astype(int)
+    assert np.array_equal(made, np.arange(len(rows))), \
+        f'the recorder has {len(rows)} plant states of the {steps} steps the plant made, ' \
+        'not all of the first ones'
+    states = np.column_stack([run.controller[name] for name in CONTROLLER_STATE_FIELDS])
+    # The plant's state rows stepped before the restart (first restarted command's stamp).
+    second = np.flatnonzero(np.diff(states[:, FIELD['t']]) > 0.5)
+    assert second.size, f'no gap in the controller states: was the controller killed?\n{logs}'
+    restarted_from = int(np.searchsorted(rows[:, PLANT['t']],
+                                         states[second[0] + 1, FIELD['t']]))
     t, u, command_t = rows[:, PLANT['t']], rows[:, PLANT['u']], rows[:, PLANT['command_t']]
     # The watchdog: the last command of the killed controller is held, then u = 0.
     last_stamp = float(np.nanmax(command_t[:restarted_from]))
@@ -320,9 +353,15 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, plant_topics,
     # the restart takes; bounded here means finite, and small again once the loop is back.
     assert np.all(np.isfinite(y)), f'a non-finite y (max |y| {worst:.3g} rad)'
     settled = t >= t[resumed[0]] + 2.0
-    assert settled.any(), 'the run ended less than 2 s after the restart'
+    assert settled.any(), \
+        (f'the run ended less than 2 s after the restart: the first restarted command applied '
+         f'at t={t[resumed[0]]:.3f} s, the last step t={t[-1]:.3f} s (zero at '
+         f't={t[zero]:.3f} s, restart at t={t[restarted_from]:.3f} s)')
     late = float(np.max(np.abs(y[settled])))
-    assert late < 0.1, f'|y| {late:.3g} rad 2 s after the restart: the loop did not resume'
+    said = '\n'.join(line for line in logs.splitlines()
+                     if 'supervisor' in line or 'faults' in line)
+    assert late < 0.1, \
+        f'|y| {late:.3g} rad 2 s after the restart: the loop did not resume:\n{said}'
     kick = commanded.get(float(command_t[resumed[0]]), math.nan)
     print(f'zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived, '
           f'{after_stamp * 1e3:.1f} ms after its stamp; dead for '

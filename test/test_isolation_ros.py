@@ -26,13 +26,11 @@ Isolation that cannot fail silently, and determinism under load (issue 12, req. 
   equal to the offline simulator's.
 """
 
-from contextlib import contextmanager
 import os
 from pathlib import Path
 import re
 import signal
 import subprocess
-import sys
 
 from dob_servo.bag.series import load_run
 from dob_servo.core.config import paper_experiment
@@ -40,7 +38,7 @@ from dob_servo.core.simulate import simulate
 import numpy as np
 import pytest
 
-from ros_helpers import node_env, REPO
+from ros_helpers import CpuHogs, node_env, REPO
 
 RUN_EXPERIMENT = REPO / 'scripts' / 'run_experiment.sh'
 DOMAIN_SH = REPO / 'scripts' / 'domain.sh'
@@ -217,19 +215,6 @@ def test_two_default_runs_pick_different_domains_and_give_the_papers_samples(tmp
 
 
 # -- requirement 6: determinism under load ----------------------------------------------------
-@contextmanager
-def cpu_hogs(count=2):
-    """Run `count` CPU-bound processes for the duration of the block (killed by PID)."""
-    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'],
-                             stdin=subprocess.DEVNULL) for _ in range(count)]
-    try:
-        yield hogs
-    finally:
-        for hog in hogs:
-            hog.kill()
-            hog.wait()
-
-
 @pytest.mark.ros
 @pytest.mark.slow
 def test_lockstep_runs_are_bit_identical_beside_two_cpu_hogs(tmp_path):
@@ -237,11 +222,11 @@ def test_lockstep_runs_are_bit_identical_beside_two_cpu_hogs(tmp_path):
     env = node_env(DOB_SERVO_PLANT_ARGS=f'-p duration:={STEPS / 1000}',
                    XDG_RUNTIME_DIR=str(tmp_path))
     env.pop('DOB_SERVO_DOMAIN_LOCK', None)
-    with cpu_hogs() as hogs:
+    with CpuHogs(2) as hogs:
         for out in outs:
             code, stdout, err = finish(start_run(out, env, 'step_disturbance', 'pid_dob'))
             assert code == 0, f'run {out.name} under load failed (code {code}):\n{stdout}\n{err}'
-            assert all(hog.poll() is None for hog in hogs), 'a CPU hog ended during the run'
+            assert hogs.alive(), 'a CPU hog ended during the run'
     (first_c, first_p), (second_c, second_p) = recorded(outs[0]), recorded(outs[1])
     for what, first, second in (('controller state', first_c, second_c),
                                 ('plant state', first_p, second_p)):

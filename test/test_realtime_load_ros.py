@@ -24,11 +24,7 @@ references: the offline simulator's PID amplitude (``core.simulate``, no delay),
 which a bounded realtime PID run must come close to, and the DOB's own bound.
 """
 
-import os
 from pathlib import Path
-import signal
-import subprocess
-import sys
 
 from dob_servo.bag.series import load_run
 from dob_servo.core.config import paper_experiment
@@ -37,7 +33,7 @@ from dob_servo.core.simulate import steady_sine_amplitude
 import numpy as np
 import pytest
 
-from ros_helpers import REPO, run_executable
+from ros_helpers import CpuHogs, REPO, run_executable
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -49,29 +45,6 @@ BOUND = 0.1
 MIN_ATTENUATION = 10.0
 #: A bounded realtime PID run is within this factor of the offline PID amplitude.
 PID_AMPLITUDE_FACTOR = 1.5
-
-
-class CpuHogs:
-    """`count` CPU-bound child processes (``while 1: pass``), killed by their PIDs on exit."""
-
-    def __init__(self, count=2):
-        self.count = count
-        self.procs = []
-
-    def __enter__(self):
-        for _ in range(self.count):
-            self.procs.append(subprocess.Popen([sys.executable, '-c', 'while 1: pass'],
-                                               stdin=subprocess.DEVNULL))
-        return self
-
-    def __exit__(self, *exc):
-        for proc in self.procs:
-            try:
-                os.kill(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
-        return False
 
 
 def run_realtime(tmp_path, controller):

@@ -43,7 +43,6 @@ import re
 import shlex
 import signal
 import subprocess
-import sys
 import time
 
 from dob_servo.bag.reader import BagReader, read_metadata
@@ -53,7 +52,7 @@ from dob_servo.core.parameters import RECORDER_PARAMETERS
 from dob_servo.wire import topics
 import numpy as np
 import pytest
-from ros_helpers import BIN, DOMAIN, node_env, PATIENCE, REPO
+from ros_helpers import BIN, CpuHogs, DOMAIN, node_env, PATIENCE, REPO
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -243,31 +242,15 @@ def test_sigkill_at_a_random_time_loses_at_most_chunk_period(tmp_path, mode):
         f'{what}: a SIGKILL lost more than {bound} s (chunk_period + margin): {lost}'
 
 
-def cpu_hogs(n=2):
-    """Start `n` CPU-bound children (own sessions); return their Popen objects."""
-    return [subprocess.Popen([sys.executable, '-c', 'while True: pass'],
-                             start_new_session=True) for _ in range(n)]
-
-
-def stop_hogs(hogs):
-    """Kill the hogs by PID and reap them."""
-    for hog in hogs:
-        hog.kill()
-        hog.wait(timeout=10)
-
-
 def test_realtime_under_two_cpu_hogs_records_every_message(tmp_path):
     out = tmp_path / 'loaded'
-    hogs = cpu_hogs()
-    try:
+    with CpuHogs(2):
         run = Run(out, 'realtime')
         try:
             code = run.wait()
             output = run.output()
         finally:
             run.close()
-    finally:
-        stop_hogs(hogs)
     assert code == 0, f'the realtime run failed:\n{output}'
     data = load_run(str(out))
     counts = {topic: data.topics.get(topic, 0) for topic in STEP_TOPICS}

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import PATIENCE, REPO
+from ros_helpers import CpuHogs, PATIENCE, REPO
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -40,17 +40,24 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 COMPOSED_AGE_P99 = 3
 
 
-def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_path):
-    """run_experiment.sh --composed ... realtime: |y| < 0.1 rad past 1 s, command age p99."""
+@pytest.mark.parametrize('hogs', [0, 2], ids=['idle', 'two CPU hogs'])
+def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_path, hogs):
+    """
+    run_experiment.sh --composed ... realtime: |y| < 0.1 rad past 1 s, command age p99.
+
+    Idle and with two CPU-bound processes of the test competing for both CPUs
+    (killed by their PIDs); the command age bound holds on the idle host only.
+    """
     override = tmp_path / 'short.yaml'
     override.write_text('/plant:\n  ros__parameters:\n    duration: 4.0\n', encoding='utf-8')
     stats_file = tmp_path / 'plant_stats.json'
     bag = tmp_path / 'bag'
     env = ros_helpers.node_env(DOB_SERVO_PLANT_ARGS=f'-p stats_file:={stats_file}')
-    result = subprocess.run(
-        ['bash', str(REPO / 'scripts' / 'run_experiment.sh'), '--composed', '--params-file',
-         str(override), 'sine_disturbance', 'pid_dob', str(bag), 'realtime'],
-        env=env, capture_output=True, text=True, timeout=4 * PATIENCE)
+    with CpuHogs(hogs):
+        result = subprocess.run(
+            ['bash', str(REPO / 'scripts' / 'run_experiment.sh'), '--composed', '--params-file',
+             str(override), 'sine_disturbance', 'pid_dob', str(bag), 'realtime'],
+            env=env, capture_output=True, text=True, timeout=4 * PATIENCE)
     log = (tmp_path / 'bag.log').read_text(encoding='utf-8', errors='replace') \
         if (tmp_path / 'bag.log').exists() else ''
     assert result.returncode == 0, \
@@ -66,6 +73,9 @@ def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_p
     assert worst < 0.1, \
         f'|y| reached {worst:.3g} rad past 1 s in the composed realtime loop:\n{said}'
     stats = json.loads(stats_file.read_text(encoding='utf-8'))
+    if hogs:
+        print(f"two CPU hogs: command age p99 {stats['command_age_p99_periods']} periods")
+        return
     age = stats['command_age_p99_periods']
     load = os.getloadavg()[0]
     assert age <= COMPOSED_AGE_P99, (

@@ -361,16 +361,26 @@ class ServoController:
         self.dob.settle_at(y)
 
     def step_skipped(self, skipped: int, r: float, y_last: float, y: float,
-                     u_applied: Optional[float] = None) -> str:
+                     u_applied: Optional[float] = None,
+                     max_steps: Optional[int] = None) -> str:
         """
-        Step once for each of `skipped` samples that were never answered (realtime).
+        Step once for each of the `skipped` samples that were never answered (realtime).
 
         The filters are discrete at ``sample_time``: a measurement `skipped`
         samples late must not enter them as the next sample (the DOB's inverse
         model would see a jump of `skipped` periods in one, and its correction
-        spike). Each skipped sample gets y interpolated linearly between the
-        last answered one, `y_last`, and the new one, `y` (rad), the set-point
-        `r` and the applied input `u_applied`; their commands are discarded.
+        spike). Each skipped sample gets y interpolated linearly on its own
+        sample between the last answered one, `y_last`, and the new one, `y`
+        (rad), the set-point `r` and the applied input `u_applied`; their
+        commands are discarded.
+
+        A gap longer than `max_steps` (None: no limit) is stepped through its
+        last `max_steps` samples only, on the same grid, after the DOB's
+        filters have been settled at the first of them (``settle_at``): their
+        state depends on the last few samples only (Q's time constant), so the
+        DOB's estimate comes out as if every sample had been stepped. Spreading
+        a few steps over a long gap instead made each see several periods of
+        motion: 343 skipped samples under load gave |delta| = 1117 V.
 
         Returns
         -------
@@ -378,8 +388,12 @@ class ServoController:
             The first supervisor trip among these steps ('' if none).
 
         """
+        first = 1
+        if max_steps is not None and skipped > max_steps:
+            first = skipped - max_steps + 1
+            self.settle_at(y_last + (y - y_last) * (first - 1) / (skipped + 1))
         trip = ''
-        for i in range(1, skipped + 1):
+        for i in range(first, skipped + 1):
             self.step(r, y_last + (y - y_last) * i / (skipped + 1), u_applied)
             trip = trip or self.trip
         return trip
