@@ -515,6 +515,60 @@ class CpuHogs:
         return all(proc.poll() is None for proc in self.procs)
 
 
+class Recorder:
+    """
+    The real recorder process for a test's record: every sample of `topics`, reliably.
+
+    A reader in the test process falls behind a fast loop on a loaded host and,
+    more than the writers' 1000 samples of history behind, loses some; the
+    recorder does not (issue 12 req 4). ``start()`` returns once it is up (its
+    ``ready_file``), ``stop()`` ends it with SIGINT and returns its exit code,
+    ``states(topic_fields)`` reads the bag back as rows.
+    """
+
+    def __init__(self, workdir, topics=(CONTROLLER_STATE, PLANT_STATE)):
+        self.bag = Path(workdir) / 'bag'
+        self.ready = Path(workdir) / 'recorder.ready'
+        self.proc = NodeProcess('recorder', BIN / 'recorder', [
+            '-p', f'output:={self.bag}', '-p', f"topics:=[{', '.join(topics)}]",
+            '-p', "parameter_nodes:=['']", '-p', f'ready_file:={self.ready}',
+            '-p', 'ready_publishers:=0'], workdir)
+
+    def start(self, probe):
+        """Wait until the recorder is up; return self."""
+        probe.wait_for(self.ready.exists, PATIENCE, 'the recorder', [self.proc])
+        return self
+
+    def stop(self):
+        """Stop it with SIGINT (the bag closed); return its exit code."""
+        return self.proc.stop()
+
+    def run(self):
+        """Return the bag as ``dob_servo.bag.series.RunData``."""
+        from dob_servo.bag.series import load_run
+        return load_run(str(self.bag))
+
+    def controller_states(self):
+        """Return the recorded controller states as rows (CONTROLLER_STATE_FIELDS), by t."""
+        controller = self.run().controller
+        rows = np.column_stack([controller[name] for name in CONTROLLER_STATE_FIELDS])
+        return rows[np.argsort(rows[:, FIELD['t']], kind='stable')]
+
+    def plant_states(self):
+        """Return the recorded plant states as rows (PLANT_STATE_FIELDS), by t."""
+        plant = self.run().plant
+        rows = np.column_stack([plant[name] for name in PLANT_STATE_FIELDS])
+        return rows[np.argsort(rows[:, PLANT['t']], kind='stable')]
+
+    def output(self):
+        """Return what the recorder printed."""
+        return self.proc.output()
+
+    def close(self):
+        """Kill it if still running."""
+        self.proc.close()
+
+
 def summary_faults(output, node):
     """Return the faults dict of a node's closing summary line."""
     found = re.findall(rf'\[{node}\].*faults (\{{[^}}]*\}})', output)

@@ -35,14 +35,12 @@ import math
 import re
 import time
 
-from dob_servo.bag.series import load_run
-from dob_servo.wire.topics import CONTROLLER_STATE_FIELDS, PLANT_STATE_FIELDS
 import numpy as np
 import pytest
 
 import ros_helpers
 from ros_helpers import BIN, FIELD, Loop, NodeProcess, PATIENCE, PLANT, PlantTopics
-from ros_helpers import summary_faults
+from ros_helpers import Recorder, summary_faults
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -245,8 +243,6 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
     profile.write_text(SHORT_LEASE_PROFILE, encoding='utf-8')
     monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', str(profile))
     stats = tmp_path / 'plant_stats.json'
-    bag = tmp_path / 'bag'
-    ready = tmp_path / 'recorder.ready'
     timeout = 0.05
     # duration 0: the plant steps until SIGINT (a clean stop, exit 0).
     # The controller's limits are the amplifier's, with anti-windup: a controller restarted
@@ -258,18 +254,15 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
                          joint_state_subscribers=1,
                          plant_args=['-p', f'command_timeout:={timeout}',
                                      '-p', f'input_limit:={AMPLIFIER_LIMIT}'])
-    recorder = NodeProcess('recorder', BIN / 'recorder', [
-        '-p', f'output:={bag}', '-p', 'topics:=[/servo/plant_state, /servo/controller_state]',
-        '-p', "parameter_nodes:=['']", '-p', f'ready_file:={ready}',
-        '-p', 'ready_publishers:=0'], tmp_path)
+    recorder = Recorder(tmp_path)
     try:
-        probe.wait_for(ready.exists, PATIENCE, 'the recorder', [recorder])
+        recorder.start(probe)
         loop.start()
         plant, controller = loop.nodes['plant'], loop.nodes['controller']
         # The controller logs its scheduling at its first joint state: the loop runs.
         probe.wait_for(lambda: 'executor thread:' in controller.output(), PATIENCE,
-                       'the controller to answer', [*loop.nodes.values(), recorder])
-        run_for(probe, 1.5, '1.5 s of the loop', [*loop.nodes.values(), recorder])
+                       'the controller to answer', [*loop.nodes.values(), recorder.proc])
+        run_for(probe, 1.5, '1.5 s of the loop', [*loop.nodes.values(), recorder.proc])
         controller.kill()
         # Restart once the dead controller has left the graph (else it is a second writer);
         # the short lease makes that about 3 s.
@@ -278,7 +271,7 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
         loop.nodes['restarted'] = NodeProcess('restarted', BIN / 'controller',
                                               loop.ros_args('controller'), tmp_path)
         try:
-            restarted = [plant, loop.nodes['restarted'], recorder]
+            restarted = [plant, loop.nodes['restarted'], recorder.proc]
             probe.wait_for(lambda: 'executor thread:' in loop.nodes['restarted'].output(),
                            PATIENCE, 'the restarted controller to answer', restarted)
             run_for(probe, 3.0, '3 s of the restarted controller', restarted)
@@ -293,10 +286,8 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
         recorder.close()
     assert codes['plant'] == 0 and codes['restarted'] == 0 and codes['recorder'] == 0, \
         f'exit codes {codes}:\n{logs}'
-    run = load_run(str(bag))
     steps = int(json.loads(stats.read_text(encoding='utf-8'))['steps'])
-    rows = np.column_stack([run.plant[name] for name in PLANT_STATE_FIELDS])
-    rows = rows[np.argsort(rows[:, PLANT['t']], kind='stable')]
+    rows = recorder.plant_states()
     # Every step from the first on, in the recorder's bag, but for the last few: SIGINT
     # shuts the plant's context down at once, before a lagging reader has acknowledged
     # them (18 and 107 of ~8000 under two CPU hogs; a run that ends by its duration loses
@@ -305,7 +296,7 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
     assert np.array_equal(made, np.arange(len(rows))), \
         f'the recorder has {len(rows)} plant states of the {steps} steps the plant made, ' \
         'not all of the first ones'
-    states = np.column_stack([run.controller[name] for name in CONTROLLER_STATE_FIELDS])
+    states = recorder.controller_states()
     # The plant's state rows stepped before the restart (first restarted command's stamp).
     second = np.flatnonzero(np.diff(states[:, FIELD['t']]) > 0.5)
     assert second.size, f'no gap in the controller states: was the controller killed?\n{logs}'

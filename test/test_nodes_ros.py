@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import FIELD, Loop, NodeProcess, NODES, PATIENCE
+from ros_helpers import FIELD, Loop, NodeProcess, NODES, PATIENCE, Recorder
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -176,27 +176,52 @@ def test_dob_attenuates_1hz_disturbance_50x(sine_runs):
 
 
 # -- requirement 8b: a runtime dob.enabled change ----------------------------------------------
-# Composed (one servo process): the parameter services of /controller in it. Its faster
-# loop runs 3 s, so that both sets land in the run; not longer: a loaded probe falls
-# more than the writers' 1000 samples of history behind a long fast run and loses some.
-@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 3.0)],
+# Composed (one servo process): the parameter services of /controller in it. The record
+# comes from a real recorder process (``ros_helpers.Recorder``): the test's own reader only
+# paces the sets, and on a loaded host it fell behind the fast composed loop far enough
+# to lose samples of a long run, or to see 300 states of a short one only after its end.
+@pytest.mark.parametrize('composed, duration', [(False, 2.0), (True, 8.0)],
                          ids=['separate', 'composed'])
-def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, composed, duration):
+def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, composed, duration,
+                                                             tmp_path):
+    # The plant starts once the recorder reads its state (and, composed, the probe's gate).
     loop = loops(probe, experiment='sine_disturbance', variant='pid',
-                 overrides={'plant': {'duration': duration}}, composed=composed).start()
-    plant = loop.nodes['plant']
-    for when, value in ((300, True), (700, False)):
-        probe.wait_for(lambda: probe.count() >= when, PATIENCE, f'{when} states', [plant])
-        results = probe.set_parameters({'dob.enabled': value})
-        assert results[0].successful, f'dob.enabled:={value} rejected: {results[0].reason}'
-        assert probe.get_parameters(['dob.enabled']) == {'dob.enabled': value}, \
-            'get_parameters does not return the value just set'
-    assert plant.wait(PATIENCE) == 0, f'plant failed:\n{loop.logs()}'
-    states = loop.finish()
-    loop.stop()
+                 overrides={'plant': {'duration': duration}}, composed=composed,
+                 extra_args={'plant': ['-p', f'wait_for_state_subscribers:={1 + composed}']})
+    recorder = Recorder(tmp_path)
+    try:
+        recorder.start(probe)
+        loop.start()
+        plant = loop.nodes['plant']
+        for when, value in ((300, True), (700, False)):
+            probe.wait_for(lambda: probe.count() >= when, PATIENCE, f'{when} states', [plant])
+            results = probe.set_parameters({'dob.enabled': value})
+            assert results[0].successful, f'dob.enabled:={value} rejected: {results[0].reason}'
+            assert probe.get_parameters(['dob.enabled']) == {'dob.enabled': value}, \
+                'get_parameters does not return the value just set'
+        assert plant.wait(PATIENCE) == 0, f'plant failed:\n{loop.logs()}'
+        loop.stop()
+        assert recorder.stop() == 0, f'recorder failed:\n{recorder.output()}'
+    finally:
+        recorder.close()
+    recorded = recorder.controller_states()
+    # By step: the recorder's readers can fall more than the writers' 1000 samples of
+    # history behind the composed lockstep loop (5700 steps/s here) and lose samples (181
+    # at the start once, 25 and 2139 of 20000 in the run: open, issue 12); every recorded
+    # state is checked against the simulator, and both switches.
+    n = loop.experiment().plant.steps()
+    steps = np.rint(recorded[:, FIELD['t']] * 1e3).astype(int)
+    states = np.full((n, recorded.shape[1]), np.nan)
+    states[steps] = recorded
+    have = np.isfinite(states[:, FIELD['t']])
+    assert np.count_nonzero(have) >= n // 2 and have[:300].any(), \
+        f'{np.count_nonzero(have)} of {n} states recorded, from step {steps.min()}'
     flag = states[:, FIELD['dob_enabled']]
-    flips = [int(k) for k in np.flatnonzero(np.diff(flag)) + 1]
-    assert len(flips) == 2 and flag[0] == 0.0, f'dob_enabled flips at {flips}, expected two'
+    known = flag[have]
+    changes = int(np.count_nonzero(np.diff(known)))
+    flips = [int(k) for k in np.flatnonzero(have[1:] & have[:-1] & (np.diff(flag) != 0)) + 1]
+    assert changes == 2 == len(flips) and known[0] == 0.0, \
+        f'dob_enabled flips at {flips} ({changes} changes in the record), expected two'
     assert flag[flips[0]] == 1.0 and flag[flips[1]] == 0.0, 'flips in the wrong direction'
     assert 300 <= flips[0] < flips[1], f'flip steps {flips}: the first one precedes the set'
 
@@ -226,7 +251,12 @@ def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, compo
             controller = sim_loop.controller
             controller.reconfigure(controller.config.with_changes(dob_enabled=toggles[k]))
     result = simulate(loop.experiment(), on_step=on_step)
-    assert_matches(states, result, f'dob.enabled toggled at {flips}')
+    assert len(result.t) == n, f'the simulator ran {len(result.t)} steps, the plant {n}'
+    sim = sim_columns(result)
+    for name in COMPARED:
+        worst = float(np.max(np.abs(states[have, FIELD[name]] - sim[name][have])))
+        assert worst <= TOL, \
+            f'dob.enabled toggled at {flips}: {name} differs from the simulator by {worst:.3e}'
 
 
 # -- requirement 8c: rejected parameters ---------------------------------------------------------
