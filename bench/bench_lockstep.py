@@ -160,8 +160,12 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source
     with open(log_path, 'a', encoding='utf-8') as log:
         names = names if peers else ()
         alone = [] if 'reference' in names else ['-p', 'wait_for_reference:=false']
-        if 'mode:=realtime' in plant_params:  # as scripts/run_experiment.sh
-            alone += ['-p', f'realtime_priority:={REALTIME_CONTROLLER_PRIORITY}']
+        realtime = 'mode:=realtime' in plant_params
+        if realtime:
+            # As scripts/run_experiment.sh: the controller in realtime too (a lockstep one
+            # falls behind a realtime plant, and now stops with exit 2), applied-input DOB.
+            alone += ['-p', 'mode:=realtime', '-p', 'dob.input:=applied',
+                      '-p', f'realtime_priority:={REALTIME_CONTROLLER_PRIORITY}']
         sources = [a for param in source_params for a in ('-p', param)]
         peers = [] if composed else [
             start([*SOURCE_NICE.get(name, ()), os.path.join(BIN, name), '--ros-args',
@@ -177,6 +181,8 @@ def run_loop(plant_params, env, workdir, timeout, peers=True, names=LOOP, source
             plant_args += ['-p', 'wait_for_disturbance:=false']
         for param in plant_params:
             plant_args += ['-p', param]
+        if composed and realtime:
+            plant_args += ['-p', 'dob.input:=applied']  # -p joins /**: the composed controller
         plant = start(plant_args, env, log)
         try:
             code = plant.wait(timeout=timeout)

@@ -239,6 +239,11 @@ def measure(duration, env, peers, composed=False):
         sampler.join()
     if code != 0 or 'period_error_p99_ms' not in stats:
         raise SystemExit(f'bench_realtime: plant exited with {code}:\n{log[-3000:]}')
+    errors = [line for line in log.splitlines() if '] error:' in line]
+    if errors:
+        # A peer that stopped (e.g. a controller in another mode) leaves the plant's
+        # figures meaningless: command ages of the last command it sent.
+        raise SystemExit('bench_realtime: a node stopped with an error:\n' + '\n'.join(errors))
     steps = stats['steps']
     missed = max(stats['lost_periods'], stats['missed_periods'])
     missed_percent = 100.0 * missed / (steps + stats['lost_periods'])
