@@ -55,11 +55,14 @@ process, was tried and removed: the nodes spun at ~95 % CPU in start-up and
 starved the 2-CPU machine for minutes.)
 
 With ``--composed`` the full loop is the composed ``servo`` (the four nodes in one
-process, the control path by direct calls), and before each repeat this process
-runs the machine's floor (``bench_timer_floor``: the bare stepping loop holding
-the CPU latency request at 0 us) for as long: the targets are then a command age
-p99 <= 1 period and a median missed-period rate <= 2x the floor's median, in the
-same run (``bench/results/realtime_composed.json``).
+process, the control path by direct calls). The targets are then a command age
+p99 <= 1 period and a median missed-period rate <= 2x the median of the floor
+measured during each run: the witnesses' own missed periods (:mod:`stall_probe`,
+the floor's absolute-deadline loop on each CPU, sleeping only; the mean of the
+CPUs), under the same host stalls as the loop. Before each repeat this process
+also runs ``bench_timer_floor``'s loop (holding the CPU latency request at 0 us)
+for as long, reported beside it as ``floor_before``: its window sees other host
+stalls than the loop's (``bench/results/realtime_composed.json``).
 
 ``--hogs N`` runs N CPU-bound processes beside each full-loop run (results in
 ``realtime[_composed]_Nhogs.json``); ``round_trip`` sets each run's command age p99
@@ -186,6 +189,7 @@ class StallWitnesses:
                       for cpu in sorted(os.sched_getaffinity(0))]
         self.gaps = {}
         self.scheduling = {}
+        self.floors = {}
 
     def stop(self):
         """Stop every witness (SIGTERM, by PID) and collect its gaps."""
@@ -201,6 +205,13 @@ class StallWitnesses:
                 continue
             self.gaps[report['cpu']] = report['gaps']
             self.scheduling[report['cpu']] = report['scheduling']
+            self.floors[report['cpu']] = {key: report[key] for key in (
+                'periods', 'missed_periods', 'missed_percent')}
+
+    def floor_missed_percent(self):
+        """Return the witnesses' mean missed-period rate (%): the floor during the run."""
+        rates = [floor['missed_percent'] for floor in self.floors.values()]
+        return sum(rates) / len(rates) if rates else None
 
     def longest_gap_ms(self, start_ns, end_ns):
         """Return ``{cpu: the longest gap overlapping start_ns..end_ns (ms), 0 if none}``."""
@@ -271,7 +282,9 @@ def measure(duration, env, peers, composed=False):
                   for cpu, gaps in witnesses.gaps.items()},
               'witness_scheduling': witnesses.scheduling,
               'witness_gaps_over_5_ms': {cpu: [ms for _, ms in gaps if ms > 5.0]
-                                         for cpu, gaps in witnesses.gaps.items()}}
+                                         for cpu, gaps in witnesses.gaps.items()},
+              'witness_floors': witnesses.floors,
+              'floor_during_run_missed_percent': witnesses.floor_missed_percent()}
     result.update({key: stats[key] for key in PLANT_KEYS if key in stats})
     result.update({
         'missed_percent': missed_percent,
@@ -311,15 +324,34 @@ def round_trip_summary(repeats):
             'meets_separate_target': median(excess) is not None and median(excess) <= 2.0}
 
 
+def _ratio(value, floor):
+    return value / floor if floor > 0 else (0.0 if value == 0 else float('inf'))
+
+
 def composed_summary(repeats, floors):
-    """Return the composed loop's targets against the timer floors of the same run."""
+    """
+    Return the composed loop's targets against the timer floors of the same run.
+
+    The target compares the median missed-period rate of the repeats with the
+    median of the floor measured during each run (``floor_during_run_missed_percent``:
+    the witnesses' own missed periods, under the same host stalls). The floor of
+    ``bench_timer_floor`` measured just before each repeat is reported beside it:
+    on a VM its 60-s windows see different host stalls than the loop's (0.002 to
+    0.14 % here in one series), so a ratio to it is mostly the host's noise.
+    """
     def median(values):
         return sorted(values)[len(values) // 2]
     missed = median([run['missed_percent'] for run in repeats])
-    floor = median([run['missed_percent'] for run in floors])
+    floor_before = median([run['missed_percent'] for run in floors])
+    during = [run['floor_during_run_missed_percent'] for run in repeats]
+    floor = median(during)
     ages = [run.get('command_age_p99_periods', float('inf')) for run in repeats]
-    over_floor = missed / floor if floor > 0 else (0.0 if missed == 0 else float('inf'))
-    return {'timer_floor_repeats': floors, 'floor_missed_percent_median': floor,
+    over_floor = _ratio(missed, floor)
+    return {'timer_floor_repeats': floors, 'floor_before_missed_percent_median': floor_before,
+            'missed_over_floor_before': _ratio(missed, floor_before),
+            'floor_during_run_missed_percent': during,
+            'floor_missed_percent_median': floor,
+            'missed_percent': [run['missed_percent'] for run in repeats],
             'missed_percent_median': missed, 'missed_over_floor': over_floor,
             'target_missed_over_floor': TARGET_COMPOSED_MISSED_OVER_FLOOR,
             'meets_missed_target': over_floor <= TARGET_COMPOSED_MISSED_OVER_FLOOR,
@@ -368,7 +400,8 @@ def main():
                 hog.wait()
         print(f"full loop {repeat + 1}/{opts.repeats}: p99 "
               f"{repeats[-1]['period_error_p99_ms']:.3f} ms, "
-              f"{repeats[-1]['missed_percent']:.3f} % missed, command age p99 "
+              f"{repeats[-1]['missed_percent']:.3f} % missed (floor during the run "
+              f"{repeats[-1]['floor_during_run_missed_percent']:.3f} %), command age p99 "
               f"{repeats[-1].get('command_age_p99_periods')} periods", flush=True)
     by_missed = sorted(repeats, key=lambda run: run['missed_percent'])
     runs = {'full_loop': by_missed[len(by_missed) // 2]}  # the median run, in full
@@ -393,7 +426,7 @@ def main():
             'command_age_p99_periods', 'steps_command_older_than_1_period', 'step_work_p99_ms',
             'host_steal_ms', 'stalls_over_5_ms', 'stalls_over_5_ms_every_witness_saw',
             'missed_in_late_intervals', 'missed_in_witness_gaps', 'witness_gap_time_percent',
-            'witness_gaps_over_5_ms')}
+            'witness_gaps_over_5_ms', 'witness_floors', 'floor_during_run_missed_percent')}
             for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],
         'period_error_p50_ms': full['period_error_p50_ms'],

@@ -13,19 +13,24 @@
 # limitations under the License.
 
 """
-A witness of CPU stalls: one process pinned to one CPU, waking every millisecond.
+A witness of CPU stalls and the floor in the same run: one process per CPU, 1-kHz deadlines.
 
-It runs at SCHED_FIFO (just under the plant's stepping thread) when permitted, so
-no ordinary process can hold it off: an interval longer than ``--threshold-ms``
-means that this CPU ran nothing of this guest's user space (the hypervisor
-descheduled the vCPU, or the kernel was busy there). ``bench_realtime`` starts one
-per CPU next to the nodes and compares the plant's stalls with these gaps: a stall
-that both witnesses saw too is the host's; one that they did not see is the
-plant's own.
+Pinned to one CPU, it wakes at the absolute deadlines start + k ms with the
+plant's own ``wait_for_deadline`` (sleeping only, no spin: it must not take the
+CPU from the loop it watches), at SCHED_FIFO just under the plant's stepping
+thread when permitted, so no ordinary process can hold it off. An interval
+longer than ``--threshold-ms`` means that this CPU ran nothing of this guest's
+user space (the hypervisor descheduled the vCPU, or the kernel was busy there).
+``bench_realtime`` starts one per CPU beside the nodes: a plant stall that both
+witnesses saw too is the host's, one they did not see is the plant's own; and
+the witnesses' missed periods, sum(max(round(interval / 1 ms) - 1, 0)) as for
+the plant and ``bench_timer_floor``, are the machine's floor measured during the
+run itself, under the same host stalls.
 
 Run: ``python bench/stall_probe.py --cpu 0`` (inside the .venv); on SIGTERM or
-SIGINT it prints ``{"cpu": ..., "scheduling": ..., "gaps": [[end_ns, ms], ...]}``
-(CLOCK_MONOTONIC ends) as one JSON line and exits 0.
+SIGINT it prints ``{"cpu": ..., "scheduling": ..., "gaps": [[end_ns, ms], ...],
+"periods": ..., "missed_periods": ..., "missed_percent": ...}`` (CLOCK_MONOTONIC
+ends) as one JSON line and exits 0.
 """
 
 import argparse
@@ -37,13 +42,15 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
+from dob_servo.runtime.realtime import wait_for_deadline  # noqa: E402
 
 #: Below the plant's stepping thread, above every other thread of the nodes.
 PROBE_PRIORITY = REALTIME_PRIORITY - 1
+PERIOD_NS = 1_000_000
 
 
 def main(argv=None):
-    """Watch one CPU until SIGTERM or SIGINT, then print the gaps as JSON."""
+    """Watch one CPU until SIGTERM or SIGINT, then print the gaps and missed periods as JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--cpu', type=int, required=True, help='CPU to pin to')
     parser.add_argument('--threshold-ms', type=float, default=2.0,
@@ -56,14 +63,19 @@ def main(argv=None):
     scheduling = realtime_scheduling(PROBE_PRIORITY)
     threshold_ns = int(opts.threshold_ms * 1e6)
     gaps = []
-    last = time.monotonic_ns()
+    periods = missed = 0
+    deadline = last = time.monotonic_ns()
     while not stop:
-        time.sleep(0.001)
-        now = time.monotonic_ns()
-        if now - last > threshold_ns:
-            gaps.append([now, (now - last) / 1e6])
+        now, deadline, _ = wait_for_deadline(deadline + PERIOD_NS, PERIOD_NS, spin_ns=0)
+        interval = now - last
+        periods += 1
+        missed += max((interval + PERIOD_NS // 2) // PERIOD_NS - 1, 0)
+        if interval > threshold_ns:
+            gaps.append([now, interval / 1e6])
         last = now
-    print(json.dumps({'cpu': opts.cpu, 'scheduling': scheduling, 'gaps': gaps}), flush=True)
+    print(json.dumps({'cpu': opts.cpu, 'scheduling': scheduling, 'gaps': gaps,
+                      'periods': periods, 'missed_periods': missed,
+                      'missed_percent': 100.0 * missed / max(periods, 1)}), flush=True)
     return 0
 
 

@@ -200,6 +200,10 @@ class DisturbanceObserver:
         self.q = q
         self._y_path = StateSpaceFilter(
             DiscreteStateSpace.from_tf(nominal.inverse_times(q), self.dt, self.method))
+        model = self._y_path.model
+        # The y-path state at rest per rad, (I - A)^-1 B: solved here, so that
+        # settle_at in a realtime step is one product (no LAPACK call on that path).
+        self._rest_state = np.linalg.solve(np.eye(model.A.shape[0]) - model.A, model.B.ravel())
         self._applied = self.dob_input == 'applied'
         self._u_path = StateSpaceFilter(
             applied_input_model(nominal, q, self.dt, self.method) if self._applied
@@ -316,9 +320,7 @@ class DisturbanceObserver:
         state (I - A)^-1 B y, whose output is Q Pn^-1 at DC times y: 0, as Pn
         integrates. y = 0 leaves the state at zero.
         """
-        model = self._y_path.model
-        steady = np.linalg.solve(np.eye(model.A.shape[0]) - model.A, model.B.ravel() * float(y))
-        self._y_path.reset(steady)
+        self._y_path.reset(self._rest_state * float(y))
 
     def reset(self) -> None:
         """Zero the filter states and the history."""
