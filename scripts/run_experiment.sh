@@ -232,8 +232,16 @@ for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
     echo "run_experiment.sh: node ${names[$i]} exited with code $rc (see $log)" >&2
     failed=1
   fi
-  # The recorder finalises its bag on SIGTERM (exit 0); any other end leaves it unfinalised.
-  [ "${names[$i]}" = recorder ] && [ "$rc" -ne 0 ] && recorder_failed=1
+  # The recorder finalises its bag on SIGTERM (exit 0). It exits 1 with the bag finalised
+  # when the middleware lost messages before it got them (it names them); any other end
+  # leaves the bag unfinalised.
+  if [ "${names[$i]}" = recorder ] && [ "$rc" -ne 0 ]; then
+    if [ -f "$out/metadata.yaml" ]; then
+      grep -m1 '\[recorder\] error' "$log" | sed 's/^/run_experiment.sh: /' >&2 || true
+    else
+      recorder_failed=1
+    fi
+  fi
 done
 trap - EXIT
 [ "$recorder_failed" -eq 0 ] || { failed=1; recover_hint; }

@@ -20,6 +20,7 @@ this test process publishes with rclpy on a private domain.
 """
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -251,6 +252,42 @@ def test_records_every_message_at_1khz_and_sigint_finalises(node, tmp_path):
         f'{run.topics[topics.PLANT_STATE]} plant states, expected {n}'
     for t in pubs.values():
         node.destroy_publisher(t)
+
+
+@pytest.mark.slow
+def test_messages_the_middleware_lost_fail_the_recording(node, tmp_path):
+    """
+    A publisher that overwrites what the recorder has not yet received: counted, exit 1.
+
+    A keep-last 1 writer bursting 16-kB states drops samples before the recorder's
+    reader got them (the reliable stream then carries a gap; 11246 of 20000 here).
+    The middleware reports them (``message_lost``); the recorder warns, finalises the
+    bag without them, names the count and exits 1, and recorded + lost = sent.
+    """
+    bag = str(tmp_path / 'run')
+    sent = 20000
+    proc = start_recorder(bag)
+    shallow = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(Float64MultiArray, topics.PLANT_STATE, shallow)
+    try:
+        wait_subscribed(node, [pub], proc)
+        msg = Float64MultiArray()
+        msg.data = [0.0] * 2000
+        for k in range(sent):
+            msg.data[0] = float(k)
+            pub.publish(msg)
+        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=PATIENCE))
+        code, _, err = stop(proc)
+    finally:
+        node.destroy_publisher(pub)
+    found = re.search(r'the middleware lost (\d+) messages', err)
+    assert found, f'no lost-message error from the recorder (exit {code}):\n{err}'
+    lost = int(found.group(1))
+    assert code == 1 and 'Traceback' not in err, f'recorder exit {code}, expected 1:\n{err}'
+    assert 'messages lost before the recorder got them' in err, f'no warning at the loss:\n{err}'
+    recorded = bag_reader.read_metadata(bag)['message_count']
+    assert lost > 0 and recorded + lost == sent, \
+        f'{recorded} recorded + {lost} reported lost, {sent} sent'
 
 
 @pytest.mark.slow

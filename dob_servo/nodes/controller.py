@@ -298,6 +298,12 @@ class ControllerNode(Node):
         self.answered_ns = ns
         return skipped
 
+    def apply_staged(self):
+        """Apply the parameter change accepted since the last step, if any (bumpless, once)."""
+        if self.pending_config is not None:
+            self.controller.reconfigure(self.pending_config, checked=True)
+            self.pending_config = None
+
     def catch_up(self, skipped, r, y, applied):
         """
         Realtime: step the core through the samples skipped before this one.
@@ -306,9 +312,7 @@ class ControllerNode(Node):
         stall: its last ``MAX_CATCH_UP``, ``ServoController.step_skipped``). A
         supervisor trip among them is logged and counted as at any step.
         """
-        if self.pending_config is not None:
-            self.controller.reconfigure(self.pending_config, checked=True)
-            self.pending_config = None
+        self.apply_staged()
         trip = self.controller.step_skipped(skipped, r, self.answered_y, y, applied,
                                             max_steps=self.MAX_CATCH_UP)
         if trip:
@@ -363,9 +367,7 @@ class ControllerNode(Node):
         finite one. The ``applied`` DOB estimates from it; without it, from its
         own last command (counted as ``no_applied_input``).
         """
-        if self.pending_config is not None:
-            self.controller.reconfigure(self.pending_config, checked=True)
-            self.pending_config = None
+        self.apply_staged()
         if self.rearm_pending:
             self.rearm_pending = False
             reason = self.controller.supervisor.reason

@@ -24,6 +24,10 @@ offers (reliable only if all offer it, as rosbag2), with a deep keep-last
 queue. A callback takes every message waiting on its subscription at once
 and hands the batch to a disk thread, which sorts by receive time, keeps the
 log time non-decreasing and writes chunks. SIGINT/SIGTERM finalise the bag.
+Samples the middleware reports lost before the recorder got them (the
+subscription's ``message_lost`` event: a publisher's history overwrote them,
+a gap in a reliable stream) are counted per topic and warned about when they
+happen; the bag is still finalised, and the recorder then exits 1, naming them.
 
 Parameters: ``RECORDER_PARAMETERS`` in ``dob_servo.core.parameters``.
 Log time: the rmw receive time stamp (wall clock), or the node clock when
@@ -65,6 +69,7 @@ from dob_servo.wire.topics import PLANT_STATS, SERVO_TOPICS
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy
@@ -74,13 +79,34 @@ __all__ = ['DiskThread', 'IGNORED', 'main', 'ParameterCapture', 'PlantStatsCaptu
            'RecorderNode']
 
 IGNORED = ('/rosout', '/parameter_events')
+MESSAGE_LOST = QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST
+
+
+def _lost_so_far(subscription):
+    """
+    Return the messages the middleware reported lost on `subscription` so far.
+
+    Read from its ``message_lost`` event handler directly (the status's
+    cumulative ``total_count``): at shutdown the executor no longer dispatches
+    the last events. rclpy keeps the event handle private; 0 if unavailable.
+    """
+    lost = 0
+    for handler in subscription.event_handlers:
+        event = getattr(handler, '_EventHandler__event', None)
+        if event is None or handler.event_type != MESSAGE_LOST:
+            continue
+        with event:
+            status = event.take_event()
+        if status is not None:
+            lost = max(lost, int(status.total_count))
+    return lost
 
 
 class _Topic:
     """A recorded topic: subscription, type, offered QoS and channel (once written)."""
 
     __slots__ = ('name', 'type', 'subscription', 'offers', 'type_hash', 'channel_id', 'msgs',
-                 'largest_take')
+                 'largest_take', 'lost')
 
     def __init__(self, name, type_name):
         self.name = name
@@ -92,6 +118,8 @@ class _Topic:
         self.msgs = 0
         #: Most messages one callback found waiting (the recorder's worst lag, in messages).
         self.largest_take = 0
+        #: Messages the middleware reported lost (``message_lost`` events).
+        self.lost = 0
 
 
 class DiskThread(threading.Thread):
@@ -520,8 +548,16 @@ class RecorderNode(Node):
                 topic.largest_take = len(items)
             put(topic, items)
 
+        def on_lost(info):
+            if not topic.lost:
+                self.get_logger().warning(
+                    f'{name}: the middleware reports {info.total_count} messages '
+                    'lost before the recorder got them; the bag will lack them')
+            topic.lost = max(topic.lost, info.total_count)
+
         topic.subscription = self.create_subscription(
-            msg_type, name, on_message, qos, raw=True)
+            msg_type, name, on_message, qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
         self.topics[name] = topic
 
     def _offers(self, topic):
@@ -621,6 +657,8 @@ class RecorderNode(Node):
                     topic.subscription.callback(*taken)
                 if topic.msgs != before:
                     last = time.monotonic()
+        for topic in self.topics.values():
+            topic.lost = max(topic.lost, _lost_so_far(topic.subscription))
 
     def on_shutdown(self):
         """
@@ -662,6 +700,11 @@ class RecorderNode(Node):
             f'{self.queue_depth})' if lag is not None else ''
         sys.stderr.write(f'[recorder] finalised {self.output}: {self.disk.written} messages'
                          f'{backlog}\n')
+        lost = {t.name: t.lost for t in self.topics.values() if t.lost}
+        if lost:
+            raise BagError(f'{self.output}: the middleware lost {sum(lost.values())} messages '
+                           f'before the recorder got them ({lost}); the bag is finalised '
+                           'without them')
 
     def _finalise(self, writer):
         for topic in self.topics.values():
