@@ -519,9 +519,9 @@ class Recorder:
     """
     The real recorder process for a test's record: every sample of `topics`, reliably.
 
-    A reader in the test process falls behind a fast loop on a loaded host and,
-    more than the writers' 1000 samples of history behind, loses some; the
-    recorder does not (issue 12 req 4). ``start()`` returns once it is up (its
+    A reader in the test process falls behind a fast loop on a loaded host and
+    loses samples; the recorder does not, and exits 1 on any the middleware
+    reports lost (issue 12 req 4). ``start()`` returns once it is up (its
     ``ready_file``), ``stop()`` ends it with SIGINT and returns its exit code,
     ``states(topic_fields)`` reads the bag back as rows.
     """

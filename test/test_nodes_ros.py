@@ -205,17 +205,15 @@ def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, compo
     finally:
         recorder.close()
     recorded = recorder.controller_states()
-    # By step: the recorder's readers can fall more than the writers' 1000 samples of
-    # history behind the composed lockstep loop (5700 steps/s here) and lose samples (181
-    # at the start once, 25 and 2139 of 20000 in the run: open, issue 12); every recorded
-    # state is checked against the simulator, and both switches.
+    # Every step: the recorder exits 1 on a message the middleware lost (a writer's
+    # history overrun), and its reader's keep-last 10000 holds the whole run. Every
+    # recorded state is checked against the simulator, and both switches.
     n = loop.experiment().plant.steps()
     steps = np.rint(recorded[:, FIELD['t']] * 1e3).astype(int)
-    states = np.full((n, recorded.shape[1]), np.nan)
-    states[steps] = recorded
-    have = np.isfinite(states[:, FIELD['t']])
-    assert np.count_nonzero(have) >= n // 2 and have[:300].any(), \
-        f'{np.count_nonzero(have)} of {n} states recorded, from step {steps.min()}'
+    assert np.array_equal(steps, np.arange(n)), \
+        f'{len(steps)} of {n} states recorded, steps {steps.min()}..{steps.max()}'
+    states = recorded
+    have = np.ones(n, dtype=bool)
     flag = states[:, FIELD['dob_enabled']]
     known = flag[have]
     changes = int(np.count_nonzero(np.diff(known)))

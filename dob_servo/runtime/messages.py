@@ -34,8 +34,10 @@ __all__ = ['control_path_qos', 'first_value', 'get_message', 'joint_state',
 
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
-#: so a subscriber (the recorder) that matches a little late still gets every sample.
-SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+#: so a subscriber (the recorder) that matches a little late, or is starved for a
+#: while, still gets every sample: 10000, 2 s of the composed lockstep loop (with
+#: 1000, a recorder beside two CPU hogs lost 24-507 samples of 8000 there).
+SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
