@@ -104,9 +104,20 @@ def test_paced_replay_with_remap_and_clock(node, tmp_path):
     csub = node.create_subscription(Clock, topics.CLOCK, lambda m: clocks.append(m), QOS)
     proc = start_player(f'bag:={bag}', f'topics:=[{topics.DISTURBANCE}]',
                         f"remap:=['{topics.DISTURBANCE}:=/replay/disturbance']",
-                        'rate:=3.0', 'clock:=true', 'wait_for_subscribers:=1')
-    # The player starts once its publishers (/clock too) see our subscriptions, and
-    # exits once every sample is acknowledged, i.e. in our reader queues: take them all.
+                        'rate:=3.0', 'clock:=true', 'wait_for_subscribers:=1',
+                        'start_paused:=true')
+    # Its publishers seeing our subscriptions (wait_for_subscribers) is not enough: our
+    # readers may match them later (discovery is not symmetric; up to seconds beside CPU
+    # hogs), and a volatile reader loses what came before (44 of 300 once). So, as a
+    # user who needs every message: started paused, and started once our readers match.
+    spin_until(node, lambda: sub.get_publisher_count() > 0 and csub.get_publisher_count() > 0,
+               PATIENCE, "the player's publishers to match our readers", proc)
+    client = AsyncParameterClient(node, 'player')
+    assert client.wait_for_services(timeout_sec=PATIENCE), 'no /player parameter services'
+    results = call(node, client.set_parameters([Parameter('start_paused', value=False)]),
+                   'set_parameters start_paused:=false').results
+    assert results[0].successful, f'start_paused refused: {results[0].reason}'
+    # It exits once every sample is acknowledged, i.e. in our reader queues: take them all.
     end = time.monotonic() + PATIENCE
     while (proc.poll() is None or len(got) < n or len(clocks) < n) \
             and time.monotonic() < end:
