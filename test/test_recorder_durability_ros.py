@@ -192,7 +192,12 @@ def recovered_messages(bag):
 def test_sigkill_at_a_random_time_loses_at_most_chunk_period(tmp_path, mode):
     seed = kill_seed()
     out = tmp_path / 'killed'
-    run = Run(out, mode, '--params-file', big_chunks_params(tmp_path))
+    # Lockstep runs as fast as the host lets it, and a starved recorder closes its first
+    # chunk late: once, beside two CPU hogs, an 8-s run had ended 0.87 s after it. 20 s
+    # of steps keep the kill inside the run.
+    duration = 20.0 if mode == 'lockstep' else STEPS / 1000
+    steps = int(round(duration * 1000))
+    run = Run(out, mode, '--params-file', big_chunks_params(tmp_path), duration=duration)
     try:
         pid = run.pid_of('recorder')
         mcap = out / 'killed_0.mcap'
@@ -228,8 +233,9 @@ def test_sigkill_at_a_random_time_loses_at_most_chunk_period(tmp_path, mode):
         assert rdr.message_count == read_metadata(str(recovered))['message_count'], \
             f'{what}: rosbags and metadata.yaml disagree'
     stamps = np.round(np.asarray(run_data.joint_states['t']) * 1000).astype(int)
-    assert 0 < len(stamps) < STEPS, \
-        f'{what}: {len(stamps)} joint states recovered; the kill was not during the run'
+    assert 0 < len(stamps) < steps, \
+        f'{what}: {len(stamps)} of {steps} joint states recovered; the kill was not during ' \
+        'the run'
     np.testing.assert_array_equal(stamps, np.arange(len(stamps)),
                                   err_msg=f'{what}: /joint_states not contiguous from step 0')
     lost = {}
