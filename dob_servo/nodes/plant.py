@@ -45,6 +45,7 @@ import math
 import time
 
 from rclpy.clock import Clock as RclpyClock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -70,7 +71,10 @@ from ..wire.errors import WireError
 from ..wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
 from ..wire.topics import PLANT_STATS
 
-__all__ = ['main', 'PlantNode']
+#: Longest wait at the end of a run for the readers' acknowledgements (s).
+EXIT_ACK_TIMEOUT = 5.0
+
+__all__ = ['EXIT_ACK_TIMEOUT', 'main', 'PlantNode']
 
 
 class PlantNode(Node):
@@ -134,9 +138,13 @@ class PlantNode(Node):
         self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
                                                  SERVO_QOS, raw=realtime)
         self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None
+        #: Publishers whose readers must have every sample before the process exits
+        #: (the composed servo adds the other nodes' ones).
+        self.exit_publishers = [self.js_pub, self.state_pub, self.clock_pub]
         # Realtime: the self-check at the start and the run's statistics at the end (latched).
         self.stats_pub = self.create_publisher(String, PLANT_STATS, PLANT_STATS_QOS) \
             if realtime else None
+        self.exit_publishers.append(self.stats_pub)
         self.self_check = None
         self.writer_guard = SingleWriterGuard(self, ('/clock', JOINT_STATES, PLANT_STATE),
                                               watched=(COMMAND,))
@@ -394,7 +402,8 @@ class PlantNode(Node):
         if self.self_check is not None:
             self.self_check.finish()  # if the run ended before the round trip was measured
             self.publish_stats(self.run_stats(), kind='run')
-        self.create_timer(0.5, self.exit_done, clock=self.steady)
+        self.exit_deadline = time.monotonic() + EXIT_ACK_TIMEOUT
+        self.create_timer(0.02, self.exit_when_acknowledged, clock=self.steady)
 
     def publish_stats(self, stats, kind='self_check'):
         """Publish `stats` as JSON on ``/servo/plant_stats`` (latched: the recorder's record)."""
@@ -414,8 +423,24 @@ class PlantNode(Node):
             stats['self_check'] = self.self_check.result
         return stats
 
-    def exit_done(self):
-        """Leave the executor with exit code 0."""
+    def exit_when_acknowledged(self):
+        """
+        Leave the executor (exit 0) once every reliable reader has every sample.
+
+        A reader that lags (the recorder, a probe, beside CPU hogs) would lose the
+        run's last samples when this process and its writers go (the composed
+        ``servo`` takes the controller's and the sources' writers with it). Polled
+        without blocking; after ``EXIT_ACK_TIMEOUT`` s it exits anyway, naming the
+        topics still unacknowledged.
+        """
+        waiting = [pub.topic_name for pub in self.exit_publishers
+                   if pub is not None and not pub.wait_for_all_acked(Duration(seconds=0))]
+        if waiting and time.monotonic() < self.exit_deadline:
+            return
+        if waiting:
+            self.get_logger().warning(
+                f'exiting with samples of {waiting} not acknowledged after '
+                f'{EXIT_ACK_TIMEOUT:g} s: a reader that lags may miss the last ones')
         raise NodeExit(EXIT_OK, self.summary)
 
     def on_shutdown(self):

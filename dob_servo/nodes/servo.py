@@ -247,6 +247,9 @@ def compose(plant, controller, reference, disturbance):
     reference.pub = IntraProcessPublisher(reference.pub, intra.post,
                                           [controller.on_reference], 1)
     disturbance.pub = IntraProcessPublisher(disturbance.pub, intra.post, [take_disturbance], 1)
+    # The process ends with the plant's run: every node's readers get their last samples.
+    plant.exit_publishers += [controller.cmd_pub, controller.state_pub, reference.pub,
+                              disturbance.pub]
 
 
 class Servo:

@@ -46,9 +46,11 @@ SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
 #: sample, never a backlog. Compatible with SERVO_QOS publishers, which keep their deep
 #: history for the other readers (the recorder) and never block on this one: a keep-last
 #: writer does not wait for acknowledgements, and this reader acknowledges what it drops.
+#: Volatile: a controller (re)started into a running loop answers live samples only, not
+#: the writer's 10 s of history (a restarted one answered samples from before its start).
 NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                        durability=DurabilityPolicy.VOLATILE)
 
 
 def control_path_qos(mode):
