@@ -62,7 +62,7 @@ from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.host_check import HostSelfCheck, PLANT_STATS_QOS
-from ..runtime.messages import control_path_qos, first_value, joint_state
+from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
 from ..runtime.messages import ns_to_stamp, SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.params import declare_parameters
@@ -128,7 +128,7 @@ class PlantNode(Node):
             label=','.join(PLANT_STATE_FIELDS), size=size, stride=size)])
 
         self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
-        self.js_pub = self.create_publisher(JointState, JOINT_STATES, SERVO_QOS)
+        self.js_pub = self.create_publisher(JointState, JOINT_STATES, JOINT_STATES_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
         # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
         # the newest command only (keep-last 1), every disturbance (each waits for its step).

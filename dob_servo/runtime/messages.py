@@ -30,7 +30,8 @@ from sensor_msgs.msg import JointState
 from ..core.plausibility import joint_entry
 
 __all__ = ['control_path_qos', 'first_value', 'get_message', 'joint_state',
-           'NEWEST_QOS', 'ns_to_stamp', 'SERVO_QOS', 'stamp_to_ns', 'type_hash_string']
+           'JOINT_STATES_QOS', 'NEWEST_QOS', 'ns_to_stamp', 'SERVO_QOS', 'stamp_to_ns',
+           'type_hash_string']
 
 
 #: QoS of every servo topic: reliable, and transient-local with a deep history
@@ -46,11 +47,18 @@ SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
 #: sample, never a backlog. Compatible with SERVO_QOS publishers, which keep their deep
 #: history for the other readers (the recorder) and never block on this one: a keep-last
 #: writer does not wait for acknowledgements, and this reader acknowledges what it drops.
-#: Volatile: a controller (re)started into a running loop answers live samples only, not
-#: the writer's 10 s of history (a restarted one answered samples from before its start).
+#: Transient-local: the first joint state, sent as soon as the plant sees the reader,
+#: still reaches a reader that matched it later (a volatile one missed it).
 NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The plant's /joint_states keep the last 1000 (1 s at 1 kHz), not 10000: a realtime
+#: controller restarted into a running loop gets that history through its transient-local
+#: keep-last 1 reader, and with 10 s of it answered joint states from before its start.
+JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def control_path_qos(mode):
