@@ -213,12 +213,10 @@ def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, compo
     assert np.array_equal(steps, np.arange(n)), \
         f'{len(steps)} of {n} states recorded, steps {steps.min()}..{steps.max()}'
     states = recorded
-    have = np.ones(n, dtype=bool)
     flag = states[:, FIELD['dob_enabled']]
-    known = flag[have]
-    changes = int(np.count_nonzero(np.diff(known)))
-    flips = [int(k) for k in np.flatnonzero(have[1:] & have[:-1] & (np.diff(flag) != 0)) + 1]
-    assert changes == 2 == len(flips) and known[0] == 0.0, \
+    flips = [int(k) for k in np.flatnonzero(np.diff(flag) != 0) + 1]
+    changes = len(flips)
+    assert changes == 2 and flag[0] == 0.0, \
         f'dob_enabled flips at {flips} ({changes} changes in the record), expected two'
     assert flag[flips[0]] == 1.0 and flag[flips[1]] == 0.0, 'flips in the wrong direction'
     assert 300 <= flips[0] < flips[1], f'flip steps {flips}: the first one precedes the set'
@@ -252,7 +250,7 @@ def test_runtime_dob_enable_is_bumpless_and_equals_simulator(probe, loops, compo
     assert len(result.t) == n, f'the simulator ran {len(result.t)} steps, the plant {n}'
     sim = sim_columns(result)
     for name in COMPARED:
-        worst = float(np.max(np.abs(states[have, FIELD[name]] - sim[name][have])))
+        worst = float(np.max(np.abs(states[:, FIELD[name]] - sim[name])))
         assert worst <= TOL, \
             f'dob.enabled toggled at {flips}: {name} differs from the simulator by {worst:.3e}'
 

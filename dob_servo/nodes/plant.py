@@ -144,7 +144,8 @@ class PlantNode(Node):
         # Realtime: the self-check at the start and the run's statistics at the end (latched).
         self.stats_pub = self.create_publisher(String, PLANT_STATS, PLANT_STATS_QOS) \
             if realtime else None
-        self.exit_publishers.append(self.stats_pub)
+        if realtime:
+            self.exit_publishers.append(self.stats_pub)
         self.self_check = None
         self.writer_guard = SingleWriterGuard(self, ('/clock', JOINT_STATES, PLANT_STATE),
                                               watched=(COMMAND,))
@@ -434,7 +435,7 @@ class PlantNode(Node):
         topics still unacknowledged.
         """
         waiting = [pub.topic_name for pub in self.exit_publishers
-                   if pub is not None and not pub.wait_for_all_acked(Duration(seconds=0))]
+                   if not pub.wait_for_all_acked(Duration(seconds=0))]
         if waiting and time.monotonic() < self.exit_deadline:
             return
         if waiting:

@@ -34,13 +34,18 @@ __all__ = ['control_path_qos', 'first_value', 'get_message', 'joint_state',
            'type_hash_string']
 
 
+def _reliable_transient_local(depth):
+    """Return the reliable, transient-local, keep-last `depth` profile of the servo topics."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 #: QoS of every servo topic: reliable, and transient-local with a deep history
 #: so a subscriber (the recorder) that matches a little late, or is starved for a
 #: while, still gets every sample: 10000, 2 s of the composed lockstep loop (with
 #: 1000, a recorder beside two CPU hogs lost 24-507 samples of 8000 there).
-SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SERVO_QOS = _reliable_transient_local(10000)
 
 #: QoS of the realtime control path's readers (the controller's /joint_states, the
 #: plant's /servo/command): keep-last 1, so a reader that fell behind takes the newest
@@ -49,16 +54,12 @@ SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
 #: writer does not wait for acknowledgements, and this reader acknowledges what it drops.
 #: Transient-local: the first joint state, sent as soon as the plant sees the reader,
 #: still reaches a reader that matched it later (a volatile one missed it).
-NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+NEWEST_QOS = _reliable_transient_local(1)
 
 #: The plant's /joint_states keep the last 1000 (1 s at 1 kHz), not 10000: a realtime
 #: controller restarted into a running loop gets that history through its transient-local
 #: keep-last 1 reader, and with 10 s of it answered joint states from before its start.
-JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+JOINT_STATES_QOS = _reliable_transient_local(1000)
 
 
 def control_path_qos(mode):
