@@ -34,6 +34,7 @@ ends) as one JSON line and exits 0.
 """
 
 import argparse
+from array import array
 import json
 import os
 import signal
@@ -41,6 +42,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from dob_servo.core.hostcheck import timer_floor_statistics  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
 from dob_servo.runtime.realtime import wait_for_deadline  # noqa: E402
 
@@ -63,19 +65,20 @@ def main(argv=None):
     scheduling = realtime_scheduling(PROBE_PRIORITY)
     threshold_ns = int(opts.threshold_ms * 1e6)
     gaps = []
-    periods = missed = 0
+    intervals = array('q')
     deadline = last = time.monotonic_ns()
     while not stop:
         now, deadline, _ = wait_for_deadline(deadline + PERIOD_NS, PERIOD_NS, spin_ns=0)
-        interval = now - last
-        periods += 1
-        missed += max((interval + PERIOD_NS // 2) // PERIOD_NS - 1, 0)
-        if interval > threshold_ns:
-            gaps.append([now, interval / 1e6])
+        intervals.append(now - last)
+        if now - last > threshold_ns:
+            gaps.append([now, (now - last) / 1e6])
         last = now
+    # The floor's own statistics (missed = sum(max(round(interval / dt) - 1, 0))).
+    floor = timer_floor_statistics(intervals, PERIOD_NS) if intervals else \
+        {'periods': 0, 'missed_periods': 0, 'missed_percent': 0.0}
     print(json.dumps({'cpu': opts.cpu, 'scheduling': scheduling, 'gaps': gaps,
-                      'periods': periods, 'missed_periods': missed,
-                      'missed_percent': 100.0 * missed / max(periods, 1)}), flush=True)
+                      'periods': floor['periods'], 'missed_periods': floor['missed_periods'],
+                      'missed_percent': floor['missed_percent']}), flush=True)
     return 0
 
 
