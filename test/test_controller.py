@@ -25,7 +25,7 @@ integral, the new filters' estimate) gives the command that was applied.
 import dataclasses
 import math
 
-from dob_servo.core.controller import ControllerConfig, ServoController
+from dob_servo.core.controller import ControllerConfig, QUADRATIC_GAP_MAX, ServoController
 from dob_servo.core.errors import ConfigError, DobServoError
 from dob_servo.core.plant import Plant
 from dob_servo.core.xferfcn import TransferFunction
@@ -244,3 +244,84 @@ def test_catch_up_of_a_long_stall_steps_its_last_samples(gap):
     assert abs(a.delta - b.delta) < 1e-9, f'delta {a.delta} V, the twin {b.delta} V'
     assert a.delta == pytest.approx(2.0 / 1.53 - 1.5, abs=1e-6), \
         f'delta {a.delta} V on a 2 rad/s ramp with 1.5 V applied'
+
+
+@pytest.mark.parametrize('gap', [1, 4, 19])
+def test_catch_up_of_a_parabola_equals_answering_every_sample(gap):
+    """
+    A gap shorter than QUADRATIC_GAP_MAX is bridged on a parabola: exact for a parabola.
+
+    The parabola goes through the sample before the last, the last and the new one. A
+    chord instead gives the DOB's inverse model (a second derivative) an impulse at each
+    end of the gap.
+    """
+    config = dataclasses.replace(ControllerConfig(), dob_input='applied')
+    caught_up, twin = ServoController(config), ServoController(config)
+
+    def y_at(k):
+        t = k * 1e-3
+        return 0.5 * 300.0 * t * t - 2.0 * t  # 300 rad/s^2 from -2 rad/s
+
+    for k in range(100):
+        caught_up.step(0.0, y_at(k), 1.5)
+        twin.step(0.0, y_at(k), 1.5)
+    for k in range(100, 100 + gap):
+        twin.step(0.0, y_at(k), 1.5)
+    caught_up.step_skipped(gap, 0.0, y_at(99), y_at(100 + gap), 1.5)
+    np.testing.assert_allclose(caught_up.state(), twin.state(), rtol=0, atol=1e-9,
+                               err_msg=f'state after catching up {gap} samples of a parabola')
+
+
+def restart_with_gaps(quadratic_gap_max, monkeypatch):
+    """
+    Return (controller, largest |delta_k - delta_k-1| in V) of a restart far from y = 0.
+
+    The paper's servo drifts for 4 s under its 3 V, 1 Hz disturbance (no controller),
+    to about -3 rad; a fresh controller (applied DOB, +-10 V with back-calculation, the
+    plant's amplifier +-10 V) then brings it back for 1 s. After its first 20 samples it
+    answers 7 samples in 10 and skips 3 (a starved realtime process; the plant holds
+    the last command), as a restarted controller beside two CPU hogs did in CI.
+    """
+    monkeypatch.setattr('dob_servo.core.controller.QUADRATIC_GAP_MAX', quadratic_gap_max)
+    config = dataclasses.replace(ControllerConfig(), dob_input='applied', u_min=-10.0,
+                                 u_max=10.0, anti_windup='back_calculation')
+    plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
+    controller = ServoController(config)
+    u, deltas = 0.0, []
+    answered = None
+    for k in range(5000):
+        d = 3.0 * math.sin(2.0 * math.pi * k * 1e-3)
+        j = k - 4000
+        y = plant.position()
+        if j == 0:
+            controller.settle_at(y)
+        if j >= 0 and (j < 20 or j % 10 not in (1, 2, 3)):
+            if answered is not None and k - answered[0] > 1:
+                controller.step_skipped(k - answered[0] - 1, 0.0, answered[1], y, u)
+            out = controller.step(0.0, y, u)
+            u, answered = out.u, (k, y)
+            deltas.append(out.delta)
+        plant.step(float(np.clip(u, -10.0, 10.0)) + d)
+    return controller, float(np.max(np.abs(np.diff(deltas[20:]))))
+
+
+def test_skipped_samples_in_a_restart_do_not_trip_the_supervisor(monkeypatch):
+    """
+    The catch-up's parabola keeps the gaps' artefacts below delta_step_floor (1 V).
+
+    Bridged by chords, the same run's gaps spike delta by up to 6 V a step, and the
+    spikes' peaks tripped the supervisor's growth test (at step 150 here): CI saw the
+    DOB switched off at step 160 and 210 of a restart, and |y| 0.35 rad left by the
+    PID alone.
+    """
+    chords, chords_jump = restart_with_gaps(0, monkeypatch)
+    controller, jump = restart_with_gaps(QUADRATIC_GAP_MAX, monkeypatch)
+    floor = controller.config.supervisor_delta_step_floor
+    assert chords_jump > 2 * floor, \
+        f'the scenario must jump past the floor with chords ({chords_jump:.3g} V), ' \
+        'or it tests nothing'
+    assert controller.supervisor.fault == 0, \
+        f'the supervisor tripped: {controller.supervisor.reason} (largest jump {jump:.3g} V)'
+    assert jump < 0.5 * floor, \
+        f'|delta_k - delta_k-1| reached {jump:.3g} V after the gaps; chords gave ' \
+        f'{chords_jump:.3g} V; delta_step_floor {floor:g} V'

@@ -62,6 +62,11 @@ ROUNDS = 40
 APPLIED = {'dob.input': 'applied'}
 #: The amplifier limit of the restart test (V): the SRV02's +-10 V command range.
 AMPLIFIER_LIMIT = 10.0
+#: Time the loop gets to bring y back after a stall of the controller (s): from 3 rad it
+#: took 0.5 s beside two CPU hogs.
+RECOVERY = 1.0
+#: The least time of the restarted loop, outside its stalls, that |y| is judged over (s).
+JUDGED = 0.5
 #: Step of the paper's loop (s).
 DT = 1e-3
 
@@ -274,7 +279,7 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
             restarted = [plant, loop.nodes['restarted'], recorder.proc]
             probe.wait_for(lambda: 'executor thread:' in loop.nodes['restarted'].output(),
                            PATIENCE, 'the restarted controller to answer', restarted)
-            run_for(probe, 3.0, '3 s of the restarted controller', restarted)
+            run_for(probe, 5.0, '5 s of the restarted controller', restarted)
         except AssertionError as error:
             loop.stop()
             raise AssertionError(f'{error}:\n{loop.logs()}') from None
@@ -343,16 +348,29 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
     # While no controller runs, y drifts with the disturbance (open loop) for as long as
     # the restart takes; bounded here means finite, and small again once the loop is back.
     assert np.all(np.isfinite(y)), f'a non-finite y (max |y| {worst:.3g} rad)'
-    settled = t >= t[resumed[0]] + 2.0
-    assert settled.any(), \
-        (f'the run ended less than 2 s after the restart: the first restarted command applied '
-         f'at t={t[resumed[0]]:.3f} s, the last step t={t[-1]:.3f} s (zero at '
-         f't={t[zero]:.3f} s, restart at t={t[restarted_from]:.3f} s)')
+    # Until the restarted controller's last command: the loop is stopped controller first,
+    # and the plant steps open loop (u = 0 past command_timeout) until its own SIGINT.
+    last_command = int(np.flatnonzero(command_t == np.nanmax(command_t))[0])
+    settled = (t >= t[resumed[0]] + 2.0) & (np.arange(len(t)) <= last_command)
+    # A stall of the restarted controller longer than command_timeout (the host's: beside
+    # two CPU hogs its answers stopped for 60-215 ms a few times in 14 runs, while the plant
+    # stepped) zeroes u and lets y drift with the disturbance; the loop must be back within
+    # RECOVERY of each. Those windows are left out, and at least JUDGED s must remain.
+    answered = states[second[0] + 1:, FIELD['t']]
+    stalls = [(a, b) for a, b in zip(answered[:-1], answered[1:]) if b - a > timeout]
+    for a, b in stalls:
+        settled &= ~((t >= a) & (t <= b + RECOVERY))
+    stalled = ', '.join(f'{(b - a) * 1e3:.0f} ms at t={a:.3f} s' for a, b in stalls) or 'none'
+    assert settled.sum() * DT >= JUDGED, \
+        (f'less than {JUDGED} s of the loop to judge from 2 s after the restart (first restarted '
+         f'command at t={t[resumed[0]]:.3f} s, last at t={t[last_command]:.3f} s); '
+         f'stalls of the restarted controller: {stalled}')
     late = float(np.max(np.abs(y[settled])))
     said = '\n'.join(line for line in logs.splitlines()
                      if 'supervisor' in line or 'faults' in line)
     assert late < 0.1, \
-        f'|y| {late:.3g} rad 2 s after the restart: the loop did not resume:\n{said}'
+        (f'|y| {late:.3g} rad 2 s after the restart, outside {len(stalls)} stall(s) of the '
+         f'restarted controller ({stalled}): the loop did not resume:\n{said}')
     kick = commanded.get(float(command_t[resumed[0]]), math.nan)
     print(f'zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived, '
           f'{after_stamp * 1e3:.1f} ms after its stamp; dead for '

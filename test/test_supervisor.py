@@ -203,3 +203,39 @@ def test_simulate_command_reports_a_trip(tmp_path):
     expected = math.asin(2.0 / 3.0) / (2.0 * math.pi)
     assert expected < row['supervisor_trip_t'] <= expected + 0.005, \
         f"trip at {row['supervisor_trip_t']} s, |d| passes 2 V at {expected:.4f} s"
+
+
+def test_restarted_windows_judge_growth_after_the_stall_only():
+    """
+    Growth windows restart after a stall: growth_windows more growing windows are needed.
+
+    |delta_k - delta_k-1| grows 1.5x per window from 2 V: 6 windows trip. A restart
+    after 4 forgets them; the 2 after it must grow on their own, and do not trip.
+    """
+    limits = SupervisorLimits()
+    n = limits.window
+
+    def feed(supervisor, peaks, start=0, delta=0.0):
+        """Feed windows whose |delta difference| peaks at each of `peaks` (V)."""
+        step, fault = start, NO_FAULT
+        for peak in peaks:
+            for _ in range(n):
+                delta += peak  # a steady difference of `peak` per step
+                fault, _ = supervisor.observe(step, step * 1e-3, delta, 0.0, 0.0, True)
+                step += 1
+                if fault != NO_FAULT:
+                    return fault, step, delta
+        return fault, step, delta
+
+    # Differences start at the second sample: the windows lag the groups by one sample.
+    growing = [2.0 * 1.5 ** i for i in range(limits.growth_windows + 2)]
+    straight = Supervisor(limits)
+    fault, _, _ = feed(straight, growing)
+    assert fault == DOB_OFF, f'{growing} V per step did not trip without a restart'
+    restarted = Supervisor(limits)
+    fault, step, delta = feed(restarted, growing[:limits.growth_windows])
+    assert fault == NO_FAULT, 'tripped before the stall'
+    restarted.restart_windows()
+    fault, _, _ = feed(restarted, growing[limits.growth_windows:], step, delta)
+    assert fault == NO_FAULT, \
+        f'a window after the stall tripped on growth judged across it: {restarted.reason}'

@@ -42,7 +42,12 @@ from .supervisor import SupervisorLimits
 from .timebase import step_time
 from .xferfcn import TransferFunction
 
-__all__ = ['ControllerConfig', 'ControllerOutput', 'ServoController']
+__all__ = ['ControllerConfig', 'ControllerOutput', 'QUADRATIC_GAP_MAX', 'ServoController']
+
+#: Longest gap (samples from the last answered one to the new one) that catch-up
+#: bridges with a parabola (ServoController.step_skipped); longer ones on the chord. Constant
+#: acceleration holds over a fraction of Pn's mechanical time constant, 25.4 ms.
+QUADRATIC_GAP_MAX = 20
 
 
 @dataclass(frozen=True)
@@ -299,6 +304,10 @@ class ServoController:
         self.supervisor = Supervisor(c.supervisor_limits())
         self.trip = ''
         self._last_inputs: Optional[Tuple[float, float]] = None
+        # The y measured on the sample before the last one, if the last was measured too.
+        self._previous_y: Optional[float] = None
+        self._last_measured = False
+        self._bridging = False
         self._last_u = 0.0
         self.steps = 0
 
@@ -328,6 +337,9 @@ class ServoController:
             u = SAFE_COMMAND
         delta = self.dob.commit(y, u, u_applied)
         self.pid.advance(terms, u_unsat, u)
+        self._previous_y = (self._last_inputs[1] if self._last_inputs and self._last_measured
+                            else None)
+        self._last_measured = not self._bridging
         self._last_inputs = (r, y)
         self._last_u = u
         self.trip = ''
@@ -369,10 +381,18 @@ class ServoController:
         The filters are discrete at ``sample_time``: a measurement `skipped`
         samples late must not enter them as the next sample (the DOB's inverse
         model would see a jump of `skipped` periods in one, and its correction
-        spike). Each skipped sample gets y interpolated linearly on its own
-        sample between the last answered one, `y_last`, and the new one, `y`
-        (rad), the set-point `r` and the applied input `u_applied`; their
-        commands are discarded.
+        spike). Each skipped sample gets y interpolated on its own sample
+        between the last answered one, `y_last`, and the new one, `y` (rad),
+        the set-point `r` and the applied input `u_applied`; their commands are
+        discarded. A gap of up to ``QUADRATIC_GAP_MAX`` samples is bridged on
+        the parabola through the two samples measured last, `y_last` and the
+        one before it, and `y` (the servo's velocity is continuous); a longer
+        gap, or one after a gap, on the chord. A chord's kinks are impulses to
+        the DOB's inverse model, a second derivative: 3 samples skipped in 10 in
+        a saturated restart spiked delta by up to 6 V a step and tripped the
+        supervisor, the parabola 0.39 V. After a gap longer than
+        ``QUADRATIC_GAP_MAX`` (a stall) the supervisor's growth windows start
+        afresh (``Supervisor.restart_windows``).
 
         A gap longer than `max_steps` (None: no limit) is stepped through its
         last `max_steps` samples only, on the same grid, after the DOB's
@@ -388,15 +408,35 @@ class ServoController:
             The first supervisor trip among these steps ('' if none).
 
         """
+        path = self._gap_path(skipped, y_last, y)
         first = 1
         if max_steps is not None and skipped > max_steps:
             first = skipped - max_steps + 1
-            self.settle_at(y_last + (y - y_last) * (first - 1) / (skipped + 1))
+            self.settle_at(path(first - 1))
         trip = ''
-        for i in range(first, skipped + 1):
-            self.step(r, y_last + (y - y_last) * i / (skipped + 1), u_applied)
-            trip = trip or self.trip
+        self._bridging = True
+        try:
+            for i in range(first, skipped + 1):
+                self.step(r, path(i), u_applied)
+                trip = trip or self.trip
+        finally:
+            self._bridging = False
+        if skipped + 1 > QUADRATIC_GAP_MAX:
+            # A stall: the samples across it are made up, their kinks are not growth.
+            self.supervisor.restart_windows()
         return trip
+
+    def _gap_path(self, skipped: int, y_last: float, y: float) -> Callable[[int], float]:
+        """Return y(i) on sample i = 0 (`y_last`) .. skipped + 1 (`y`) of a gap (rad)."""
+        span = skipped + 1
+        before = self._previous_y
+        if (before is None or span > QUADRATIC_GAP_MAX or not self._last_measured
+                or self._last_inputs is None or self._last_inputs[1] != y_last):
+            return lambda i: y_last + (y - y_last) * i / span
+        # The parabola through the two samples measured last (consecutive) and the new one.
+        return lambda i: (before * i * (i - span) / (span + 1)
+                          - y_last * (i + 1) * (i - span) / span
+                          + y * i * (i + 1) / (span * (span + 1)))
 
     def peek(self, r: float, y: float, u_applied: Optional[float] = None) -> float:
         """Return the unsaturated command for (r, y) without changing any state (V)."""
@@ -526,5 +566,7 @@ class ServoController:
         self.dob.reset()
         self.supervisor.clear()
         self._last_inputs = None
+        self._previous_y = None
+        self._last_measured = False
         self._last_u = 0.0
         self.steps = 0

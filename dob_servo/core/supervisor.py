@@ -39,6 +39,11 @@ Stage 1 trips (DOB on only) on either test:
   step, 1.36x per window) is caught too.
 - **|delta| > delta_limit** (V): a last-resort bound on the correction.
 
+A stall of the controller (samples it could not answer, stepped through on
+a made-up path: ``ServoController.step_skipped``) longer than
+``QUADRATIC_GAP_MAX`` samples restarts the windows: growth is judged on the
+samples after it, not on the kinks of the path across it.
+
 Stage 2 trips (DOB off, after stage 1) on |u| > ``command_limit`` (V), or
 on the same growth test applied to |y - r| (rad) above ``error_floor``.
 Any non-finite delta or u trips at once (DOB off and its filters restarted,
@@ -198,6 +203,12 @@ class Supervisor:
         self._error_growth = GrowthDetector(limits.window, limits.growth_ratio,
                                             limits.growth_windows, limits.error_floor)
         self._last_delta: Optional[float] = None
+
+    def restart_windows(self) -> None:
+        """Forget the growth windows (after a stall: growth is judged on samples after it)."""
+        self._delta_growth.reset()
+        self._error_growth.reset()
+        self._last_delta = None
 
     def clear(self) -> None:
         """Clear the latch and start watching afresh."""
