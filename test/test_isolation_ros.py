@@ -186,8 +186,11 @@ def test_two_runs_on_one_explicit_domain_stop_naming_the_second_writer(tmp_path)
                        r'besides this node \w+ \(namespace /\)')
     failed = [i for i, code in enumerate(codes) if code]
     for i in failed:
+        code, _, err = results[i]
+        # Its own words first: a long report is cut short in CI's summary.
         assert named.search(log_of(outs[i])), \
-            f'run{i} failed without naming the second writer:\n{report}'
+            f'run{i} failed (code {code}) without naming the second writer; it said:\n' \
+            f'{err}\n{report}'
     for i, code in enumerate(codes):
         if code == 0:  # the other run stopped before this one's loop started: it must be right
             assert_simulator_samples(outs[i], f'run{i}, exit 0 beside a second run',
