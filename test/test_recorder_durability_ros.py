@@ -45,7 +45,7 @@ import signal
 import subprocess
 import time
 
-from dob_servo.bag.reader import BagReader, read_metadata
+from dob_servo.bag.reader import BagReader, MCAP_MAGIC, read_metadata
 from dob_servo.bag.recover import scan_mcap
 from dob_servo.bag.series import load_run
 from dob_servo.core.parameters import RECORDER_PARAMETERS
@@ -173,7 +173,9 @@ def kill_seed():
 
 def recorded_topics(mcap):
     """Return the topics with a message in the closed chunks of an MCAP file."""
-    if not mcap.exists():
+    # Between the file's creation and the write of its magic (the next call; longer when
+    # the recorder is starved) the file is empty: CI read it there once.
+    if not mcap.exists() or mcap.stat().st_size < len(MCAP_MAGIC):
         return set()
     scan = scan_mcap(str(mcap))
     return {scan.channels[c].topic for c in {m[0] for m in scan.messages}}
