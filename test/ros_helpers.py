@@ -99,6 +99,8 @@ NODES = ('plant', 'controller', 'reference', 'disturbance')
 #: Upper bound (s) of a wait for a node or a sample: a loaded host may need tens of
 #: seconds for what takes a fraction of one on an idle one. Never a timing.
 PATIENCE = 60.0
+#: Seconds without an answer after which a parameter request is sent again (Probe._result).
+RESEND_AFTER = 5.0
 #: Keep-last depth of the test's readers (messages), more than any run here sends.
 PROBE_DEPTH = 10_000
 
@@ -266,11 +268,24 @@ class Probe:
             time.sleep(0.01)
         raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
-    def _result(self, future, timeout, what):
+    def _result(self, send, timeout, what):
+        """
+        Send a request (``send()`` returns its future) and return its answer.
+
+        No answer within RESEND_AFTER s sends it again (these requests are idempotent):
+        rmw_fastrtps drops a response whose reader the server has not matched within
+        100 ms (``rmw_send_response``), which happens beside a busy loop on a loaded host.
+        """
         end = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.005)
-        assert future.done(), f'{what}: no answer within {timeout} s'
+        sent = 0
+        while True:
+            future, sent = send(), sent + 1
+            resend = min(end, time.monotonic() + RESEND_AFTER)
+            while not future.done() and time.monotonic() < resend:
+                time.sleep(0.005)
+            if future.done() or time.monotonic() >= end:
+                break
+        assert future.done(), f'{what}: no answer within {timeout} s ({sent} requests)'
         return future.result()
 
     def client(self, node):
@@ -296,15 +311,16 @@ class Probe:
         client = self.client(node)
         parameters = [Parameter(name, value=value) for name, value in values.items()]
         if atomically:
-            future = client.set_parameters_atomically(parameters)
-            return [self._result(future, timeout, f'set_parameters_atomically {values}').result]
-        future = client.set_parameters(parameters)
-        return list(self._result(future, timeout, f'set_parameters {values}').results)
+            return [self._result(lambda: client.set_parameters_atomically(parameters), timeout,
+                                 f'set_parameters_atomically {values}').result]
+        return list(self._result(lambda: client.set_parameters(parameters), timeout,
+                                 f'set_parameters {values}').results)
 
     def get_parameters(self, names, timeout=PATIENCE, node='controller'):
         """Return ``{name: value}`` of `node`'s parameters (get_parameters service)."""
         from rclpy.parameter import parameter_value_to_python
-        response = self._result(self.client(node).get_parameters(list(names)), timeout,
+        client = self.client(node)
+        response = self._result(lambda: client.get_parameters(list(names)), timeout,
                                 f'get_parameters {names}')
         return {name: parameter_value_to_python(value)
                 for name, value in zip(names, response.values)}
