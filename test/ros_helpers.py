@@ -436,17 +436,21 @@ class Loop:
         plant_defaults = ['-p', 'wait_for_subscribers:=1', '-p', 'wait_for_clock_subscribers:=3']
         if self.composed:
             # One process, no peer to wait for before the plant: the plant waits for a
-            # reader of its state in the probe instead, matched with the probe's other readers.
+            # reader of its state in the probe instead (the gate), created once the probe's
+            # controller-state reader sees the servo: a composed lockstep run of 1000 steps
+            # beside two CPU hogs was over before that reader matched, and it got 795.
             from rclpy.qos import QoSProfile, ReliabilityPolicy
             from std_msgs.msg import Float64MultiArray
-            self.gate = self.probe.node.create_subscription(
-                Float64MultiArray, PLANT_STATE, lambda msg: None,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
             args = self.ros_args('plant', plant_defaults + ['-p', 'wait_for_state_subscribers:=1'])
             for node in ('controller', 'reference', 'disturbance'):
                 args += self.extra_args.get(node, ())
             self.nodes['plant'] = NodeProcess('servo', self.exe_dir / 'servo', args,
                                               self.workdir)
+            self.probe.wait_for(lambda: self.probe.publisher_count() > 0, timeout,
+                                'the controller state publisher', self.nodes.values())
+            self.gate = self.probe.node.create_subscription(
+                Float64MultiArray, PLANT_STATE, lambda msg: None,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
             return self
         for node in ('controller', 'reference', 'disturbance'):
             self.nodes[node] = NodeProcess(node, self.exe_dir / node, self.ros_args(node),

@@ -56,3 +56,26 @@ def test_guard_stops_on_a_second_writer_and_warns_once_on_a_second_command_write
         assert len(commands) == 2
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_guard_of_a_reader_stops_on_a_second_writer_of_a_shared_topic():
+    """A reader's `shared` topic: one writer is the run's, a second one is fatal, named."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    try:
+        reader = Node('controller', namespace='/guard_test', context=context)
+        plant = Node('plant', namespace='/guard_test', context=context)
+        plant.create_publisher(JointState, 'shared_probe', 10)
+        guard = SingleWriterGuard(reader, (), shared=('shared_probe',))
+        guard.check()  # one writer: the run's plant
+        other = Node('plant', namespace='/other_run', context=context)
+        other.create_publisher(JointState, '/guard_test/shared_probe', 10)
+        with pytest.raises(NodeExit) as stopped:
+            guard.check()
+        message = stopped.value.message
+        assert stopped.value.code == EXIT_CROSS_TALK, f'exit code {stopped.value.code}'
+        for part in ('a second writer of /guard_test/shared_probe', '(namespace /guard_test',
+                     '(namespace /other_run', 'besides plant'):
+            assert part in message, f'the error does not name {part!r}: {message}'
+    finally:
+        rclpy.shutdown(context=context)

@@ -183,7 +183,7 @@ def test_two_runs_on_one_explicit_domain_stop_naming_the_second_writer(tmp_path)
     codes = [code for code, _, _ in results]
     assert any(codes), f'both runs on one domain exited 0:\n{report}'
     named = re.compile(r'error: a second writer of (/\S+): \w+ \(namespace /[^)]*\) '
-                       r'besides this node \w+ \(namespace /\)')
+                       r'besides (this node )?\w+ \(namespace /[^)]*\)')
     failed = [i for i, code in enumerate(codes) if code]
     for i in failed:
         code, _, err = results[i]

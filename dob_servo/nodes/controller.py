@@ -65,8 +65,8 @@ from ..runtime.messages import stamp_to_ns
 from ..runtime.node import run_node
 from ..runtime.params import check_parameters, declare_parameters, parameter_value
 from ..runtime.realtime import middleware_scheduling, realtime_scheduling
-from ..wire.topics import COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, JOINT_STATES
-from ..wire.topics import REFERENCE
+from ..wire.topics import CLOCK, COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
+from ..wire.topics import JOINT_STATES, REFERENCE
 
 __all__ = ['ControllerNode', 'main']
 
@@ -126,7 +126,8 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
-        self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,))
+        self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,),
+                                              shared=(CLOCK, JOINT_STATES))
         self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
                                                 SERVO_QOS)
         if self.realtime:

@@ -99,7 +99,7 @@ class SignalSourceNode(Node):
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.pub = self.create_publisher(JointState, self.TOPIC, SERVO_QOS)
-        self.writer_guard = SingleWriterGuard(self, (self.TOPIC,))
+        self.writer_guard = SingleWriterGuard(self, (self.TOPIC,), shared=(CLOCK, JOINT_STATES))
         self.trigger = self._trigger()
         self.sub = None
         self.jump_handle = None

@@ -23,6 +23,12 @@ controller ``/servo/controller_state``, each source its signal) holds a
 :data:`CHECK_PERIOD` s (one topic per timer tick) it asks the ROS graph for
 the publishers of its topics, and a second one stops the node with
 :data:`~dob_servo.runtime.node.EXIT_CROSS_TALK` and a message naming both.
+The plant's ``/clock`` and ``/joint_states`` are also watched by the nodes
+that read them (the controller and the sources: `shared`): two writers of
+either stop them the same way, naming both. So each run that shares a domain
+with another names the cause, whichever of its nodes sees it first; a node
+that waited for the owner's own check instead failed on the mixed stream with
+another message (CI: a run exited 1 without naming the second writer).
 A topic that may have other writers but should not (the plant's
 ``/servo/command``) gets one warning per new writer instead.
 """
@@ -62,6 +68,8 @@ class SingleWriterGuard:
         Topics only `node` may publish: a second publisher is fatal.
     watched : iterable of str, optional
         Topics where each new other publisher gets one warning.
+    shared : iterable of str, optional
+        Topics another node of the run publishes alone: a second publisher is fatal.
     period : float, optional
         Seconds between two checks of a topic (s). A wall-clock timer on the
         node's executor looks at one topic per tick, so it holds the GIL for
@@ -69,14 +77,16 @@ class SingleWriterGuard:
 
     """
 
-    def __init__(self, node, topics, watched=(), period=CHECK_PERIOD):
+    def __init__(self, node, topics, watched=(), shared=(), period=CHECK_PERIOD):
         self.node = node
         self.topics = tuple(node.resolve_topic_name(topic) for topic in topics)
         self.watched = tuple(node.resolve_topic_name(topic) for topic in watched)
+        self.shared = tuple(node.resolve_topic_name(topic) for topic in shared)
         self.expected = {}  # topic: GIDs of the writers no warning is needed for
         self.warned = set()
         self.nameless_since = {}  # topic: monotonic time a nameless second writer was seen
         self.rounds = [(topic, self.check_topic) for topic in self.topics] + \
+            [(topic, self.check_shared) for topic in self.shared] + \
             [(topic, self.warn_new_writers) for topic in self.watched]
         self.next = 0
         self.timer = node.create_timer(period / max(len(self.rounds), 1), self.check_next,
@@ -116,6 +126,17 @@ class SingleWriterGuard:
     def check_topic(self, topic):
         """Raise NodeExit if `topic` has a publisher beside this node (see :meth:`check`)."""
         others = self.others(topic)
+        me = f'this node {self.node.get_name()} (namespace {self.node.get_namespace()})'
+        self._stop_on(topic, others, me)
+
+    def check_shared(self, topic):
+        """Raise NodeExit if `topic` (another node's alone) has more than one publisher."""
+        infos = self.node.get_publishers_info_by_topic(topic)
+        if len(infos) > 1:
+            self._stop_on(topic, infos[1:], writer_name(infos[0]))
+
+    def _stop_on(self, topic, others, owner):
+        """Raise NodeExit naming `others`, the writers of `topic` besides `owner`."""
         if others and any(info.node_name == UNKNOWN_NODE for info in others):
             # Wait (bounded) for discovery to name the writer, so the error can name it.
             first = self.nameless_since.setdefault(topic, time.monotonic())
@@ -123,10 +144,9 @@ class SingleWriterGuard:
                 return
         if others:
             domain = os.environ.get('ROS_DOMAIN_ID', '0')
-            me = f'{self.node.get_name()} (namespace {self.node.get_namespace()})'
             names = ', '.join(map(writer_name, others))
             raise NodeExit(EXIT_CROSS_TALK, (
-                f'error: a second writer of {topic}: {names} besides this node {me}; '
+                f'error: a second writer of {topic}: {names} besides {owner}; '
                 'only one node of a run may publish it '
                 f'(another run on ROS_DOMAIN_ID {domain}?)'))
 
