@@ -31,6 +31,16 @@ from sensor_msgs.msg import JointState
 pytestmark = pytest.mark.ros
 
 
+def assert_stops_naming(guard, parts):
+    """Assert the guard's next check stops the node (exit 4) with each of `parts` said."""
+    with pytest.raises(NodeExit) as stopped:
+        guard.check()
+    message = stopped.value.message
+    assert stopped.value.code == EXIT_CROSS_TALK, f'exit code {stopped.value.code}'
+    for part in parts:
+        assert part in message, f'the error does not name {part!r}: {message}'
+
+
 def test_guard_stops_on_a_second_writer_and_warns_once_on_a_second_command_writer():
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN)
@@ -46,13 +56,9 @@ def test_guard_stops_on_a_second_writer_and_warns_once_on_a_second_command_write
         assert len(guard.warned) == 1, \
             f'two writers of the command topic: {len(guard.warned)} warnings, expected 1'
         other.create_publisher(JointState, '/guard_test/joint_states_probe', 10)
-        with pytest.raises(NodeExit) as stopped:
-            guard.check()
-        message = stopped.value.message
-        assert stopped.value.code == EXIT_CROSS_TALK, f'exit code {stopped.value.code}'
-        for part in ('/guard_test/joint_states_probe', 'intruder (namespace /elsewhere',
-                     'besides this node plant (namespace /guard_test)'):
-            assert part in message, f'the error does not name {part!r}: {message}'
+        assert_stops_naming(guard, ('/guard_test/joint_states_probe',
+                                    'intruder (namespace /elsewhere',
+                                    'besides this node plant (namespace /guard_test)'))
         assert len(commands) == 2
     finally:
         rclpy.shutdown(context=context)
@@ -70,12 +76,8 @@ def test_guard_of_a_reader_stops_on_a_second_writer_of_a_shared_topic():
         guard.check()  # one writer: the run's plant
         other = Node('plant', namespace='/other_run', context=context)
         other.create_publisher(JointState, '/guard_test/shared_probe', 10)
-        with pytest.raises(NodeExit) as stopped:
-            guard.check()
-        message = stopped.value.message
-        assert stopped.value.code == EXIT_CROSS_TALK, f'exit code {stopped.value.code}'
-        for part in ('a second writer of /guard_test/shared_probe', '(namespace /guard_test',
-                     '(namespace /other_run', 'besides plant'):
-            assert part in message, f'the error does not name {part!r}: {message}'
+        assert_stops_naming(guard, ('a second writer of /guard_test/shared_probe',
+                                    '(namespace /guard_test', '(namespace /other_run',
+                                    'besides plant'))
     finally:
         rclpy.shutdown(context=context)
