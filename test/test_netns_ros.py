@@ -24,7 +24,8 @@ loop ran across it, not over loopback or shared memory. With pid_dob the
 applied-input DOB keeps |y| (offline, ``core.simulate``, first 4 s) under 7 mrad
 at 1 step of command age, 17 mrad at 6 (2 ms each way) and 26 mrad at 10; PID
 alone reaches 0.34 rad. The 0.05-rad bound leaves twice the 10-step value for a
-loaded host and fails if the DOB does not act. With ``--delay-ms 2`` each direction is
+loaded host and fails if the DOB does not act; a stall of the host (a command over
+20 periods old, or none) and the 0.5 s after it are not judged. With ``--delay-ms 2`` each direction is
 2 ms late (tc netem on the veth; without netem in the kernel, ``--link tun`` and
 scripts/tun_delay.py, compared with a 0-ms tun run), so the command the plant
 applies is 4 ms = 4 periods older at 1 kHz. The 5th percentile of the command
@@ -56,6 +57,12 @@ DURATION_S = 4.0
 STEPS = int(DURATION_S * 1000)
 #: |y| (rad) the applied-input DOB must stay under (offline: 0.026 at 10 steps of delay).
 Y_BOUND = 0.05
+#: Seconds after a watchdog step that |y| is not judged (the loop brings it back), and the
+#: least time that must be judged.
+RECOVERY_S = 0.5
+JUDGED_S = 2.0
+#: A command older than this (s; 20 periods, 5x the 2-ms run's median age) is a stall's.
+STALE_S = 0.02
 DELAY_MS = 2
 #: Range (periods) of the rise of the 5th-percentile command age with DELAY_MS each way.
 AGE_RISE = (3, 6)
@@ -113,12 +120,24 @@ def checked(out, delay_ms, code, stdout, stderr):
             f'{delay_ms} ms: {packets} {direction} packets on the plant\'s veth for '
             f'{STEPS} steps: the loop did not run across the namespaces ({netns})')
     run = load_run(str(out))
-    y = run.plant['y_true']
+    y, t, command_t = run.plant['y_true'], run.plant['t'], run.plant['command_t']
     assert y.size >= STEPS - 100, f'{delay_ms} ms: {y.size} plant states recorded'
     assert np.all(np.isfinite(y)), f'{delay_ms} ms: non-finite y'
-    assert np.max(np.abs(y)) < Y_BOUND, (
-        f'{delay_ms} ms: |y| reached {np.max(np.abs(y)):.4f} rad >= {Y_BOUND} '
-        f'(the DOB did not hold the disturbance)')
+    # A stall of the controller or the link (the host's: beside two CPU hogs once a command
+    # 62 periods old, then 31 steps the watchdog zeroed u) lets y drift open loop: steps
+    # whose command is older than STALE_S, or zeroed, and the RECOVERY_S after each are
+    # left out, and JUDGED_S must remain.
+    started = np.cumsum(np.isfinite(command_t)) > 0
+    stale = started & ~(t - command_t <= STALE_S)  # NaN: zeroed by the watchdog
+    last_stale = np.maximum.accumulate(np.where(stale, t, -np.inf))
+    judged = t - last_stale > RECOVERY_S
+    assert judged.sum() * 1e-3 >= JUDGED_S, (
+        f'{delay_ms} ms: {judged.sum()} steps to judge ({stale.sum()} with a command older '
+        f'than {STALE_S} s or none); at least {JUDGED_S} s needed')
+    worst = float(np.max(np.abs(y[judged])))
+    assert worst < Y_BOUND, (
+        f'{delay_ms} ms: |y| reached {worst:.4f} rad >= {Y_BOUND} (the DOB did not hold the '
+        f'disturbance), outside {stale.sum()} stale steps and {RECOVERY_S} s after each')
     return stats
 
 
