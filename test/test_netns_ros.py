@@ -25,8 +25,8 @@ applied-input DOB keeps |y| (offline, ``core.simulate``, first 4 s) under 7 mrad
 at 1 step of command age, 17 mrad at 6 (2 ms each way) and 26 mrad at 10; PID
 alone reaches 0.34 rad. The 0.05-rad bound leaves twice the 10-step value for a
 loaded host and fails if the DOB does not act; a stall of the host (a command over
-20 periods old, or none) and the 0.5 s after it are not judged. With ``--delay-ms 2`` each direction is
-2 ms late (tc netem on the veth; without netem in the kernel, ``--link tun`` and
+20 periods old, or none) and the 0.5 s after it are not judged. With ``--delay-ms 2``
+each direction is 2 ms late (tc netem on the veth; without netem in the kernel, ``--link tun`` and
 scripts/tun_delay.py, compared with a 0-ms tun run), so the command the plant
 applies is 4 ms = 4 periods older at 1 kHz. The 5th percentile of the command
 age (from the plant's stats_file histogram) must rise by 3 to 6 periods: a low
