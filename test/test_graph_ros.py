@@ -81,3 +81,25 @@ def test_guard_of_a_reader_stops_on_a_second_writer_of_a_shared_topic():
                                     'besides plant'))
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_the_report_pool_counts_the_middlewares_threads():
+    """
+    With a participant alive, the report's pool sees native threads and does not fork.
+
+    Threading does not list the middleware's threads; a forked worker died in CI.
+    """
+    import os
+    import threading
+
+    from dob_servo.report.cli import _single_threaded
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    try:
+        Node('pool_probe', context=context)
+        tasks = len(os.listdir('/proc/self/task'))
+        assert tasks > threading.active_count(), \
+            f'{tasks} OS threads, {threading.active_count()} Python threads: no native ones'
+        assert not _single_threaded(), f'{tasks} OS threads taken for one'
+    finally:
+        rclpy.shutdown(context=context)

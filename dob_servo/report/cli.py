@@ -119,10 +119,23 @@ def load_runs(jobs, processes):
         return [_load_job(job) for job in jobs]
     # fork is the fastest start, but forking a process that runs threads (a test
     # process with rclpy's) can leave a worker dead on a lock: then a fresh server forks.
-    context = multiprocessing.get_context(
-        'fork' if threading.active_count() == 1 else 'forkserver')
+    context = multiprocessing.get_context('fork' if _single_threaded() else 'forkserver')
     with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
         return list(pool.map(_load_job, jobs))
+
+
+def _single_threaded():
+    """
+    Return True if this process runs one OS thread.
+
+    The middleware's threads (Fast DDS's, C++) are not Python threads, so
+    ``threading.active_count()`` misses them: CI forked such a test process, and
+    a worker died (``BrokenProcessPool``).
+    """
+    try:
+        return len(os.listdir('/proc/self/task')) == 1
+    except OSError:
+        return threading.active_count() == 1
 
 
 def _safe_name(key):
