@@ -589,6 +589,45 @@ class Recorder:
         self.proc.close()
 
 
+class Stalls:
+    """
+    The steps of a recorded loop whose |y| is judged: outside the host's stalls.
+
+    Beside two CPU hogs this host stops delivering to a node for 60-260 ms now and then
+    while the plant steps on; the plant's watchdog then zeroes u and y drifts open loop
+    with the disturbance. A step is a stall's when the command the plant applied is older
+    than `stale_after` or there is none (NaN, zeroed), once the first command came; the
+    `recovery` after each such step is not judged either.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The plant's step times (s).
+    command_t : numpy.ndarray
+        The stamp of the command applied at each step (s), NaN where none was.
+    stale_after : float
+        Age (s) past which a command is a stall's.
+    recovery : float
+        Time (s) the loop gets to bring y back after a stall.
+
+    """
+
+    def __init__(self, t, command_t, stale_after, recovery):
+        started = np.cumsum(np.isfinite(command_t)) > 0
+        #: Steps whose command is stale or missing (NaN compares false).
+        self.stale = started & ~(t - command_t <= stale_after)
+        last_stale = np.maximum.accumulate(np.where(self.stale, t, -np.inf))
+        #: Steps more than `recovery` after the last stale one.
+        self.judged = t - last_stale > recovery
+        edges = np.flatnonzero(np.diff(np.r_[False, self.stale, False].astype(int)))
+        self._spans = [(t[a], t[b - 1]) for a, b in zip(edges[::2], edges[1::2])]
+
+    def describe(self, after=-np.inf):
+        """Name the stalls that end after `after` (s): duration and start of each."""
+        spans = [(a, b) for a, b in self._spans if b > after]
+        return ', '.join(f'{(b - a) * 1e3:.0f} ms at t={a:.3f} s' for a, b in spans) or 'none'
+
+
 def summary_faults(output, node):
     """Return the faults dict of a node's closing summary line."""
     found = re.findall(rf'\[{node}\].*faults (\{{[^}}]*\}})', output)

@@ -67,6 +67,8 @@ AMPLIFIER_LIMIT = 10.0
 RECOVERY = 1.0
 #: The least time of the restarted loop, outside its stalls, that |y| is judged over (s).
 JUDGED = 0.5
+#: A command older than this (s; 20 periods) when the plant applies it is a stall's.
+STALE = 0.02
 #: Step of the paper's loop (s).
 DT = 1e-3
 
@@ -352,25 +354,23 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
     # and the plant steps open loop (u = 0 past command_timeout) until its own SIGINT.
     last_command = int(np.flatnonzero(command_t == np.nanmax(command_t))[0])
     settled = (t >= t[resumed[0]] + 2.0) & (np.arange(len(t)) <= last_command)
-    # A stall of the restarted controller longer than command_timeout (the host's: beside
-    # two CPU hogs its answers stopped for 60-215 ms a few times in 14 runs, while the plant
-    # stepped) zeroes u and lets y drift with the disturbance; the loop must be back within
-    # RECOVERY of each. Those windows are left out, and at least JUDGED s must remain.
-    answered = states[second[0] + 1:, FIELD['t']]
-    stalls = [(a, b) for a, b in zip(answered[:-1], answered[1:]) if b - a > timeout]
-    for a, b in stalls:
-        settled &= ~((t >= a) & (t <= b + RECOVERY))
-    stalled = ', '.join(f'{(b - a) * 1e3:.0f} ms at t={a:.3f} s' for a, b in stalls) or 'none'
+    # A stall of the restarted controller (the host's: beside two CPU hogs its answers
+    # stopped for 60-215 ms a few times in 14 runs, while the plant stepped) lets y drift
+    # with the disturbance; the loop must be back within RECOVERY of each. Those windows
+    # are left out, and at least JUDGED s must remain.
+    stalls = ros_helpers.Stalls(t, command_t, STALE, RECOVERY)
+    settled &= stalls.judged
+    stalled = stalls.describe(after=t[resumed[0]])
     assert settled.sum() * DT >= JUDGED, \
         (f'less than {JUDGED} s of the loop to judge from 2 s after the restart (first restarted '
          f'command at t={t[resumed[0]]:.3f} s, last at t={t[last_command]:.3f} s); '
-         f'stalls of the restarted controller: {stalled}')
+         f'commands older than {STALE} s or none: {stalled}')
     late = float(np.max(np.abs(y[settled])))
     said = '\n'.join(line for line in logs.splitlines()
                      if 'supervisor' in line or 'faults' in line)
     assert late < 0.1, \
-        (f'|y| {late:.3g} rad 2 s after the restart, outside {len(stalls)} stall(s) of the '
-         f'restarted controller ({stalled}): the loop did not resume:\n{said}')
+        (f'|y| {late:.3g} rad 2 s after the restart, outside the stalls of the restarted '
+         f'controller ({stalled}): the loop did not resume:\n{said}')
     kick = commanded.get(float(command_t[resumed[0]]), math.nan)
     print(f'zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived, '
           f'{after_stamp * 1e3:.1f} ms after its stamp; dead for '

@@ -48,7 +48,7 @@ from dob_servo.bag.series import load_run
 import numpy as np
 import pytest
 
-from ros_helpers import node_env, REPO
+from ros_helpers import node_env, REPO, Stalls
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -127,17 +127,15 @@ def checked(out, delay_ms, code, stdout, stderr):
     # 62 periods old, then 31 steps the watchdog zeroed u) lets y drift open loop: steps
     # whose command is older than STALE_S, or zeroed, and the RECOVERY_S after each are
     # left out, and JUDGED_S must remain.
-    started = np.cumsum(np.isfinite(command_t)) > 0
-    stale = started & ~(t - command_t <= STALE_S)  # NaN: zeroed by the watchdog
-    last_stale = np.maximum.accumulate(np.where(stale, t, -np.inf))
-    judged = t - last_stale > RECOVERY_S
+    stalls = Stalls(t, command_t, STALE_S, RECOVERY_S)
+    judged = stalls.judged
     assert judged.sum() * 1e-3 >= JUDGED_S, (
-        f'{delay_ms} ms: {judged.sum()} steps to judge ({stale.sum()} with a command older '
-        f'than {STALE_S} s or none); at least {JUDGED_S} s needed')
+        f'{delay_ms} ms: {judged.sum()} steps to judge (commands older than {STALE_S} s or '
+        f'none: {stalls.describe()}); at least {JUDGED_S} s needed')
     worst = float(np.max(np.abs(y[judged])))
     assert worst < Y_BOUND, (
         f'{delay_ms} ms: |y| reached {worst:.4f} rad >= {Y_BOUND} (the DOB did not hold the '
-        f'disturbance), outside {stale.sum()} stale steps and {RECOVERY_S} s after each')
+        f'disturbance), outside stalls ({stalls.describe()}) and {RECOVERY_S} s after each')
     return stats
 
 

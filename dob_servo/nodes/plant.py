@@ -68,7 +68,8 @@ from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run
 from ..runtime.params import declare_parameters
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
-from ..wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE, PLANT_STATE_FIELDS
+from ..wire.topics import CLOCK, COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE
+from ..wire.topics import PLANT_STATE_FIELDS
 from ..wire.topics import PLANT_STATS
 
 #: Longest wait at the end of a run for the readers' acknowledgements (s).
@@ -127,7 +128,7 @@ class PlantNode(Node):
         self.state_layout = MultiArrayLayout(dim=[MultiArrayDimension(
             label=','.join(PLANT_STATE_FIELDS), size=size, stride=size)])
 
-        self.clock_pub = self.create_publisher(Clock, '/clock', SERVO_QOS)
+        self.clock_pub = self.create_publisher(Clock, CLOCK, SERVO_QOS)
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, JOINT_STATES_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
         # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
@@ -147,7 +148,7 @@ class PlantNode(Node):
         if realtime:
             self.exit_publishers.append(self.stats_pub)
         self.self_check = None
-        self.writer_guard = SingleWriterGuard(self, ('/clock', JOINT_STATES, PLANT_STATE),
+        self.writer_guard = SingleWriterGuard(self, (CLOCK, JOINT_STATES, PLANT_STATE),
                                               watched=(COMMAND,))
         self.cpu_latency = CpuLatencyRequest(self.get_parameter('cpu_latency_us').value)
         if self.cpu_latency.microseconds >= 0:
@@ -168,7 +169,7 @@ class PlantNode(Node):
         missing = []
         for publisher, topic, parameter in (
                 (self.js_pub, JOINT_STATES, 'wait_for_subscribers'),
-                (self.clock_pub, '/clock', 'wait_for_clock_subscribers'),
+                (self.clock_pub, CLOCK, 'wait_for_clock_subscribers'),
                 (self.state_pub, PLANT_STATE, 'wait_for_state_subscribers')):
             wanted = self.get_parameter(parameter).value
             have = publisher.get_subscription_count()
