@@ -325,3 +325,49 @@ def test_skipped_samples_in_a_restart_do_not_trip_the_supervisor(monkeypatch):
     assert jump < 0.5 * floor, \
         f'|delta_k - delta_k-1| reached {jump:.3g} V after the gaps; chords gave ' \
         f'{chords_jump:.3g} V; delta_step_floor {floor:g} V'
+
+
+def stall_after_a_steady_loop(steps, skipped=342, y_after=0.2275, applied=0.0):
+    """
+    Return the supervisor faults of (caught up, twin) after a stall of a steady loop.
+
+    The paper's servo under its 3 V, 1 Hz disturbance, held at 0 by the applied DOB
+    for `steps` samples; then the controller misses `skipped` samples while the servo
+    drifts to `y_after` (rad) with `applied` (V), as a controller beside two CPU hogs
+    did for 343 ms in a restart test. The caught-up controller bridges the stall
+    (``step_skipped``); its twin answers the same samples of the chord as measured.
+    """
+    config = dataclasses.replace(ControllerConfig(), dob_input='applied', u_min=-10.0,
+                                 u_max=10.0, anti_windup='back_calculation')
+    plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
+    caught_up, twin = ServoController(config), ServoController(config)
+    u = y = 0.0
+    for k in range(steps):
+        y = plant.position()
+        u_next = caught_up.step(0.0, y, u).u
+        twin.step(0.0, y, u)
+        plant.step(u + 3.0 * math.sin(2.0 * math.pi * k * 1e-3))
+        u = u_next
+    caught_up.step_skipped(skipped, 0.0, y, y_after, applied)
+    for i in range(1, skipped + 1):
+        twin.step(0.0, y + (y_after - y) * i / (skipped + 1), applied)
+    return caught_up.supervisor.fault, twin.supervisor.fault
+
+
+def test_a_stall_is_not_judged_with_the_windows_before_it():
+    """
+    The made-up samples across a stall neither trip the supervisor nor add to its windows.
+
+    With the sine disturbance, |delta_k - delta_k-1| grows from window to window below
+    the floor at some phases; the chord's kink at the start of a stall then completed a
+    run of growing windows above the floor, and the DOB was switched off at the stall's
+    first sample (CI beside two CPU hogs: 343 samples, then 0.34 rad with the PID alone).
+    Over one period of the disturbance no bridged stall trips, while a twin that answers
+    the same samples as measured does at some phases (else the sweep tests nothing).
+    """
+    starts = range(1000, 2000, 20)
+    faults = {start: stall_after_a_steady_loop(start) for start in starts}
+    tripped = [start for start, (bridged, _) in faults.items() if bridged]
+    assert not tripped, f'bridged stalls tripped the supervisor after {tripped} steps'
+    judged = [start for start, (_, twin) in faults.items() if twin]
+    assert judged, 'no twin that answered the chord as measured tripped: the sweep tests nothing'

@@ -41,8 +41,9 @@ Stage 1 trips (DOB on only) on either test:
 
 A stall of the controller (samples it could not answer, stepped through on
 a made-up path: ``ServoController.step_skipped``) longer than
-``QUADRATIC_GAP_MAX`` samples restarts the windows: growth is judged on the
-samples after it, not on the kinks of the path across it.
+``QUADRATIC_GAP_MAX`` samples restarts the windows before the path and after
+it: growth is judged on measured samples, not on the kinks of the path
+across a stall, nor on those kinks added to windows that grew before it.
 
 Stage 2 trips (DOB off, after stage 1) on |u| > ``command_limit`` (V), or
 on the same growth test applied to |y - r| (rad) above ``error_floor``.
@@ -54,8 +55,8 @@ both DOB structures at 0 and 1 step of delay (``bench``: the offline core):
 the largest |delta_k - delta_k-1| is 107 V, a single event (the derivative
 kick of the unit step reference, |u| = 386 V at t = 0), which then decays;
 among the steadily repeating signals the largest is 0.81 V (sine tracking,
-commanded, 1 step). The default floor of 1 V per step and 4 windows of 20
-steps growing by 1.25x each (2.4x over 80 ms) are met by neither. The largest
+commanded, 1 step). The default floor of 1 V per step and 4 windows of 10
+steps growing by 1.1x each (1.46x over 40 ms) are met by neither. The largest
 |delta| is 102 V (the same kick, commanded, 1 step of delay; 43 V without
 delay; 6.4 V without the kick): the bound of 500 V is 5x that. The largest
 |u| is 386 V: the command bound of 1000 V is 2.6x that.
