@@ -21,6 +21,9 @@ context starter of ``ros_helpers`` (:data:`ROS_HELPERS_STARTERS`) or calls
 (module-level ``pytestmark = pytest.mark.ros`` is the usual way), so that
 ``scripts/test.sh -m "not ros"`` never starts DDS. The check runs before
 ``-m`` deselects anything, so it also guards the fast subset.
+
+The ROS test modules share two fixtures: :func:`probe`, the module's rclpy
+probe node, and :func:`plant_topics`, the plant's topics that probe reads.
 """
 
 import ast
@@ -28,7 +31,7 @@ import functools
 
 import pytest
 
-__all__ = ['ROS_HELPERS_STARTERS', 'starts_ros']
+__all__ = ['plant_topics', 'probe', 'ROS_HELPERS_STARTERS', 'starts_ros']
 
 #: Names of ``test/ros_helpers.py`` that start node processes or an rclpy context
 #: (``run_executable`` and ``node_env`` also serve CLIs and scripts that may not start
@@ -63,3 +66,23 @@ def pytest_collection_modifyitems(config, items):
         raise pytest.UsageError(
             'tests that start ROS processes or an rclpy context must be marked ros '
             '(pytestmark = pytest.mark.ros): ' + ', '.join(unmarked))
+
+
+@pytest.fixture(scope='module')
+def probe(request):
+    """Yield the module's :class:`ros_helpers.Probe` (its own rclpy context), closed after."""
+    import ros_helpers  # only ROS modules start a probe
+    if request.node.get_closest_marker('ros') is None:
+        raise pytest.UsageError(f'{request.node.nodeid} uses the probe: mark it ros')
+    test_probe = ros_helpers.Probe()
+    yield test_probe
+    test_probe.close()
+
+
+@pytest.fixture
+def plant_topics(probe):
+    """Yield a :class:`ros_helpers.PlantTopics` reading the plant's topics with `probe`."""
+    import ros_helpers
+    topics = ros_helpers.PlantTopics(probe)
+    yield topics
+    topics.close()

@@ -29,26 +29,12 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import FIELD, Loop, PATIENCE, PLANT, PlantTopics
+from ros_helpers import FIELD, Loop, PATIENCE, PLANT
 
 rclpy = pytest.importorskip('rclpy')
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 APPLIED = {'dob.input': 'applied'}
-
-
-@pytest.fixture(scope='module')
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
-
-
-@pytest.fixture
-def plant_topics(probe):
-    topics = PlantTopics(probe)
-    yield topics
-    topics.close()
 
 
 def run_loop(probe, workdir, overrides, extra_args=None):

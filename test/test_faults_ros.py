@@ -39,7 +39,7 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import BIN, FIELD, Loop, NodeProcess, PATIENCE, PLANT, PlantTopics
+from ros_helpers import BIN, FIELD, Loop, NodeProcess, PATIENCE, PLANT
 from ros_helpers import Recorder, summary_faults
 
 rclpy = pytest.importorskip('rclpy')
@@ -71,20 +71,6 @@ JUDGED = 0.5
 STALE = 0.02
 #: Step of the paper's loop (s).
 DT = 1e-3
-
-
-@pytest.fixture(scope='module')
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
-
-
-@pytest.fixture
-def plant_topics(probe):
-    topics = PlantTopics(probe)
-    yield topics
-    topics.close()
 
 
 def realtime_loop(probe, workdir, duration, stats, plant_args=(), controller=None,

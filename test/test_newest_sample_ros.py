@@ -40,13 +40,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BACKLOG = 500
 
 
-@pytest.fixture
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
-
-
 def answer_backlog(probe, tmp_path, mode, paced=False):
     """
     Publish the backlog to the controller in `mode`; return (answered steps, faults).
@@ -67,6 +60,7 @@ def answer_backlog(probe, tmp_path, mode, paced=False):
 
     def answered(k):
         return lambda: any(abs(row[FIELD['t']] - k / 1e3) < 1e-9 for row in probe.rows)
+    probe.reset()  # the module's probe holds the states of the tests before
     try:
         pub.publish(joint_state('servo', 0, [0.0], [0.0], [0.0]))
         probe.wait_for(answered(0), PATIENCE, 'the answer to joint state 0', (controller,))

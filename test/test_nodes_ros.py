@@ -45,13 +45,6 @@ TOL = 1e-9
 COMPARED = ('t', 'r', 'y', 'u_r', 'delta', 'u', 'dob_enabled')
 
 
-@pytest.fixture(scope='module')
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
-
-
 @pytest.fixture
 def loops(tmp_path):
     started = []

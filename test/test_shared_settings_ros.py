@@ -33,13 +33,6 @@ import yaml
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
-@pytest.fixture(scope='module')
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
-
-
 def paper_args():
     """Return the --params-file arguments of sine_disturbance/pid_dob."""
     return [a for f in experiment_files('sine_disturbance', 'pid_dob')

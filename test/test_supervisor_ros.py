@@ -29,20 +29,12 @@ from dob_servo.wire.topics import CONTROLLER_STATE_FIELDS
 import numpy as np
 import pytest
 
-import ros_helpers
 from ros_helpers import FIELD, Loop, PATIENCE
 
 rclpy = pytest.importorskip('rclpy')
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 TOL = 1e-9
-
-
-@pytest.fixture(scope='module')
-def probe():
-    test_probe = ros_helpers.Probe()
-    yield test_probe
-    test_probe.close()
 
 
 def assert_equal_to(states, result, what):
