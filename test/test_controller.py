@@ -28,6 +28,7 @@ import math
 from dob_servo.core.controller import ControllerConfig, QUADRATIC_GAP_MAX, ServoController
 from dob_servo.core.errors import ConfigError, DobServoError
 from dob_servo.core.plant import Plant
+from dob_servo.core.supervisor import Supervisor
 from dob_servo.core.xferfcn import TransferFunction
 from dob_servo.wire.topics import CONTROLLER_STATE_FIELDS
 import numpy as np
@@ -325,6 +326,59 @@ def test_skipped_samples_in_a_restart_do_not_trip_the_supervisor(monkeypatch):
     assert jump < 0.5 * floor, \
         f'|delta_k - delta_k-1| reached {jump:.3g} V after the gaps; chords gave ' \
         f'{chords_jump:.3g} V; delta_step_floor {floor:g} V'
+
+
+def restart_with_gap_runs(drift, first_gap_at, gaps):
+    """
+    Return the supervisor fault of a restart after `drift` steps that misses a few runs.
+
+    As :func:`restart_with_gaps`, but the controller answers every sample except
+    runs of ``gap - 1`` skipped samples, one after another from `first_gap_at`
+    (CI beside two CPU hogs: 13 then 7 while saturated, 55 steps in).
+    """
+    config = dataclasses.replace(ControllerConfig(), dob_input='applied', u_min=-10.0,
+                                 u_max=10.0, anti_windup='back_calculation')
+    plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
+    controller = ServoController(config)
+    answered_at = set(range(first_gap_at))
+    k = first_gap_at
+    for gap in gaps:
+        k += gap
+        answered_at.add(k)
+    answered_at |= set(range(k + 1, 2000))
+    u, answered = 0.0, None
+    for k in range(drift + 2000):
+        j = k - drift
+        y = plant.position()
+        if j == 0:
+            controller.settle_at(y)
+        if j in answered_at:
+            if answered is not None and k - answered[0] > 1:
+                controller.step_skipped(k - answered[0] - 1, 0.0, answered[1], y, u)
+            u, answered = controller.step(0.0, y, u).u, (k, y)
+        plant.step(float(np.clip(u, -10.0, 10.0)) + 3.0 * math.sin(2.0 * math.pi * k * 1e-3))
+    return controller.supervisor.fault
+
+
+def test_the_path_across_gaps_is_not_judged_for_growth(monkeypatch):
+    """
+    Growth is judged on measured samples only: short gaps of a saturated restart pass.
+
+    A restarted controller beside two CPU hogs skipped 13 then 7 samples while it
+    brought the servo back from -5 rad, and the kinks of the path across them tripped
+    the DOB off at step 70 (then 0.35 rad with the PID alone). Over a grid of drifts,
+    gap starts and gap runs none trips; judged on every step, as before, some do (else
+    the grid tests nothing).
+    """
+    grid = [(drift, at, gaps) for drift in (4500, 5500) for at in (55, 70)
+            for gaps in ((13, 7), (13, 7, 5), (10, 10, 10), (5, 5, 5, 5))]
+    tripped = [case for case in grid if restart_with_gap_runs(*case)]
+    assert not tripped, f'restarts with gaps tripped the supervisor: {tripped}'
+    observe = Supervisor.observe
+    monkeypatch.setattr(Supervisor, 'observe',
+                        lambda self, *args, measured=True: observe(self, *args))
+    judged = [case for case in grid if restart_with_gap_runs(*case)]
+    assert judged, 'judged on every step, no restart of the grid trips: it tests nothing'
 
 
 def stall_after_a_steady_loop(steps, skipped=342, y_after=0.2275, applied=0.0):

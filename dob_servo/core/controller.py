@@ -345,7 +345,7 @@ class ServoController:
         self.trip = ''
         fault, reason = self.supervisor.observe(
             self.steps, step_time(self.steps, self.config.sample_time), delta, u, terms.error,
-            enabled)
+            enabled, measured=not self._bridging)
         if fault != NO_FAULT:
             self.trip = f'supervisor: {FAULT_NAMES[fault]}: {reason}'
             if not (math.isfinite(delta) and math.isfinite(u)):

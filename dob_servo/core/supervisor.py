@@ -39,11 +39,13 @@ Stage 1 trips (DOB on only) on either test:
   step, 1.36x per window) is caught too.
 - **|delta| > delta_limit** (V): a last-resort bound on the correction.
 
-A stall of the controller (samples it could not answer, stepped through on
-a made-up path: ``ServoController.step_skipped``) longer than
-``QUADRATIC_GAP_MAX`` samples restarts the windows before the path and after
-it: growth is judged on measured samples, not on the kinks of the path
-across a stall, nor on those kinks added to windows that grew before it.
+The growth tests judge measured samples only: the samples a controller could
+not answer, stepped through on a made-up path (``ServoController.step_skipped``),
+and the first difference after them are left out, since the path's kinks
+are not growth (beside two CPU hogs a restarted controller's gaps of 13 and 7
+samples tripped the DOB off). A stall longer than ``QUADRATIC_GAP_MAX``
+samples restarts the windows before the path and after it, so windows that
+grew before a stall are not continued after it.
 
 Stage 2 trips (DOB off, after stage 1) on |u| > ``command_limit`` (V), or
 on the same growth test applied to |y - r| (rad) above ``error_floor``.
@@ -223,13 +225,16 @@ class Supervisor:
         self.reason = reason
 
     def observe(self, step: int, t: float, delta: float, u: float, error: float,
-                dob_active: bool) -> Tuple[int, str]:
+                dob_active: bool, measured: bool = True) -> Tuple[int, str]:
         """
         Check step `step` (time `t`, s); return (fault to latch, reason) or (NO_FAULT, '').
 
         Parameters are the step's DOB estimate `delta` (V), command `u` (V) and
-        error r - y (rad); `dob_active`: the DOB compensated this step. The
-        caller latches the fault (:meth:`latch`) once it has acted on it.
+        error r - y (rad); `dob_active`: the DOB compensated this step. A step
+        not `measured` (on the made-up path across skipped samples) is checked
+        for non-finite values and the bounds only: the growth tests judge the
+        differences between measured steps, not the path's kinks. The caller
+        latches the fault (:meth:`latch`) once it has acted on it.
         """
         limits = self.limits
         if not limits.enabled or self.fault == HOLD:
@@ -238,11 +243,11 @@ class Supervisor:
         if not (math.isfinite(delta) and math.isfinite(u)):
             fault, reason = HOLD, f'non-finite delta={delta} V or u={u} V'
         elif dob_active and self.fault == NO_FAULT:
-            last, self._last_delta = self._last_delta, delta
+            last, self._last_delta = self._last_delta, (delta if measured else None)
             if abs(delta) > limits.delta_limit:
                 fault, reason = DOB_OFF, (f'|delta| = {abs(delta):.4g} V > delta_limit '
                                           f'{limits.delta_limit:g} V')
-            elif last is not None:
+            elif last is not None and measured:
                 peak = self._delta_growth.update(abs(delta - last))
                 if peak is not None:
                     fault, reason = DOB_OFF, self._growth_text(
@@ -253,7 +258,7 @@ class Supervisor:
                                        f'{limits.command_limit:g} V with the DOB off')
             elif not math.isfinite(error):
                 fault, reason = HOLD, f'non-finite error {error} rad'
-            else:
+            elif measured:
                 peak = self._error_growth.update(abs(error))
                 if peak is not None:
                     fault, reason = HOLD, self._growth_text(
