@@ -141,14 +141,17 @@ class NodeProcess:
     ros_args : list of str
         Arguments after ``--ros-args``.
     log_dir : Path
+    env : dict, optional
+        Variables set on top of :func:`node_env`'s.
 
     """
 
-    def __init__(self, name, exe, ros_args, log_dir):
+    def __init__(self, name, exe, ros_args, log_dir, env=None):
         self.name = name
         self.log_path = Path(log_dir) / f'{name}.log'
         self._log = open(self.log_path, 'w', encoding='utf-8')
-        self.proc = subprocess.Popen([str(exe), '--ros-args', *ros_args], env=node_env(),
+        self.proc = subprocess.Popen([str(exe), '--ros-args', *ros_args],
+                                     env=node_env(**(env or {})),
                                      stdout=self._log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True)
         self.pid = self.proc.pid

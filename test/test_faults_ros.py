@@ -71,6 +71,8 @@ JUDGED = 0.5
 STALE = 0.02
 #: Step of the paper's loop (s).
 DT = 1e-3
+#: The environment of a node restarted after a SIGKILL (docs/USAGE.md, Restarting a node).
+RESTART_ENV = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
 
 
 def realtime_loop(probe, workdir, duration, stats, plant_args=(), controller=None,
@@ -262,7 +264,8 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
         probe.wait_for(lambda: probe.publisher_count() == 0, PATIENCE,
                        'the killed controller to leave the graph', [plant])
         loop.nodes['restarted'] = NodeProcess('restarted', BIN / 'controller',
-                                              loop.ros_args('controller'), tmp_path)
+                                              loop.ros_args('controller'), tmp_path,
+                                              env=RESTART_ENV)
         try:
             restarted = [plant, loop.nodes['restarted'], recorder.proc]
             probe.wait_for(lambda: 'executor thread:' in loop.nodes['restarted'].output(),

@@ -17,10 +17,13 @@
 
 A second publisher of a guarded topic stops the node (``NodeExit`` with
 ``EXIT_CROSS_TALK``) naming the topic and both nodes; a second publisher of a
-watched topic is warned about once.
+watched topic is warned about once. ``SilentWriterCheck`` says once that a
+topic's writer sent nothing.
 """
 
-from dob_servo.runtime.graph import SingleWriterGuard
+import contextlib
+
+from dob_servo.runtime.graph import SilentWriterCheck, SingleWriterGuard
 from dob_servo.runtime.node import EXIT_CROSS_TALK, NodeExit
 import pytest
 import rclpy
@@ -29,6 +32,17 @@ from ros_helpers import DOMAIN
 from sensor_msgs.msg import JointState
 
 pytestmark = pytest.mark.ros
+
+
+@contextlib.contextmanager
+def node_factory():
+    """Yield ``make(name, namespace)``, making nodes on a fresh rclpy context shut down after."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    try:
+        yield lambda name, namespace: Node(name, namespace=namespace, context=context)
+    finally:
+        rclpy.shutdown(context=context)
 
 
 def assert_stops_naming(guard, parts):
@@ -42,13 +56,11 @@ def assert_stops_naming(guard, parts):
 
 
 def test_guard_stops_on_a_second_writer_and_warns_once_on_a_second_command_writer():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
-    try:
-        owner = Node('plant', namespace='/guard_test', context=context)
+    with node_factory() as make:
+        owner = make('plant', '/guard_test')
         owner.create_publisher(JointState, 'joint_states_probe', 10)
         guard = SingleWriterGuard(owner, ('joint_states_probe',), watched=('command_probe',))
-        other = Node('intruder', namespace='/elsewhere', context=context)
+        other = make('intruder', '/elsewhere')
         commands = [other.create_publisher(JointState, '/guard_test/command_probe', 10)
                     for _ in range(2)]
         guard.check()
@@ -60,27 +72,42 @@ def test_guard_stops_on_a_second_writer_and_warns_once_on_a_second_command_write
                                     'intruder (namespace /elsewhere',
                                     'besides this node plant (namespace /guard_test)'))
         assert len(commands) == 2
-    finally:
-        rclpy.shutdown(context=context)
 
 
 def test_guard_of_a_reader_stops_on_a_second_writer_of_a_shared_topic():
     """A reader's `shared` topic: one writer is the run's, a second one is fatal, named."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
-    try:
-        reader = Node('controller', namespace='/guard_test', context=context)
-        plant = Node('plant', namespace='/guard_test', context=context)
+    with node_factory() as make:
+        reader = make('controller', '/guard_test')
+        plant = make('plant', '/guard_test')
         plant.create_publisher(JointState, 'shared_probe', 10)
         guard = SingleWriterGuard(reader, (), shared=('shared_probe',))
         guard.check()  # one writer: the run's plant
-        other = Node('plant', namespace='/other_run', context=context)
+        other = make('plant', '/other_run')
         other.create_publisher(JointState, '/guard_test/shared_probe', 10)
         assert_stops_naming(guard, ('a second writer of /guard_test/shared_probe',
                                     '(namespace /guard_test', '(namespace /other_run',
                                     'besides plant'))
-    finally:
-        rclpy.shutdown(context=context)
+
+
+def test_a_matched_writer_that_sends_nothing_is_said_once(capfd):
+    """A topic with a writer and no sample: one error naming the writer and the way out."""
+    with node_factory() as make:
+        reader = make('controller', '/silent_test')
+        writer = make('plant', '/silent_test')
+        writer.create_publisher(JointState, 'silent_probe', 10)
+        silent = SilentWriterCheck(reader, 'silent_probe', after=0.0)
+        nobody = SilentWriterCheck(reader, 'nobody_probe', after=0.0)
+        for _ in range(3):
+            silent.check()  # the first look starts the silence
+            nobody.check()
+        said = capfd.readouterr().err
+        assert said.count('no sample on /silent_test/silent_probe') == 1, \
+            f'expected one error about the silent writer:\n{said}'
+        for part in ('plant (namespace /silent_test', 'FASTDDS_BUILTIN_TRANSPORTS=UDPv4'):
+            assert part in said, f'the error does not name {part!r}:\n{said}'
+        assert 'nobody_probe' not in said, f'a topic without writers was reported:\n{said}'
+        silent.received()
+        assert silent.timer is None, 'the check goes on after the first sample'
 
 
 def test_the_report_pool_counts_the_middlewares_threads():

@@ -42,6 +42,10 @@ DOB switched off, or the command held at 0 V) shows in the state's
 ``supervisor_fault``, in one error line naming the bound, the value and t, and
 in the fault counts of the closing summary; setting ``dob.enabled`` (true)
 again clears the latch and brings the DOB back, bumplessly.
+
+A ``/joint_states`` writer that has matched for 5 s without one sample is
+said once, as an error naming it (``runtime.graph.SilentWriterCheck``: a
+node restarted after a SIGKILL can be left so by Fast DDS's shared memory).
 """
 
 from array import array
@@ -59,7 +63,7 @@ from ..core.parameters import CONTROLLER_PARAMETERS
 from ..core.supervisor import HOLD
 from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from ..runtime.executor import poll_subscription, take_messages
-from ..runtime.graph import SingleWriterGuard
+from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
 from ..runtime.node import run_node
@@ -140,6 +144,7 @@ class ControllerNode(Node):
             JointState, JOINT_STATES,
             self.on_joint_state if self.realtime else self.on_lockstep_joint_state,
             control_path_qos(mode))
+        self.silent_writer = SilentWriterCheck(self, JOINT_STATES)
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
         # One layout for every controller state message (built once, not per step).
         size = len(CONTROLLER_STATE_FIELDS)
@@ -248,6 +253,9 @@ class ControllerNode(Node):
         """Run one controller step for this measurement."""
         if self.realtime_priority:
             self.enter_realtime()
+        if self.silent_writer is not None:
+            self.silent_writer.received()
+            self.silent_writer = None
         ns = stamp_to_ns(msg.header.stamp)
         skipped = self.count_skipped(ns) if self.realtime else 0
         y, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)

@@ -31,6 +31,14 @@ that waited for the owner's own check instead failed on the mixed stream with
 another message (CI: a run exited 1 without naming the second writer).
 A topic that may have other writers but should not (the plant's
 ``/servo/command``) gets one warning per new writer instead.
+
+:class:`SilentWriterCheck` says, once, that a topic has had a matched writer
+for :data:`SILENT_WRITER_S` s and not one sample has come. Fast DDS 2.14's
+shared-memory transport can do that to a node restarted after a SIGKILL
+(eProsima/Fast-DDS#5053, #5469): its reader matches and stays empty. A
+restarted controller here did so in 1 of about 15 restarts beside two CPU
+hogs; started with ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` it does not use that
+transport.
 """
 
 import os
@@ -40,7 +48,8 @@ from rclpy.clock import Clock, ClockType
 
 from .node import EXIT_CROSS_TALK, NodeExit
 
-__all__ = ['CHECK_PERIOD', 'NAME_WAIT', 'SingleWriterGuard', 'writer_name']
+__all__ = ['CHECK_PERIOD', 'NAME_WAIT', 'SILENT_WRITER_S', 'SilentWriterCheck',
+           'SingleWriterGuard', 'writer_name']
 
 #: Seconds between two looks at the graph (wall clock, also under use_sim_time).
 CHECK_PERIOD = 0.5
@@ -48,6 +57,8 @@ CHECK_PERIOD = 0.5
 #: can report a publisher before the name of its node (``_NODE_NAME_UNKNOWN_``).
 NAME_WAIT = 3.0
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+#: Seconds a topic may have a matched writer and no sample before a node says so.
+SILENT_WRITER_S = 5.0
 
 
 def writer_name(info):
@@ -163,3 +174,56 @@ class SingleWriterGuard:
                 self.node.get_logger().warn(
                     f'another writer of {topic}: {writer_name(info)}; its messages are '
                     'checked one by one like any other')
+
+
+class SilentWriterCheck:
+    """
+    Say once, as an error, that `topic` has writers but no sample came in `after` s.
+
+    Call :meth:`received` at the first sample; the check then ends. The node
+    carries on (the writer may only be paused), and the plant's watchdog keeps
+    the servo safe meanwhile.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The reader's node: its graph, its logger and a 1-s wall-clock timer.
+    topic : str
+        The topic read.
+    after : float
+        Seconds with at least one writer and no sample (wall clock).
+
+    """
+
+    def __init__(self, node, topic, after=SILENT_WRITER_S):
+        self.node, self.topic, self.after = node, node.resolve_topic_name(topic), after
+        self.matched_since = None
+        self.said = False
+        self.timer = node.create_timer(1.0, self.check,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def received(self):
+        """Stop looking: the first sample came."""
+        if self.timer is not None:
+            self.timer.cancel()
+            self.timer = None
+
+    def check(self):
+        """Look at the graph; say it once the writers have been silent for `after` s."""
+        writers = self.node.get_publishers_info_by_topic(self.topic)
+        now = time.monotonic()
+        if not writers:
+            self.matched_since = None
+            return
+        if self.matched_since is None:
+            self.matched_since = now
+        elif now - self.matched_since >= self.after and not self.said:
+            self.said = True
+            names = ', '.join(writer_name(info) for info in writers)
+            self.node.get_logger().error(
+                f'no sample on {self.topic} in {now - self.matched_since:.0f} s from its '
+                f'{len(writers)} writer(s): {names}. If the writer runs, its samples do not '
+                "reach this node: after a SIGKILL of a node, Fast DDS 2.14's shared-memory "
+                'transport can leave a restarted reader matched and empty '
+                '(eProsima/Fast-DDS#5053); restart this node with '
+                'FASTDDS_BUILTIN_TRANSPORTS=UDPv4')
