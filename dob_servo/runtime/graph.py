@@ -36,7 +36,7 @@ A topic that may have other writers but should not (the plant's
 for :data:`SILENT_WRITER_S` s and not one sample has come. Fast DDS 2.14's
 shared-memory transport can do that to a node restarted after a SIGKILL
 (eProsima/Fast-DDS#5053, #5469): its reader matches and stays empty. A
-restarted controller here did so in 1 of about 15 restarts beside two CPU
+restarted controller here did so once in about 50 restarts beside two CPU
 hogs; started with ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` it does not use that
 transport.
 """
