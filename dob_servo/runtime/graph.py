@@ -198,18 +198,19 @@ class SilentWriterCheck:
     def __init__(self, node, topic, after=SILENT_WRITER_S):
         self.node, self.topic, self.after = node, node.resolve_topic_name(topic), after
         self.matched_since = None
-        self.said = False
         self.timer = node.create_timer(1.0, self.check,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def received(self):
-        """Stop looking: the first sample came."""
+        """Stop looking: the first sample came (or the silence was said)."""
         if self.timer is not None:
             self.timer.cancel()
             self.timer = None
 
     def check(self):
         """Look at the graph; say it once the writers have been silent for `after` s."""
+        if self.timer is None:
+            return
         writers = self.node.get_publishers_info_by_topic(self.topic)
         now = time.monotonic()
         if not writers:
@@ -217,8 +218,8 @@ class SilentWriterCheck:
             return
         if self.matched_since is None:
             self.matched_since = now
-        elif now - self.matched_since >= self.after and not self.said:
-            self.said = True
+        elif now - self.matched_since >= self.after:
+            self.received()  # said once: no more looks at the graph
             names = ', '.join(writer_name(info) for info in writers)
             self.node.get_logger().error(
                 f'no sample on {self.topic} in {now - self.matched_since:.0f} s from its '
