@@ -390,12 +390,12 @@ class ServoController:
         gap, or one after a gap, on the chord. A chord's kinks are impulses to
         the DOB's inverse model, a second derivative: 3 samples skipped in 10 in
         a saturated restart spiked delta by up to 6 V a step and tripped the
-        supervisor, the parabola 0.39 V. Across a gap longer than
-        ``QUADRATIC_GAP_MAX`` (a stall) the supervisor's growth windows start
-        afresh before its first made-up sample and after its last
-        (``Supervisor.restart_windows``): beside two CPU hogs a 343-sample stall
-        tripped the supervisor at its first sample, where the chord's kink met
-        windows that had grown below the floor with the sine disturbance.
+        supervisor, the parabola 0.39 V. The made-up samples are not judged for
+        growth (``Supervisor.observe(..., measured=False)``): beside two CPU hogs a
+        343-sample stall tripped the supervisor at its first sample, where the
+        chord's kink met windows that had grown below the floor with the sine
+        disturbance. After a gap longer than ``QUADRATIC_GAP_MAX`` (a stall) the
+        growth windows start afresh (``Supervisor.restart_windows``).
 
         A gap longer than `max_steps` (None: no limit) is stepped through its
         last `max_steps` samples only, on the same grid, after the DOB's
@@ -412,11 +412,6 @@ class ServoController:
 
         """
         path = self._gap_path(skipped, y_last, y)
-        stall = skipped + 1 > QUADRATIC_GAP_MAX
-        if stall:
-            # The samples across a stall are made up: their kinks are not growth, nor
-            # do they add to a run of growing windows before it.
-            self.supervisor.restart_windows()
         first = 1
         if max_steps is not None and skipped > max_steps:
             first = skipped - max_steps + 1
@@ -429,7 +424,8 @@ class ServoController:
                 trip = trip or self.trip
         finally:
             self._bridging = False
-        if stall:
+        if skipped + 1 > QUADRATIC_GAP_MAX:
+            # A stall: windows that grew before it are not continued after it.
             self.supervisor.restart_windows()
         return trip
 

@@ -44,8 +44,8 @@ not answer, stepped through on a made-up path (``ServoController.step_skipped``)
 and the first difference after them are left out, since the path's kinks
 are not growth (beside two CPU hogs a restarted controller's gaps of 13 and 7
 samples tripped the DOB off). A stall longer than ``QUADRATIC_GAP_MAX``
-samples restarts the windows before the path and after it, so windows that
-grew before a stall are not continued after it.
+samples restarts the windows after its path, so windows that grew before a
+stall are not continued after it.
 
 Stage 2 trips (DOB off, after stage 1) on |u| > ``command_limit`` (V), or
 on the same growth test applied to |y - r| (rad) above ``error_floor``.
