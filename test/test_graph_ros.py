@@ -22,8 +22,9 @@ topic's writer sent nothing.
 """
 
 import contextlib
+from types import SimpleNamespace
 
-from dob_servo.runtime.graph import SilentWriterCheck, SingleWriterGuard
+from dob_servo.runtime.graph import SilentWriterCheck, SingleWriterGuard, UNKNOWN_NODE
 from dob_servo.runtime.node import EXIT_CROSS_TALK, NodeExit
 import pytest
 import rclpy
@@ -87,6 +88,30 @@ def test_guard_of_a_reader_stops_on_a_second_writer_of_a_shared_topic():
         assert_stops_naming(guard, ('a second writer of /guard_test/shared_probe',
                                     '(namespace /guard_test', '(namespace /other_run',
                                     'besides plant'))
+
+
+def test_guard_of_a_reader_waits_for_the_name_of_the_first_writer(monkeypatch):
+    """
+    A shared topic's writers are named, the first one too, before the guard stops.
+
+    Discovery may list a writer before its node's name; CI's controller stopped naming
+    the first one ``_NODE_NAME_UNKNOWN_``. The graph's answers are given here, since
+    discovery cannot be made to leave a name out on demand.
+    """
+    def writer(name, namespace, gid):
+        return SimpleNamespace(node_name=name, node_namespace=namespace,
+                               endpoint_gid=bytes([gid]) * 16)
+    second = writer('plant', '/other_run', 2)
+    answers = iter([[writer(UNKNOWN_NODE, '_NODE_NAMESPACE_UNKNOWN_', 1), second],
+                    [writer('plant', '/name_test', 1), second]])
+    with node_factory() as make:
+        reader = make('controller', '/name_test')
+        guard = SingleWriterGuard(reader, (), shared=('first_writer_probe',))
+        monkeypatch.setattr(reader, 'get_publishers_info_by_topic', lambda topic: next(answers))
+        guard.check()  # the first writer nameless: wait for its name
+        assert_stops_naming(guard, ('a second writer of /name_test/first_writer_probe',
+                                    'besides plant (namespace /name_test',
+                                    'plant (namespace /other_run'))
 
 
 def test_a_matched_writer_that_sends_nothing_is_said_once(capfd):

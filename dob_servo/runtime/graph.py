@@ -144,11 +144,18 @@ class SingleWriterGuard:
         """Raise NodeExit if `topic` (another node's alone) has more than one publisher."""
         infos = self.node.get_publishers_info_by_topic(topic)
         if len(infos) > 1:
-            self._stop_on(topic, infos[1:], writer_name(infos[0]))
+            self._stop_on(topic, infos[1:], writer_name(infos[0]), named=infos)
 
-    def _stop_on(self, topic, others, owner):
-        """Raise NodeExit naming `others`, the writers of `topic` besides `owner`."""
-        if others and any(info.node_name == UNKNOWN_NODE for info in others):
+    def _stop_on(self, topic, others, owner, named=None):
+        """
+        Raise NodeExit naming `others`, the writers of `topic` besides `owner`.
+
+        While one of the writers in `named` (default `others`) has no name yet,
+        wait for it (bounded by :data:`NAME_WAIT`), so that the error names them:
+        CI once got a shared topic's first writer, the owner, still nameless.
+        """
+        named = others if named is None else named
+        if others and any(info.node_name == UNKNOWN_NODE for info in named):
             # Wait (bounded) for discovery to name the writer, so the error can name it.
             first = self.nameless_since.setdefault(topic, time.monotonic())
             if time.monotonic() - first < NAME_WAIT:
