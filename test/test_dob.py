@@ -17,8 +17,9 @@ Tests of dob_servo.core.dob: delta = Q Pn^-1 y - Q u, u = u_r - delta (Fig. 2, e
 
 With P = Pn the continuous estimate is delta = Q d, so a constant input
 disturbance is recovered exactly in steady state. The discrete estimate is
-checked against filters discretised independently with
-:func:`scipy.signal.cont2discrete` (bilinear), and the closed-loop d -> y
+checked against filters discretised independently (closed-form Tustin
+substitution, run by :func:`scipy.signal.lfilter`) within a rounding bound
+derived from the filters' l1 gains, and the closed-loop d -> y
 response against the continuous prediction of dob_servo.core.loops.
 """
 
@@ -57,15 +58,79 @@ def run_loop(steps, plant=(P_NUM, P_DEN), reference=None, disturbance=None, on_s
     return simulate(experiment, steps=steps, on_step=on_step)
 
 
-def independent_estimate(y, u, tau=TAU):
-    """Return delta[k] = (Q/Pn) y - Q u with Tustin filters from scipy (zero initial state)."""
+def tustin(num, den, dt):
+    """
+    Return (b, a) of num(s)/den(s) with s = (2/dt)(z-1)/(z+1) substituted in closed form.
+
+    Coefficients in descending powers of z, a[0] = 1. The substitution is done
+    term by term on exact (z-1)^i (z+1)^(n-i) products, so a zero at s = 0 stays
+    an exact zero at z = 1 (scipy's state-space route loses it to rounding:
+    its Q/Pn numerator sums to ~3e-9 instead of 0, a CPU-dependent DC leak).
+    """
+    c = 2.0 / dt
+    n = max(len(num), len(den)) - 1
+
+    def substitute(poly):
+        out = np.zeros(n + 1)
+        for power, coef in enumerate(np.asarray(poly, float)[::-1]):
+            term = np.array([coef * c ** power])
+            for _ in range(power):
+                term = np.convolve(term, [1.0, -1.0])
+            for _ in range(n - power):
+                term = np.convolve(term, [1.0, 1.0])
+            out += term
+        return out
+
+    b, a = substitute(num), substitute(den)
+    return b / a[0], a / a[0]
+
+
+def estimate_paths(tau=TAU):
+    """Return the (b, a) of the y path Q/Pn and of the u path Q of the estimate."""
     q_num, q_den = [1.0], [tau * tau, 2.0 * tau, 1.0]
-    y_path = signal.cont2discrete((np.polymul(q_num, PN_DEN), np.polymul(q_den, PN_NUM)), DT,
-                                  method='bilinear')
-    u_path = signal.cont2discrete((q_num, q_den), DT, method='bilinear')
-    from_y = signal.dlsim((y_path[0].ravel(), y_path[1], DT), y)[1][:, 0]
-    from_u = signal.dlsim((u_path[0].ravel(), u_path[1], DT), u)[1][:, 0]
-    return from_y - from_u
+    return (tustin(np.polymul(q_num, PN_DEN), np.polymul(q_den, PN_NUM), DT),
+            tustin(q_num, q_den, DT))
+
+
+def independent_estimate(y, u, tau=TAU):
+    """Return delta[k] = (Q/Pn) y - Q u by closed-form Tustin and scipy's lfilter (zero state)."""
+    (b_y, a_y), (b_u, a_u) = estimate_paths(tau)
+    return signal.lfilter(b_y, a_y, y) - signal.lfilter(b_u, a_u, u)
+
+
+def rounding_bound(y, u, tau=TAU):
+    """
+    Bound on the difference of two double-precision evaluations of the estimate.
+
+    Each evaluation of an order-n filter rounds 2n + 1 products a step; the
+    rounding propagates with at most the filter's l1 gain ||h||_1 (the
+    worst-case gain from input to output). So each side is within
+    (2n + 1) eps ||h||_1 max|input| per path, and two sides differ by at most
+    twice that. ||h||_1 of Q/Pn is ~2e4 (it differentiates twice at 1/tau),
+    which is why a bare relative tolerance holds on one CPU only.
+    """
+    (b_y, a_y), (b_u, a_u) = estimate_paths(tau)
+    impulse = np.zeros(500)
+    impulse[0] = 1.0
+    gain_y = np.sum(np.abs(signal.lfilter(b_y, a_y, impulse)))
+    gain_u = np.sum(np.abs(signal.lfilter(b_u, a_u, impulse)))
+    order = len(a_y) - 1
+    eps = np.finfo(float).eps
+    return 2.0 * (2 * order + 1) * eps * (gain_y * np.max(np.abs(y)) + gain_u * np.max(np.abs(u)))
+
+
+def test_closed_form_tustin_matches_scipy():
+    """The closed-form substitution equals scipy's cont2discrete (bilinear) to 1e-12 of sum|b|."""
+    q_num, q_den = [1.0], [TAU * TAU, 2.0 * TAU, 1.0]
+    for num, den in ((np.polymul(q_num, PN_DEN), np.polymul(q_den, PN_NUM)), (q_num, q_den)):
+        b, a = tustin(num, den, DT)
+        b_ref, a_ref, _ = signal.cont2discrete((num, den), DT, method='bilinear')
+        np.testing.assert_allclose(b, b_ref.ravel(), rtol=0.0, atol=1e-12 * np.sum(np.abs(b)),
+                                   err_msg=f'numerator of {num}/{den}')
+        np.testing.assert_allclose(a, a_ref, rtol=0.0, atol=1e-12 * np.sum(np.abs(a)),
+                                   err_msg=f'denominator of {num}/{den}')
+    (b_y, _), _ = estimate_paths()
+    assert np.sum(b_y) == 0.0, f'Q/Pn has a zero at s = 0; sum(b) = {np.sum(b_y)}'
 
 
 @pytest.fixture(scope='module')
@@ -120,14 +185,16 @@ def test_output_unaffected_by_disturbance_with_dob(nominal_runs):
 
 @pytest.mark.parametrize('enabled', [True, False])
 def test_estimate_equals_independent_tustin_filters(enabled):
-    """delta[k] of the loop equals scipy's Tustin Q/Pn on y minus Q on u, also when disabled."""
+    """delta[k] of the loop equals closed-form Tustin Q/Pn on y minus Q on u, to rounding."""
     run = run_loop(2000, reference={'profile': 'sine', 'amplitude': 1.0, 'frequency_hz': 1.0},
                    disturbance={'profile': 'sine', 'amplitude': 3.0, 'frequency_hz': 1.0},
                    dob_enabled=enabled)
     expected = independent_estimate(run.y, run.u)
-    np.testing.assert_allclose(run.delta, expected, rtol=0.0,
-                               atol=1e-9 * np.max(np.abs(expected)),
-                               err_msg=f'enabled={enabled}: estimate differs from scipy Tustin')
+    bound = rounding_bound(run.y, run.u)
+    np.testing.assert_allclose(run.delta, expected, rtol=0.0, atol=bound,
+                               err_msg=f'enabled={enabled}: estimate differs from the '
+                                       f'closed-form Tustin filters by more than the '
+                                       f'rounding bound {bound:.3g} V')
     assert np.max(np.abs(run.delta)) > 1.0, 'estimate should see the 3 V disturbance'
 
 
