@@ -90,9 +90,9 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
 from bench_timer_floor import DT_NS  # noqa: E402
-from dob_servo.core.hostcheck import timer_floor_statistics  # noqa: E402
+from dob_servo.core.timing_rules import timer_floor_statistics  # noqa: E402
 from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
-from dob_servo.runtime.host_check import timer_floor_loop  # noqa: E402
+from dob_servo.runtime.host_probe import timer_floor_loop  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
 
 TARGET_P99_MS = 0.2

@@ -63,18 +63,18 @@ def time_cli(paper_dir, out, repeats):
 
 def time_phases(paper_dir, out):
     """Return the seconds of each phase of one in-process report (modules already imported)."""
-    from dob_servo.report import cli, paper
+    from dob_servo.report import cli, claims
     from dob_servo.report.models import Models
     from dob_servo.report.sections import build
     phases = {}
     start = time.perf_counter()
-    jobs = [(path, f'{e}/{v}', e, ()) for e, v, path in paper.paper_bags(paper_dir)]
+    jobs = [(path, f'{e}/{v}', e, ()) for e, v, path in claims.paper_bags(paper_dir)]
     models = Models.from_files()
     runs = cli.load_runs(jobs, min(2, os.cpu_count() or 1))
     phases['read_bags_s'] = time.perf_counter() - start
     start = time.perf_counter()
     report = build(runs, models)
-    paper.evaluate(report)
+    claims.evaluate(report)
     phases['compute_s'] = time.perf_counter() - start
     start = time.perf_counter()
     report['_models'] = models

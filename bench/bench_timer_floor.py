@@ -18,7 +18,7 @@ The machine's floor for realtime mode: a bare 1-kHz loop, no ROS, with and witho
 One thread steps at absolute deadlines with the plant's own
 ``dob_servo.runtime.realtime.wait_for_deadline`` (sleep until ``REALTIME_SPIN_NS`` before
 each deadline, then spin; SCHED_FIFO 80 when permitted) and does nothing else: the loop
-of the plant's start-up self-check, ``dob_servo.runtime.host_check.timer_floor_loop``.
+of the plant's start-up self-check, ``dob_servo.runtime.host_probe.timer_floor_loop``.
 It runs once with no CPU latency request and once holding ``/dev/cpu_dma_latency`` at 0 us
 (``dob_servo.runtime.cpu_latency``). Same statistics as ``bench_realtime``: the error
 |period - dt| (p50, p99, max) and the missed periods,
@@ -34,9 +34,9 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import RESULTS, write_result  # noqa: E402, I100
-from dob_servo.core.hostcheck import timer_floor_statistics  # noqa: E402
+from dob_servo.core.timing_rules import timer_floor_statistics  # noqa: E402
 from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
-from dob_servo.runtime.host_check import timer_floor_loop  # noqa: E402
+from dob_servo.runtime.host_probe import timer_floor_loop  # noqa: E402
 
 DT_NS = 1_000_000
 

@@ -42,7 +42,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from dob_servo.core.hostcheck import timer_floor_statistics  # noqa: E402
+from dob_servo.core.timing_rules import timer_floor_statistics  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
 from dob_servo.runtime.realtime import wait_for_deadline  # noqa: E402
 

@@ -36,7 +36,7 @@ import numpy as np
 from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files
 from .core.errors import DobServoError
-from .core.parameters import NODE_PARAMETERS, parameter_help, parameters_markdown
+from .core.param_tables import NODE_PARAMETERS, parameter_help, parameters_markdown
 from .core.simulate import simulate
 from .core.stability import check_sampled_stability
 from .core.supervisor import FAULT_NAMES
@@ -124,7 +124,7 @@ def params_main(argv=None):
     """Print the parameter tables of the nodes; return the exit code."""
     parser = argparse.ArgumentParser(
         prog='dob-servo params',
-        description='Print the parameters of the nodes (from dob_servo/core/parameters.py).')
+        description='Print the parameters of the nodes (from dob_servo/core/param_tables.py).')
     parser.add_argument('nodes', nargs='*', metavar='NODE',
                         help='nodes to list (default: all of %s)' % ', '.join(NODE_PARAMETERS))
     parser.add_argument('--markdown', action='store_true',

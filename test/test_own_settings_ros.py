@@ -26,7 +26,7 @@ made while it records, and a node that never appears as missing.
 
 import signal
 
-from dob_servo.bag.parameters import read_parameter_events, read_parameters
+from dob_servo.bag.recorded_params import read_parameter_events, read_parameters
 from dob_servo.core.config import experiment_files, merge_params_files, NODE_NAMES
 import pytest
 from rclpy.parameter import Parameter

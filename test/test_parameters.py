@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Tests of the parameter tables (``dob_servo.core.parameters``) and what is made of them.
+Tests of the parameter tables (``dob_servo.core.param_tables``) and what is made of them.
 
 The tables against the core configs they map onto, ``--help`` of every
 executable (a real process from the venv's bin, in an empty directory: exit 0,
@@ -33,8 +33,8 @@ from dob_servo.core.config import (controller_config_from_params, experiment_fro
 import dob_servo.core.controller as core_controller
 from dob_servo.core.controller import ControllerConfig
 from dob_servo.core.errors import ConfigError
-from dob_servo.core.parameters import (CONTROLLER_PARAMETERS, NODE_PARAMETERS,
-                                       parameters_markdown, PLANT_PARAMETERS, SOURCE_PARAMETERS)
+from dob_servo.core.param_tables import (CONTROLLER_PARAMETERS, NODE_PARAMETERS,
+                                         parameters_markdown, PLANT_PARAMETERS, SOURCE_PARAMETERS)
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent

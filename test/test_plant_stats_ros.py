@@ -28,9 +28,9 @@ import json
 import socket
 
 from dob_servo.bag.plant_stats import read_plant_stats
-from dob_servo.core.hostcheck import timing_verdict
+from dob_servo.core.timing_rules import timing_verdict
 from dob_servo.report import cli
-from dob_servo.runtime.host_check import TIMER_FLOOR_PERIODS
+from dob_servo.runtime.host_probe import TIMER_FLOOR_PERIODS
 import pytest
 from ros_helpers import REPO, run_executable, VENV
 

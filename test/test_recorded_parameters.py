@@ -29,8 +29,8 @@ import os
 from pathlib import Path
 
 from dob_servo.bag.errors import BagError
-from dob_servo.bag.parameters import (encode_parameters, PARAMETERS_RECORD, read_parameters,
-                                      RecordedParameters)
+from dob_servo.bag.recorded_params import (encode_parameters, PARAMETERS_RECORD, read_parameters,
+                                           RecordedParameters)
 from dob_servo.bag.recover import recover_bag
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core import paper, timeresp

@@ -48,7 +48,7 @@ import time
 from dob_servo.bag.reader import BagReader, MCAP_MAGIC, read_metadata
 from dob_servo.bag.recover import scan_mcap
 from dob_servo.bag.series import load_run
-from dob_servo.core.parameters import RECORDER_PARAMETERS
+from dob_servo.core.param_tables import RECORDER_PARAMETERS
 from dob_servo.wire import topics
 import numpy as np
 import pytest

@@ -403,7 +403,7 @@ def test_missing_params_file(paper_dir, tmp_path, report_main):
 # -- pieces ----------------------------------------------------------------------------------
 
 def test_signal_recognition():
-    from dob_servo.report.signals import recognise
+    from dob_servo.report.recognition import recognise
     t = np.arange(8000) * 1e-3
     none = recognise(t, np.zeros_like(t))
     assert none.kind == 'none', f'zeros recognised as {none}'

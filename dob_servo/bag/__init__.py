@@ -19,7 +19,7 @@ Modules: :mod:`~dob_servo.bag.writer` (``BagWriter``),
 :mod:`~dob_servo.bag.reader` (``BagReader``, ``info_main``),
 :mod:`~dob_servo.bag.series` (``load_run``),
 :mod:`~dob_servo.bag.recover` (``recover_bag``, ``main``),
-:mod:`~dob_servo.bag.qos`, :mod:`~dob_servo.bag.typedefs`. None of them
+:mod:`~dob_servo.bag.offered_qos`, :mod:`~dob_servo.bag.typedefs`. None of them
 needs rclpy, except the QoS helpers that build rclpy profiles.
 """
 

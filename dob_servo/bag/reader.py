@@ -28,7 +28,7 @@ import os
 import sys
 from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
 
-from dob_servo.bag import qos as qos_mod
+from dob_servo.bag import offered_qos as qos_mod
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.writer import METADATA_FILE
 from mcap.exceptions import McapError

@@ -35,7 +35,7 @@ import os
 import shutil
 from typing import Any, Optional, Sequence
 
-from dob_servo.bag import qos as qos_mod
+from dob_servo.bag import offered_qos as qos_mod
 from dob_servo.bag.errors import BagError, OutputExistsError
 from dob_servo.bag.reader import MCAP_MAGIC, run_cli
 from dob_servo.bag.writer import bag_metadata, BagWriter, METADATA_FILE, RECOVERING_SUFFIX

@@ -37,7 +37,7 @@ import time
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
 from dob_servo import __version__
-from dob_servo.bag import qos as qos_mod
+from dob_servo.bag import offered_qos as qos_mod
 from dob_servo.bag import typedefs
 from dob_servo.bag import yamlfmt
 from dob_servo.bag.errors import BagError, OutputExistsError
@@ -533,7 +533,7 @@ class BagWriter:
         type_name : str
             ``pkg/msg/Type``.
         offered_qos_profiles : list of dict
-            Publishers' offers, from :func:`dob_servo.bag.qos.profile_to_dict`.
+            Publishers' offers, from :func:`dob_servo.bag.offered_qos.profile_to_dict`.
         type_hash : str, optional
             ``RIHS01_...``; looked up from the installed type if None.
         definition : str, optional

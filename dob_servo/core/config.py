@@ -32,8 +32,8 @@ from .controller import ControllerConfig
 from .errors import ConfigError
 from .paper import (PAPER_CONTROLLERS, PAPER_DURATION, PAPER_EXPERIMENTS, PAPER_PLANT_DEN,
                     PAPER_PLANT_NUM, PAPER_SAMPLE_TIME)
-from .parameters import (config_values, CONTROLLER_PARAMETERS, NODE_PARAMETERS,
-                         PLANT_PARAMETERS, SOURCE_PARAMETERS, unknown_parameters)
+from .param_tables import (config_values, CONTROLLER_PARAMETERS, NODE_PARAMETERS,
+                           PLANT_PARAMETERS, SOURCE_PARAMETERS, unknown_parameters)
 from .xferfcn import TransferFunction
 
 __all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',

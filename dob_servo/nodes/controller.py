@@ -59,15 +59,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from ..core.config import controller_config_from_params
-from ..core.parameters import CONTROLLER_PARAMETERS
+from ..core.param_tables import CONTROLLER_PARAMETERS
 from ..core.supervisor import HOLD
 from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
+from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
 from ..runtime.node import run_node
-from ..runtime.params import check_parameters, declare_parameters, parameter_value
 from ..runtime.realtime import middleware_scheduling, realtime_scheduling
 from ..wire.topics import CLOCK, COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 from ..wire.topics import JOINT_STATES, REFERENCE

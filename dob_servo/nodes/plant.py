@@ -55,17 +55,17 @@ from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
 from ..core.delay import CommandDelay
 from ..core.errors import ConfigError
-from ..core.parameters import PLANT_PARAMETERS, RUN_MODES
+from ..core.param_tables import PLANT_PARAMETERS, RUN_MODES
 from ..core.plant import MeasurementNoise, Plant
 from ..core.plausibility import joint_entry, saturate
 from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.cpu_latency import CpuLatencyRequest
+from ..runtime.declare_params import declare_parameters
 from ..runtime.graph import SingleWriterGuard
-from ..runtime.host_check import HostSelfCheck, PLANT_STATS_QOS
+from ..runtime.host_probe import HostSelfCheck, PLANT_STATS_QOS
 from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
 from ..runtime.messages import ns_to_stamp, SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
-from ..runtime.params import declare_parameters
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import CLOCK, COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE

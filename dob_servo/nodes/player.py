@@ -42,11 +42,11 @@ import time
 from dob_servo.bag import typedefs
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.reader import BagReader
-from dob_servo.core.parameters import PLAYER_PARAMETERS
+from dob_servo.core.param_tables import PLAYER_PARAMETERS
+from dob_servo.runtime.declare_params import declare_parameters
 from dob_servo.runtime.messages import get_message
 from dob_servo.runtime.node import run_node
-from dob_servo.runtime.params import declare_parameters
-from dob_servo.runtime.qos import offer_for_recorded
+from dob_servo.runtime.replay_qos import offer_for_recorded
 from dob_servo.wire.cdr import decode_clock
 from dob_servo.wire.topics import CLOCK
 from rclpy.node import Node

@@ -29,7 +29,7 @@ subscription's ``message_lost`` event: a publisher's history overwrote them,
 a gap in a reliable stream) are counted per topic and warned about when they
 happen; the bag is still finalised, and the recorder then exits 1, naming them.
 
-Parameters: ``RECORDER_PARAMETERS`` in ``dob_servo.core.parameters``.
+Parameters: ``RECORDER_PARAMETERS`` in ``dob_servo.core.param_tables``.
 Log time: the rmw receive time stamp (wall clock), or the node clock when
 ``use_sim_time`` is true (sim time; 0 before the first ``/clock``), as
 ``ros2 bag record`` does.
@@ -37,7 +37,7 @@ Log time: the rmw receive time stamp (wall clock), or the node clock when
 The parameters every servo node runs with (``parameter_nodes``) are asked
 for through its ``list_parameters``/``get_parameters`` services as soon as
 the node appears, and stored in the bag as the MCAP Metadata record
-``dob_servo.parameters`` (:mod:`dob_servo.bag.parameters`); a node that does
+``dob_servo.parameters`` (:mod:`dob_servo.bag.recorded_params`); a node that does
 not answer within ``parameter_timeout``, or never appears, is logged and
 recorded as missing. Changes made while the run lasts (``/parameter_events``
 of those nodes: changed and deleted parameters, not the declarations at
@@ -52,19 +52,19 @@ import sys
 import threading
 import time
 
-from dob_servo.bag import qos as qos_mod
+from dob_servo.bag import offered_qos as qos_mod
 from dob_servo.bag.errors import BagError
-from dob_servo.bag.parameters import (encode_parameter_events, encode_parameters,
-                                      PARAMETER_EVENTS_RECORD, PARAMETERS_RECORD)
 from dob_servo.bag.plant_stats import encode_plant_stats, PLANT_STATS_RECORD
+from dob_servo.bag.recorded_params import (encode_parameter_events, encode_parameters,
+                                           PARAMETER_EVENTS_RECORD, PARAMETERS_RECORD)
 from dob_servo.bag.writer import BagWriter, COMPRESSIONS
-from dob_servo.core.parameters import RECORDER_PARAMETERS
+from dob_servo.core.param_tables import RECORDER_PARAMETERS
+from dob_servo.runtime.declare_params import declare_parameters
 from dob_servo.runtime.executor import take_messages
-from dob_servo.runtime.host_check import PLANT_STATS_QOS
+from dob_servo.runtime.host_probe import PLANT_STATS_QOS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
-from dob_servo.runtime.params import declare_parameters
-from dob_servo.runtime.qos import request_for_offers
+from dob_servo.runtime.replay_qos import request_for_offers
 from dob_servo.wire.topics import PLANT_STATS, SERVO_TOPICS
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters, ListParameters
@@ -334,7 +334,7 @@ class ParameterCapture:
         Returns
         -------
         dict of str to str
-            :func:`dob_servo.bag.parameters.encode_parameters` of the result.
+            :func:`dob_servo.bag.recorded_params.encode_parameters` of the result.
 
         """
         for name in list(self.waiting):

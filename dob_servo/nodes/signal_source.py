@@ -57,12 +57,12 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import profile_spec
 from ..core.errors import DobServoError
-from ..core.parameters import MAX_CATCH_UP, SOURCE_PARAMETERS
+from ..core.param_tables import MAX_CATCH_UP, SOURCE_PARAMETERS
 from ..core.signals import make_profile
 from ..core.timebase import dt_to_ns, SampleTimeCheck
+from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
-from ..runtime.params import check_parameters, declare_parameters, parameter_value
 from ..wire.topics import CLOCK, JOINT_STATES
 
 __all__ = ['SignalSourceNode']

@@ -39,7 +39,7 @@ from dob_servo import __version__
 from dob_servo.core.config import EXPERIMENTS
 from dob_servo.core.errors import DobServoError
 
-from . import figures, markdown, paper
+from . import claims, figures, markdown
 from .models import models_for_runs
 from .robustness import bode_data
 from .runs import load
@@ -209,7 +209,7 @@ def run(args, argv):
                             'the rest')
     if args.paper:
         jobs = [(path, f'{experiment}/{variant}', experiment, tuple(args.require))
-                for experiment, variant, path in paper.paper_bags(args.paper)]
+                for experiment, variant, path in claims.paper_bags(args.paper)]
     else:
         jobs = _jobs_for_bags(args.bags, args.require)
     processes = args.jobs or min(2, os.cpu_count() or 1)
@@ -222,7 +222,7 @@ def run(args, argv):
                                     f'directory name says {variant}')
     models = models_for_runs(runs, args.params_file)
     report = build(runs, models)
-    claims = paper.evaluate(report) if args.paper else None
+    verdicts = claims.evaluate(report) if args.paper else None
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -235,10 +235,10 @@ def run(args, argv):
     elapsed = time.perf_counter() - start
     arguments = sys.argv[1:] if argv is None else list(argv)
     command = ' '.join(shlex.quote(a) for a in [PROG] + arguments)
-    text = markdown.render(report, claims, names, command, args.params_file, elapsed)
+    text = markdown.render(report, verdicts, names, command, args.params_file, elapsed)
     document = dict(tool=f'dob_servo report {__version__}', command=command,
                     mode='paper' if args.paper else 'bags', elapsed_s=elapsed, **report,
-                    claims=claims, figures=names,
+                    claims=verdicts, figures=names,
                     notes={'non_finite': '"inf" = not reached within the record; "nan" = '
                            'undefined', 'estimate_error': 'delayed = delta_k - d_(k-1) (used);'
                            ' raw = delta_k - d_k'})
@@ -250,7 +250,7 @@ def run(args, argv):
     except OSError as error:
         raise DobServoError(f'{error.filename or out}: cannot write ({error.strerror})') \
             from None
-    print(markdown.terminal_summary(report, claims))
+    print(markdown.terminal_summary(report, verdicts))
     figure_count = sum(len(v) if isinstance(v, dict) else 1 for v in names.values())
     md_path, json_path = out / 'report.md', out / 'report.json'
     print(f'{PROG}: wrote {md_path}, {json_path} and {figure_count} '

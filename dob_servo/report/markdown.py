@@ -16,7 +16,7 @@
 Render the report data as ``report.md`` and as a short terminal summary.
 
 Values come from :mod:`dob_servo.report.sections` (and the claims from
-:mod:`dob_servo.report.paper`); nothing is computed here.
+:mod:`dob_servo.report.claims`); nothing is computed here.
 """
 
 import math
@@ -310,7 +310,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     report : dict
         From :func:`dob_servo.report.sections.build`.
     claims : list of dict, optional
-        From :func:`dob_servo.report.paper.evaluate` (paper mode).
+        From :func:`dob_servo.report.claims.evaluate` (paper mode).
     figures : dict, optional
         ``{'bode': file, group: {'response': file, 'estimate': file}}`` relative to the report.
     command : str

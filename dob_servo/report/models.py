@@ -17,7 +17,7 @@ The models of the report: P, C, Pn and Q of the loop a run was recorded with.
 
 Used for the predictions and the robust-stability check. For each run they
 come from the parameters the nodes ran with, recorded in its bag
-(:func:`dob_servo.bag.parameters.read_parameters`); ``--params-file`` files
+(:func:`dob_servo.bag.recorded_params.read_parameters`); ``--params-file`` files
 override them for every run; a bag without recorded parameters falls back
 to ``config/paper.yaml``, with a note. They are built through the mapping
 the simulator uses (:func:`controller_config_from_params`,
@@ -121,7 +121,7 @@ class Models:
         Parameters
         ----------
         recorded : RecordedParameters
-            From :func:`dob_servo.bag.parameters.read_parameters`.
+            From :func:`dob_servo.bag.recorded_params.read_parameters`.
         bag_dir : str
             The bag, named in the note.
 

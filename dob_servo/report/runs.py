@@ -21,7 +21,7 @@ state (``/servo/plant_state``) of a bag, joined on the step index
 the same step. The states are read by :func:`dob_servo.bag.series.load_states`
 (``load_run`` decodes every servo topic, about three times slower on a
 recorded run); the reference and the disturbance are recognised by
-:func:`dob_servo.report.signals.recognise`.
+:func:`dob_servo.report.recognition.recognise`.
 
 Every value is in SI units: time s, position rad, voltage V.
 """
@@ -31,13 +31,13 @@ import math
 from pathlib import Path
 
 from dob_servo.bag.errors import BagError
-from dob_servo.bag.parameters import read_parameters
 from dob_servo.bag.plant_stats import read_plant_stats
+from dob_servo.bag.recorded_params import read_parameters
 from dob_servo.bag.series import load_states
 from dob_servo.wire import topics
 import numpy as np
 
-from .signals import recognise, SignalInfo
+from .recognition import recognise, SignalInfo
 
 __all__ = ['load', 'Run']
 

@@ -31,8 +31,8 @@ import numpy as np
 
 from .comparison import compare, group_key
 from .predictions import predict_output
+from .recognition import fit_sines
 from .robustness import robust_stability
-from .signals import fit_sines
 from .timing import timing_section
 
 __all__ = ['BAND', 'build', 'estimate_error', 'json_safe', 'response_metrics', 'run_section',

@@ -22,8 +22,8 @@ report reads), in the layout of ``docs/DESIGN.md``, log time = step time.
 
 import os
 
-from dob_servo.bag.parameters import encode_parameters, PARAMETERS_RECORD
 from dob_servo.bag.plant_stats import encode_plant_stats, PLANT_STATS_RECORD
+from dob_servo.bag.recorded_params import encode_parameters, PARAMETERS_RECORD
 from dob_servo.bag.writer import BagWriter
 from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS, paper_experiment
 from dob_servo.core.simulate import simulate

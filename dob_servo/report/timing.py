@@ -18,14 +18,14 @@ The timing of each run: the realtime plant's statistics from the bag, and whethe
 A realtime run's bag holds the plant's start-up self-check and end-of-run
 statistics (:mod:`dob_servo.bag.plant_stats`). :func:`timing_section` reports
 them and flags the run as untrustworthy by the rule of
-:func:`dob_servo.core.hostcheck.timing_verdict` (more than 1 % of the periods
+:func:`dob_servo.core.timing_rules.timing_verdict` (more than 1 % of the periods
 missed, or a command age p99 beyond what the design tolerates). A lockstep run
 needs none (its timing is exact); a bag without the record (an older recorder,
 or a plant that did not finish) is reported as such and not flagged.
 """
 
-from dob_servo.core.hostcheck import MISSED_PERCENT_LIMIT, timing_verdict
-from dob_servo.core.hostcheck import tolerated_command_age
+from dob_servo.core.timing_rules import MISSED_PERCENT_LIMIT, timing_verdict
+from dob_servo.core.timing_rules import tolerated_command_age
 
 __all__ = ['RULE', 'timing_section', 'timing_text']
 

@@ -58,7 +58,7 @@ from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 from .exit_signals import sigint_without_keyboard_interrupt
 from ..core.config import load_params_file, overridden_names, unknown_names
 from ..core.errors import DobServoError
-from ..core.parameters import parameter_help
+from ..core.param_tables import parameter_help
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
            'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'components', 'help_text', 'init_ros',
@@ -125,7 +125,7 @@ def help_text(node_class):
     Return the ``--help`` text of a node: usage, description, parameter tables.
 
     The description is the first paragraph of the node module's docstring; the
-    table is the class's ``PARAMETERS`` (a ``core.parameters`` table), one per
+    table is the class's ``PARAMETERS`` (a ``core.param_tables`` table), one per
     component of a composition.
     """
     name = node_class.NODE_NAME

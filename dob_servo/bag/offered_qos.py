@@ -21,7 +21,7 @@ A profile is a dict with the keys rosbag2 (Jazzy) writes: ``history``,
 and ``avoid_ros_namespace_conventions``. Policies are named by
 ``rmw_qos_*_policy_to_str`` (``keep_last``, ``reliable``, ``volatile``...).
 No rclpy here: the rclpy profiles built from recorded offers are in
-:mod:`dob_servo.runtime.qos`.
+:mod:`dob_servo.runtime.replay_qos`.
 """
 
 from typing import Any, Iterable, Mapping

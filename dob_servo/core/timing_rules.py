@@ -15,7 +15,7 @@
 """
 What a host allows a realtime run, and whether a run's timing leaves its numbers trustworthy.
 
-No ROS here: the plant's start-up self-check (``dob_servo.runtime.host_check``)
+No ROS here: the plant's start-up self-check (``dob_servo.runtime.host_probe``)
 measures, this module turns the measurements into statistics and plain words,
 and the report applies the same rule to the statistics a bag holds.
 

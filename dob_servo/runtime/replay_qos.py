@@ -15,7 +15,7 @@
 """
 rclpy QoS profiles from recorded offers, adapted as rosbag2 does.
 
-The offers are rosbag2's version-9 profile dicts (``dob_servo.bag.qos``):
+The offers are rosbag2's version-9 profile dicts (``dob_servo.bag.offered_qos``):
 policy names (``reliable``, ``transient_local``...) or, before version 9, the
 policy integers; durations as ``{sec, nsec}``.
 """

@@ -30,7 +30,7 @@ Three measurements, each what the run itself will meet:
 - whether the **CPU latency request** is held.
 
 :class:`HostSelfCheck` runs them, warns once in plain words when the period cannot
-be met (``dob_servo.core.hostcheck.period_problems``) and hands the result on.
+be met (``dob_servo.core.timing_rules.period_problems``) and hands the result on.
 """
 
 import os
@@ -44,7 +44,7 @@ from sensor_msgs.msg import JointState
 
 from .executor import poll_subscription
 from .realtime import REALTIME_PRIORITY, realtime_scheduling, wait_for_deadline
-from ..core.hostcheck import period_problems, round_trip_statistics, timer_floor_statistics
+from ..core.timing_rules import period_problems, round_trip_statistics, timer_floor_statistics
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import COMMAND, JOINT_STATES

@@ -24,12 +24,12 @@ bags (offline simulator results) carrying good and bad plant statistics.
 import json
 
 from dob_servo.core.config import paper_experiment
-from dob_servo.core.hostcheck import period_problems, round_trip_statistics
-from dob_servo.core.hostcheck import timer_floor_statistics, timing_verdict
 from dob_servo.core.simulate import simulate
+from dob_servo.core.timing_rules import period_problems, round_trip_statistics
+from dob_servo.core.timing_rules import timer_floor_statistics, timing_verdict
 from dob_servo.report import cli
 from dob_servo.report.synthetic import write_result_bag
-from dob_servo.runtime.host_check import timer_floor_in_thread
+from dob_servo.runtime.host_probe import timer_floor_in_thread
 import pytest
 
 DT_NS = 1_000_000

@@ -16,7 +16,7 @@
 Parameter helpers of the nodes: declaration from a table, validation, values.
 
 Every node declares its parameters with ``declare_parameters(node, table)``,
-from its table in ``dob_servo.core.parameters``: each entry becomes
+from its table in ``dob_servo.core.param_tables``: each entry becomes
 ``node.declare_parameter(name, default, descriptor(...))`` with a description,
 its units, a range where one exists, the choices and a read-only flag.
 """
@@ -54,7 +54,7 @@ def descriptor(description, units=None, minimum=None, maximum=None, read_only=Fa
 
 
 def parameter_descriptor(parameter):
-    """Return the ParameterDescriptor of a table entry (a ``core.parameters.Parameter``)."""
+    """Return the ParameterDescriptor of a table entry (a ``core.param_tables.Parameter``)."""
     additional = 'one of: ' + ', '.join(parameter.choices) if parameter.choices else None
     return descriptor(parameter.description, parameter.unit or None, parameter.minimum,
                       parameter.maximum, read_only=parameter.read_only,

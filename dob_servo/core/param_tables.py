@@ -17,7 +17,7 @@
 The parameter tables of the nodes: every parameter written once (no rclpy here).
 
 Each node declares its parameters from its table
-(``dob_servo.runtime.params.declare_parameters``), the params-file mapping of
+(``dob_servo.runtime.declare_params.declare_parameters``), the params-file mapping of
 the offline simulator reads the same table (``dob_servo.core.config``), and
 ``--help`` and ``docs/PARAMETERS.md`` print it (``dob-servo params``).
 """
@@ -415,7 +415,7 @@ def parameter_help(table: Sequence[Parameter]) -> str:
 def parameters_markdown() -> str:
     """Return the parameters of every node as markdown (``docs/PARAMETERS.md``)."""
     lines = ['# Node parameters', '',
-             'Generated from the tables in `dob_servo/core/parameters.py` by '
+             'Generated from the tables in `dob_servo/core/param_tables.py` by '
              '`dob-servo params --markdown > docs/PARAMETERS.md`; do not edit by hand.',
              'Every executable prints its own table with `--help`. '
              '`ro`: read-only (settable at start-up only); a range is inclusive and '
