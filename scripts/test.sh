@@ -17,5 +17,18 @@ if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && \
     [ "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" = rmw_fastrtps_cpp ]; then
   export FASTRTPS_DEFAULT_PROFILES_FILE="$repo/config/fastdds.xml"
 fi
+# The real ros2 and mcap CLIs, where the workplace provides them beside the repo
+# (CI does): installed once into .ros-clients/, put on PATH for the tests that use
+# them; elsewhere those tests skip and say why.
+clients="${DOB_SERVO_ROS_CLIENTS:-$repo/../shared/tools/ros-clients}"
+if [ -x "$clients/install.sh" ]; then
+  if [ ! -x "$repo/.ros-clients/bin/ros2" ] || [ ! -e "$repo/.ros-clients/env.sh" ]; then
+    echo "test.sh: installing the ros2 and mcap CLIs from $clients into .ros-clients/" >&2
+    bash "$clients/install.sh" "$repo/.ros-clients" >&2 \
+      || echo "test.sh: could not install the ros2/mcap CLIs; the tests that need them skip" >&2
+  fi
+  # shellcheck disable=SC1091
+  [ -e "$repo/.ros-clients/env.sh" ] && source "$repo/.ros-clients/env.sh"
+fi
 cd "$repo"
 exec python -m pytest -p no:cacheprovider "$@"

@@ -1,0 +1,107 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The package against the real ROS 2 clients its users run: ros2cli 0.32.2 and the mcap CLI.
+
+``scripts/test.sh`` installs both from ``../shared/tools/ros-clients`` where the
+workplace provides them (CI does); elsewhere these tests skip and say why. The
+real ``ros2 param set`` exits 0 even when a set is refused, so its output is read.
+"""
+
+import re
+import shutil
+import subprocess
+
+from dob_servo.core.config import paper_experiment
+from dob_servo.core.simulate import simulate
+from dob_servo.report.synthetic import write_result_bag
+import pytest
+
+import ros_helpers
+
+pytestmark = pytest.mark.ros
+
+NO_CLIENTS = ('the real {} CLI is not installed (scripts/test.sh installs it from '
+              '../shared/tools/ros-clients where that exists)')
+
+
+def ros2(*args, timeout=60.0):
+    """Run the real ros2 CLI (no daemon) on the test's domain; return (code, stdout, stderr)."""
+    exe = shutil.which('ros2')
+    if exe is None:
+        pytest.skip(NO_CLIENTS.format('ros2'))
+    proc = subprocess.run([exe, *args], env=ros_helpers.node_env(), capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def test_ros2_run_finds_every_executable():
+    """``ros2 run dob_servo <node> --help`` finds each node through the ament index."""
+    for node in ('plant', 'controller', 'reference', 'disturbance', 'recorder', 'player'):
+        code, out, err = ros2('run', 'dob_servo', node, '--help')
+        assert code == 0, f'ros2 run dob_servo {node} --help exited {code}:\n{out}{err}'
+        assert 'sample_time' in out or 'output' in out or 'topics' in out, \
+            f'ros2 run dob_servo {node} --help printed no parameter table:\n{out}'
+
+
+def get_kp():
+    """Return ``ros2 param get /controller kp`` (discovery given 5 s on a loaded host)."""
+    return ros2('param', 'get', '--no-daemon', '--spin-time', '5', '/controller', 'kp')
+
+
+def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
+    """An accepted set reads back; a refused one says why on stderr (and ros2 exits 0)."""
+    node = ros_helpers.NodeProcess('controller', ros_helpers.BIN / 'controller', [],
+                                   tmp_path)
+    try:
+        code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '12.5')
+        assert 'Set parameter successful' in out, \
+            f'ros2 param set kp 12.5: exit {code}\n{out}{err}\n{node.output()}'
+        code, out, err = get_kp()
+        assert 'Double value is: 12.5' in out, f'ros2 param get kp: exit {code}\n{out}{err}'
+        code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '-1.0')
+        assert code == 0, f'ros2 param set exits 0 on a refused set (ros2cli 0.32.2); got {code}'
+        assert 'Setting parameter failed' in err, f'kp -1.0 was not refused:\n{out}{err}'
+        code, out, err = get_kp()
+        assert 'Double value is: 12.5' in out, \
+            f'a refused set changed kp:\n{out}{err}'
+        assert node.poll() is None, f'the controller died:\n{node.output()}'
+    finally:
+        node.stop()
+        node.close()
+
+
+def test_mcap_doctor_accepts_a_bag_with_every_topic(tmp_path):
+    """Every file the bag writer makes passes the mcap CLI's ``doctor``."""
+    mcap = shutil.which('mcap')
+    if mcap is None:
+        pytest.skip(NO_CLIENTS.format('mcap'))
+    result = simulate(paper_experiment('sine_disturbance', 'pid_dob'), steps=2000)
+    for compression in ('zstd', 'lz4', 'none'):
+        bag = tmp_path / compression
+        write_result_bag(result, str(bag), compression=compression)
+        files = sorted(bag.glob('*.mcap'))
+        assert files, f'no MCAP file in {bag}'
+        for path in files:
+            proc = subprocess.run([mcap, 'doctor', str(path)], capture_output=True, text=True,
+                                  timeout=60)
+            assert proc.returncode == 0, \
+                f'mcap doctor {path.name} ({compression}):\n{proc.stdout}{proc.stderr}'
+            info = subprocess.run([mcap, 'info', str(path)], capture_output=True, text=True,
+                                  timeout=60)
+            count = re.search(r'^messages:\s+(\d+)', info.stdout, re.M)
+            assert count and int(count.group(1)) >= 2 * 2000, \
+                f'mcap info {path.name}: expected a plant and a controller state per step ' \
+                f'(>= 4000 messages):\n{info.stdout}{info.stderr}'
