@@ -84,16 +84,18 @@ def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
 
 
 def test_mcap_doctor_accepts_a_bag_with_every_topic(tmp_path):
-    """Every file the bag writer makes passes the mcap CLI's ``doctor``."""
+    """Every file the bag writer makes, one or split, passes the mcap CLI's ``doctor``."""
     mcap = shutil.which('mcap')
     if mcap is None:
         pytest.skip(NO_CLIENTS.format('mcap'))
     result = simulate(paper_experiment('sine_disturbance', 'pid_dob'), steps=2000)
-    for compression in ('zstd', 'lz4', 'none'):
-        bag = tmp_path / compression
-        write_result_bag(result, str(bag), compression=compression)
+    for compression, split in (('zstd', {}), ('lz4', {}), ('none', {}),
+                               ('zstd', {'max_bag_size': 20_000, 'chunk_size': 4096})):
+        bag = tmp_path / (compression + ('_split' if split else ''))
+        write_result_bag(result, str(bag), compression=compression, **split)
         files = sorted(bag.glob('*.mcap'))
-        assert files, f'no MCAP file in {bag}'
+        assert len(files) >= (3 if split else 1), f'MCAP files in {bag}: {files}'
+        total = 0
         for path in files:
             proc = subprocess.run([mcap, 'doctor', str(path)], capture_output=True, text=True,
                                   timeout=60)
@@ -102,6 +104,8 @@ def test_mcap_doctor_accepts_a_bag_with_every_topic(tmp_path):
             info = subprocess.run([mcap, 'info', str(path)], capture_output=True, text=True,
                                   timeout=60)
             count = re.search(r'^messages:\s+(\d+)', info.stdout, re.M)
-            assert count and int(count.group(1)) >= 2 * 2000, \
-                f'mcap info {path.name}: expected a plant and a controller state per step ' \
-                f'(>= 4000 messages):\n{info.stdout}{info.stderr}'
+            assert count, f'mcap info {path.name}: no message count:\n{info.stdout}{info.stderr}'
+            total += int(count.group(1))
+        assert total == 2 * 2000, \
+            f'{bag.name}: mcap info counts {total} messages, expected a plant and a ' \
+            'controller state per step (4000)'

@@ -17,14 +17,19 @@ Read rosbag2 MCAP bag directories, and ``dob-servo bag info``.
 
 :class:`BagReader` opens a bag directory (or one ``.mcap`` file), checks it
 (MCAP magic, summary, ``metadata.yaml``) and iterates its messages in log-time
-order as raw CDR bytes. Every problem is a :class:`BagError` whose one-line
-message names the file and the problem.
+order as raw CDR bytes. A split bag (``ros2 bag record --max-bag-size`` or
+``--max-bag-duration``: several files listed in ``metadata.yaml``) reads as
+one: topics and counts are summed over its files and the messages merged in
+log-time order. Every problem is a :class:`BagError` whose one-line message
+names the file and the problem.
 """
 
 import argparse
 from dataclasses import dataclass, field
 import datetime
+import heapq
 import os
+import re
 import sys
 from typing import Any, Callable, Iterable, Iterator, Optional, Sequence
 
@@ -35,8 +40,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 import yaml
 
-__all__ = ['BagReader', 'check_mcap_file', 'info_main', 'info_text', 'MCAP_MAGIC',
-           'metadata_record', 'read_metadata', 'resolve_bag', 'run_cli', 'TopicInfo']
+__all__ = ['BagReader', 'BagStatistics', 'check_mcap_file', 'file_order', 'info_main',
+           'info_text', 'MCAP_MAGIC', 'metadata_record', 'read_metadata', 'resolve_bag',
+           'run_cli', 'TopicInfo']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -72,6 +78,28 @@ class TopicInfo:
     offered_qos_profiles: list = field(default_factory=list)
     type_hash: str = ''
     serialization_format: str = 'cdr'
+
+
+@dataclass
+class BagStatistics:
+    """
+    Message statistics of a bag, over all its files.
+
+    Attributes
+    ----------
+    message_count : int
+        Messages.
+    message_start_time, message_end_time : int
+        First and last log time (ns); 0 for an empty bag.
+    chunk_count : int
+        MCAP chunks.
+
+    """
+
+    message_count: int = 0
+    message_start_time: int = 0
+    message_end_time: int = 0
+    chunk_count: int = 0
 
 
 def read_metadata(bag_dir: str) -> dict[str, Any]:
@@ -116,9 +144,15 @@ def _one_line(error: BaseException) -> str:
     return ' '.join(str(error).split()) or type(error).__name__
 
 
-def resolve_bag(path: str) -> tuple[str, str]:
+def file_order(name: str) -> tuple[str, int, str]:
+    """Sort key of a split bag's file names, by index: NAME_2.mcap before NAME_10.mcap."""
+    match = re.match(r'^(.*)_(\d+)\.mcap$', name)
+    return (match.group(1), int(match.group(2)), name) if match else (name, -1, name)
+
+
+def resolve_bag(path: str) -> tuple[str, list[str]]:
     """
-    Find the bag directory and its MCAP file.
+    Find the bag directory and its MCAP files.
 
     Parameters
     ----------
@@ -127,33 +161,36 @@ def resolve_bag(path: str) -> tuple[str, str]:
 
     Returns
     -------
-    tuple of str
-        ``(bag_dir, mcap_path)``.
+    tuple
+        ``(bag_dir, mcap_paths)``: the files in the order of ``metadata.yaml``
+        (without one: every ``.mcap`` file of the directory, by index).
 
     Raises
     ------
     BagError
-        If there is no such file, or no MCAP file in the directory.
+        If there is no such file, a listed file is missing, or the directory
+        holds no MCAP file.
 
     """
     if not os.path.exists(path):
         raise BagError(f'{path}: no such bag (file or directory not found)')
     if os.path.isfile(path):
-        return os.path.dirname(os.path.abspath(path)), path
+        return os.path.dirname(os.path.abspath(path)), [path]
     meta_path = os.path.join(path, METADATA_FILE)
     if os.path.isfile(meta_path):
         info = read_metadata(path)
         files = info.get('relative_file_paths') or []
-        if len(files) != 1:
-            raise BagError(f'{meta_path}: expected one storage file, found {len(files)}')
-        mcap_path = os.path.join(path, files[0])
-        if not os.path.isfile(mcap_path):
-            raise BagError(f'{mcap_path}: listed in metadata.yaml but missing')
-        return path, mcap_path
-    candidates = sorted(n for n in os.listdir(path) if n.endswith('.mcap'))
+        if not isinstance(files, list) or not files:
+            raise BagError(f'{meta_path}: lists no storage file')
+        paths = [os.path.join(path, str(name)) for name in files]
+        for mcap_path in paths:
+            if not os.path.isfile(mcap_path):
+                raise BagError(f'{mcap_path}: listed in metadata.yaml but missing')
+        return path, paths
+    candidates = sorted((n for n in os.listdir(path) if n.endswith('.mcap')), key=file_order)
     if not candidates:
         raise BagError(f'{path}: not a bag directory (no metadata.yaml, no .mcap file)')
-    return path, os.path.join(path, candidates[0])
+    return path, [os.path.join(path, name) for name in candidates]
 
 
 def check_mcap_file(mcap_path: str) -> None:
@@ -190,7 +227,7 @@ def check_mcap_file(mcap_path: str) -> None:
 
 class BagReader:
     """
-    Reader of a rosbag2 MCAP bag; use it as a context manager.
+    Reader of a rosbag2 MCAP bag, one file or split; use it as a context manager.
 
     Parameters
     ----------
@@ -201,28 +238,43 @@ class BagReader:
     ----------
     bag_dir : str
         The bag directory.
-    mcap_path : str
-        Its MCAP file.
+    mcap_paths : list of str
+        Its MCAP files, in order.
     metadata : dict
         ``metadata.yaml`` content (from the MCAP ``rosbag2`` record if the
         directory has none).
     topics : dict
-        ``{name: TopicInfo}`` from the MCAP summary.
+        ``{name: TopicInfo}`` from the MCAP summaries, counts summed over files.
+    statistics : BagStatistics
+        Over all files.
 
     """
 
     def __init__(self, path: str) -> None:
         self.path = path
-        self.bag_dir, self.mcap_path = resolve_bag(path)
+        self.bag_dir, self.mcap_paths = resolve_bag(path)
         self.metadata: dict[str, Any] = {}
         self.topics: dict[str, TopicInfo] = {}
-        self.statistics: Any = None
-        self._stream: Any = None
-        self._reader: Any = None
+        self.statistics = BagStatistics()
+        self._streams: list[Any] = []
+        self._readers: list[Any] = []
+
+    @property
+    def mcap_path(self) -> str:
+        """
+        Return the first MCAP file (the only one of an unsplit bag).
+
+        Returns
+        -------
+        str
+            Its path.
+
+        """
+        return self.mcap_paths[0]
 
     def open(self) -> 'BagReader':  # noqa: A003 - named like rosbags' readers
         """
-        Open the MCAP file and read its summary.
+        Open the MCAP files and read their summaries.
 
         Returns
         -------
@@ -230,51 +282,76 @@ class BagReader:
             ``self``.
 
         """
-        check_mcap_file(self.mcap_path)
-        self._stream = open(self.mcap_path, 'rb')
+        for mcap_path in self.mcap_paths:
+            check_mcap_file(mcap_path)
         try:
-            self._reader = make_reader(self._stream)
-            header = self._reader.get_header()
-            summary = self._reader.get_summary()
-        except (McapError, ValueError, KeyError, EOFError, OSError) as error:
+            for mcap_path in self.mcap_paths:
+                self._open_file(mcap_path)
+        except BagError:
             self.close()
-            raise BagError(f'{self.mcap_path}: unreadable MCAP ({_one_line(error)})') from None
-        if summary is None or summary.statistics is None:
-            self.close()
-            raise BagError(f'{self.mcap_path}: MCAP file has no summary/statistics')
-        if header.profile != 'ros2':
-            self.close()
-            raise BagError(f'{self.mcap_path}: MCAP profile is {header.profile!r}, not ros2')
-        self.statistics = summary.statistics
-        counts = summary.statistics.channel_message_counts
-        for channel in summary.channels.values():
-            schema = summary.schemas.get(channel.schema_id)
-            self.topics[channel.topic] = TopicInfo(
-                name=channel.topic, type=schema.name if schema else '',
-                count=counts.get(channel.id, 0), channel_id=channel.id,
-                offered_qos_profiles=qos_mod.load_profiles(
-                    channel.metadata.get('offered_qos_profiles')),
-                type_hash=channel.metadata.get('topic_type_hash', ''),
-                serialization_format=channel.message_encoding)
+            raise
         if os.path.isfile(os.path.join(self.bag_dir, METADATA_FILE)):
             self.metadata = read_metadata(self.bag_dir)
         else:
             self.metadata = self._embedded_metadata()
         return self
 
+    def _open_file(self, mcap_path: str) -> None:
+        stream = open(mcap_path, 'rb')
+        self._streams.append(stream)
+        try:
+            reader = make_reader(stream)
+            header = reader.get_header()
+            summary = reader.get_summary()
+        except (McapError, ValueError, KeyError, EOFError, OSError) as error:
+            raise BagError(f'{mcap_path}: unreadable MCAP ({_one_line(error)})') from None
+        if summary is None or summary.statistics is None:
+            raise BagError(f'{mcap_path}: MCAP file has no summary/statistics')
+        if header.profile != 'ros2':
+            raise BagError(f'{mcap_path}: MCAP profile is {header.profile!r}, not ros2')
+        self._readers.append(reader)
+        stats = summary.statistics
+        total = self.statistics
+        if stats.message_count:
+            first = not total.message_count
+            total.message_start_time = stats.message_start_time if first else min(
+                total.message_start_time, stats.message_start_time)
+            total.message_end_time = max(total.message_end_time, stats.message_end_time)
+        total.message_count += stats.message_count
+        total.chunk_count += stats.chunk_count
+        counts = stats.channel_message_counts
+        for channel in summary.channels.values():
+            schema = summary.schemas.get(channel.schema_id)
+            type_name = schema.name if schema else ''
+            known = self.topics.get(channel.topic)
+            if known is None:
+                self.topics[channel.topic] = TopicInfo(
+                    name=channel.topic, type=type_name, count=counts.get(channel.id, 0),
+                    channel_id=channel.id,
+                    offered_qos_profiles=qos_mod.load_profiles(
+                        channel.metadata.get('offered_qos_profiles')),
+                    type_hash=channel.metadata.get('topic_type_hash', ''),
+                    serialization_format=channel.message_encoding)
+            elif known.type != type_name:
+                raise BagError(f'{mcap_path}: topic {channel.topic} is {type_name}, but '
+                               f'{known.type} in {os.path.basename(self.mcap_paths[0])}')
+            else:
+                known.count += counts.get(channel.id, 0)
+
     def _embedded_metadata(self) -> dict[str, Any]:
         found: dict[str, Any] = {}
         try:
-            for record in self._reader.iter_metadata():
-                if record.name == 'rosbag2' and 'serialized_metadata' in record.metadata:
-                    found = yaml.safe_load(record.metadata['serialized_metadata']) or {}
+            for reader in self._readers:
+                for record in reader.iter_metadata():
+                    if record.name == 'rosbag2' and 'serialized_metadata' in record.metadata:
+                        found = yaml.safe_load(record.metadata['serialized_metadata']) or {}
         except (McapError, ValueError, yaml.YAMLError):
             return {}
         return found if isinstance(found, dict) else {}
 
     def metadata_record(self, name: str) -> Optional[dict[str, str]]:
         """
-        Return the last MCAP Metadata record named `name`.
+        Return the last MCAP Metadata record named `name` (of the last file that has one).
 
         Parameters
         ----------
@@ -292,16 +369,17 @@ class BagReader:
             If the bag is not open or its metadata records are unreadable.
 
         """
-        if self._reader is None:
+        if not self._readers:
             raise BagError(f'{self.mcap_path}: bag is not open')
         found = None
-        try:
-            for record in self._reader.iter_metadata():
-                if record.name == name:
-                    found = dict(record.metadata)
-        except (McapError, ValueError, KeyError, EOFError) as error:
-            raise BagError(f'{self.mcap_path}: unreadable metadata records '
-                           f'({_one_line(error)})') from None
+        for mcap_path, reader in zip(self.mcap_paths, self._readers):
+            try:
+                for record in reader.iter_metadata():
+                    if record.name == name:
+                        found = dict(record.metadata)
+            except (McapError, ValueError, KeyError, EOFError) as error:
+                raise BagError(f'{mcap_path}: unreadable metadata records '
+                               f'({_one_line(error)})') from None
         return found
 
     def __enter__(self) -> 'BagReader':
@@ -313,11 +391,11 @@ class BagReader:
         self.close()
 
     def close(self) -> None:
-        """Close the MCAP file."""
-        if self._stream is not None:
-            self._stream.close()
-            self._stream = None
-            self._reader = None
+        """Close the MCAP files."""
+        for stream in self._streams:
+            stream.close()
+        self._streams = []
+        self._readers = []
 
     @property
     def start_time(self) -> int:
@@ -387,18 +465,29 @@ class BagReader:
             For an unknown topic or a corrupt chunk.
 
         """
-        if self._reader is None:
+        if not self._readers:
             raise BagError(f'{self.mcap_path}: bag is not open')
         selected = None
         if topics is not None:
             selected = list(topics)
             self.require_topics(selected)
+        streams = [self._file_messages(path, reader, selected)
+                   for path, reader in zip(self.mcap_paths, self._readers)]
+        if len(streams) == 1:
+            yield from streams[0]
+        else:
+            # Stable: equal log times keep the files' order.
+            yield from heapq.merge(*streams, key=lambda message: message[1])
+
+    @staticmethod
+    def _file_messages(mcap_path: str, reader: Any, selected: Optional[list[str]]
+                       ) -> Iterator[tuple[str, int, bytes, int]]:
         try:
-            for _, channel, message in self._reader.iter_messages(
-                    topics=selected, log_time_order=True):
+            for _, channel, message in reader.iter_messages(topics=selected,
+                                                            log_time_order=True):
                 yield channel.topic, message.log_time, message.data, message.publish_time
         except (McapError, ValueError, KeyError, EOFError) as error:
-            raise BagError(f'{self.mcap_path}: corrupt MCAP data ({_one_line(error)})') from None
+            raise BagError(f'{mcap_path}: corrupt MCAP data ({_one_line(error)})') from None
 
 
 def metadata_record(bag: str, name: str) -> Optional[dict[str, str]]:
@@ -451,12 +540,13 @@ def info_text(bag: 'BagReader') -> str:
         The summary text.
 
     """
-    size = sum(os.path.getsize(os.path.join(bag.bag_dir, n)) for n in os.listdir(bag.bag_dir)
-               if os.path.isfile(os.path.join(bag.bag_dir, n)))
+    size = sum(os.path.getsize(path) for path in bag.mcap_paths)
     stats = bag.statistics
     duration = (stats.message_end_time - stats.message_start_time) if stats.message_count else 0
+    names = [os.path.basename(path) for path in bag.mcap_paths]
     lines = [
-        f'Files:             {os.path.basename(bag.mcap_path)}',
+        f'Files:             {names[0]}',
+        *(f'                   {name}' for name in names[1:]),
         f'Bag size:          {_format_size(size)}',
         'Storage id:        mcap',
         'ROS Distro:        ' + str(bag.metadata.get('ros_distro', '')),

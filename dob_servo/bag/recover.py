@@ -21,7 +21,9 @@ module reads the file record by record up to the last complete (and CRC
 valid) chunk and writes a new, finalised MCAP file with those messages (same
 schemas, channels with their metadata, compression) and ``metadata.yaml``.
 A complete MCAP file is only reindexed: copied as it is, with a rebuilt
-``metadata.yaml``.
+``metadata.yaml``. A split bag is recovered file by file (each complete
+one reindexed, a truncated one rewritten), under one ``metadata.yaml``
+that lists them all.
 
 The output goes beside the bag (``BAG.recovered/``) unless ``in_place``;
 a non-empty output is refused unless ``overwrite``. Files are written under
@@ -37,7 +39,7 @@ from typing import Any, Optional, Sequence
 
 from dob_servo.bag import offered_qos as qos_mod
 from dob_servo.bag.errors import BagError, OutputExistsError
-from dob_servo.bag.reader import MCAP_MAGIC, run_cli
+from dob_servo.bag.reader import file_order, MCAP_MAGIC, run_cli
 from dob_servo.bag.writer import bag_metadata, BagWriter, METADATA_FILE, RECOVERING_SUFFIX
 from dob_servo.bag.writer import refuse_existing_output, remove_bag_files, remove_if_present
 from dob_servo.bag.writer import write_metadata_yaml
@@ -48,19 +50,15 @@ import yaml
 __all__ = ['default_output', 'main', 'recover_bag', 'scan_mcap']
 
 
-def _find_mcap(bag_dir: str) -> tuple[str, str]:
+def _find_mcaps(bag_dir: str) -> tuple[str, list[str]]:
     if os.path.isfile(bag_dir) and bag_dir.endswith('.mcap'):
-        return os.path.dirname(os.path.abspath(bag_dir)), os.path.basename(bag_dir)
+        return os.path.dirname(os.path.abspath(bag_dir)), [os.path.basename(bag_dir)]
     if not os.path.isdir(bag_dir):
         raise BagError(f'{bag_dir}: no such bag directory')
-    names = sorted(n for n in os.listdir(bag_dir) if n.endswith('.mcap'))
+    names = sorted((n for n in os.listdir(bag_dir) if n.endswith('.mcap')), key=file_order)
     if not names:
         raise BagError(f'{bag_dir}: no .mcap file to recover')
-    if len(names) > 1:
-        listed = ', '.join(names)
-        raise BagError(f'{bag_dir}: several .mcap files ({listed}); '
-                       'only one-file bags are supported')
-    return bag_dir, names[0]
+    return bag_dir, names
 
 
 class _Scan:
@@ -307,50 +305,83 @@ def recover_bag(bag_dir: str, output: Optional[str] = None, in_place: bool = Fal
 
     """
     given = bag_dir
-    bag_dir, name = _find_mcap(given)
-    path = os.path.join(bag_dir, name)
+    bag_dir, names = _find_mcaps(given)
     if output is None and not in_place:
         output = default_output(given)
     dest = _destination(bag_dir, output, in_place, overwrite)
-    scan = scan_mcap(path)
-    if scan.header is None:
-        reason = scan.problem or 'empty file'
-        raise BagError(f'{path}: no readable MCAP header ({reason})')
-    if scan.header.profile not in ('ros2', ''):
-        raise BagError(f'{path}: MCAP profile {scan.header.profile!r} is not ros2')
-    previous = scan.rosbag2
+    scans = []
+    for name in names:
+        path = os.path.join(bag_dir, name)
+        scan = scan_mcap(path)
+        if scan.header is None:
+            reason = scan.problem or 'empty file'
+            raise BagError(f'{path}: no readable MCAP header ({reason})')
+        if scan.header.profile not in ('ros2', ''):
+            raise BagError(f'{path}: MCAP profile {scan.header.profile!r} is not ros2')
+        scans.append((name, scan, _topic_records(scan)))
+    previous = scans[-1][1].rosbag2 or scans[0][1].rosbag2
     ros_distro = previous.get('ros_distro') or 'jazzy'
     custom = previous.get('custom_data') or {}
-    topics = _topic_records(scan)
+    topics, files = _bag_records(scans)
+    meta = bag_metadata(names[0], topics, ros_distro=ros_distro, custom_data=custom,
+                        files=files)
     created = not os.path.isdir(dest)
     try:
         if created:
             os.makedirs(dest)
-        if in_place and scan.complete:
-            write_metadata_yaml(dest, bag_metadata(name, list(topics.values()),
-                                                   ros_distro=ros_distro, custom_data=custom))
-        elif scan.complete:
-            _copy_complete(path, dest, name, bag_metadata(
-                name, list(topics.values()), ros_distro=ros_distro, custom_data=custom))
-        else:
-            if in_place and keep_original:
-                _keep_copy(path, overwrite)
-            _write_recovered(scan, topics, dest, name, ros_distro, custom, chunk_size)
+        for name, scan, file_topics in scans:
+            path = os.path.join(bag_dir, name)
+            if scan.complete and not in_place:
+                _copy_complete(path, dest, name, meta)
+            elif not scan.complete:
+                if in_place and keep_original:
+                    _keep_copy(path, overwrite)
+                _write_recovered(scan, file_topics, dest, name, ros_distro, custom, chunk_size)
+        write_metadata_yaml(dest, meta)
     except BaseException as error:
         if created and os.path.isdir(dest) and not os.listdir(dest):
             os.rmdir(dest)
         if isinstance(error, OSError):
             where = error.filename or dest
-            raise BagError(f'{where}: cannot write ({error.strerror}); {path} is unchanged') \
+            raise BagError(f'{where}: cannot write ({error.strerror}); {bag_dir} is unchanged') \
                 from None
         raise
     if not in_place:
-        remove_bag_files(dest, keep=(name, METADATA_FILE))
+        remove_bag_files(dest, keep=(*names, METADATA_FILE))
+    problems = [f'{name}: {scan.problem}' for name, scan, _ in scans if scan.problem]
     return {
-        'mcap': path, 'output': dest, 'rewritten': not scan.complete, 'problem': scan.problem,
-        'messages': sum(t['message_count'] for t in topics.values()),
-        'topics': {t['name']: t['message_count'] for t in topics.values()},
+        'mcap': os.path.join(bag_dir, names[0]) if len(names) == 1 else bag_dir,
+        'files': list(names), 'output': dest,
+        'rewritten': any(not scan.complete for _, scan, _ in scans),
+        'problem': problems[0] if len(scans) == 1 and problems else '; '.join(problems),
+        'messages': sum(t['message_count'] for t in topics),
+        'topics': {t['name']: t['message_count'] for t in topics},
     }
+
+
+def _bag_records(scans: list[tuple[str, '_Scan', dict[int, dict[str, Any]]]]
+                 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Return the bag's topic records (summed over its files) and its file records."""
+    topics: dict[str, dict[str, Any]] = {}
+    files = []
+    for name, _, file_topics in scans:
+        counted = [t for t in file_topics.values() if t['message_count']]
+        files.append({
+            'path': name, 'message_count': sum(t['message_count'] for t in counted),
+            'first': min((t['first'] for t in counted), default=None),
+            'last': max((t['last'] for t in counted), default=None)})
+        for topic in file_topics.values():
+            known = topics.get(topic['name'])
+            if known is None:
+                topics[topic['name']] = {k: v for k, v in topic.items() if k != 'new_id'}
+                continue
+            known['message_count'] += topic['message_count']
+            if topic['first'] is not None:
+                known['first'] = topic['first'] if known['first'] is None else min(
+                    known['first'], topic['first'])
+                known['last'] = topic['last'] if known['last'] is None else max(
+                    known['last'], topic['last'])
+    return list(topics.values()), files
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

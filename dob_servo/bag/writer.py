@@ -16,6 +16,8 @@
 Write rosbag2 (Jazzy, metadata version 9) MCAP bag directories.
 
 A bag is a directory holding ``metadata.yaml`` and one ``<name>_0.mcap`` file,
+or, split by size or duration as ``ros2 bag record --max-bag-size/--max-bag-duration``
+splits, ``<name>_0.mcap``, ``<name>_1.mcap``, ..., each a complete MCAP file
 laid out as rosbag2's MCAP storage plugin writes it: profile ``ros2``, one
 ``ros2msg`` schema per type with the complete definition text, one ``cdr``
 channel per topic with ``offered_qos_profiles`` and ``topic_type_hash``
@@ -103,28 +105,31 @@ class _UnbufferedFile:
             self._fd = -1
 
 
-def mcap_file_name(bag_dir: str) -> str:
+def mcap_file_name(bag_dir: str, index: int = 0) -> str:
     """
-    Return the name of the (single) MCAP file of a bag directory.
+    Return the name of an MCAP file of a bag directory.
 
     Parameters
     ----------
     bag_dir : str
         Bag directory path.
+    index : int
+        Position of the file in a split bag, from 0.
 
     Returns
     -------
     str
-        ``<basename>_0.mcap``, as rosbag2 names the first file.
+        ``<basename>_<index>.mcap``, as rosbag2 names its files.
 
     """
     base = os.path.basename(os.path.normpath(bag_dir))
-    return f'{base}_0.mcap'
+    return f'{base}_{index}.mcap'
 
 
 def bag_metadata(relative_file: str, topics: Sequence[Mapping[str, Any]],
                  compression_format: str = '', ros_distro: str = 'jazzy',
-                 custom_data: Optional[Mapping[str, str]] = None) -> dict[str, Any]:
+                 custom_data: Optional[Mapping[str, str]] = None,
+                 files: Optional[Sequence[Mapping[str, Any]]] = None) -> dict[str, Any]:
     """
     Build rosbag2's ``BagMetadata`` (version 9) as an ordered dict.
 
@@ -142,6 +147,10 @@ def bag_metadata(relative_file: str, topics: Sequence[Mapping[str, Any]],
         ROS distribution name.
     custom_data : dict, optional
         Free key-value strings.
+    files : list of dict, optional
+        The files of a split bag, in order: per file ``path``,
+        ``message_count`` and ``first``/``last`` log times (ns, or None);
+        `relative_file` is then unused. None: one file holding every message.
 
     Returns
     -------
@@ -154,6 +163,13 @@ def bag_metadata(relative_file: str, topics: Sequence[Mapping[str, Any]],
     start = min(firsts) if firsts else NS_MAX
     duration = (max(lasts) - start) if firsts else 0
     count = sum(t['message_count'] for t in topics)
+    if files is None:
+        file_entries = [_file_entry(relative_file, start, duration, count)]
+    else:
+        file_entries = [
+            _file_entry(f['path'], f['first'] if f.get('first') is not None else NS_MAX,
+                        (f['last'] - f['first']) if f.get('first') is not None else 0,
+                        f['message_count']) for f in files]
     entries = []
     for topic in topics:
         entries.append({
@@ -175,16 +191,16 @@ def bag_metadata(relative_file: str, topics: Sequence[Mapping[str, Any]],
         'topics_with_message_count': entries,
         'compression_format': compression_format,
         'compression_mode': '',
-        'relative_file_paths': [relative_file],
-        'files': [{
-            'path': relative_file,
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'duration': {'nanoseconds': duration},
-            'message_count': count,
-        }],
+        'relative_file_paths': [f['path'] for f in file_entries],
+        'files': file_entries,
         'custom_data': dict(custom_data or {}),
         'ros_distro': ros_distro,
     }
+
+
+def _file_entry(path: str, start: int, duration: int, count: int) -> dict[str, Any]:
+    return {'path': path, 'starting_time': {'nanoseconds_since_epoch': start},
+            'duration': {'nanoseconds': duration}, 'message_count': count}
 
 
 def write_metadata_yaml(bag_dir: str, metadata: Mapping[str, Any]) -> None:
@@ -359,6 +375,13 @@ class BagWriter:
         replaces a file so).
     file_name : str, optional
         MCAP file name inside the directory; default ``<basename>_0.mcap``.
+    max_bag_size : int
+        Size (bytes) at which the open file is finished and the next one,
+        ``<basename>_<n+1>.mcap``, begun (``ros2 bag record --max-bag-size``);
+        0: never split on size.
+    max_bag_duration : float
+        Log-time span (s) of a file at which the next one is begun
+        (``--max-bag-duration``); 0: never split on duration.
 
     Notes
     -----
@@ -367,6 +390,9 @@ class BagWriter:
     it is in the OS page cache, which outlives the process (a SIGKILL loses
     only the open chunk); the file is fsynced once, at :meth:`close`, not
     per chunk (a power loss may lose what the OS has not written back).
+    A split bag's files are each finished (summary, fsync) as they close, and
+    ``metadata.yaml`` is rewritten then, listing them and the file now open,
+    so a SIGKILL loses at most the open chunk of the last file.
 
     """
 
@@ -374,7 +400,8 @@ class BagWriter:
                  chunk_period: float = 0.0, overwrite: bool = False,
                  ros_distro: Optional[str] = None,
                  custom_data: Optional[Mapping[str, str]] = None, create_dir: bool = True,
-                 temp_suffix: str = '', file_name: Optional[str] = None) -> None:
+                 temp_suffix: str = '', file_name: Optional[str] = None,
+                 max_bag_size: int = 0, max_bag_duration: float = 0.0) -> None:
         if compression not in COMPRESSIONS:
             raise BagError(f'{path}: unknown compression {compression!r} '
                            '(use one of ' + ', '.join(COMPRESSIONS) + ')')
@@ -382,6 +409,14 @@ class BagWriter:
             raise BagError(f'{path}: chunk_size must be positive, got {chunk_size}')
         if not float(chunk_period) >= 0.0:
             raise BagError(f'{path}: chunk_period must be >= 0 s, got {chunk_period}')
+        if not int(max_bag_size) >= 0:
+            raise BagError(f'{path}: max_bag_size must be >= 0 bytes, got {max_bag_size}')
+        if not float(max_bag_duration) >= 0.0:
+            raise BagError(f'{path}: max_bag_duration must be >= 0 s, got {max_bag_duration}')
+        if file_name is not None and (max_bag_size or max_bag_duration):
+            raise BagError(f'{path}: a bag written to a named file ({file_name}) is not split')
+        self.max_bag_size = int(max_bag_size)
+        self.max_bag_duration_ns = int(round(float(max_bag_duration) * 1e9))
         self.path = path
         self.compression = compression
         self.chunk_size = int(chunk_size)
@@ -397,9 +432,12 @@ class BagWriter:
         self._stream: Any = None
         self._writer: Any = None
         self._schemas: dict[str, int] = {}
+        self._definitions: dict[str, bytes] = {}
         self._topics: dict[str, dict[str, Any]] = {}
         self._by_channel: dict[int, dict[str, Any]] = {}
         self._closed = False
+        #: The finished files of a split bag and the open one (its counts as they stand).
+        self._files: list[dict[str, Any]] = [self._file_record(self.file_name)]
 
     # -- life cycle ---------------------------------------------------------
     def open(self) -> 'BagWriter':  # noqa: A003 - named like rosbags' writers
@@ -414,6 +452,15 @@ class BagWriter:
         """
         if self.create_dir:
             prepare_bag_dir(self.path, self.overwrite)
+        self._start_file()
+        return self
+
+    @staticmethod
+    def _file_record(name: str) -> dict[str, Any]:
+        return {'path': name, 'message_count': 0, 'first': None, 'last': None}
+
+    def _start_file(self) -> None:
+        """Create the open file (``self.file_name``) and write its header and metadata."""
         target = os.path.join(self.path, self.file_name + self.temp_suffix)
         try:
             if self.temp_suffix:
@@ -425,7 +472,79 @@ class BagWriter:
                               compression=COMPRESSIONS[self.compression])
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._write_metadata_record()
-        return self
+
+    def _finish_file(self) -> None:
+        """Write the open file's summary and final metadata record; fsync and close it."""
+        try:
+            self._write_metadata_record()
+            self._writer.finish()
+            self._stream.sync()
+        finally:
+            self._stream.close()
+
+    def _rename_temp(self) -> None:
+        if self.temp_suffix:
+            final = os.path.join(self.path, self.file_name)
+            os.replace(final + self.temp_suffix, final)
+
+    def _split_due(self) -> bool:
+        current = self._files[-1]
+        if self.max_bag_size and self._stream.tell() >= self.max_bag_size:
+            return True
+        return bool(self.max_bag_duration_ns and current['first'] is not None
+                    and current['last'] - current['first'] >= self.max_bag_duration_ns)
+
+    def split(self) -> str:
+        """
+        Finish the open file and begin the next one, with the same schemas and channels.
+
+        Channel ids stay valid: the next file registers the schemas and
+        channels in the same order, and MCAP numbers them from 1 in that order.
+
+        Returns
+        -------
+        str
+            The name of the file now open.
+
+        """
+        if self._writer is None or self._closed:
+            raise BagError(f'{self.path}: bag is not open')
+        self._finish_file()
+        self._rename_temp()
+        self.file_name = mcap_file_name(self.path, len(self._files))
+        self._files.append(self._file_record(self.file_name))
+        write_metadata_yaml(self.path, self.metadata())
+        self._start_file()
+        self._chunk_opened = None
+        schema_ids = {}
+        for type_name, old_id in self._schemas.items():
+            text = self._definitions[type_name]
+            schema_ids[type_name] = self._writer.register_schema(type_name, 'ros2msg', text)
+            if schema_ids[type_name] != old_id:  # pragma: no cover - mcap numbers in order
+                raise BagError(f'{self.path}: schema ids moved across files')
+        for record in self._topics.values():
+            channel_id = self._writer.register_channel(
+                topic=record['name'], message_encoding=record['serialization_format'],
+                schema_id=schema_ids[record['type']],
+                metadata={'offered_qos_profiles': qos_mod.dump_profiles(
+                    record['offered_qos_profiles']),
+                    'topic_type_hash': record['type_description_hash']})
+            if channel_id != record['channel_id']:  # pragma: no cover - as above
+                raise BagError(f'{self.path}: channel ids moved across files')
+        return self.file_name
+
+    @property
+    def files(self) -> list[str]:
+        """
+        Return the names of the bag's MCAP files so far, the open one last.
+
+        Returns
+        -------
+        list of str
+            File names inside the bag directory.
+
+        """
+        return [f['path'] for f in self._files]
 
     def __enter__(self) -> 'BagWriter':
         """Open the bag."""
@@ -459,7 +578,8 @@ class BagWriter:
 
         """
         return bag_metadata(self.file_name, list(self._topics.values()),
-                            ros_distro=self.ros_distro, custom_data=self.custom_data)
+                            ros_distro=self.ros_distro, custom_data=self.custom_data,
+                            files=self._files)
 
     def _write_metadata_record(self) -> None:
         serialized = yamlfmt.dump(self.metadata()) + '\n'
@@ -470,16 +590,9 @@ class BagWriter:
         if self._writer is None or self._closed:
             return
         self._closed = True
-        try:
-            self._write_metadata_record()
-            self._writer.finish()
-            self._stream.sync()
-        finally:
-            self._stream.close()
+        self._finish_file()
         write_metadata_yaml(self.path, self.metadata())
-        if self.temp_suffix:
-            final = os.path.join(self.path, self.file_name)
-            os.replace(final + self.temp_suffix, final)
+        self._rename_temp()
 
     def discard(self) -> None:
         """Close the file unfinished and remove it if it is the temporary one."""
@@ -557,6 +670,7 @@ class BagWriter:
                 typedefs.message_definition(type_name)
             schema_id = self._writer.register_schema(type_name, 'ros2msg', text.encode())
             self._schemas[type_name] = schema_id
+            self._definitions[type_name] = text.encode()
         if type_hash is None:
             type_hash = typedefs.type_hash(type_name)
         profiles = list(offered_qos_profiles)
@@ -604,15 +718,26 @@ class BagWriter:
         add = self._writer.add_message
         by_channel = self._by_channel
         written_before = self._stream.tell()
-        added = False
+        added = 0
+        splits = bool(self.max_bag_size or self.max_bag_duration_ns)
+        current = self._files[-1]
         for channel_id, log_time, data, publish_time in batch:
             record = by_channel[channel_id]
             if record['first'] is None:
                 record['first'] = log_time
             record['last'] = log_time
             record['message_count'] += 1
+            if current['first'] is None:
+                current['first'] = log_time
+            current['last'] = log_time
+            current['message_count'] += 1
             add(channel_id, log_time, data, publish_time)
-            added = True
+            added += 1
+            if splits and self._split_due():
+                self.split()
+                add = self._writer.add_message
+                current = self._files[-1]
+                written_before = self._stream.tell()
         if not added:
             return
         now = time.monotonic()

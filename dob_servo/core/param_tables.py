@@ -313,6 +313,10 @@ RECORDER_PARAMETERS = (
     _p('chunk_period', 0.5, 'Age at which the open chunk is written whatever its size, so a '
        'killed recorder loses at most about this long (bag recover); 0: on size only', 's',
        0.0, None, read_only=_RO),
+    _p('max_bag_size', 0, 'Size at which the open MCAP file is finished and the next one '
+       'begun (ros2 bag record --max-bag-size); 0: one file', 'bytes', 0, None, read_only=_RO),
+    _p('max_bag_duration', 0.0, 'Log-time span at which the next MCAP file is begun '
+       '(ros2 bag record --max-bag-duration); 0: one file', 's', 0.0, None, read_only=_RO),
     _p('overwrite', False, 'Replace an existing bag directory', read_only=_RO),
     _p('storage_id', 'mcap', 'Storage plugin', choices=('mcap',), read_only=_RO),
     _p('queue_depth', 10000, 'Keep-last depth of each subscription: how far (messages) the '

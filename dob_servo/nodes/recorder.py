@@ -402,6 +402,8 @@ class RecorderNode(Node):
         chunk_size = values['chunk_size']
         chunk_period = values['chunk_period']
         overwrite = values['overwrite']
+        split = {'max_bag_size': values['max_bag_size'],
+                 'max_bag_duration': values['max_bag_duration']}
         storage_id = values['storage_id']
         self.queue_depth = values['queue_depth']
         period = values['discovery_period']
@@ -422,8 +424,8 @@ class RecorderNode(Node):
         self.use_sim_time = self.get_parameter('use_sim_time').value
         self.writer = BagWriter(self.output, compression=self.compression,
                                 chunk_size=chunk_size, chunk_period=chunk_period,
-                                overwrite=overwrite,
-                                custom_data={'recorder': 'dob_servo'})
+                                overwrite=overwrite, custom_data={'recorder': 'dob_servo'},
+                                **split)
         try:
             self.writer.open()
         except OSError as error:  # a full disk: a fault, as later in the recording

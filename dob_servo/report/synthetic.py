@@ -52,7 +52,8 @@ def plant_rows(result):
                             result.u + result.d, result.t))
 
 
-def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None):
+def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None,
+                     **writer_options):
     """
     Write a simulated run as a bag directory.
 
@@ -71,11 +72,14 @@ def write_result_bag(result, path, compression='zstd', parameters=None, plant_st
     plant_stats : dict, optional
         ``{kind: statistics}``, stored as the recorder stores the realtime
         plant's statistics (:mod:`dob_servo.bag.plant_stats`); none by default.
+    **writer_options
+        More :class:`~dob_servo.bag.writer.BagWriter` options, e.g.
+        ``max_bag_size`` (bytes) or ``max_bag_duration`` (s) for a split bag.
 
     """
     c_label = ','.join(topics.CONTROLLER_STATE_FIELDS)
     p_label = ','.join(topics.PLANT_STATE_FIELDS)
-    with BagWriter(path, compression=compression) as bag:
+    with BagWriter(path, compression=compression, **writer_options) as bag:
         cid = bag.add_topic(topics.CONTROLLER_STATE, topics.MULTI_ARRAY_TYPE)
         pid = bag.add_topic(topics.PLANT_STATE, topics.MULTI_ARRAY_TYPE)
         batch = []
