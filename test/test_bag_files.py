@@ -20,9 +20,13 @@ from dob_servo.bag import reader as bag_reader
 from dob_servo.bag import typedefs
 from dob_servo.bag.errors import BagError, OutputExistsError
 from dob_servo.bag.recover import main as recover_main
-from dob_servo.bag.series import load_run
+from dob_servo.bag.series import load_run, load_states
 from dob_servo.bag.writer import BagWriter
+from dob_servo.core.config import paper_experiment
 from dob_servo.core.errors import DobServoError
+from dob_servo.core.simulate import simulate
+from dob_servo.report import runs as report_runs
+from dob_servo.report.synthetic import write_result_bag
 from dob_servo.wire import cdr, topics
 import numpy as np
 import pytest
@@ -149,6 +153,8 @@ def test_plant_state_old_and_new_layouts(tmp_path):
     np.testing.assert_array_equal(plant['u'], [1.0, 2.0, 3.0, 4.0], err_msg='old layout u')
     np.testing.assert_array_equal(plant['u_plus_d'], [3.0, 4.0, 5.0, 6.0],
                                   err_msg='old layout u_plus_d')
+    np.testing.assert_array_equal(plant['disturbance'], [2.0] * 4,
+                                  err_msg="old layout's d is the disturbance")
     assert np.all(np.isnan(plant['command_t'])), 'an old bag has no command_t: NaN expected'
 
     new_rows = [row + [row[0]] for row in old_rows]
@@ -161,3 +167,41 @@ def test_plant_state_old_and_new_layouts(tmp_path):
     write_plant_states(str(tmp_path / 'other'), swapped, old_rows)
     with pytest.raises(BagError, match='do not match'):
         load_run(str(tmp_path / 'other'))
+
+
+#: The state layouts as bags recorded them before the two ``d`` fields had
+#: distinct names: the derivative term (controller) and the disturbance (plant).
+CONTROLLER_STATE_FIELDS_D = ('t', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd', 'delta', 'u',
+                             'dob_enabled', 'saturated', 'supervisor_fault')
+PLANT_STATE_FIELDS_D = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'd', 'u_plus_d',
+                        'command_t')
+
+
+def test_bag_with_the_old_d_fields_reads_with_their_meaning(tmp_path):
+    """An old bag's two ``d`` fields load as d_term and disturbance, like a new bag's."""
+    result = simulate(paper_experiment('sine_disturbance', 'pid_dob'), steps=600)
+    gap = float(np.max(np.abs(result.d_term - result.d)))
+    assert gap > 1.0, f'derivative term and disturbance differ by only {gap:.3g} V: no test'
+    write_result_bag(result, str(tmp_path / 'old'),
+                     fields=(CONTROLLER_STATE_FIELDS_D, PLANT_STATE_FIELDS_D))
+    write_result_bag(result, str(tmp_path / 'new'))
+    for load in (load_run, load_states):
+        old, new = load(str(tmp_path / 'old')), load(str(tmp_path / 'new'))
+        for what, series in (('controller', old.controller), ('plant', old.plant)):
+            assert 'd' not in series, f'{load.__name__}: {what} state still has a field d'
+        np.testing.assert_array_equal(old.controller['d_term'], result.d_term,
+                                      err_msg=f"{load.__name__}: the controller's d is "
+                                      'not the derivative term')
+        np.testing.assert_array_equal(old.plant['disturbance'], result.d,
+                                      err_msg=f"{load.__name__}: the plant's d is not "
+                                      'the disturbance')
+        for what, old_series, new_series in (('controller', old.controller, new.controller),
+                                             ('plant', old.plant, new.plant)):
+            assert old_series.keys() == new_series.keys(), \
+                f'{load.__name__}: {what} fields {sorted(old_series)} != {sorted(new_series)}'
+            for name in new_series:
+                np.testing.assert_array_equal(old_series[name], new_series[name],
+                                              err_msg=f'{load.__name__}: {what} {name}')
+    run = report_runs.load(str(tmp_path / 'old'))
+    np.testing.assert_array_equal(run.d, result.d,
+                                  err_msg="the report's d of an old bag is not the disturbance")

@@ -172,8 +172,10 @@ def test_output_fields_follow_the_interface():
     row = out.as_row(0.25)
     assert len(row) == len(CONTROLLER_STATE_FIELDS), f'row of {len(row)} values'
     assert row[0] == 0.25, 'the first value is t'
+    attribute = {'d_term': 'd'}  # ControllerOutput keeps the PID's names p, i, d
     for name, value in zip(CONTROLLER_STATE_FIELDS[1:], row[1:]):
-        assert value == float(getattr(out, name)), f'{name} is not at its interface position'
+        assert value == float(getattr(out, attribute.get(name, name))), \
+            f'{name} is not at its interface position'
     assert out.saturated and out.u == 0.5, 'u_max applies and is flagged'
     assert out.error == pytest.approx(0.8) and out.u_r == out.p + out.i + out.d, \
         'error = r - y and u_r = p + i + d'

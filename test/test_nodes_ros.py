@@ -428,7 +428,7 @@ def test_realtime_plant_applies_each_disturbance_at_its_stamp_and_zeroes_stale_c
         plant.close()
     assert code == 0, f'plant exit {code}:\n{out}'
     data = np.array(rows)
-    t, u, d = (data[:, PLANT_STATE_FIELDS.index(name)] for name in ('t', 'u', 'd'))
+    t, u, d = (data[:, PLANT_STATE_FIELDS.index(name)] for name in ('t', 'u', 'disturbance'))
     expected_d = np.where(t < 0.2 - 1e-9, 0.0, np.where(t < 0.3 - 1e-9, 1.0, -1.0))
     np.testing.assert_array_equal(d, expected_d, err_msg='d must apply from the step of its stamp')
     held = np.flatnonzero(u == 2.0)

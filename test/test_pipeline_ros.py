@@ -124,9 +124,9 @@ def test_replayed_disturbance_drives_another_variant(pid_run, tmp_path):
             proc.close()
     recorded = load_run(str(pid_run))
     replayed = load_run(str(replay))
-    np.testing.assert_array_equal(replayed.plant['d'], recorded.plant['d'],
+    np.testing.assert_array_equal(replayed.plant['disturbance'], recorded.plant['disturbance'],
                                   err_msg='the replayed run saw another disturbance')
-    assert float(np.max(np.abs(replayed.plant['d']))) > 2.0, \
+    assert float(np.max(np.abs(replayed.plant['disturbance']))) > 2.0, \
         'the disturbance should be the 3 V sine, not zeros'
     sim = simulate(paper_experiment('sine_disturbance', 'pid_dob'), steps=STEPS)
     np.testing.assert_allclose(replayed.controller['y'], sim.y, rtol=0, atol=1e-9,

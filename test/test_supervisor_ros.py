@@ -40,10 +40,8 @@ TOL = 1e-9
 def assert_equal_to(states, result, what):
     """Assert every controller-state field equals the simulator's to TOL."""
     assert len(states) == len(result.t), f'{what}: {len(states)} states, {len(result.t)} steps'
-    sim = {'d': result.d_term, **{name: getattr(result, name) for name in CONTROLLER_STATE_FIELDS
-                                  if name != 'd'}}
     for name in CONTROLLER_STATE_FIELDS:
-        worst = float(np.max(np.abs(states[:, FIELD[name]] - sim[name])))
+        worst = float(np.max(np.abs(states[:, FIELD[name]] - getattr(result, name))))
         assert worst <= TOL, f'{what}: {name} differs from the offline simulator by {worst:.3e}'
 
 

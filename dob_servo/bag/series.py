@@ -62,11 +62,12 @@ class RunData:
     Attributes
     ----------
     controller : dict of str to numpy.ndarray
-        ``/servo/controller_state`` by ``CONTROLLER_STATE_FIELDS`` (+ ``log_t``), shape (n,).
+        ``/servo/controller_state`` by ``CONTROLLER_STATE_FIELDS`` (+ ``log_t``), shape (n,);
+        the PID's derivative term is ``d_term`` (``d`` in older bags).
     plant : dict of str to numpy.ndarray
         ``/servo/plant_state`` by ``PLANT_STATE_FIELDS`` (+ ``log_t``); the
-        fields an older layout lacks (``command_t``) are NaN. u + d is
-        ``u_plus_d`` here.
+        fields an older layout lacks (``command_t``) are NaN; the disturbance
+        applied is ``disturbance`` (``d`` in older bags), u + d is ``u_plus_d``.
     joint_states : dict of str to numpy.ndarray
         ``t``, ``position``, ``velocity``, ``effort`` (first joint: the command
         applied over the previous step, V; u + d in bags before ``command_t``), ``log_t``.
@@ -110,16 +111,18 @@ def _joint_series(rows: Sequence[Sequence[float]], names: Sequence[str]) -> Seri
 
 def _recorded_fields(bag_dir: str, topic: str, labels: Sequence[str]) -> tuple[str, ...]:
     """
-    Return the field names of a recorded state layout (its labels).
+    Return the current names of a recorded state layout's fields (from its labels).
 
     Fields are only ever added at the end, so an older bag's layout is a
     prefix of the current one (e.g. ``/servo/plant_state`` before
-    ``command_t``); an unlabelled message has the current layout.
+    ``command_t``), once the names it used are mapped by
+    ``topics.RENAMED_FIELDS`` (``d``); an unlabelled message has the current layout.
     """
     fields = _STATE_FIELDS[topic]
     if not (labels and labels[0]):
         return fields
-    recorded = tuple(labels[0].split(','))
+    renamed = topics.RENAMED_FIELDS[topic]
+    recorded = tuple(renamed.get(name, name) for name in labels[0].split(','))
     if recorded != fields[:len(recorded)]:
         expected = ','.join(fields)
         raise BagError(f'{bag_dir}: {topic} labels {labels[0]!r} do not match {expected}')

@@ -253,9 +253,9 @@ def _estimate_lines(runs):
     lines = [
         '## DOB estimate error delta - d', '',
         "delta is the controller's estimate (`/servo/controller_state` field `delta`), d the "
-        'disturbance the plant applied (`/servo/plant_state` field `d`), joined on the step '
-        'index. delta_k is computed at step k from the outputs up to y_k, which carry the '
-        'disturbance only up to d_(k-1); the error **used** is therefore delta_k - d_(k-1) '
+        'disturbance the plant applied (`/servo/plant_state` field `disturbance`), joined on '
+        'the step index. delta_k is computed at step k from the outputs up to y_k, which carry '
+        'the disturbance only up to d_(k-1); the error **used** is therefore delta_k - d_(k-1) '
         '("delayed"), the raw delta_k - d_k is shown next to it. delta also contains the '
         'model mismatch P != Pn seen as an equivalent input disturbance (and the response to u '
         'where P and Pn differ), so delta - d is not zero even with a perfect observer. '

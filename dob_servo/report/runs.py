@@ -150,7 +150,7 @@ def load(bag_dir, label=None, experiment=None, require=()):
         raise BagError(f'{bag_dir}: {topics.CONTROLLER_STATE} and {topics.PLANT_STATE} '
                        'share fewer than 2 steps')
     missing = int(common[-1] - common[0] + 1 - common.size)
-    d = p['d'][ip]
+    d = p['disturbance'][ip]
     d_previous = np.full(common.size, np.nan)
     consecutive = np.flatnonzero(np.diff(common) == 1) + 1
     d_previous[consecutive] = d[consecutive - 1]
@@ -161,7 +161,8 @@ def load(bag_dir, label=None, experiment=None, require=()):
             raise BagError(f'{bag_dir}: {topics.CONTROLLER_STATE} field {name!r} has '
                            'non-finite values')
     if not np.all(np.isfinite(d)):
-        raise BagError(f'{bag_dir}: {topics.PLANT_STATE} field \'d\' has non-finite values')
+        raise BagError(f'{bag_dir}: {topics.PLANT_STATE} field \'disturbance\' has '
+                       'non-finite values')
     run = Run(label=label or Path(data.bag_dir).name, bag_dir=str(data.bag_dir),
               experiment=experiment, dt=dt, d=d, d_previous=d_previous,
               saturated=c['saturated'][ic] > 0.5, dob=bool(np.mean(enabled) > 0.5),

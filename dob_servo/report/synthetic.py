@@ -52,7 +52,8 @@ def plant_rows(result):
                             result.u + result.d, result.t))
 
 
-def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None):
+def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None,
+                     fields=(topics.CONTROLLER_STATE_FIELDS, topics.PLANT_STATE_FIELDS)):
     """
     Write a simulated run as a bag directory.
 
@@ -71,10 +72,12 @@ def write_result_bag(result, path, compression='zstd', parameters=None, plant_st
     plant_stats : dict, optional
         ``{kind: statistics}``, stored as the recorder stores the realtime
         plant's statistics (:mod:`dob_servo.bag.plant_stats`); none by default.
+    fields : (sequence of str, sequence of str)
+        The names in the controller and the plant states' labels, in the
+        current layouts' order (another spelling writes a bag as older code did).
 
     """
-    c_label = ','.join(topics.CONTROLLER_STATE_FIELDS)
-    p_label = ','.join(topics.PLANT_STATE_FIELDS)
+    c_label, p_label = (','.join(names) for names in fields)
     with BagWriter(path, compression=compression) as bag:
         cid = bag.add_topic(topics.CONTROLLER_STATE, topics.MULTI_ARRAY_TYPE)
         pid = bag.add_topic(topics.PLANT_STATE, topics.MULTI_ARRAY_TYPE)

@@ -21,22 +21,26 @@ it. The contract is fixed in ``docs/DESIGN.md``.
 
 __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STATE_FIELDS',
            'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
-           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'SERVO_TOPICS', 'STRING_TYPE']
+           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'RENAMED_FIELDS', 'SERVO_TOPICS',
+           'STRING_TYPE']
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``:
-#: ``dob_enabled`` is 1 when the DOB compensated the step, ``supervisor_fault`` the
-#: supervisor's latched fault (0 none, 1 DOB switched off, 2 command held at 0 V).
+#: ``p``, ``i``, ``d_term`` the PID terms (V), ``dob_enabled`` 1 when the DOB compensated
+#: the step, ``supervisor_fault`` the supervisor's latched fault (0 none, 1 DOB switched
+#: off, 2 command held at 0 V).
 #: New fields go at the end; readers map older, shorter layouts by their labels.
 CONTROLLER_STATE_FIELDS = (
-    't', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd', 'delta', 'u', 'dob_enabled', 'saturated',
-    'supervisor_fault')
+    't', 'r', 'y', 'error', 'u_r', 'p', 'i', 'd_term', 'delta', 'u', 'dob_enabled',
+    'saturated', 'supervisor_fault')
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/plant_state``: ``u`` is the
-#: command applied over the step (held, late or watchdog-zeroed included), ``command_t``
-#: the stamp (s) of the command it came from (NaN: no command, the plant applied 0).
+#: command applied over the step (held, late or watchdog-zeroed included),
+#: ``disturbance`` the input disturbance d applied (V), ``u_plus_d`` their sum,
+#: ``command_t`` the stamp (s) of the command u came from (NaN: no command, the
+#: plant applied 0).
 #: New fields go at the end; readers map older, shorter layouts by their labels.
-PLANT_STATE_FIELDS = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'd', 'u_plus_d',
-                      'command_t')
+PLANT_STATE_FIELDS = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'disturbance',
+                      'u_plus_d', 'command_t')
 
 JOINT_STATES = '/joint_states'
 COMMAND = '/servo/command'
@@ -48,6 +52,10 @@ CLOCK = '/clock'
 #: The realtime plant's self-check and run statistics (JSON, latched; not a servo
 #: topic: the recorder stores them as the bag's ``dob_servo.plant_stats`` record).
 PLANT_STATS = '/servo/plant_stats'
+
+#: Field names older bags carry, ``{topic: {recorded name: current name}}``: both
+#: states once labelled a field ``d`` (the derivative term, the disturbance).
+RENAMED_FIELDS = {CONTROLLER_STATE: {'d': 'd_term'}, PLANT_STATE: {'d': 'disturbance'}}
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
