@@ -35,8 +35,6 @@ __all__ = ['dump_profiles', 'INFINITE', 'load_profiles', 'profile_to_dict']
 #: rmw's "infinite" duration, 2**63 - 1 ns, as rosbag2 writes it.
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 
-_POLICY_KEYS = ('history', 'reliability', 'durability', 'liveliness')
-
 
 def _policy_name(policy: Any) -> str:
     name = getattr(policy, 'name', None)

@@ -332,19 +332,6 @@ class BagReader:
         """
         return self.statistics.message_start_time
 
-    @property
-    def end_time(self) -> int:
-        """
-        Last log time (ns).
-
-        Returns
-        -------
-        int
-            ``message_end_time`` of the MCAP statistics.
-
-        """
-        return self.statistics.message_end_time
-
     def require_topics(self, names: Iterable[str]) -> None:
         """
         Check that topics are in the bag.

@@ -24,8 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ConfigError
 from .xferfcn import TransferFunction
 
-__all__ = ['frequency_response', 'frequency_response_hz', 'FrequencyResponse',
-           'hz_to_rad_s', 'log_frequency_grid', 'rad_s_to_hz']
+__all__ = ['frequency_response', 'FrequencyResponse', 'hz_to_rad_s', 'log_frequency_grid',
+           'rad_s_to_hz']
 
 
 def hz_to_rad_s(frequency_hz: ArrayLike) -> NDArray[np.float64]:
@@ -120,8 +120,3 @@ def frequency_response(model: Any, omega: ArrayLike) -> FrequencyResponse:
     if omega.size == 0 or not np.all(np.isfinite(omega)) or np.any(omega < 0.0):
         raise ConfigError('frequency grid must be a non-empty array of finite values >= 0 rad/s')
     return FrequencyResponse(omega, TransferFunction.of(model).frequency_response(omega))
-
-
-def frequency_response_hz(model: Any, frequency_hz: ArrayLike) -> FrequencyResponse:
-    """Evaluate a model at frequencies given in Hz (see :func:`frequency_response`)."""
-    return frequency_response(model, hz_to_rad_s(frequency_hz))

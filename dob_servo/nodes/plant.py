@@ -158,6 +158,7 @@ class PlantNode(Node):
         # Wall-clock timers, also when this node is given use_sim_time.
         self.steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
         self.wait_timer = self.create_timer(0.01, self.check_start, clock=self.steady)
+        self.watchdog = None  # lockstep: the peers' watchdog timer, from the start
         self.get_logger().info(
             f'{self.mode} plant, dt={self.config.sample_time} s, '
             f'{self.config.duration} s run, command delay {command_delay} step(s); '
@@ -393,9 +394,8 @@ class PlantNode(Node):
             self.stepper.stop()
             wall = self.stepper.wall()  # start to the last step
         self.started = False
-        for timer in (getattr(self, 'timer', None), getattr(self, 'watchdog', None)):
-            if timer is not None:
-                timer.cancel()
+        if self.watchdog is not None:
+            self.watchdog.cancel()
         self.summary = (f'done: {self.k} steps in {wall:.3f} s wall '
                         f'({self.k / wall:.0f} steps/s); faults {self.faults}; '
                         f'{self.saturated_steps} steps saturated at input_limit '

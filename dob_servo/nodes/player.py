@@ -55,8 +55,6 @@ from rosgraph_msgs.msg import Clock
 
 __all__ = ['main', 'parse_remaps', 'PlayerNode']
 
-_STAMP_OFFSET = 4  # a message that starts with a std_msgs/Header: stamp right after the CDR header
-
 
 def _has_header(type_name):
     try:

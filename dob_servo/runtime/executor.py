@@ -226,14 +226,6 @@ class LeanExecutor(SingleThreadedExecutor):
         finally:
             self._release()
 
-    def spin_once_until_future_complete(self, future, timeout_sec=None):
-        """Like :meth:`spin_once`; the future wakes the executor when it is done."""
-        future.add_done_callback(lambda _: self.wake())
-        if future.done():
-            return
-        timeout = getattr(timeout_sec, 'timeout', timeout_sec)
-        self.spin_once(timeout)
-
     def shutdown(self, timeout_sec=None):
         """Release the cached wait set and shut down like the stock executor."""
         self._release()

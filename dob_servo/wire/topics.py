@@ -21,8 +21,7 @@ it. The contract is fixed in ``docs/DESIGN.md``.
 
 __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STATE_FIELDS',
            'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
-           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'RENAMED_FIELDS', 'SERVO_TOPICS',
-           'STRING_TYPE']
+           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'RENAMED_FIELDS', 'SERVO_TOPICS']
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``:
 #: ``p``, ``i``, ``d_term`` the PID terms (V), ``dob_enabled`` 1 when the DOB compensated
@@ -60,7 +59,6 @@ RENAMED_FIELDS = {CONTROLLER_STATE: {'d': 'd_term'}, PLANT_STATE: {'d': 'disturb
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
-STRING_TYPE = 'std_msgs/msg/String'
 
 #: Every topic of a running experiment with its message type, ``{topic: type}``.
 SERVO_TOPICS = {
