@@ -33,12 +33,10 @@ def test_reference_and_disturbance_paths_over_frequency():
         expected = ref(1j * omega)
         np.testing.assert_allclose(fr.response, expected, rtol=RTOL,
                                    err_msg=f'{what} frequency response')
-        np.testing.assert_allclose(fr.magnitude_db, 20 * np.log10(np.abs(expected)), atol=1e-5,
-                                   err_msg=f'{what} magnitude in dB')
+        np.testing.assert_allclose(fr.magnitude, np.abs(expected), rtol=RTOL,
+                                   err_msg=f'{what} magnitude')
         wrapped = np.angle(np.exp(1j * (fr.phase - np.angle(expected))))
         np.testing.assert_allclose(wrapped, 0.0, atol=1e-6, err_msg=f'{what} phase (mod 2 pi)')
-        np.testing.assert_allclose(fr.phase_deg, np.degrees(fr.phase), rtol=1e-15,
-                                   err_msg='phase_deg is the phase in degrees')
         np.testing.assert_allclose(fr.frequency_hz, omega / (2 * np.pi), rtol=1e-15,
                                    err_msg='frequency_hz = omega / 2 pi')
         assert np.all(np.abs(np.diff(fr.phase)) < np.pi), f'{what}: phase is not unwrapped'

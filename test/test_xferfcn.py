@@ -22,7 +22,7 @@ import pytest
 
 
 def test_transfer_function_algebra():
-    """+, -, *, / and feedback against direct evaluation; cancellation lowers degree."""
+    """+, -, * and / against direct evaluation; cancellation lowers degree."""
     a = TransferFunction([1.0, 2.0], [1.0, 3.0, 1.0], strict=False)
     b = TransferFunction([2.0, 0.0, 1.0], [1.0, 0.5], strict=False)
     s = np.array([0.5j, 1.0 + 2.0j, 7.0j])
@@ -31,8 +31,7 @@ def test_transfer_function_algebra():
                                 ((a - b).evaluate(s), av - bv, '-'),
                                 ((a * b).evaluate(s), av * bv, '*'),
                                 ((a / b).evaluate(s), av / bv, '/'),
-                                ((2.0 - a).evaluate(s), 2.0 - av, 'scalar -'),
-                                (a.feedback(b).evaluate(s), av / (1 + av * bv), 'feedback')):
+                                ((2.0 - a).evaluate(s), 2.0 - av, 'scalar -')):
         np.testing.assert_allclose(got, expected, rtol=1e-12, err_msg=f'TransferFunction {what}')
     assert not b.is_proper and b.relative_degree == -1, 'improper rational function allowed'
     diff = (TransferFunction([1.0, 1.0], [1.0, 2.0], strict=False)

@@ -85,19 +85,9 @@ class FrequencyResponse:
         return np.abs(self.response)
 
     @property
-    def magnitude_db(self) -> NDArray[np.float64]:
-        """20 log10 |G(j omega)| (dB), shape (k,)."""
-        return 20.0 * np.log10(self.magnitude)
-
-    @property
     def phase(self) -> NDArray[np.float64]:
         """Return the unwrapped phase in rad, shape (k,)."""
         return np.unwrap(np.angle(self.response))
-
-    @property
-    def phase_deg(self) -> NDArray[np.float64]:
-        """Unwrapped phase (degrees), shape (k,)."""
-        return np.degrees(self.phase)
 
 
 def frequency_response(model: Any, omega: ArrayLike) -> FrequencyResponse:

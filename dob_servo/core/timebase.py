@@ -23,8 +23,7 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_step', 'ns_to_time', 'SampleTimeCheck', 'step_ns',
-           'step_time']
+__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'SampleTimeCheck', 'step_ns', 'step_time']
 
 
 def dt_to_ns(dt: float) -> int:
@@ -62,12 +61,6 @@ def step_time(k: int, dt: float) -> float:
 def ns_to_time(ns: int) -> float:
     """Return integer nanoseconds as seconds (float)."""
     return int(ns) / 1e9
-
-
-def ns_to_step(ns: int, dt: float) -> int:
-    """Return the sample index of a time in nanoseconds (nearest step)."""
-    dt_ns = dt_to_ns(dt)
-    return (int(ns) + dt_ns // 2) // dt_ns
 
 
 class SampleTimeCheck:

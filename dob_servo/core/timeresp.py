@@ -47,7 +47,7 @@ def _realisation(model: Any) -> Matrices:
         raise ModelError(f'{tf.name}: cannot simulate an improper transfer function')
     a, b, c, d = signal.tf2ss(tf.num, tf.den)
     if a.size:
-        _, (scale, perm) = linalg.matrix_balance(a, permute=False, separate=True)
+        _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
         a = (a / scale[:, None]) * scale[None, :]
         b = b / scale[:, None]
         c = c * scale[None, :]

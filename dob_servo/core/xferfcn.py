@@ -327,16 +327,6 @@ class TransferFunction:
         return TransferFunction(poly_mul(self.num, other.den), poly_mul(self.den, other.num),
                                 strict=False)
 
-    def feedback(self, other: Any = 1.0, sign: int = -1) -> 'TransferFunction':
-        """
-        Close a loop around `self` with `other` in the feedback path.
-
-        Returns ``G / (1 - sign G H)`` as ``Ng Dh / (Dg Dh - sign Ng Nh)``.
-        """
-        h = TransferFunction.of(other)
-        den = poly_sub(poly_mul(self.den, h.den), sign * poly_mul(self.num, h.num))
-        return TransferFunction(poly_mul(self.num, h.den), den, strict=False)
-
     def inverse_times(self, other: 'TransferFunction') -> 'TransferFunction':
         """Return ``other / self`` (for example Q * Pn^-1), checked for properness."""
         return TransferFunction(np.polymul(other.num, self.den),

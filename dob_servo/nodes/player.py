@@ -126,7 +126,7 @@ class PlayerNode(Node):
         self.sync = values['sync_to_clock']
         lookahead = values['sync_lookahead']
         depth = values['queue_depth']
-        self.set_parameters_callback = self.add_on_set_parameters_callback(self._on_set)
+        self.add_on_set_parameters_callback(self._on_set)
         if not path:
             raise BagError('parameter bag (bag directory) is required')
         if not self.rate > 0.0:
