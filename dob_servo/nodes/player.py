@@ -55,8 +55,6 @@ from rosgraph_msgs.msg import Clock
 
 __all__ = ['main', 'parse_remaps', 'PlayerNode']
 
-_STAMP_OFFSET = 4  # a message that starts with a std_msgs/Header: stamp right after the CDR header
-
 
 def _has_header(type_name):
     try:
@@ -128,7 +126,7 @@ class PlayerNode(Node):
         self.sync = values['sync_to_clock']
         lookahead = values['sync_lookahead']
         depth = values['queue_depth']
-        self.set_parameters_callback = self.add_on_set_parameters_callback(self._on_set)
+        self.add_on_set_parameters_callback(self._on_set)
         if not path:
             raise BagError('parameter bag (bag directory) is required')
         if not self.rate > 0.0:

@@ -53,6 +53,7 @@ def plant_rows(result):
 
 
 def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None,
+                     fields=(topics.CONTROLLER_STATE_FIELDS, topics.PLANT_STATE_FIELDS),
                      **writer_options):
     """
     Write a simulated run as a bag directory.
@@ -72,13 +73,15 @@ def write_result_bag(result, path, compression='zstd', parameters=None, plant_st
     plant_stats : dict, optional
         ``{kind: statistics}``, stored as the recorder stores the realtime
         plant's statistics (:mod:`dob_servo.bag.plant_stats`); none by default.
+    fields : (sequence of str, sequence of str)
+        The names in the controller and the plant states' labels, in the
+        current layouts' order (another spelling writes a bag as older code did).
     **writer_options
         More :class:`~dob_servo.bag.writer.BagWriter` options, e.g.
         ``max_bag_size`` (bytes) or ``max_bag_duration`` (s) for a split bag.
 
     """
-    c_label = ','.join(topics.CONTROLLER_STATE_FIELDS)
-    p_label = ','.join(topics.PLANT_STATE_FIELDS)
+    c_label, p_label = (','.join(names) for names in fields)
     with BagWriter(path, compression=compression, **writer_options) as bag:
         cid = bag.add_topic(topics.CONTROLLER_STATE, topics.MULTI_ARRAY_TYPE)
         pid = bag.add_topic(topics.PLANT_STATE, topics.MULTI_ARRAY_TYPE)
