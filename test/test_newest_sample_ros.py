@@ -27,6 +27,7 @@ import ast
 import re
 
 from dob_servo.core.config import experiment_files
+from dob_servo.core.sample_alignment import MAX_CATCH_UP_STEPS
 from dob_servo.wire.topics import JOINT_STATES
 import numpy as np
 import pytest
@@ -84,7 +85,6 @@ def answer_backlog(probe, tmp_path, mode, paced=False):
 
 
 def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, tmp_path):
-    from dob_servo.nodes.controller import ControllerNode
     steps, core_steps, faults = answer_backlog(probe, tmp_path, 'realtime')
     assert np.all(np.diff(steps) > 0), f'answered out of order or twice: {steps[:20]}...'
     assert steps[-1] == BACKLOG - 1, f'the last answer is to step {steps[-1]}'
@@ -95,12 +95,12 @@ def test_realtime_answers_the_newest_joint_state_and_counts_the_skipped(probe, t
     assert counted == skipped, f'skip count {counted}, the gaps of the stamps say {skipped}'
     assert skipped > 0, 'no joint state skipped'
     # The core steps once per answered state and once per skipped one before it (y
-    # interpolated), at most MAX_CATCH_UP per gap: its filters keep their sample time.
+    # interpolated), at most MAX_CATCH_UP_STEPS per gap: its filters keep their sample time.
     gaps = np.diff(steps) - 1
-    expected = steps.size + int(np.minimum(gaps, ControllerNode.MAX_CATCH_UP).sum())
+    expected = steps.size + int(np.minimum(gaps, MAX_CATCH_UP_STEPS).sum())
     assert core_steps == expected, \
         (f'the core ran {core_steps} steps; {steps.size} answered and '
-         f'{int(gaps.sum())} skipped (at most {ControllerNode.MAX_CATCH_UP} a gap) give '
+         f'{int(gaps.sum())} skipped (at most {MAX_CATCH_UP_STEPS} a gap) give '
          f'{expected}')
 
 

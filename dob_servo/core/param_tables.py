@@ -32,13 +32,15 @@ from .paper import (PAPER_DURATION, PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_
                     SERVO_DERIVATIVE_FILTER_TIME)
 from .signals import PROFILE_KINDS
 
-__all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values', 'MAX_CATCH_UP',
-           'NODE_PARAMETERS', 'Parameter', 'parameter_help', 'parameters_markdown',
-           'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS', 'RUN_MODES',
-           'SOURCE_PARAMETERS', 'table_names', 'unknown_parameters']
+__all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values',
+           'MAX_SOURCE_BURST_STEPS', 'NODE_PARAMETERS', 'Parameter', 'parameter_help',
+           'parameters_markdown', 'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS',
+           'RUN_MODES', 'SOURCE_PARAMETERS', 'table_names', 'unknown_parameters']
 
-#: Most steps a clock-triggered source publishes at once to catch up with the clock.
-MAX_CATCH_UP = 1000
+#: Most steps a signal source publishes at once: its largest look-ahead, and the
+#: longest jump of the clock or of the joint states' stamps it catches up with
+#: (a longer one starts it over from there).
+MAX_SOURCE_BURST_STEPS = 1000
 
 #: Parameters every rclpy node has (not in the tables, never unknown).
 BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
@@ -295,7 +297,7 @@ SOURCE_PARAMETERS = (
        'publish ahead of the loop: on step k, the values through step k + lookahead_steps',
        read_only=_RO),
     _p('lookahead_steps', 1, "how many steps ahead of the loop to publish (>= the plant's "
-       'clock_every)', 'steps', 1, MAX_CATCH_UP, read_only=_RO),
+       'clock_every)', 'steps', 1, MAX_SOURCE_BURST_STEPS, read_only=_RO),
     _p('trigger', 'auto', 'what marks a step: the ROS clock (use_sim_time) or the joint states',
        choices=('auto', 'clock', 'joint_states'), read_only=_RO),
 )

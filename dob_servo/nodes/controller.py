@@ -60,6 +60,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from ..core.config import controller_config_from_params
 from ..core.param_tables import CONTROLLER_PARAMETERS
+from ..core.sample_alignment import SampleAlignment
 from ..core.supervisor import HOLD
 from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
@@ -79,9 +80,6 @@ class ControllerNode(Node):
     """Servo controller: /joint_states + /servo/reference -> /servo/command."""
 
     NODE_NAME = 'controller'
-    #: Realtime: the most skipped samples stepped through before the next answered one
-    #: (11 us a step on the quiet 2-CPU host: 0.5 s of samples in 5.5 ms).
-    MAX_CATCH_UP = 500
     PARAMETERS = CONTROLLER_PARAMETERS
 
     def __init__(self):
@@ -108,24 +106,20 @@ class ControllerNode(Node):
         self.pending_config = None
         # The config the on-set callback built and validated, staged once the set succeeds.
         self.candidate_config = None
-        self.reference = 0.0
-        self.references = {}
-        self.pending_state = None
         # bad_joint_state / bad_reference: all rejections; joint_state_<kind>: each kind.
         self.faults = {'bad_joint_state': 0, 'bad_reference': 0, 'rejected_parameters': 0,
                        'non_finite': 0, 'no_applied_input': 0, 'skipped_joint_states': 0,
                        'late_reference': 0, 'supervisor_dob_off': 0, 'supervisor_hold': 0}
         self.position_limit = self.get_parameter('position_plausible_limit').value
-        # Realtime: the stamp of the last joint state answered (ns) and the step (ns).
-        self.answered_ns = None
-        self.answered_y = None
-        self.dt_ns = dt_to_ns(self.controller_config.sample_time)
+        # Which joint state is answered, with which set-point (counted in the faults).
+        self.alignment = SampleAlignment(
+            dt_to_ns(self.controller_config.sample_time), newest_only=self.realtime,
+            wait_for_reference=self.get_parameter('wait_for_reference').value,
+            counts=self.faults)
         # Set by a set of dob.enabled:=true: clear the supervisor's latch at the next step.
         self.rearm_pending = False
         self.last_u = 0.0
         self.realtime_priority = self.get_parameter('realtime_priority').value
-        # Read per step: cached here and refreshed by stage_parameters.
-        self.wait_for_reference = self.get_parameter('wait_for_reference').value
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
         self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
@@ -135,7 +129,7 @@ class ControllerNode(Node):
         self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
                                                 SERVO_QOS)
         if self.realtime:
-            poll_subscription(self.ref_sub)  # drained at each step (reference_for)
+            poll_subscription(self.ref_sub)  # drained at each step (drain_references)
         # Lockstep: a plant that does not wait for the commands (mode realtime on the
         # plant alone) stops the node (exit 2), from the joint states' source times.
         self.lockstep_check = None if self.realtime else LockstepCheck(
@@ -197,7 +191,7 @@ class ControllerNode(Node):
         """After acceptance: stage the validated config; it takes effect at the next step."""
         for p in parameters:
             if p.name == 'wait_for_reference':
-                self.wait_for_reference = p.value
+                self.alignment.wait_for_reference = p.value
             if p.name == 'dob.enabled' and p.value is True:
                 self.rearm_pending = True
         if self.candidate_config is not None:
@@ -217,25 +211,13 @@ class ControllerNode(Node):
         self.reference_check.observe(ns)
         return ns, r
 
-    def store_reference(self, ns, r):
-        """Keep the set-point of a step until its joint state comes (at most 1000)."""
-        self.references[ns] = r
-        if len(self.references) > 1000:
-            self.references.pop(next(iter(self.references)))
-
     def on_reference(self, msg):
-        """Lockstep: store the set-point r of a step, or answer the joint state waiting for it."""
+        """Take the set-point r of a step; lockstep: answer the joint state waiting for it."""
         entry = self.read_reference(msg)
-        if entry is None:
-            return
-        ns, r = entry
-        self.reference = r
-        if self.pending_state is not None and self.pending_state[0] == ns:
-            _, y, applied, stamp = self.pending_state
-            self.pending_state = None
-            self.step(ns, stamp, y, r, applied)
-        else:
-            self.store_reference(ns, r)
+        if entry is not None:
+            sample = self.alignment.reference_arrived(*entry)
+            if sample is not None:
+                self.step(sample)
 
     def on_lockstep_joint_state(self, msg, info):
         """Lockstep, over DDS: check the plant waited for the last command, then step."""
@@ -250,16 +232,16 @@ class ControllerNode(Node):
         self.cmd_pub.publish(joint_state(self.joint, ns, effort=[u]))
 
     def on_joint_state(self, msg):
-        """Run one controller step for this measurement."""
+        """Answer this measurement (``core.sample_alignment``): one controller step or more."""
         if self.realtime_priority:
             self.enter_realtime()
         if self.silent_writer is not None:
             self.silent_writer.received()
             self.silent_writer = None
         ns = stamp_to_ns(msg.header.stamp)
-        skipped = self.count_skipped(ns) if self.realtime else 0
         y, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
+            self.alignment.rejected(ns)
             self.count_rejection('joint_state', kind)
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
@@ -269,43 +251,17 @@ class ControllerNode(Node):
         # The command applied over the last step (None: no finite effort[0]).
         applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.realtime:
-            r = self.reference_for(ns)
-            if self.answered_y is None and self.controller.steps == 0:
-                # Started on a servo away from 0 (e.g. restarted): no step from 0 in y.
-                self.controller.settle_at(y)
-            elif skipped and self.answered_y is not None:
-                self.catch_up(skipped, r, y, applied)
-            self.answered_y = y
-            self.step(ns, msg.header.stamp, y, r, applied)
-            return
-        if self.wait_for_reference:
-            if ns in self.references:
-                self.step(ns, msg.header.stamp, y, self.references.pop(ns), applied)
-            else:
-                if self.pending_state is not None:
-                    # The reference of the previous state never came: use the last one.
-                    old_ns, old_y, old_applied, old_stamp = self.pending_state
-                    self.step(old_ns, old_stamp, old_y, self.reference, old_applied)
-                self.pending_state = (ns, y, applied, msg.header.stamp)
-            return
-        self.step(ns, msg.header.stamp, y, self.reference, applied)
+            self.drain_references()
+        for sample in self.alignment.accepted(ns, y, applied):
+            self.catch_up(sample)
+            self.step(sample)
 
-    def count_skipped(self, ns):
-        """
-        Realtime: count the joint states between the last one answered and `ns` (skipped).
-
-        Returns
-        -------
-        int
-            How many were skipped since the last one answered.
-
-        """
-        skipped = 0
-        if self.answered_ns is not None and ns > self.answered_ns:
-            skipped = (ns - self.answered_ns) // self.dt_ns - 1
-            self.faults['skipped_joint_states'] += skipped
-        self.answered_ns = ns
-        return skipped
+    def drain_references(self):
+        """Realtime: store the set-points queued on the reference reader, without waiting."""
+        for msg in take_messages(self.ref_sub):
+            entry = self.read_reference(msg)
+            if entry is not None:
+                self.alignment.store_reference(*entry)
 
     def apply_staged(self):
         """Apply the parameter change accepted since the last step, if any (bumpless, once)."""
@@ -313,41 +269,17 @@ class ControllerNode(Node):
             self.controller.reconfigure(self.pending_config, checked=True)
             self.pending_config = None
 
-    def catch_up(self, skipped, r, y, applied):
+    def catch_up(self, sample):
         """
-        Realtime: step the core through the samples skipped before this one.
+        Realtime: bring the core to the sample before `sample` (``SampleAlignment.catch_up``).
 
-        Every one of them, on its own sample, up to ``MAX_CATCH_UP`` (a longer
-        stall: its last ``MAX_CATCH_UP``, ``ServoController.step_skipped``). A
-        supervisor trip among them is logged and counted as at any step.
+        Staged parameters apply first. A supervisor trip among the skipped
+        samples is logged and counted as at any step.
         """
         self.apply_staged()
-        trip = self.controller.step_skipped(skipped, r, self.answered_y, y, applied,
-                                            max_steps=self.MAX_CATCH_UP)
+        trip = self.alignment.catch_up(self.controller, sample)
         if trip:
             self.count_trip(trip)
-
-    def reference_for(self, ns):
-        """
-        Realtime: return the set-point for the joint state stamped `ns`, without waiting.
-
-        The reference queue is drained first. The reference stamped `ns` if it
-        has arrived, else the newest one stamped before it (counted as
-        ``late_reference``), else the last one used; references due by `ns` are
-        dropped.
-        """
-        for msg in take_messages(self.ref_sub):
-            entry = self.read_reference(msg)
-            if entry is not None:
-                self.store_reference(*entry)
-        due = [stamp for stamp in self.references if stamp <= ns]
-        if ns not in self.references:
-            self.faults['late_reference'] += 1
-        if due:
-            self.reference = self.references[max(due)]
-            for stamp in due:
-                del self.references[stamp]
-        return self.reference
 
     def count_rejection(self, what, kind):
         """Count a rejected `what` (joint_state, reference) in bad_<what> and <what>_<kind>."""
@@ -368,14 +300,16 @@ class ControllerNode(Node):
         policy = realtime_scheduling(priority)
         self.get_logger().info(f'executor thread: {policy}; {middleware_scheduling()}')
 
-    def step(self, ns, stamp, y, r, applied=None):
+    def step(self, sample):
         """
-        Apply staged parameters, step the core controller, publish.
+        Apply staged parameters, step the core controller for `sample`, publish.
 
-        `applied` is the joint state's ``effort[0]`` (V), None if it has no
-        finite one. The ``applied`` DOB estimates from it; without it, from its
-        own last command (counted as ``no_applied_input``).
+        `sample` is a ``core.sample_alignment.AlignedSample``. Its ``applied``
+        is the joint state's ``effort[0]`` (V), None if it has no finite one.
+        The ``applied`` DOB estimates from it; without it, from its own last
+        command (counted as ``no_applied_input``).
         """
+        ns, applied = sample.ns, sample.applied
         self.apply_staged()
         if self.rearm_pending:
             self.rearm_pending = False
@@ -387,7 +321,7 @@ class ControllerNode(Node):
             self.faults['no_applied_input'] += 1
             self.get_logger().warn('joint state without a finite effort[0]: the DOB estimates '
                                    'from its own last command', throttle_duration_sec=1.0)
-        out = self.controller.step(r, y, applied)
+        out = self.controller.step(sample.r, sample.y, applied)
         if self.controller.trip:
             self.count_trip(self.controller.trip)
         if not math.isfinite(out.u):

@@ -57,7 +57,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import profile_spec
 from ..core.errors import DobServoError
-from ..core.param_tables import MAX_CATCH_UP, SOURCE_PARAMETERS
+from ..core.param_tables import MAX_SOURCE_BURST_STEPS, SOURCE_PARAMETERS
 from ..core.signals import make_profile
 from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
@@ -198,7 +198,7 @@ class SignalSourceNode(Node):
         ns = stamp_to_ns(msg.header.stamp)
         self.sample_check.observe(ns)
         if ns + self.dt_ns < self.next_ns - self.lead_ns or \
-                ns - self.next_ns > MAX_CATCH_UP * self.dt_ns:
+                ns - self.next_ns > MAX_SOURCE_BURST_STEPS * self.dt_ns:
             self.next_ns = ns  # a new run (time went back) or a far jump ahead
         self.publish_through(ns + self.lead_ns)
 
@@ -212,7 +212,7 @@ class SignalSourceNode(Node):
         backwards (a new run) starts over from there.
         """
         ns = self.get_clock().now().nanoseconds
-        if jump.delta.nanoseconds < 0 or ns - self.next_ns > MAX_CATCH_UP * self.dt_ns:
+        if jump.delta.nanoseconds < 0 or ns - self.next_ns > MAX_SOURCE_BURST_STEPS * self.dt_ns:
             self.next_ns = ns
         self.publish_through(ns + self.lead_ns)
 
