@@ -69,6 +69,7 @@ from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
 from ..runtime.node import run_node
+from ..runtime.ports import Ports
 from ..runtime.realtime import middleware_scheduling, realtime_scheduling
 from ..wire.topics import CLOCK, COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 from ..wire.topics import JOINT_STATES, REFERENCE
@@ -122,22 +123,25 @@ class ControllerNode(Node):
         self.realtime_priority = self.get_parameter('realtime_priority').value
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
-        self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
-        self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
+        # Inputs and outputs by topic (the composed servo wires them in the process).
+        self.ports = Ports(self)
+        self.cmd_pub = self.ports.publisher(JointState, COMMAND, SERVO_QOS)
+        self.state_pub = self.ports.publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
         self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,),
                                               shared=(CLOCK, JOINT_STATES))
-        self.ref_sub = self.create_subscription(JointState, REFERENCE, self.on_reference,
-                                                SERVO_QOS)
+        self.reference_input = self.ports.subscribe(JointState, REFERENCE, self.on_reference,
+                                                    SERVO_QOS)
         if self.realtime:
-            poll_subscription(self.ref_sub)  # drained at each step (drain_references)
+            # Drained at each step (drain_references).
+            poll_subscription(self.reference_input.subscription)
         # Lockstep: a plant that does not wait for the commands (mode realtime on the
         # plant alone) stops the node (exit 2), from the joint states' source times.
         self.lockstep_check = None if self.realtime else LockstepCheck(
             self.NODE_NAME, self.controller_config.sample_time)
-        self.js_sub = self.create_subscription(
+        self.ports.subscribe(
             JointState, JOINT_STATES,
             self.on_joint_state if self.realtime else self.on_lockstep_joint_state,
-            control_path_qos(mode))
+            control_path_qos(mode), take=self.on_joint_state)
         self.silent_writer = SilentWriterCheck(self, JOINT_STATES)
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
         # One layout for every controller state message (built once, not per step).
@@ -258,7 +262,7 @@ class ControllerNode(Node):
 
     def drain_references(self):
         """Realtime: store the set-points queued on the reference reader, without waiting."""
-        for msg in take_messages(self.ref_sub):
+        for msg in take_messages(self.reference_input.subscription):
             entry = self.read_reference(msg)
             if entry is not None:
                 self.alignment.store_reference(*entry)
@@ -286,6 +290,15 @@ class ControllerNode(Node):
         self.faults[f'bad_{what}'] += 1
         key = f'{what}_{kind}'
         self.faults[key] = self.faults.get(key, 0) + 1
+
+    def leave_thread_scheduling(self):
+        """
+        Never raise the executor thread (``realtime_priority`` unapplied).
+
+        For a controller that shares its executor thread with a node that sets
+        its scheduling (the composed realtime plant, above the controller's).
+        """
+        self.realtime_priority = 0
 
     def enter_realtime(self):
         """

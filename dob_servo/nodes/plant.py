@@ -66,6 +66,7 @@ from ..runtime.host_probe import HostSelfCheck, PLANT_STATS_QOS
 from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
 from ..runtime.messages import ns_to_stamp, SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
+from ..runtime.ports import Ports
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import CLOCK, COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE
@@ -128,16 +129,23 @@ class PlantNode(Node):
         self.state_layout = MultiArrayLayout(dim=[MultiArrayDimension(
             label=','.join(PLANT_STATE_FIELDS), size=size, stride=size)])
 
+        realtime = self.mode == 'realtime'
+        # Inputs and outputs by topic (the composed servo wires them in the process).
+        self.ports = Ports(self)
         self.clock_pub = self.create_publisher(Clock, CLOCK, SERVO_QOS)
-        self.js_pub = self.create_publisher(JointState, JOINT_STATES, JOINT_STATES_QOS)
+        self.js_pub = self.ports.publisher(JointState, JOINT_STATES, JOINT_STATES_QOS,
+                                           from_other_thread=realtime)
         self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
         # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
         # the newest command only (keep-last 1), every disturbance (each waits for its step).
-        realtime = self.mode == 'realtime'
-        self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command,
-                                                control_path_qos(self.mode), raw=realtime)
-        self.dist_sub = self.create_subscription(JointState, DISTURBANCE, self.on_disturbance,
-                                                 SERVO_QOS, raw=realtime)
+        self.cmd_sub = self.ports.subscribe(
+            JointState, COMMAND, self.on_command, control_path_qos(self.mode), raw=realtime,
+            take=self.hold_command_message if realtime else None,
+            on_local=self._read_locally).subscription
+        self.dist_sub = self.ports.subscribe(
+            JointState, DISTURBANCE, self.on_disturbance, SERVO_QOS, raw=realtime,
+            take=self.queue_disturbance_message if realtime else None,
+            on_local=self._read_locally).subscription
         self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None
         #: Publishers whose readers must have every sample before the process exits
         #: (the composed servo adds the other nodes' ones).
@@ -264,6 +272,31 @@ class PlantNode(Node):
             return
         self.disturbances[ns] = d
         self.try_advance()
+
+    def hold_command_message(self, msg):
+        """Realtime, in the process: hold the command of `msg` for the stepping thread."""
+        entry = self.read_input(msg, 'bad_command')
+        if entry is not None:
+            self.stepper.hold_command(entry[0], entry[1], time.monotonic_ns())
+
+    def queue_disturbance_message(self, msg):
+        """Realtime, in the process: queue the disturbance of `msg` for its step."""
+        entry = self.read_input(msg, 'bad_disturbance')
+        if entry is not None:
+            self.stepper.add_disturbance(*entry)
+
+    def _read_locally(self, port):
+        """Read `port`'s stand-in: the composed servo serves its topic in the process."""
+        if port.topic == COMMAND:
+            self.cmd_sub = port.subscription
+        else:
+            self.dist_sub = port.subscription
+        if self.stepper is not None:
+            self.stepper.command_sub, self.stepper.disturbance_sub = self.cmd_sub, self.dist_sub
+
+    def flush_at_exit(self, publishers):
+        """At the end of the run, wait for the readers of `publishers` too (the composed servo)."""
+        self.exit_publishers.extend(publishers)
 
     # -- stepping -----------------------------------------------------------
     def try_advance(self):

@@ -37,7 +37,6 @@ path but its own.
 """
 
 from collections import deque
-import time
 
 from .controller import ControllerNode
 from .disturbance import DisturbanceNode
@@ -45,9 +44,9 @@ from .plant import PlantNode
 from .reference import ReferenceNode
 from ..core.errors import ConfigError
 from ..runtime.node import run_node
+from ..wire.topics import COMMAND, DISTURBANCE, JOINT_STATES, REFERENCE
 
-__all__ = ['compose', 'DELIVERY_BATCH', 'IntraProcess', 'IntraProcessPublisher',
-           'LocalSubscription', 'main', 'Servo']
+__all__ = ['compose', 'DELIVERY_BATCH', 'IntraProcess', 'main', 'Servo']
 
 #: In-process deliveries per executor wake-up: a lockstep run yields to the
 #: executor between batches, so parameter services and timers are served meanwhile.
@@ -112,86 +111,20 @@ class IntraProcess:
             self.delivering = False
 
 
-class IntraProcessPublisher:
+def _wire(intra, publisher, topic, readers):
     """
-    A publisher that also hands each message to in-process subscribers directly.
+    Deliver `publisher`'s `topic` to each of `readers` by direct call, not over DDS.
 
-    It stands in for the node's publisher: ``publish`` sends over DDS and
-    then delivers; ``get_subscription_count`` counts the in-process
-    subscriptions too (as rclcpp's does); the rest is the publisher's.
-
-    Parameters
-    ----------
-    publisher : rclpy.publisher.Publisher
-        The node's DDS publisher.
-    post : callable
-        ``IntraProcess.post`` or ``post_newest``.
-    callbacks : tuple of callable
-        The in-process subscribers' callbacks.
-    local_subscriptions : int
-        How many DDS subscriptions of the topic in the process these replace.
-
+    The readers' DDS subscriptions of the topic are destroyed; the messages
+    still go out over DDS for any other reader. A node without a port of
+    the topic raises ``UnknownPortError``.
     """
-
-    def __init__(self, publisher, post, callbacks, local_subscriptions):
-        self.publisher = publisher
-        self.post = post
-        self.callbacks = tuple(callbacks)
-        self.local_subscriptions = local_subscriptions
-
-    def publish(self, msg):
-        """Publish `msg` over DDS, then deliver it in the process."""
-        self.publisher.publish(msg)
-        self.post(self.callbacks, msg)
-
-    def get_subscription_count(self):
-        """Return the DDS subscriptions plus the in-process ones."""
-        return self.publisher.get_subscription_count() + self.local_subscriptions
-
-    def __getattr__(self, name):
-        return getattr(self.publisher, name)
-
-
-class LocalSubscription:
-    """
-    What stands in for a DDS subscription served in the process.
-
-    It has its one publisher (the composed node's) and never a message from
-    the middleware: :func:`~dob_servo.runtime.executor.take_messages` takes
-    nothing from it.
-    """
-
-    raw = True
-    msg_type = None
-
-    def __init__(self, topic_name):
-        self.topic_name = topic_name
-        self.handle = self
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def take_message(self, msg_type, raw):
-        """Return None: the messages come by direct call."""
-        return None
-
-    def get_publisher_count(self):
-        """Return 1: the publisher in the process."""
-        return 1
-
-
-def _replace_subscription(node, attribute):
-    """Destroy the DDS subscription `node.<attribute>` (if any); return how many (0 or 1)."""
-    subscription = getattr(node, attribute)
-    if subscription is None:
-        return 0
-    topic = subscription.topic_name
-    node.destroy_subscription(subscription)
-    setattr(node, attribute, LocalSubscription(topic))
-    return 1
+    output = publisher.ports.output_port(topic)
+    takes = [reader.ports.input_port(topic).take for reader in readers]
+    replaced = sum(reader.ports.serve_locally(topic) for reader in readers)
+    # A message published in another thread waits as the newest one for the executor.
+    post = intra.post_newest if output.from_other_thread else intra.post
+    output.connect(takes, post, replaced)
 
 
 def compose(plant, controller, reference, disturbance):
@@ -199,6 +132,8 @@ def compose(plant, controller, reference, disturbance):
     Wire the four nodes' control path by direct calls (see the module docstring).
 
     Called once, after the nodes are built and before the executor has them.
+    The nodes are wired by topic name through their ports
+    (:mod:`dob_servo.runtime.ports`).
     """
     realtime = plant.mode == 'realtime'
     if controller.realtime != realtime:
@@ -207,49 +142,18 @@ def compose(plant, controller, reference, disturbance):
             f"{'realtime' if controller.realtime else 'lockstep'}; set mode once, for both "
             "(-p mode:=... joins /**, or a params file's /** section)")
     intra = IntraProcess(controller)
-    sources = (reference, disturbance)
-    local_joint_states = _replace_subscription(controller, 'js_sub')
-    for source in sources:
-        local_joint_states += _replace_subscription(source, 'sub')
-        if source.jump_handle is not None:
-            # The plant's joint states step the sources; /clock still goes out over DDS.
-            source.jump_handle.unregister()
-            source.jump_handle = None
-    _replace_subscription(controller, 'ref_sub')
-    _replace_subscription(plant, 'cmd_sub')
-    _replace_subscription(plant, 'dist_sub')
+    # A joint state reaches the sources before the controller: the set-points they
+    # publish for it are queued ahead of the command that answers it.
+    _wire(intra, plant, JOINT_STATES, (reference, disturbance, controller))
+    _wire(intra, controller, COMMAND, (plant,))
+    _wire(intra, reference, REFERENCE, (controller,))
+    _wire(intra, disturbance, DISTURBANCE, (plant,))
     if realtime:
-        stepper = plant.stepper
-        stepper.command_sub = plant.cmd_sub
-        stepper.disturbance_sub = plant.dist_sub
         # The plant already raised the shared executor thread (above the controller's).
-        controller.realtime_priority = 0
-
-        def take_command(msg):
-            entry = plant.read_input(msg, 'bad_command')
-            if entry is not None:
-                stepper.hold_command(entry[0], entry[1], time.monotonic_ns())
-
-        def take_disturbance(msg):
-            entry = plant.read_input(msg, 'bad_disturbance')
-            if entry is not None:
-                stepper.add_disturbance(*entry)
-        joint_state_post = intra.post_newest
-    else:
-        take_command, take_disturbance = plant.on_command, plant.on_disturbance
-        joint_state_post = intra.post
-    plant.js_pub = IntraProcessPublisher(
-        plant.js_pub, joint_state_post,
-        [source.on_joint_state for source in sources] + [controller.on_joint_state],
-        local_joint_states)
-    controller.cmd_pub = IntraProcessPublisher(controller.cmd_pub, intra.post,
-                                               [take_command], 1)
-    reference.pub = IntraProcessPublisher(reference.pub, intra.post,
-                                          [controller.on_reference], 1)
-    disturbance.pub = IntraProcessPublisher(disturbance.pub, intra.post, [take_disturbance], 1)
+        controller.leave_thread_scheduling()
     # The process ends with the plant's run: every node's readers get their last samples.
-    plant.exit_publishers += [controller.cmd_pub, controller.state_pub, reference.pub,
-                              disturbance.pub]
+    plant.flush_at_exit([output for node in (controller, reference, disturbance)
+                         for output in node.ports.outputs.values()])
 
 
 class Servo:

@@ -63,6 +63,7 @@ from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
+from ..runtime.ports import Ports
 from ..wire.topics import CLOCK, JOINT_STATES
 
 __all__ = ['SignalSourceNode']
@@ -98,10 +99,11 @@ class SignalSourceNode(Node):
         self.faults = {'bad_joint_state': 0, 'rejected_parameters': 0}
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
-        self.pub = self.create_publisher(JointState, self.TOPIC, SERVO_QOS)
+        # Inputs and outputs by topic (the composed servo wires them in the process).
+        self.ports = Ports(self)
+        self.pub = self.ports.publisher(JointState, self.TOPIC, SERVO_QOS)
         self.writer_guard = SingleWriterGuard(self, (self.TOPIC,), shared=(CLOCK, JOINT_STATES))
         self.trigger = self._trigger()
-        self.sub = None
         self.jump_handle = None
         if self.trigger == 'clock':
             every_change = JumpThreshold(min_forward=Duration(nanoseconds=1),
@@ -109,9 +111,11 @@ class SignalSourceNode(Node):
                                          on_clock_change=False)
             self.jump_handle = self.get_clock().create_jump_callback(
                 every_change, post_callback=self.on_clock_jump)
+            # Joint states delivered in the process step it instead of the clock.
+            self.ports.add_input(JOINT_STATES, self.on_joint_state,
+                                 on_local=self._stop_clock_trigger)
         else:
-            self.sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
-                                                SERVO_QOS)
+            self.ports.subscribe(JointState, JOINT_STATES, self.on_joint_state, SERVO_QOS)
         self.get_logger().info(f'{self.TOPIC}: {self.spec} (trigger: {self.trigger})')
         self.next_ns = 0
         self.start_timer = None
@@ -125,6 +129,12 @@ class SignalSourceNode(Node):
                 clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
         else:
             self.publish_through(self.lead_ns)
+
+    def _stop_clock_trigger(self, port):
+        """Stop stepping on /clock: the joint states come in the process (`port`)."""
+        if self.jump_handle is not None:
+            self.jump_handle.unregister()
+            self.jump_handle = None
 
     def start_when_clock_matched(self):
         """Publish the start-up steps once the /clock subscription has a publisher."""
