@@ -130,12 +130,14 @@ def test_plant_config_from_merged_files(tmp_path):
           ros__parameters:
             model: {num: [2.0], den: [1.0, 3.0]}
             noise: {stddev: 0.01, seed: 4}
+            encoder: {counts_per_rev: 4096}
             duration: 2.0
         """)
     config = PlantConfig.from_params(merge_params_files([path])['plant'])
     assert (config.num, config.den) == ((2.0,), (1.0, 3.0)), f'model {config.num}/{config.den}'
-    assert (config.noise_stddev, config.noise_seed, config.duration, config.sample_time) == \
-        (0.01, 4, 2.0, 1e-3), f'plant settings {config}'
+    assert (config.noise_stddev, config.noise_seed, config.encoder_counts_per_rev,
+            config.duration, config.sample_time) == (0.01, 4, 4096, 2.0, 1e-3), \
+        f'plant settings {config}'
     assert config.steps() == 2000, f'{config.steps()} steps for 2 s at 1 ms'
 
 

@@ -169,3 +169,36 @@ def test_measurement_noise_zero_and_bad_settings():
     for stddev in (-0.1, math.nan, math.inf):
         with pytest.raises(ConfigError, match='standard deviation'):
             MeasurementNoise(stddev)
+
+
+@pytest.mark.parametrize('stddev', [0.0, 1e-4])
+def test_encoder_rounds_to_the_nearest_count(stddev):
+    """4096 counts: y = q round((y_true + zeta) / q), q = 2 pi / 4096; 0 counts: y_true + zeta."""
+    counts = 4096
+    quantum = 2.0 * math.pi / counts
+    encoder = MeasurementNoise(stddev, seed=3, counts_per_rev=counts)
+    plain = MeasurementNoise(stddev, seed=3)
+    positions = np.linspace(-7.0, 7.0, 20001)
+    measured = np.array([encoder.measure(y, k) for k, y in enumerate(positions)])
+    unrounded = np.array([plain.measure(y, k) for k, y in enumerate(positions)])
+    np.testing.assert_array_equal(
+        unrounded, positions + np.array([plain.sample(k) for k in range(positions.size)]),
+        err_msg='without an encoder the measurement is y_true + zeta, bit for bit')
+    counts_seen = measured / quantum
+    np.testing.assert_allclose(counts_seen, np.round(counts_seen), rtol=0, atol=1e-9,
+                               err_msg='measured positions are not whole counts')
+    np.testing.assert_allclose(counts_seen, np.round(unrounded / quantum), rtol=0, atol=1e-9,
+                               err_msg='not the nearest count to y_true + zeta')
+    error = measured - unrounded
+    assert np.max(np.abs(error)) <= quantum / 2.0 * (1.0 + 1e-12), \
+        f'rounding error {np.max(np.abs(error))} rad beyond q/2 = {quantum / 2.0} rad'
+    # Over a uniform sweep the rounding error is uniform on +-q/2: std q / sqrt(12), to 2 %.
+    np.testing.assert_allclose(np.std(error), quantum / math.sqrt(12.0), rtol=0.02,
+                               err_msg='rounding error is not uniform over one count')
+
+
+def test_encoder_counts_must_be_a_whole_number():
+    """counts_per_rev is an integer >= 0; anything else is a ConfigError naming it."""
+    for counts in (-1, 1.5, True, math.nan):
+        with pytest.raises(ConfigError, match='counts_per_rev'):
+            MeasurementNoise(0.0, counts_per_rev=counts)

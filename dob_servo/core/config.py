@@ -34,6 +34,7 @@ from .paper import (PAPER_CONTROLLERS, PAPER_DURATION, PAPER_EXPERIMENTS, PAPER_
                     PAPER_PLANT_NUM, PAPER_SAMPLE_TIME)
 from .param_tables import (config_values, CONTROLLER_PARAMETERS, NODE_PARAMETERS,
                            PLANT_PARAMETERS, SOURCE_PARAMETERS, unknown_parameters)
+from .plant import MeasurementNoise
 from .xferfcn import TransferFunction
 
 __all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
@@ -257,6 +258,9 @@ class PlantConfig:
     noise_stddev : float
         Measurement noise zeta (rad), 0 for none.
     noise_seed : int
+    encoder_counts_per_rev : int
+        The position is quantised to 2 pi / this (rad) after the noise; 0 for none
+        (:class:`~dob_servo.core.plant.MeasurementNoise`).
     duration : float
         Run length (s); 0 = no end.
     input_limit : float
@@ -275,6 +279,7 @@ class PlantConfig:
     initial_state: Tuple[float, ...] = ()
     noise_stddev: float = 0.0
     noise_seed: int = 0
+    encoder_counts_per_rev: int = 0
     duration: float = PAPER_DURATION
     input_limit: float = math.inf
     command_plausible_limit: float = 1e4
@@ -289,7 +294,7 @@ class PlantConfig:
 
     def validate(self) -> 'PlantConfig':
         """
-        Check the model and the run length.
+        Check the model, the sensor and the run length.
 
         Raises
         ------
@@ -298,6 +303,7 @@ class PlantConfig:
 
         """
         self.model()
+        MeasurementNoise(self.noise_stddev, self.noise_seed, self.encoder_counts_per_rev)
         if not (self.duration >= 0.0 and math.isfinite(self.duration)):
             raise ConfigError(f'plant duration must be >= 0 and finite, got {self.duration}')
         if not self.input_limit > 0.0:
@@ -316,8 +322,8 @@ class PlantConfig:
         """Build a validated config from plant node parameters (missing ones: defaults)."""
         values = config_values(PLANT_PARAMETERS, params)
         scalars = {'sample_time': float, 'substeps': int, 'noise_stddev': float,
-                   'noise_seed': int, 'duration': float, 'input_limit': float,
-                   'command_plausible_limit': float}
+                   'noise_seed': int, 'encoder_counts_per_rev': int, 'duration': float,
+                   'input_limit': float, 'command_plausible_limit': float}
         for name, kind in scalars.items():
             if name in values:
                 values[name] = kind(values[name])

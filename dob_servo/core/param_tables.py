@@ -150,6 +150,10 @@ PLANT_PARAMETERS = (
        read_only=_RO, field='noise_stddev'),
     _p('noise.seed', 0, 'measurement noise seed', '', 0, _MAX_INT32, read_only=_RO,
        field='noise_seed'),
+    _p('encoder.counts_per_rev', 0, 'encoder resolution: the measured position (noise '
+       'included) is rounded to the nearest count of 2 pi / counts_per_rev (4096: 1.534 mrad; '
+       '0 = no quantisation)', 'counts/rev', 0, _MAX_INT32, read_only=_RO,
+       field='encoder_counts_per_rev'),
     _p('mode', 'lockstep', 'run mode: stepped by the controller, or on wall time',
        choices=RUN_MODES, read_only=_RO),
     _p('duration', PAPER_DURATION, 'run length, then the node exits (0 = no end)', 's', 0.0,

@@ -21,6 +21,7 @@ to sample the state inside a step).
 """
 
 import math
+import numbers
 from typing import Any, Optional
 
 import numpy as np
@@ -107,33 +108,45 @@ class Plant:
 
 class MeasurementNoise:
     """
-    Seeded Gaussian measurement noise zeta added to the plant output.
+    The position sensor: seeded Gaussian noise zeta, then an encoder's quantisation.
 
-    Sample k of the noise depends only on (seed, k), so a node and the offline
-    simulator draw the same values whatever order they ask in.
+    The measured position is ``y_true + zeta_k``, rounded to the nearest whole
+    count of ``q = 2 pi / counts_per_rev`` rad when `counts_per_rev` > 0 (a
+    mid-tread quantiser: the error is within +-q/2). Sample k of the noise
+    depends only on (seed, k), so a node and the offline simulator draw the
+    same values whatever order they ask in.
 
     Parameters
     ----------
     stddev : float
-        Standard deviation (rad), >= 0; 0 disables the noise.
+        Standard deviation of zeta (rad), >= 0; 0 disables the noise.
     seed : int
         Seed of the generator.
+    counts_per_rev : int
+        Encoder counts per revolution, >= 0; 0 disables the quantisation.
 
     """
 
     BLOCK = 4096
 
-    def __init__(self, stddev: float = 0.0, seed: int = 0) -> None:
+    def __init__(self, stddev: float = 0.0, seed: int = 0, counts_per_rev: int = 0) -> None:
         stddev = float(stddev)
         if not (stddev >= 0.0 and math.isfinite(stddev)):
             raise ConfigError(f'noise standard deviation must be >= 0 and finite, got {stddev!r}')
+        counts: Any = counts_per_rev
+        if (isinstance(counts, bool) or not isinstance(counts, numbers.Real)
+                or not float(counts).is_integer() or counts < 0):
+            raise ConfigError(f'encoder counts_per_rev must be an integer >= 0, got {counts!r}')
         self.stddev = stddev
         self.seed = int(seed)
+        self.counts_per_rev = int(counts_per_rev)
+        #: One count (rad); 0 without quantisation.
+        self.quantum = 2.0 * math.pi / self.counts_per_rev if self.counts_per_rev else 0.0
         self._block_index: Optional[int] = None
         self._block: Any = None
 
     def sample(self, k: int) -> float:
-        """Return the noise of sample `k` (rad)."""
+        """Return the noise zeta of sample `k` (rad)."""
         if self.stddev == 0.0:
             return 0.0
         block_index, offset = divmod(int(k), self.BLOCK)
@@ -142,3 +155,10 @@ class MeasurementNoise:
             self._block = rng.standard_normal(self.BLOCK)
             self._block_index = block_index
         return self.stddev * float(self._block[offset])
+
+    def measure(self, y_true: float, k: int) -> float:
+        """Return the measured position of sample `k` for the true one `y_true` (rad)."""
+        y = y_true + self.sample(k)
+        if not self.quantum:
+            return y
+        return self.quantum * math.floor(y / self.quantum + 0.5)

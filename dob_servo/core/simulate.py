@@ -102,7 +102,8 @@ class ClosedLoop:
         self.dt = plant_config.sample_time
         self.plant = Plant(plant_config.model(), self.dt, plant_config.substeps,
                            plant_config.initial_state or None)
-        self.noise = MeasurementNoise(plant_config.noise_stddev, plant_config.noise_seed)
+        self.noise = MeasurementNoise(plant_config.noise_stddev, plant_config.noise_seed,
+                                      plant_config.encoder_counts_per_rev)
         self.controller = ServoController(experiment.controller, check_stability=False)
         self.delay = CommandDelay(experiment.delay_steps, experiment.random_delay,
                                   experiment.delay_seed)
@@ -120,7 +121,7 @@ class ClosedLoop:
         k = self.k
         t = step_time(k, self.dt)
         y_true = self.plant.position()
-        y = y_true + self.noise.sample(k)
+        y = self.noise.measure(y_true, k)
         r = self.reference(t)
         d = self.disturbance(t)
         out = self.controller.step(r, y, self.applied())

@@ -101,7 +101,8 @@ class PlantNode(Node):
         self.delay = CommandDelay(command_delay) if command_delay else None
         self.plant = Plant(self.config.model(), self.config.sample_time, self.config.substeps,
                            self.config.initial_state or None)
-        self.noise = MeasurementNoise(self.config.noise_stddev, self.config.noise_seed)
+        self.noise = MeasurementNoise(self.config.noise_stddev, self.config.noise_seed,
+                                      self.config.encoder_counts_per_rev)
         self.dt_ns = dt_to_ns(self.config.sample_time)
         # Lockstep: the disturbance node publishes one sample per step, on its own grid.
         self.disturbance_check = SampleTimeCheck(
@@ -318,7 +319,7 @@ class PlantNode(Node):
 
         """
         y_true = self.plant.position()
-        y_measured = y_true + self.noise.sample(self.k)
+        y_measured = self.noise.measure(y_true, self.k)
         velocity = self.plant.velocity()
         t = self.k * self.dt_ns / 1e9
         clipped = saturate(u, self.input_limit)
@@ -347,7 +348,7 @@ class PlantNode(Node):
         stepping thread takes the bursts of early samples it causes, cheaply).
         """
         ns = self.k * self.dt_ns
-        y = self.plant.position() + self.noise.sample(self.k)
+        y = self.noise.measure(self.plant.position(), self.k)
         self.js_pub.publish(joint_state(self.joint, ns, [y], [self.plant.velocity()],
                                         [self.last_command]))
         if self.k % self.clock_every == 0:
