@@ -376,7 +376,7 @@ def test_the_path_across_gaps_is_not_judged_for_growth(monkeypatch):
     assert not tripped, f'restarts with gaps tripped the supervisor: {tripped}'
     observe = Supervisor.observe
     monkeypatch.setattr(Supervisor, 'observe',
-                        lambda self, *args, measured=True: observe(self, *args))
+                        lambda self, *args, measured=True, **kw: observe(self, *args, **kw))
     judged = [case for case in grid if restart_with_gap_runs(*case)]
     assert judged, 'judged on every step, no restart of the grid trips: it tests nothing'
 

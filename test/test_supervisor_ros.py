@@ -47,16 +47,21 @@ def assert_equal_to(states, result, what):
         assert worst <= TOL, f'{what}: {name} differs from the offline simulator by {worst:.3e}'
 
 
-def test_lockstep_command_delay_equals_the_simulator(probe, tmp_path):
-    """command_delay 2 with the applied DOB = simulate(delay_steps=2), to 1e-9."""
-    loop = Loop(probe, tmp_path, 'sine_disturbance', 'pid_dob', overrides={
-        'plant': {'duration': 1.0, 'command_delay': 2}, 'controller': {'dob.input': 'applied'}})
+def run_lockstep(probe, tmp_path, overrides):
+    """Run the sine-disturbance loop with `overrides`; return (states, its experiment)."""
+    loop = Loop(probe, tmp_path, 'sine_disturbance', 'pid_dob', overrides=overrides)
     try:
         states = loop.run()
     finally:
         loop.stop()
         loop.close()
-    experiment = loop.experiment()
+    return states, loop.experiment()
+
+
+def test_lockstep_command_delay_equals_the_simulator(probe, tmp_path):
+    """command_delay 2 with the applied DOB = simulate(delay_steps=2), to 1e-9."""
+    states, experiment = run_lockstep(probe, tmp_path, {
+        'plant': {'duration': 1.0, 'command_delay': 2}, 'controller': {'dob.input': 'applied'}})
     assert experiment.delay_steps == 2 and experiment.controller.dob_input == 'applied', \
         f'the params files give delay {experiment.delay_steps}, {experiment.controller.dob_input}'
     result = simulate(experiment)
@@ -65,6 +70,21 @@ def test_lockstep_command_delay_equals_the_simulator(probe, tmp_path):
     undelayed = simulate(experiment.__class__(**{**experiment.__dict__, 'delay_steps': 0}))
     assert np.max(np.abs(undelayed.u - states[:, FIELD['u']])) > 1e-3, \
         'the delayed run equals the undelayed one: the plant did not delay'
+
+
+def test_lockstep_noise_and_encoder_equal_the_simulator(probe, tmp_path):
+    """The plant node quantises as the core does: noise 1e-4 rad, 4096 counts = simulate."""
+    states, experiment = run_lockstep(probe, tmp_path, {
+        'plant': {'duration': 1.0, 'noise.stddev': 1e-4, 'noise.seed': 3,
+                  'encoder.counts_per_rev': 4096}})
+    assert (experiment.plant.noise_stddev, experiment.plant.encoder_counts_per_rev) == \
+        (1e-4, 4096), f'the params files give {experiment.plant}'
+    result = simulate(experiment)
+    assert_equal_to(states, result, 'lockstep, noise 1e-4 rad and 4096 counts')
+    counts = states[:, FIELD['y']] / (2.0 * np.pi / 4096)
+    assert np.max(np.abs(counts - np.round(counts))) < 1e-6, \
+        'the controller saw positions that are not whole encoder counts'
+    assert not np.any(states[:, FIELD['supervisor_fault']]), 'the supervisor tripped on noise'
 
 
 def test_supervisor_trips_in_lockstep_and_dob_enabled_rearms(probe, tmp_path):

@@ -37,8 +37,8 @@ from .paper import (PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN, PAPER_NOMIN
                     SERVO_DERIVATIVE_FILTER_TIME)
 from .pid import AntiWindup, Pid, PidGains
 from .qfilter import check_realizable, umeno_hori
-from .supervisor import DOB_OFF, FAULT_NAMES, HOLD, NO_FAULT, SAFE_COMMAND, Supervisor
-from .supervisor import SupervisorLimits
+from .supervisor import (delta_step_noise_gain, DOB_OFF, FAULT_NAMES, HOLD, NO_FAULT,
+                         SAFE_COMMAND, Supervisor, SupervisorLimits)
 from .timebase import step_time
 from .xferfcn import TransferFunction
 
@@ -301,7 +301,8 @@ class ServoController:
                        c.tracking_time, c.derivative_on)
         self.dob = DisturbanceObserver(c.nominal(), c.q_filter(), c.sample_time, c.dob_method,
                                        c.dob_input, c.dob_prediction_steps)
-        self.supervisor = Supervisor(c.supervisor_limits())
+        self.supervisor = Supervisor(c.supervisor_limits(),
+                                     delta_step_noise_gain(self.dob.measurement_path))
         self.trip = ''
         self._last_inputs: Optional[Tuple[float, float]] = None
         # The y measured on the sample before the last one, if the last was measured too.
@@ -345,7 +346,7 @@ class ServoController:
         self.trip = ''
         fault, reason = self.supervisor.observe(
             self.steps, step_time(self.steps, self.config.sample_time), delta, u, terms.error,
-            enabled, measured=not self._bridging)
+            enabled, measured=not self._bridging, position=y)
         if fault != NO_FAULT:
             self.trip = f'supervisor: {FAULT_NAMES[fault]}: {reason}'
             if not (math.isfinite(delta) and math.isfinite(u)):
@@ -511,6 +512,7 @@ class ServoController:
             self.dob.method = config.dob_method
             self.dob.set_filter(config.q_filter(), config.nominal(), config.dob_input,
                                 config.dob_prediction_steps)
+            self.supervisor.set_noise_gain(delta_step_noise_gain(self.dob.measurement_path))
         self.pid.set_gains(config.gains())
         self.pid.set_limits(config.u_min, config.u_max)
         self.pid.anti_windup = AntiWindup.parse(config.anti_windup)

@@ -213,6 +213,11 @@ class DisturbanceObserver:
         length = min(max(MIN_HISTORY, wanted), MAX_HISTORY)
         self._history = collections.deque(self._history, maxlen=length)
 
+    @property
+    def measurement_path(self) -> DiscreteStateSpace:
+        """Return F = [Q Pn^-1]_method, the filter of the measured position (V/rad)."""
+        return self._y_path.model
+
     def set_filter(self, q: Optional[TransferFunction] = None,
                    nominal: Optional[TransferFunction] = None,
                    dob_input: Optional[str] = None,

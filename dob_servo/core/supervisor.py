@@ -39,6 +39,33 @@ Stage 1 trips (DOB on only) on either test:
   step, 1.36x per window) is caught too.
 - **|delta| > delta_limit** (V): a last-resort bound on the correction.
 
+**The noise floor.** Q Pn^-1 differentiates y twice: white measurement noise
+of standard deviation s (rad) reaches delta_k - delta_k-1 as noise of
+standard deviation g s, with the design's noise gain
+g = ||(1 - z^-1) F||_2 of the DOB's discrete y path F = Q Pn^-1
+(:func:`delta_step_noise_gain`; 2.119e4 V/rad for the paper's design, so
+1e-4 rad gives 2.1 V per step, above the 1 V floor). A growth test on
+noise peaks trips by chance (for independent Gaussian peaks of 10 samples, 4
+windows in a row grow by 1.1x once in 1300 windows; a run has 800): before
+this floor, 1e-4 rad switched the DOB off in every paper run, as early as
+0.31 s. So the peak must also exceed the noise
+floor ``NOISE_SIGMAS`` x g x s_hat (6 standard deviations), where s_hat
+is the noise of y estimated online from its third difference
+(:class:`NoiseLevel`; minimum statistics over 8 blocks of 32 samples, so a
+loop that diverges does not raise its own floor for 256 samples). An
+encoder's rounding counts as noise while the axis moves (uniform, q /
+sqrt(12) = 0.44 mrad for 4096 counts; estimated 0.64 mrad), and its worst
+case, ||(1 - z^-1) F||_1 q / 2 = 28 V for 4096 counts, stays below the
+floor it gives (81 V). Without noise s_hat is the motion's own third
+difference (< 1e-7 rad in the paper's runs) and the floor is
+``delta_step_floor``: every trip of a noise-free run is the same step as
+before the floor. A loop that diverges by rho per step passes the noise
+floor F_n about ln(F_n / F) / ln(rho) steps after it passes
+``delta_step_floor`` F (F_n = 13.8 V at 1e-4 rad: 3 steps of delay,
+rho = 1.0676, 40 steps; 2 steps, rho = 1.0154, 172 steps; 81 V for 4096
+counts: 67 and 287 steps), and the noise it is excited by moves that either
+way (measured in ``test/test_supervisor_noise.py``).
+
 The growth tests judge measured samples only: the samples a controller could
 not answer, stepped through on a made-up path (``ServoController.step_skipped``),
 and the first difference after them are left out, since the path's kinks
@@ -52,6 +79,12 @@ on the same growth test applied to |y - r| (rad) above ``error_floor``.
 Any non-finite delta or u trips at once (DOB off and its filters restarted,
 then the hold), so no non-finite command ever leaves the controller.
 
+False alarms (``bench/bench_noise.py``, 8 s runs of the paper's three
+experiments with PID + DOB, seeds 0..9): none in 30 runs each with white
+noise of 1e-5 and 1e-4 rad, with 4096 counts, and with both; the largest
+|delta_k - delta_k-1| after the first 100 steps reached 0.85 of the floor
+in use with white noise and 0.55 with the encoder.
+
 Defaults, against the paper's three experiments with both controllers and
 both DOB structures at 0 and 1 step of delay (``bench``: the offline core):
 the largest |delta_k - delta_k-1| is 107 V, a single event (the derivative
@@ -64,20 +97,66 @@ delay; 6.4 V without the kick): the bound of 500 V is 5x that. The largest
 |u| is 386 V: the command bound of 1000 V is 2.6x that.
 """
 
+import collections
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
+from typing import Deque, Optional, Tuple
+
+import numpy as np
 
 from .errors import ConfigError
+from .lti import DiscreteStateSpace
 
-__all__ = ['DOB_OFF', 'FAULT_NAMES', 'GrowthDetector', 'HOLD', 'NO_FAULT', 'SAFE_COMMAND',
-           'Supervisor', 'SupervisorLimits']
+__all__ = ['delta_step_noise_gain', 'DOB_OFF', 'FAULT_NAMES', 'GrowthDetector', 'HOLD',
+           'NO_FAULT', 'NOISE_SIGMAS', 'NoiseLevel', 'SAFE_COMMAND', 'Supervisor',
+           'SupervisorLimits']
 
 #: Fault codes (``supervisor_fault`` of ``/servo/controller_state``).
 NO_FAULT, DOB_OFF, HOLD = 0, 1, 2
 FAULT_NAMES = {NO_FAULT: 'none', DOB_OFF: 'DOB switched off', HOLD: 'command held'}
 #: The command held in stage 2 (V).
 SAFE_COMMAND = 0.0
+#: Standard deviations of the predicted noise of delta_k - delta_k-1 that its growth
+#: must exceed (a Gaussian passes 6 sigma once in 5e8 samples).
+NOISE_SIGMAS = 6.0
+#: Longest impulse response summed by delta_step_noise_gain (steps).
+_IMPULSE_STEPS_MAX = 1_000_000
+
+
+def delta_step_noise_gain(y_path: DiscreteStateSpace) -> float:
+    """
+    Return the l2 norm of (1 - z^-1) F: the noise gain of delta_k - delta_k-1.
+
+    White measurement noise of standard deviation s (rad) on y gives the
+    first difference of the DOB's y path F a standard deviation of this gain
+    times s (V): the root sum of squares of the first difference of F's
+    impulse response, summed until F's slowest pole has decayed by 1e-12.
+
+    Parameters
+    ----------
+    y_path : DiscreteStateSpace
+        F = Q Pn^-1 as the DOB discretises it (V/rad;
+        ``DisturbanceObserver.measurement_path``).
+
+    Returns
+    -------
+    float
+        V per rad (2.119e4 for the paper's design: Tustin, tau = 1 ms, dt = 1 ms).
+
+    """
+    model = y_path
+    a, b, c = model.A, model.B.ravel(), model.C.ravel()
+    radius = float(np.max(np.abs(np.linalg.eigvals(a)), initial=0.0))
+    steps = _IMPULSE_STEPS_MAX
+    if radius < 1.0:
+        steps = min(steps, 10 + int(math.ceil(math.log(1e-12) / math.log(max(radius, 1e-12)))))
+    response = np.empty(steps + 1)
+    response[0] = float(model.D.ravel()[0])
+    x = b
+    for k in range(1, steps + 1):
+        response[k] = float(c @ x)
+        x = a @ x
+    return float(np.linalg.norm(np.diff(response, prepend=0.0)))
 
 
 @dataclass(frozen=True)
@@ -176,6 +255,70 @@ class GrowthDetector:
         return None
 
 
+class NoiseLevel:
+    """
+    The white measurement noise of y (rad), estimated online from its third difference.
+
+    The third difference e_k = y_k - 3 y_k-1 + 3 y_k-2 - y_k-3 of white noise of
+    standard deviation s has variance 20 s^2, while the servo's own motion
+    contributes its jerk times dt^3 (1e-9 s^3 at 1 kHz: 2.5e-7 rad for a 1 Hz,
+    1 rad sine). The mean of e^2 is taken over blocks of ``BLOCK`` samples and
+    the estimate is the least of the last ``BLOCKS`` blocks (minimum
+    statistics), over its mean for white noise (``MIN_BIAS``): a transient (a
+    kick, a step of d) raises a block or two and is ignored, and a loop that
+    diverges raises the estimate only once every block of the last
+    ``BLOCK * BLOCKS`` samples has grown, long after the growth test has seen
+    it (a mode growing by rho per step outgrows the
+    estimate by rho^(BLOCK * BLOCKS)). An encoder's rounding counts as noise
+    while the axis moves (uniform, q / sqrt(12)); at rest it adds nothing to y
+    and nothing to delta.
+    """
+
+    BLOCK = 32
+    BLOCKS = 8
+    #: The mean of the least of BLOCKS block means of e^2 over their expectation, for white
+    #: Gaussian noise (0.545, 1.2e4 blocks of a Monte-Carlo run); dividing by it makes the
+    #: estimate of the variance unbiased.
+    MIN_BIAS = 0.545
+
+    def __init__(self) -> None:
+        self._blocks: Deque[float] = collections.deque(maxlen=self.BLOCKS)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample and block."""
+        self._recent: Deque[float] = collections.deque(maxlen=4)
+        self._blocks.clear()
+        self._sum = 0.0
+        self._count = 0
+        #: Blocks completed so far.
+        self.blocks = 0
+        #: The estimate (rad); 0 until the first block is complete.
+        self.stddev = 0.0
+
+    def restart_differences(self) -> None:
+        """Start the differences afresh (after samples that were not measured)."""
+        self._recent.clear()
+
+    def update(self, y: float) -> None:
+        """Add the measured position `y` (rad) of the next sample."""
+        recent = self._recent
+        recent.append(y)
+        if len(recent) < 4:
+            return
+        e = recent[3] - 3.0 * recent[2] + 3.0 * recent[1] - recent[0]
+        if not math.isfinite(e):
+            self.restart_differences()
+            return
+        self._sum += e * e
+        self._count += 1
+        if self._count == self.BLOCK:
+            self._blocks.append(self._sum / self.BLOCK)
+            self._sum, self._count = 0.0, 0
+            self.blocks += 1
+            self.stddev = math.sqrt(min(self._blocks) / (20.0 * self.MIN_BIAS))
+
+
 class Supervisor:
     """
     Watch one controller's loop and latch a fault (module docstring).
@@ -183,6 +326,9 @@ class Supervisor:
     Parameters
     ----------
     limits : SupervisorLimits
+    noise_gain : float
+        Noise gain of delta_k - delta_k-1 per rad of white noise on y (V/rad,
+        :func:`delta_step_noise_gain`); 0 leaves the floor at ``delta_step_floor``.
 
     Attributes
     ----------
@@ -190,22 +336,40 @@ class Supervisor:
         NO_FAULT, DOB_OFF or HOLD (latched).
     reason : str
         The last trip: which bound, the value, the step.
+    noise : NoiseLevel
+        The measurement noise estimated from the positions seen.
 
     """
 
-    def __init__(self, limits: Optional[SupervisorLimits] = None) -> None:
+    def __init__(self, limits: Optional[SupervisorLimits] = None,
+                 noise_gain: float = 0.0) -> None:
         self.fault = NO_FAULT
         self.reason = ''
+        self.noise_gain = float(noise_gain)
+        self.noise = NoiseLevel()
         self.set_limits(limits or SupervisorLimits())
 
     def set_limits(self, limits: SupervisorLimits) -> None:
         """Use new bounds; a latched fault stays latched."""
         self.limits = limits.validate()
         self._delta_growth = GrowthDetector(limits.window, limits.growth_ratio,
-                                            limits.growth_windows, limits.delta_step_floor)
+                                            limits.growth_windows, self.delta_step_floor())
         self._error_growth = GrowthDetector(limits.window, limits.growth_ratio,
                                             limits.growth_windows, limits.error_floor)
         self._last_delta: Optional[float] = None
+
+    def set_noise_gain(self, noise_gain: float) -> None:
+        """Use the noise gain (V/rad) of a new DOB design."""
+        self.noise_gain = float(noise_gain)
+        self._delta_growth.floor = self.delta_step_floor()
+
+    def noise_floor(self) -> float:
+        """Return ``NOISE_SIGMAS`` x noise gain x estimated noise (V per step)."""
+        return NOISE_SIGMAS * self.noise_gain * self.noise.stddev
+
+    def delta_step_floor(self) -> float:
+        """Return the floor of the growth test of delta_k - delta_k-1 in use (V per step)."""
+        return max(self.limits.delta_step_floor, self.noise_floor())
 
     def restart_windows(self) -> None:
         """Forget the growth windows (after a stall: growth is judged on samples after it)."""
@@ -214,9 +378,10 @@ class Supervisor:
         self._last_delta = None
 
     def clear(self) -> None:
-        """Clear the latch and start watching afresh."""
+        """Clear the latch and start watching afresh (the noise estimate too)."""
         self.fault = NO_FAULT
         self.reason = ''
+        self.noise.reset()
         self.set_limits(self.limits)
 
     def latch(self, fault: int, reason: str) -> None:
@@ -225,12 +390,14 @@ class Supervisor:
         self.reason = reason
 
     def observe(self, step: int, t: float, delta: float, u: float, error: float,
-                dob_active: bool, measured: bool = True) -> Tuple[int, str]:
+                dob_active: bool, measured: bool = True,
+                position: float = math.nan) -> Tuple[int, str]:
         """
         Check step `step` (time `t`, s); return (fault to latch, reason) or (NO_FAULT, '').
 
-        Parameters are the step's DOB estimate `delta` (V), command `u` (V) and
-        error r - y (rad); `dob_active`: the DOB compensated this step. A step
+        Parameters are the step's DOB estimate `delta` (V), command `u` (V),
+        error r - y (rad) and measured `position` y (rad; the noise estimate,
+        NaN: none); `dob_active`: the DOB compensated this step. A step
         not `measured` (on the made-up path across skipped samples) is checked
         for non-finite values and the bounds only: the growth tests judge the
         differences between measured steps, not the path's kinks. The caller
@@ -240,6 +407,13 @@ class Supervisor:
         if not limits.enabled or self.fault == HOLD:
             return NO_FAULT, ''
         fault, reason = NO_FAULT, ''
+        if measured and math.isfinite(position):
+            blocks = self.noise.blocks
+            self.noise.update(position)
+            if self.noise.blocks != blocks:
+                self._delta_growth.floor = self.delta_step_floor()
+        else:
+            self.noise.restart_differences()
         if not (math.isfinite(delta) and math.isfinite(u)):
             fault, reason = HOLD, f'non-finite delta={delta} V or u={u} V'
         elif dob_active and self.fault == NO_FAULT:
@@ -251,7 +425,7 @@ class Supervisor:
                 peak = self._delta_growth.update(abs(delta - last))
                 if peak is not None:
                     fault, reason = DOB_OFF, self._growth_text(
-                        '|delta_k - delta_k-1|', peak, 'V', 'delta_step_floor')
+                        '|delta_k - delta_k-1|', peak, 'V', self._delta_floor_text())
         elif self.fault == DOB_OFF:
             if abs(u) > limits.command_limit:
                 fault, reason = HOLD, (f'|u| = {abs(u):.4g} V > command_limit '
@@ -262,13 +436,22 @@ class Supervisor:
                 peak = self._error_growth.update(abs(error))
                 if peak is not None:
                     fault, reason = HOLD, self._growth_text(
-                        '|y - r|', peak, 'rad', 'error_floor') + ' with the DOB off'
+                        '|y - r|', peak, 'rad', f'error_floor {limits.error_floor:g}')
+                    reason += ' with the DOB off'
         if fault == NO_FAULT:
             return NO_FAULT, ''
         return fault, f'{reason} at step {step} (t={t:.3f} s)'
 
-    def _growth_text(self, what: str, peak: float, unit: str, floor_name: str) -> str:
+    def _delta_floor_text(self) -> str:
+        floor = self.limits.delta_step_floor
+        noise_floor = self.noise_floor()
+        if noise_floor <= floor:
+            return f'delta_step_floor {floor:g}'
+        return (f'the noise floor {noise_floor:.4g} = {NOISE_SIGMAS:g} x '
+                f'{self.noise_gain:.4g} V/rad x {self.noise.stddev:.3g} rad')
+
+    def _growth_text(self, what: str, peak: float, unit: str, floor: str) -> str:
         limits = self.limits
         return (f'{what} grew more than {limits.growth_ratio:g}x per {limits.window}-step '
                 f'window {limits.growth_windows} times in a row, to {peak:.4g} {unit} '
-                f'(> {floor_name} {getattr(limits, floor_name):g} {unit})')
+                f'(> {floor} {unit})')
