@@ -256,8 +256,8 @@ CONTROLLER_PARAMETERS = (
     _p('supervisor.delta_step_floor', 1.0, 'switch the DOB off when |delta_k - delta_k-1| '
        'grows for growth_windows windows in a row and exceeds both this and the noise floor: '
        '6 x the noise gain ||(1 - z^-1) Q Pn^-1||_2 of the design (2.119e4 V/rad for the '
-       "paper's) x the noise of y, estimated online from its third difference (so white noise "
-       'of 1e-4 rad and 4096 counts per turn do not trip: 0 trips in 90 runs each)', 'V/step',
+       "paper's) x the noise of y, estimated online from its third difference (white noise of "
+       '1e-4 rad, 4096 counts per turn and both: no trip in 30 paper runs each)', 'V/step',
        1e-6, None, field='supervisor_delta_step_floor'),
     _p('supervisor.window', 10, 'steps per window of the growth tests', 'steps', 1, 100000,
        field='supervisor_window'),

@@ -81,9 +81,11 @@ then the hold), so no non-finite command ever leaves the controller.
 
 False alarms (``bench/bench_noise.py``, 8 s runs of the paper's three
 experiments with PID + DOB, seeds 0..9): none in 30 runs each with white
-noise of 1e-5 and 1e-4 rad, with 4096 counts, and with both; the largest
+noise of 1e-5 and 1e-4 rad, with 4096 counts, and with both. The largest
 |delta_k - delta_k-1| after the first 100 steps reached 0.85 of the floor
-in use with white noise and 0.55 with the encoder.
+in use at 1e-4 rad, 0.55 with the encoder, 0.77 with both; at 1e-5 rad,
+where the floor is 1.37 V, the sine tracking's own 0.81 V steps plus the
+noise passed it once (1.005 of it), without the growth a trip needs.
 
 Defaults, against the paper's three experiments with both controllers and
 both DOB structures at 0 and 1 step of delay (``bench``: the offline core):
