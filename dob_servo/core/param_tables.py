@@ -152,6 +152,10 @@ PLANT_PARAMETERS = (
        read_only=_RO, field='noise_stddev'),
     _p('noise.seed', 0, 'measurement noise seed', '', 0, _MAX_INT32, read_only=_RO,
        field='noise_seed'),
+    _p('encoder.counts_per_rev', 0, 'encoder resolution: the measured position (noise '
+       'included) is rounded to the nearest count of 2 pi / counts_per_rev (4096: 1.534 mrad; '
+       '0 = no quantisation)', 'counts/rev', 0, _MAX_INT32, read_only=_RO,
+       field='encoder_counts_per_rev'),
     _p('mode', 'lockstep', 'run mode: stepped by the controller, or on wall time',
        choices=RUN_MODES, read_only=_RO),
     _p('duration', PAPER_DURATION, 'run length, then the node exits (0 = no end)', 's', 0.0,
@@ -252,8 +256,11 @@ CONTROLLER_PARAMETERS = (
     _p('supervisor.delta_limit', 500.0, 'switch the DOB off when |delta| exceeds this', 'V',
        1e-6, None, field='supervisor_delta_limit'),
     _p('supervisor.delta_step_floor', 1.0, 'switch the DOB off when |delta_k - delta_k-1| '
-       'grows for growth_windows windows in a row and exceeds this', 'V/step', 1e-6, None,
-       field='supervisor_delta_step_floor'),
+       'grows for growth_windows windows in a row and exceeds both this and the noise floor: '
+       '6 x the noise gain ||(1 - z^-1) Q Pn^-1||_2 of the design (2.119e4 V/rad for the '
+       "paper's) x the noise of y, estimated online from its third difference (white noise of "
+       '1e-4 rad, 4096 counts per turn and both: no trip in 30 paper runs each)', 'V/step',
+       1e-6, None, field='supervisor_delta_step_floor'),
     _p('supervisor.window', 10, 'steps per window of the growth tests', 'steps', 1, 100000,
        field='supervisor_window'),
     _p('supervisor.growth_ratio', 1.1, "growth of a window's peak over the last one's that "
