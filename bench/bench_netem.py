@@ -16,18 +16,21 @@
 The DOB across two network namespaces with a network delay: attenuation and command age.
 
 For each one-way delay (default 0, 1, 2 and 5 ms; the round trip is twice that),
-``scripts/netns_loop.sh`` runs the 8-s sine disturbance (3 V at 1 Hz) in realtime
-with pid and with pid_dob (``dob.input: applied``), the controller in the other
-namespace. The delay is tc netem on the veth where the kernel has sch_netem,
-otherwise ``--link tun`` (scripts/tun_delay.py, in user space). Per delay: the
-amplitude of y at 1 Hz (``core.metrics.fit_sine``, whole periods after 4 s) of
-each run, the attenuation (pid / pid_dob), the plant's command age p5/p50/p99
-(periods of 1 ms, its stats_file), the host's load average, and the offline
-prediction: ``core.simulate`` with the applied-input DOB at a constant delay of
-the pid_dob run's median command age (docs/DELAY.md). Run as root, inside the
-.venv: ``python bench/bench_netem.py``; writes ``bench/results/netem.json`` and
-prints the Markdown table of the README (``--table``: only the table of an existing
-result). Runs in a scratch directory it removes.
+``scripts/netns_loop.sh`` runs the 8-s sine disturbance (3 V at 1 Hz) in realtime,
+``--repeats`` times (default 3) with pid and with pid_dob (``dob.input: applied``)
+in turn, the controller in the other namespace. The delay is tc netem on the veth
+where the kernel has sch_netem, otherwise ``--link tun`` (scripts/tun_delay.py, in
+user space). Every run keeps: the amplitude of y at 1 Hz (``core.metrics.fit_sine``,
+whole periods after 4 s) and the sanity fields of ``bench/run_sanity.py`` (the
+applied disturbance's fitted amplitude, plant states against steps, fit residual,
+max |y|, the plant's and controller's fault counters), the plant's command age
+p5/p50/p99 (periods of 1 ms, its stats_file), the host's load average before and
+after, and the offline amplitude of the same controller (``core.simulate``, the
+applied-input DOB) at a constant delay of the run's median command age. Each cell
+keeps the median and range of its repeats. Run as root, inside the .venv:
+``python bench/bench_netem.py``; writes ``bench/results/netem.json``, whose tables
+``bench/tables.py`` makes (and refuses where a run fails a plausibility rule).
+Runs in a scratch directory it removes.
 """
 
 import argparse
@@ -35,7 +38,6 @@ import dataclasses
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -43,11 +45,17 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
+sys.path.insert(0, HERE)
 
-__all__ = ['age_percentile', 'measure', 'markdown', 'main']
+__all__ = ['age_percentile', 'measure', 'main', 'offline_amplitude', 'run_once']
 
 FREQUENCY_HZ = 1.0
 T_MIN = 4.0
+DISTURBANCE_V = 3.0  # config/experiments/sine_disturbance.yaml
+STEPS = 8000  # 8 s at 1 kHz
+#: Fields of a run printed as it ends.
+SHOWN = ('amplitude_rad', 'disturbance_amplitude_V', 'plant_states', 'steps',
+         'command_age_p50_periods', 'missed_percent', 'offline_amplitude_rad')
 NETNS_LOOP = os.path.join(REPO, 'scripts', 'netns_loop.sh')
 
 
@@ -70,114 +78,115 @@ def netem_available(scratch):
     return 'netem is not available' not in proc.stderr
 
 
-def run_once(scratch, delay_ms, link, controller):
-    """Run one 8-s experiment; return its amplitude (rad), plant stats and link report."""
-    from dob_servo.bag.series import load_run
-    from dob_servo.core.metrics import fit_sine
-    out = os.path.join(scratch, f'{link}_{delay_ms}ms_{controller}')
+def run_once(scratch, delay_ms, link, controller, repeat):
+    """Run one 8-s experiment; return its record: timing, link, load and sanity fields."""
+    from provenance import load_average
+    from run_sanity import run_sanity
+    from dob_servo.core.errors import DobServoError
+    out = os.path.join(scratch, f'{link}_{delay_ms}ms_{controller}_{repeat}')
+    load_before = load_average()
     proc = subprocess.run(['bash', NETNS_LOOP, '--delay-ms', str(delay_ms), '--link', link,
                            'sine_disturbance', controller, out],
                           capture_output=True, text=True)
-    if proc.returncode != 0:
+    if proc.returncode != 0 and not os.path.exists(f'{out}.stats.json'):
         raise SystemExit(f'bench_netem: {link} {delay_ms} ms {controller} failed '
                          f'({proc.returncode}):\n{proc.stdout}\n{proc.stderr}')
-    run = load_run(out)
-    amplitude = fit_sine(run.plant['t'], run.plant['y_true'], FREQUENCY_HZ,
-                         t_min=T_MIN).amplitude
     with open(f'{out}.stats.json', encoding='utf-8') as handle:
         stats = json.load(handle)
     with open(f'{out}.netns.json', encoding='utf-8') as handle:
         link_report = json.load(handle)
-    return amplitude, stats, link_report
+    with open(f'{out}.log', encoding='utf-8') as handle:
+        log_text = handle.read()
+    counts = stats.get('command_age_counts', {})
+    record = {'repeat': repeat, 'load_average_before': load_before,
+              'load_average_after': load_average(),
+              'command_age_p5_periods': age_percentile(counts, 5),
+              'command_age_p50_periods': stats.get('command_age_p50_periods'),
+              'command_age_p99_periods': stats.get('command_age_p99_periods'),
+              'command_age_counts': counts,
+              'missed_percent': stats.get('missed_percent'),
+              'tun_delay': link_report.get('tun_delay'),
+              'link_packets': [link_report.get('plant_link_tx_packets'),
+                               link_report.get('plant_link_rx_packets')]}
+    record['exit_code'] = proc.returncode  # 1: e.g. the recorder lost messages (in the log)
+    try:
+        record.update(run_sanity(out, stats, log_text, FREQUENCY_HZ, T_MIN, DISTURBANCE_V,
+                                 STEPS))
+    except DobServoError as error:  # a bag without the states: the rules refuse the run
+        record['sanity_error'] = str(error)
+        return record
+    median_age = int(round(min(record['command_age_p50_periods'], 50)))
+    record['offline_delay_steps'] = median_age
+    record['offline_amplitude_rad'] = offline_amplitude(controller, median_age)
+    if controller == 'pid_dob':  # both controllers at this run's median age
+        record['offline_attenuation'] = (offline_amplitude('pid', median_age)
+                                         / record['offline_amplitude_rad'])
+    return record
 
 
-def predicted_attenuation(delay_steps):
-    """Return the offline attenuation of the applied-input DOB at `delay_steps`."""
+def offline_amplitude(controller, delay_steps):
+    """Return the offline 1-Hz amplitude (rad) of `controller` (applied-input DOB) at a delay."""
     from dob_servo.core.config import paper_experiment
     from dob_servo.core.simulate import steady_sine_amplitude
-    pid = paper_experiment('sine_disturbance', 'pid')
-    dob = paper_experiment('sine_disturbance', 'pid_dob')
-    dob = dataclasses.replace(dob, controller=dataclasses.replace(dob.controller,
-                                                                  dob_input='applied'))
-    amplitudes = [steady_sine_amplitude(dataclasses.replace(base, delay_steps=delay_steps),
-                                        FREQUENCY_HZ, T_MIN) for base in (pid, dob)]
-    return amplitudes[0] / amplitudes[1] if math.isfinite(amplitudes[1]) else 0.0
+    base = paper_experiment('sine_disturbance', controller)
+    if controller == 'pid_dob':
+        base = dataclasses.replace(base, controller=dataclasses.replace(
+            base.controller, dob_input='applied'))
+    return steady_sine_amplitude(dataclasses.replace(base, delay_steps=delay_steps),
+                                 FREQUENCY_HZ, T_MIN)
 
 
-def measure(delays_ms, link, scratch):
-    """Return the rows of the runs, one per delay."""
-    rows = []
+def measure(delays_ms, link, scratch, repeats):
+    """Return the cells, one per delay: `repeats` runs of pid and of pid_dob, interleaved."""
+    from tables import netem_cell_summary
+    cells = []
     for delay_ms in delays_ms:
-        row = {'delay_ms_one_way': delay_ms, 'round_trip_ms': 2 * delay_ms, 'link': link,
-               'load_average_before': os.getloadavg()[0]}
-        for controller in ('pid', 'pid_dob'):
-            amplitude, stats, link_report = run_once(scratch, delay_ms, link, controller)
-            counts = stats.get('command_age_counts', {})
-            row[controller] = {
-                'amplitude_rad': amplitude,
-                'command_age_p5_periods': age_percentile(counts, 5),
-                'command_age_p50_periods': stats.get('command_age_p50_periods'),
-                'command_age_p99_periods': stats.get('command_age_p99_periods'),
-                'command_age_counts': counts,
-                'missed_percent': stats.get('missed_percent'),
-                'tun_delay': link_report.get('tun_delay')}
-        row['load_average_after'] = os.getloadavg()[0]
-        row['attenuation'] = row['pid']['amplitude_rad'] / row['pid_dob']['amplitude_rad']
-        median_age = int(round(min(row['pid_dob']['command_age_p50_periods'], 50)))
-        row['offline_delay_steps'] = median_age
-        row['offline_attenuation'] = predicted_attenuation(median_age)
-        rows.append(row)
-        print(json.dumps({k: v for k, v in row.items() if k not in ('pid', 'pid_dob')}),
-              flush=True)
-    return rows
-
-
-def markdown(results):
-    """Return the Markdown table of the README."""
-    lines = ['| one-way delay (ms) | command age p5 / p50 / p99 (periods) | missed periods '
-             '| amplitude pid / pid_dob (rad) | attenuation | offline at the median age '
-             '| load avg |',
-             '| --- | --- | --- | --- | --- | --- | --- |']
-    for row in results['rows']:
-        pid, dob = row['pid'], row['pid_dob']
-        lines.append(
-            f"| {row['delay_ms_one_way']} | {dob['command_age_p5_periods']} / "
-            f"{dob['command_age_p50_periods']:.0f} / {dob['command_age_p99_periods']:.0f} | "
-            f"{pid['missed_percent']:.0f} % / {dob['missed_percent']:.0f} % | "
-            f"{pid['amplitude_rad']:.4g} / {dob['amplitude_rad']:.4g} | "
-            f"{row['attenuation']:.3g}x | {row['offline_attenuation']:.1f}x "
-            f"({row['offline_delay_steps']} steps) | {row['load_average_before']:.0f} |")
-    return '\n'.join(lines)
+        cell = {'delay_ms_one_way': delay_ms, 'round_trip_ms': 2 * delay_ms, 'link': link,
+                'runs': {'pid': [], 'pid_dob': []}}
+        for repeat in range(repeats):
+            for controller in ('pid', 'pid_dob'):
+                record = run_once(scratch, delay_ms, link, controller, repeat)
+                cell['runs'][controller].append(record)
+                print(json.dumps({'delay_ms': delay_ms, 'controller': controller,
+                                  'repeat': repeat,
+                                  **{k: record[k] for k in SHOWN}}), flush=True)
+        cell['summary'] = netem_cell_summary(cell)
+        cells.append(cell)
+    return cells
 
 
 def main():
     """Measure and write bench/results/netem.json."""
+    from provenance import provenance
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--delays-ms', type=float, nargs='*', default=[0, 1, 2, 5])
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='runs of each controller per delay (default 3)')
     parser.add_argument('--output', default=os.path.join(HERE, 'results', 'netem.json'))
-    parser.add_argument('--table', action='store_true',
-                        help='only print the table of an existing --output')
     args = parser.parse_args()
-    if args.table:
-        with open(args.output, encoding='utf-8') as handle:
-            print(markdown(json.load(handle)))
-        return
+    if args.repeats < 1:
+        raise SystemExit(f'bench_netem: --repeats must be >= 1, got {args.repeats}')
     if os.geteuid() != 0:
         raise SystemExit('bench_netem: needs root (network namespaces)')
+    meta = provenance()
     with tempfile.TemporaryDirectory(prefix='bench_netem_') as scratch:
         link = 'veth' if netem_available(scratch) else 'tun'
-        rows = measure([int(d) if d == int(d) else d for d in args.delays_ms], link, scratch)
-    results = {'experiment': 'sine_disturbance', 'mode': 'realtime', 'dob_input': 'applied',
-               'frequency_hz': FREQUENCY_HZ, 'fit_after_s': T_MIN, 'host': platform.node(),
-               'cpus': os.cpu_count(), 'kernel': platform.release(),
+        cells = measure([int(d) if d == int(d) else d for d in args.delays_ms], link, scratch,
+                        args.repeats)
+    results = {'benchmark': 'realtime loop across two network namespaces with a delay',
+               'provenance': meta, 'experiment': 'sine_disturbance', 'mode': 'realtime',
+               'dob_input': 'applied', 'frequency_hz': FREQUENCY_HZ, 'fit_after_s': T_MIN,
+               'disturbance_amplitude_V': DISTURBANCE_V, 'steps': STEPS,
+               'repeats': args.repeats,
+               'offline_dob_zero_delay_amplitude_rad': offline_amplitude('pid_dob', 0),
                'delay': ('tc netem on the veth, each way' if link == 'veth' else
                          'scripts/tun_delay.py (user space; no sch_netem in this kernel), '
                          'each way'),
-               'rows': rows}
+               'cells': cells}
     with open(args.output, 'w', encoding='utf-8') as handle:
         json.dump(results, handle, indent=2)
         handle.write('\n')
-    print(markdown(results))
+    print(f'bench_netem: wrote {args.output}; tables: python bench/tables.py')
 
 
 if __name__ == '__main__':

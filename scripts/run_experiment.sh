@@ -197,8 +197,17 @@ else
   default_nice=19
   [ "$recording" -eq 1 ] && default_nice=0
   source_nice="${DOB_SERVO_SOURCE_NICE:-$default_nice}"
-  start reference nice -n "$source_nice" "$venv/bin/reference" --ros-args "${params[@]}"
-  start disturbance nice -n "$source_nice" "$venv/bin/disturbance" --ros-args "${params[@]}"
+  source_sched=(nice -n "$source_nice")
+  # Realtime: the sources must publish 1000 samples/s each. At SCHED_OTHER, the
+  # SCHED_FIFO threads (plant, controller, a tun delay line) starved them on 2 CPUs: the
+  # disturbance reached the plant up to 1 s late and its 1-Hz part fell from 3 V to ~1 V
+  # (bench/bench_netem.py). SCHED_FIFO below the controller (where permitted) keeps them on time.
+  source_priority="${DOB_SERVO_SOURCE_PRIORITY:-50}"
+  if [ "$mode" = realtime ] && [ "$source_priority" -gt 0 ] && chrt -f "$source_priority" true 2>/dev/null; then
+    source_sched=(chrt -f "$source_priority")
+  fi
+  start reference "${source_sched[@]}" "$venv/bin/reference" --ros-args "${params[@]}"
+  start disturbance "${source_sched[@]}" "$venv/bin/disturbance" --ros-args "${params[@]}"
   wait_for_recorder
   # shellcheck disable=SC2086
   "$venv/bin/plant" --ros-args "${params[@]}" "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} \
