@@ -38,6 +38,8 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from provenance import provenance  # noqa: E402, I100
 sys.path.insert(0, os.path.dirname(HERE))
 
 STEP_TARGET_US = 20.0
@@ -122,6 +124,7 @@ def main():
                                 for r in (*step.values(), *experiments.values())),
         'host': {'python': platform.python_version(), 'machine': platform.machine(),
                  'cpus': os.cpu_count()},
+        'provenance': provenance(),
     }
     os.makedirs(os.path.dirname(options.output), exist_ok=True)
     with open(options.output, 'w') as stream:

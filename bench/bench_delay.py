@@ -28,7 +28,7 @@ radius of each sampled loop with the real plant P comes from
 
 These are offline numbers: deterministic, the same on every host.
 Run: ``python bench/bench_delay.py`` (inside the .venv); writes
-``bench/results/delay.json`` and prints the Markdown table of docs/DELAY.md.
+``bench/results/delay.json``, whose tables ``bench/tables.py`` makes.
 """
 
 import argparse
@@ -40,6 +40,7 @@ import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
 
 FREQUENCY_HZ = 1.0
 T_MIN = 4.0
@@ -95,23 +96,6 @@ def measure(max_delay, seeds, random_bound):
             'note': 'offline simulator: deterministic, independent of the host'}
 
 
-def markdown(results):
-    """Return the Markdown table of the constant-delay rows."""
-    lines = ['| delay (steps) | PID amplitude (rad) | commanded | applied | applied + prediction |'
-             ' rho commanded | rho applied |',
-             '| --- | --- | --- | --- | --- | --- | --- |']
-    for row in results['constant_delay']:
-        cells = []
-        for name in STRUCTURES:
-            value = row[name]['attenuation']
-            cells.append(f'{value:.1f}x' if value else 'diverges')
-        lines.append(f"| {row['delay_steps']} | {row['pid_amplitude_rad']:.4f} | "
-                     + ' | '.join(cells)
-                     + f" | {row['commanded']['spectral_radius']:.4f}"
-                     f" | {row['applied']['spectral_radius']:.4f} |")
-    return '\n'.join(lines)
-
-
 def main():
     """Measure and write bench/results/delay.json."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -120,14 +104,10 @@ def main():
     parser.add_argument('--seeds', type=int, nargs='*', default=[0, 1, 2, 3, 4])
     parser.add_argument('--output', default=os.path.join(HERE, 'results', 'delay.json'))
     args = parser.parse_args()
-    results = measure(args.max_delay, args.seeds, args.random_bound)
-    with open(args.output, 'w', encoding='utf-8') as handle:
-        json.dump(results, handle, indent=2)
-        handle.write('\n')
-    print(markdown(results))
-    for run in results['random_delay']:
-        print(f"random 0..{run['max_delay_steps']} seed {run['seed']} {run['structure']}: "
-              f"{run['attenuation']:.1f}x")
+    from provenance import provenance, write_result_json
+    results = {'provenance': provenance(),
+               **measure(args.max_delay, args.seeds, args.random_bound)}
+    write_result_json(args.output, results, 'bench_delay')
 
 
 if __name__ == '__main__':

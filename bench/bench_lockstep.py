@@ -242,13 +242,15 @@ def median_step(runs):
 
 
 def write_result(path, result):
-    """Add the machine and the date to `result` and write it as JSON to `path`."""
+    """Add the machine, the date and the provenance to `result`; write it as JSON to `path`."""
+    from provenance import provenance
     result['machine'] = {
         'cpus': os.cpu_count(), 'python': platform.python_version(),
         'platform': platform.platform(),
         'rmw': os.environ.get('RMW_IMPLEMENTATION', 'default (rmw_fastrtps_cpp)'),
         'executor': os.environ.get('DOB_SERVO_EXECUTOR', 'LeanExecutor')}
     result['date'] = time.strftime('%Y-%m-%d')
+    result['provenance'] = provenance()
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, 'w', encoding='utf-8') as handle:
         json.dump(result, handle, indent=2)

@@ -147,9 +147,9 @@ def measure(delays_ms, link, scratch, repeats):
             for controller in ('pid', 'pid_dob'):
                 record = run_once(scratch, delay_ms, link, controller, repeat)
                 cell['runs'][controller].append(record)
+                shown = {k: record.get(k) for k in SHOWN + ('sanity_error',)}
                 print(json.dumps({'delay_ms': delay_ms, 'controller': controller,
-                                  'repeat': repeat,
-                                  **{k: record[k] for k in SHOWN}}), flush=True)
+                                  'repeat': repeat, **shown}), flush=True)
         cell['summary'] = netem_cell_summary(cell)
         cells.append(cell)
     return cells
@@ -157,7 +157,7 @@ def measure(delays_ms, link, scratch, repeats):
 
 def main():
     """Measure and write bench/results/netem.json."""
-    from provenance import provenance
+    from provenance import provenance, write_result_json
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--delays-ms', type=float, nargs='*', default=[0, 1, 2, 5])
     parser.add_argument('--repeats', type=int, default=3,
@@ -183,10 +183,7 @@ def main():
                          'scripts/tun_delay.py (user space; no sch_netem in this kernel), '
                          'each way'),
                'cells': cells}
-    with open(args.output, 'w', encoding='utf-8') as handle:
-        json.dump(results, handle, indent=2)
-        handle.write('\n')
-    print(f'bench_netem: wrote {args.output}; tables: python bench/tables.py')
+    write_result_json(args.output, results, 'bench_netem')
 
 
 if __name__ == '__main__':

@@ -34,9 +34,11 @@ during each (10-ms ticks, so +-10 ms). ``witness_gap_ms`` of a stall is, for
 each CPU, the longest gap its :mod:`stall_probe` (a SCHED_FIFO process pinned
 there, waking every 1 ms) saw during the stall: a stall every witness saw too
 (over half its length) is the host's, counted in
-``stalls_over_5_ms_every_witness_saw``; ``missed_in_witness_gaps`` counts the
-missed periods of the late intervals (over 1.5 dt) that overlap a gap of some
-witness, against ``missed_in_late_intervals`` of them all, and
+``stalls_over_5_ms_every_witness_saw``, as :mod:`stall_probe` defines it.
+``missed_in_gaps_every_witness_saw`` counts the missed periods of the late
+intervals (over 1.5 dt) that are such host stalls, ``missed_in_witness_gaps``
+those that overlap a gap of any one witness (a looser count), against
+``missed_in_late_intervals`` of them all, and
 ``witness_gap_time_percent`` is the share of the run each witness spent in gaps
 (what chance alone would give). The controller's ``non_finite``
 fault count (diverged loop: reset and hold) comes from its closing summary.
@@ -266,17 +268,20 @@ def measure(duration, env, peers, composed=False):
         stall['witness_gap_ms'] = witnesses.longest_gap_ms(start, end)
     long_stalls = [s for s in stalls if s['period_ms'] > 5.0]
     witnessed = [s for s in stalls if any(s['witness_gap_ms'].values())]
+    # The host's stalls, as bench/stall_probe.py defines them: every witness saw a gap
+    # over half the stall's length.
+    hosts = [s for s in stalls if witnesses.gaps and all(
+        gap > 0.5 * s['period_ms'] for gap in s['witness_gap_ms'].values())]
     nodes = 'plant, controller, reference, disturbance' if peers else 'plant alone'
     if composed and peers:
         nodes += ' (composed: one servo process)'
     result = {'nodes': nodes,
               'host_steal_ms': sampler.total_ms(),
               'stalls_over_5_ms': long_stalls,
-              'stalls_over_5_ms_every_witness_saw': sum(
-                  1 for s in long_stalls if witnesses.gaps and all(
-                      gap > 0.5 * s['period_ms'] for gap in s['witness_gap_ms'].values())),
+              'stalls_over_5_ms_every_witness_saw': sum(1 for s in long_stalls if s in hosts),
               'missed_in_late_intervals': sum(map(missed_in, stalls)),
               'missed_in_witness_gaps': sum(map(missed_in, witnessed)),
+              'missed_in_gaps_every_witness_saw': sum(map(missed_in, hosts)),
               'witness_gap_time_percent': {
                   cpu: 100.0 * sum(ms for _, ms in gaps) / (1e3 * duration)
                   for cpu, gaps in witnesses.gaps.items()},
@@ -425,7 +430,8 @@ def main():
             'period_error_p99_ms', 'period_error_max_ms', 'missed_percent',
             'command_age_p99_periods', 'steps_command_older_than_1_period', 'step_work_p99_ms',
             'host_steal_ms', 'stalls_over_5_ms', 'stalls_over_5_ms_every_witness_saw',
-            'missed_in_late_intervals', 'missed_in_witness_gaps', 'witness_gap_time_percent',
+            'missed_in_late_intervals', 'missed_in_witness_gaps',
+            'missed_in_gaps_every_witness_saw', 'witness_gap_time_percent',
             'witness_gaps_over_5_ms', 'witness_floors', 'floor_during_run_missed_percent')}
             for run in repeats],
         'load_average_1min_at_end': os.getloadavg()[0],

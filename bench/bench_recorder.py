@@ -37,6 +37,8 @@ import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from provenance import provenance  # noqa: E402, I100
 sys.path.insert(0, os.path.dirname(HERE))
 
 PUBLISHER = r"""
@@ -145,6 +147,7 @@ def main():
         'compression': options.compression,
         'host': {'python': platform.python_version(), 'machine': platform.machine(),
                  'cpus': os.cpu_count()},
+        'provenance': provenance(),
         'runs': runs,
     }
     os.makedirs(os.path.dirname(options.output), exist_ok=True)

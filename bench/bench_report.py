@@ -41,6 +41,8 @@ import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from provenance import provenance  # noqa: E402, I100
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 
@@ -121,6 +123,7 @@ def main():
                               'after': round(load_after[0], 2)},
         'host': {'python': platform.python_version(), 'machine': platform.machine(),
                  'cpus': os.cpu_count()},
+        'provenance': provenance(),
     }
     text = json.dumps(result, indent=2) + '\n'
     print(text, end='')

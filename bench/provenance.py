@@ -23,11 +23,12 @@ code and the machine that made it. :func:`load_average` is the host's load
 """
 
 import datetime
+import json
 import os
 import platform
 import subprocess
 
-__all__ = ['load_average', 'provenance']
+__all__ = ['load_average', 'provenance', 'write_result_json']
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -76,3 +77,11 @@ def provenance():
             'cpus': os.cpu_count(), 'python': platform.python_version(),
             'date': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
             'commit': _git('rev-parse', 'HEAD'), 'dirty': bool(status)}
+
+
+def write_result_json(path, result, bench):
+    """Write `result` as indented JSON to `path` and say so, naming `bench` and the tables."""
+    with open(path, 'w', encoding='utf-8') as handle:
+        json.dump(result, handle, indent=2)
+        handle.write('\n')
+    print(f'{bench}: wrote {path}; tables: python bench/tables.py')

@@ -39,9 +39,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 RESULTS = os.path.join(HERE, 'results')
 
-__all__ = ['check_provenance', 'FigureRefused', 'generate', 'main', 'median_range',
-           'netem_cell_summary', 'refuse_implausible', 'replace_between_markers',
-           'run_problems', 'TABLES']
+__all__ = ['check_provenance', 'FigureRefused', 'generate', 'GENERATORS', 'main',
+           'median_range', 'netem_cell_summary', 'refuse_implausible',
+           'replace_between_markers', 'run_problems', 'TABLES']
 
 #: A realtime figure needs at least this many repeats per cell.
 MIN_REPEATS = 3
@@ -104,13 +104,17 @@ def check_provenance(name, result):
 
 
 def source(name, result):
-    """Return the table's source line: file, date, commit, host."""
+    """Return the table's source line: file, date, commit, host, CPU and kernel."""
     meta = check_provenance(name, result)
+
+    def known(key, what):
+        return meta[key] if meta[key] is not None else f'{what} not recorded'
+
     commit = meta['commit'][:7] if meta['commit'] else 'commit not recorded'
     dirty = ' (+ uncommitted changes)' if meta.get('dirty') else ''
-    cpu = meta['cpu_model'] or 'CPU not recorded'
-    return (f"Source: `bench/results/{name}`, {meta['date']}, {commit}{dirty}; "
-            f"{meta['host']}, {cpu}, kernel {meta['kernel']}.")
+    return (f"Source: `bench/results/{name}`, {known('date', 'date')}, {commit}{dirty}; "
+            f"{known('host', 'host')}, {known('cpu_model', 'CPU')}, "
+            f"kernel {known('kernel', 'kernel')}.")
 
 
 # -- plausibility ----------------------------------------------------------------------------
@@ -395,20 +399,25 @@ def realtime_table():
             ratio = f"{missed['median'] / floor['median']:.2f}x"
         else:
             floor_cell, ratio = 'not measured in this run', ''
-        in_gaps = sum(r['missed_in_witness_gaps'] for r in repeats)
         late = sum(r['missed_in_late_intervals'] for r in repeats)
+        if all('missed_in_gaps_every_witness_saw' in r for r in repeats):
+            in_gaps = sum(r['missed_in_gaps_every_witness_saw'] for r in repeats)
+            which = 'every witness'
+        else:  # written before the bench counted stall_probe.py's definition
+            in_gaps = sum(r['missed_in_witness_gaps'] for r in repeats)
+            which = 'any one witness'
         rows.append([form, load_kind, len(repeats),
                      spread(median_range([r['command_age_p99_periods'] for r in repeats]),
                             '{:.0f}'),
                      spread(median_range([r['period_error_p99_ms'] for r in repeats]),
-                            '{:.3f}'),
+                            '{:.2g}'),
                      spread(missed, '{:.3f}', ' %'), floor_cell, ratio,
-                     f'{in_gaps} of {late}'])
+                     f'{in_gaps} of {late} ({which})'])
         sources.append(source(name, result))
     return table(['form', 'load', 'repeats (60 s)', 'command age p99 (periods)',
                   'period error p99 (ms)', 'missed periods', 'floor during the run',
                   'missed / floor (medians)',
-                  'missed periods in a gap a witness saw'], rows) + '\n\n' + \
+                  'missed periods in witness gaps, of all late ones'], rows) + '\n\n' + \
         '\n'.join(f'- {line}' for line in sources)
 
 
@@ -424,15 +433,21 @@ def timer_floor_table():
         source(name, result)
 
 
-#: (file, table name, generator): every generated table.
+#: Every table the script can make, by name (``--show NAME`` prints one, or its refusal).
+GENERATORS = {'paper_result': paper_result, 'delay': delay_table,
+              'random_delay': random_delay_table, 'netem': netem_table,
+              'speed': speed_table, 'realtime': realtime_table,
+              'timer_floor': timer_floor_table}
+
+#: (file, table name): the published tables. A table whose result the rules refuse is
+#: not published (``netem``: see docs/DELAY.md).
 TABLES = (
-    ('README.md', 'paper_result', paper_result),
-    ('docs/DELAY.md', 'delay', delay_table),
-    ('docs/DELAY.md', 'random_delay', random_delay_table),
-    ('docs/DELAY.md', 'netem', netem_table),
-    ('docs/PERFORMANCE.md', 'speed', speed_table),
-    ('docs/PERFORMANCE.md', 'realtime', realtime_table),
-    ('docs/PERFORMANCE.md', 'timer_floor', timer_floor_table),
+    ('README.md', 'paper_result'),
+    ('docs/DELAY.md', 'delay'),
+    ('docs/DELAY.md', 'random_delay'),
+    ('docs/PERFORMANCE.md', 'speed'),
+    ('docs/PERFORMANCE.md', 'realtime'),
+    ('docs/PERFORMANCE.md', 'timer_floor'),
 )
 
 
@@ -467,14 +482,14 @@ def generate(repo=REPO):
 
     """
     out = {}
-    for path, name, make in TABLES:
+    for path, name in TABLES:
         full = os.path.join(repo, path)
         if full not in out:
             with open(full, encoding='utf-8') as handle:
                 text = handle.read()
             out[full] = (text, text)
         committed, current = out[full]
-        out[full] = (committed, replace_between_markers(current, name, make()))
+        out[full] = (committed, replace_between_markers(current, name, GENERATORS[name]()))
     return out
 
 
@@ -483,8 +498,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--check', action='store_true',
                         help='rewrite nothing; exit 1 if a committed table differs')
+    parser.add_argument('--show', choices=sorted(GENERATORS),
+                        help='only print this table (published or not), or why it is refused')
     args = parser.parse_args(argv)
     try:
+        if args.show:
+            print(GENERATORS[args.show]())
+            return 0
         files = generate()
     except FigureRefused as error:
         print(f'tables.py: refused: {error}', file=sys.stderr)
