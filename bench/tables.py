@@ -262,9 +262,9 @@ def paper_result():
          f"{sine['continuous']['pid_amplitude_rad']:.4f} / "
          f"{sine['continuous']['pid_dob_amplitude_rad']:.4g}"],
         ['', 'attenuation', '',
-         f"**{sine['attenuation']:.1f}x** ({20 * math.log10(sine['attenuation']):.1f} dB)",
-         f"{sine['continuous']['attenuation']:.1f}x"],
-        ['sine 1 @ 1 Hz against 5 @ 2 pi Hz', 'rms error after 4 s',
+         f"**{sine['attenuation']:.1f}×** ({20 * math.log10(sine['attenuation']):.1f} dB)",
+         f"{sine['continuous']['attenuation']:.1f}×"],
+        ['sine 1 @ 1 Hz against 5 @ 2π Hz', 'rms error after 4 s',
          f"{tracking['pid']['rms_error_after_4s']:.3f}",
          f"{tracking['pid_dob']['rms_error_after_4s']:.3f}", ''],
     ]
