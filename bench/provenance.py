@@ -69,10 +69,13 @@ def provenance():
     dict
         ``host``, ``kernel``, ``cpu_model``, ``cpus``, ``python``, ``date``
         (UTC, ISO 8601, seconds), ``commit`` (40 hex digits, or None outside
-        git) and ``dirty`` (uncommitted changes in the tree).
+        git) and ``dirty`` (uncommitted changes in the tree outside
+        ``bench/results``).
 
     """
-    status = _git('status', '--porcelain', '--untracked-files=no')
+    # Results being rewritten do not change the code that makes them.
+    status = _git('status', '--porcelain', '--untracked-files=no', '--', '.',
+                  ':!bench/results')
     return {'host': platform.node(), 'kernel': platform.release(), 'cpu_model': _cpu_model(),
             'cpus': os.cpu_count(), 'python': platform.python_version(),
             'date': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
