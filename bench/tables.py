@@ -410,7 +410,7 @@ def realtime_table():
                      spread(median_range([r['command_age_p99_periods'] for r in repeats]),
                             '{:.0f}'),
                      spread(median_range([r['period_error_p99_ms'] for r in repeats]),
-                            '{:.2g}'),
+                            '{:.3f}'),
                      spread(missed, '{:.3f}', ' %'), floor_cell, ratio,
                      f'{in_gaps} of {late} ({which})'])
         sources.append(source(name, result))
