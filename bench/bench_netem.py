@@ -18,7 +18,8 @@ The DOB across two network namespaces with a network delay: attenuation and comm
 For each one-way delay (default 0, 1, 2 and 5 ms; the round trip is twice that),
 ``scripts/netns_loop.sh`` runs the 8-s sine disturbance (3 V at 1 Hz) in realtime,
 ``--repeats`` times (default 3) with pid and with pid_dob (``dob.input: applied``)
-in turn, the controller in the other namespace. The delay is tc netem on the veth
+in turn, the controller in the other namespace, the sources publishing 0.5 s ahead
+(``bench/netem_sources.yaml``). The delay is tc netem on the veth
 where the kernel has sch_netem, otherwise ``--link tun`` (scripts/tun_delay.py, in
 user space). Every run keeps: the amplitude of y at 1 Hz (``core.metrics.fit_sine``,
 whole periods after 4 s) and the sanity fields of ``bench/run_sanity.py`` (the
@@ -57,6 +58,8 @@ STEPS = 8000  # 8 s at 1 kHz
 SHOWN = ('amplitude_rad', 'disturbance_amplitude_V', 'plant_states', 'steps',
          'command_age_p50_periods', 'missed_percent', 'offline_amplitude_rad')
 NETNS_LOOP = os.path.join(REPO, 'scripts', 'netns_loop.sh')
+#: The sources' lookahead for these runs (0.5 s).
+SOURCES_PARAMS = os.path.join(HERE, 'netem_sources.yaml')
 
 
 def age_percentile(counts, percent):
@@ -86,7 +89,8 @@ def run_once(scratch, delay_ms, link, controller, repeat):
     out = os.path.join(scratch, f'{link}_{delay_ms}ms_{controller}_{repeat}')
     load_before = load_average()
     proc = subprocess.run(['bash', NETNS_LOOP, '--delay-ms', str(delay_ms), '--link', link,
-                           'sine_disturbance', controller, out],
+                           '--params-file', SOURCES_PARAMS, 'sine_disturbance', controller,
+                           out],
                           capture_output=True, text=True)
     if proc.returncode != 0 and not os.path.exists(f'{out}.stats.json'):
         raise SystemExit(f'bench_netem: {link} {delay_ms} ms {controller} failed '
