@@ -33,6 +33,7 @@ refuse it (its plausibility rules). Fields:
 """
 
 import ast
+import math
 import re
 
 __all__ = ['controller_summary_faults', 'run_sanity']
@@ -76,12 +77,22 @@ def run_sanity(bag_dir, stats, log_text, frequency_hz, t_min, disturbance_expect
     dict
         JSON-able; see the module docstring.
 
+    Raises
+    ------
+    dob_servo.core.errors.DobServoError
+        If the bag is unreadable or its plant states end before the fit window.
+
     """
     import numpy as np
     from dob_servo.bag.series import load_run
     from dob_servo.core.metrics import fit_sine
+    from dob_servo.core.errors import ConfigError
     run = load_run(bag_dir)
     plant, controller = run.plant, run.controller
+    end = float(plant['t'][-1]) if len(plant['t']) else math.nan
+    if not end >= t_min + 1.0 / frequency_hz:
+        raise ConfigError(f"the bag's {len(plant['t'])} plant states (of {stats.get('steps')} "
+                          f'steps) end at {end:.3f} s, before a whole period after {t_min} s')
     y_fit = fit_sine(plant['t'], plant['y_true'], frequency_hz, t_min=t_min)
     d_fit = fit_sine(plant['t'], plant['d'], frequency_hz, t_min=t_min)
     faults = dict(stats.get('faults', {}))

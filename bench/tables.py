@@ -146,6 +146,8 @@ def run_problems(run, controller, offline_dob_zero_delay_rad):
         One sentence per broken rule, with the numbers.
 
     """
+    if 'sanity_error' in run:  # bench_netem.py could not read the run's bag
+        return [f"no sanity fields: the bag did not give them ({run['sanity_error']})"]
     absent = [key for key in SANITY_FIELDS if key not in run]
     if absent:
         return ['no sanity field ' + ', '.join(absent)]

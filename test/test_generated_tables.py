@@ -85,6 +85,9 @@ BROKEN = [
      ['0.001471 rad', 'more than 10 % better', '0.005027']),
     ('a sanity field absent', 'pid', {'disturbance_amplitude_V': None},
      ['no sanity field disturbance_amplitude_V']),
+    ('a bag without states after 4 s', 'pid_dob',
+     {'sanity_error': 'periods must be a positive integer, got -3'},
+     ['no sanity fields', 'got -3']),
 ]
 
 
