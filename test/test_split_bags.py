@@ -201,8 +201,9 @@ def test_report_on_a_split_bag_equals_the_report_unsplit(tmp_path):
 def test_recover_a_split_bag_whose_last_file_was_cut(tmp_path, sine_run):
     """Finished files are reindexed, the cut one rewritten; one metadata.yaml lists them."""
     parts = tmp_path / 'parts'
+    # Three files of about 1 s, each of many chunks.
     write_result_bag(sine_run, str(parts), compression='none', chunk_size=CHUNK,
-                     max_bag_size=40_000)
+                     max_bag_duration=1.0)
     with BagReader(str(parts)) as bag:
         names = [os.path.basename(p) for p in bag.mcap_paths]
         per_file = []
@@ -210,8 +211,11 @@ def test_recover_a_split_bag_whose_last_file_was_cut(tmp_path, sine_run):
             with BagReader(path) as one:
                 per_file.append(one.statistics.message_count)
     last = parts / names[-1]
+    _, chunk_starts = file_layout(last)
+    assert len(names) >= 2 and len(chunk_starts) >= 3, f'files {names}, chunks {chunk_starts}'
     data = last.read_bytes()
-    last.write_bytes(data[:len(data) // 2])  # a SIGKILL mid-file: no summary, no footer
+    # A SIGKILL inside the last chunk: no summary, no footer, that chunk cut.
+    last.write_bytes(data[:chunk_starts[-1] + 100])
     os.remove(parts / 'metadata.yaml')
     with pytest.raises(BagError, match='truncated'):
         BagReader(str(parts)).open()
