@@ -20,6 +20,8 @@ Sub-commands::
     dob-servo simulate [EXPERIMENT ...] [--controller pid|pid_dob|both] [--params-file F ...]
                        [--delay N] [--random-delay MAX --seed S]
                        [--dob-input commanded|applied] [--dob-prediction STEPS] [--json FILE]
+    dob-servo identify BAG [--joint NAME] [--command-topic TOPIC] [--order 2|3]
+                       [--start S] [--end S] [--json FILE] [--params-out FILE]
     dob-servo bag info BAG
     dob-servo bag recover BAG [-o DIR | --in-place] [--overwrite]   (writes BAG.recovered/)
     dob-servo params [--markdown] [NODE ...]
@@ -150,7 +152,7 @@ BAG_USAGE = """usage: dob-servo bag {info,recover} [-h] BAG
 def main(argv=None):
     """Dispatch ``dob-servo`` sub-commands; return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = 'usage: dob-servo {simulate,bag info,bag recover,params,report} ...'
+    usage = 'usage: dob-servo {simulate,identify,bag info,bag recover,params,report} ...'
     if not argv or argv[0] in ('-h', '--help'):
         print(usage + '\n\n' + __doc__.strip())
         return 0 if argv else 2
@@ -159,6 +161,9 @@ def main(argv=None):
         return simulate_main(rest)
     if command == 'params':
         return params_main(rest)
+    if command == 'identify':
+        from .tools.identify import main as identify_main
+        return identify_main(rest)
     if command == 'bag' and (not rest or rest[0] in ('-h', '--help')):
         print(BAG_USAGE, file=sys.stdout if rest else sys.stderr)
         return 0 if rest else 2

@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SKIP_DIRS = {'.venv', 'build', 'install', 'log', '.git', 'runs'}
+SKIP_DIRS = {'.venv', '.ros-clients', 'build', 'install', 'log', '.git', 'runs'}
 
 
 def _python_files():

@@ -32,7 +32,8 @@ by the residual.
 
 The fit refuses a record it cannot trust (:class:`IdentificationError`):
 no input, and too little excitation, judged by the relative standard error
-of K and of each T from the residual and the Jacobian.
+of K and of each T from the residual and the Jacobian (as if the residual
+were white: a misfit of the model's form shows in ``nrmse`` instead).
 """
 
 from dataclasses import dataclass
@@ -135,17 +136,15 @@ def _shift(u: NDArray[np.float64], delay: int) -> NDArray[np.float64]:
 def _basis(u: NDArray[np.float64], dt: float, time_constants: Sequence[float],
            delay: int) -> NDArray[np.float64]:
     """Columns: the zero-state position for K = 1, then the model's free responses."""
-    if len(time_constants) == 1:
-        # 1 / (s (T s + 1)) held over dt, in closed form: poles 1 and a = exp(-dt / T).
-        tc = time_constants[0]
+    shifted = _shift(u, delay)
+    # 1 / (s prod(T_i s + 1)) = 1/s + sum_i c_i / (T_i s + 1) (distinct T_i), each part held
+    # over dt in closed form: 1/s -> dt / (z - 1), 1/(T s + 1) -> (1 - a) / (z - a).
+    forced = signal.lfilter([0.0, dt], [1.0, -1.0], shifted)
+    for i, tc in enumerate(time_constants):
+        others = [o for j, o in enumerate(time_constants) if j != i]
+        residue = -tc * np.prod([tc / (tc - o) for o in others]) if others else -tc
         a = math.exp(-dt / tc)
-        b = np.array([0.0, dt - tc * (1.0 - a), tc * (1.0 - a) - a * dt])
-        den = np.array([1.0, -(1.0 + a), a])
-    else:
-        num, den, _ = signal.cont2discrete(([1.0], _denominator(time_constants)), dt,
-                                           method='zoh')
-        b = np.ravel(num)
-    forced = signal.lfilter(b, den, _shift(u, delay))
+        forced = forced + residue * signal.lfilter([0.0, 1.0 - a], [1.0, -a], shifted)
     t = np.arange(u.size) * dt
     columns = [forced, np.ones_like(t)]
     columns += [np.exp(-t / tc) for tc in time_constants]
@@ -217,6 +216,8 @@ def excited_band(u: ArrayLike, dt: float) -> tuple[float, float]:
 def _residual_norm(y: NDArray[np.float64], u: NDArray[np.float64], dt: float,
                    log_tc: NDArray[np.float64], delay: int) -> float:
     time_constants = sorted(np.exp(log_tc), reverse=True)
+    if len(time_constants) > 1 and time_constants[1] > (1.0 - 1e-6) * time_constants[0]:
+        return math.inf  # a double lag: the partial fractions do not hold
     _, residual = _solve(y, _basis(u, dt, time_constants, delay))
     return float(residual @ residual)
 
@@ -234,7 +235,7 @@ def _search(y: NDArray[np.float64], u: NDArray[np.float64], dt: float, order: in
             method='bounded', options={'xatol': 1e-10})
         return np.array([found.x]), float(found.fun)
     coarse = grid[::2]
-    pairs = [(a, b) for i, a in enumerate(coarse) for b in coarse[i:]]
+    pairs = [(a, b) for i, a in enumerate(coarse) for b in coarse[i + 1:]]
     costs = [_residual_norm(y, u, dt, np.array(p), delay) for p in pairs]
     start = np.array(pairs[int(np.argmin(costs))])
     found = optimize.minimize(lambda g: _residual_norm(y, u, dt, g, delay), start,
@@ -245,13 +246,14 @@ def _search(y: NDArray[np.float64], u: NDArray[np.float64], dt: float, order: in
 
 def _relative_errors(y: NDArray[np.float64], u: NDArray[np.float64], dt: float,
                      gain: float, time_constants: Sequence[float], delay: int,
-                     residual_power: float) -> dict:
+                     residual: NDArray[np.float64]) -> dict:
     """Relative standard errors of K and T from the Jacobian of the full model."""
     def positions(theta: NDArray[np.float64]) -> NDArray[np.float64]:
         k, tcs, free = theta[0], theta[1:1 + len(time_constants)], theta[1 + len(time_constants):]
-        basis = _basis(u, dt, np.exp(tcs), delay)
+        basis = _basis(u, dt, [float(v) for v in np.exp(tcs)], delay)
         return basis @ np.concatenate(([k], free))
 
+    residual_power = float(residual @ residual)
     coef, _ = _solve(y, _basis(u, dt, time_constants, delay))
     theta = np.concatenate(([gain], np.log(time_constants), coef[1:]))
     jac = np.empty((y.size, theta.size))
@@ -319,17 +321,13 @@ def fit_nominal_model(y: ArrayLike, u: ArrayLike, dt: float, order: int = 2,
     if np.ptp(u) == 0.0:
         raise IdentificationError(f'no input signal: the input is constant ({u[0]:g} V)')
     band = excited_band(u, dt)
-    best = None
-    for delay in (DELAYS if delays is None else delays):
-        log_tc, cost = _search(y, u, dt, order, delay)
-        if best is None or cost < best[2]:
-            best = (delay, log_tc, cost)
-    assert best is not None
-    delay, log_tc, cost = best
+    searched = [(delay, *_search(y, u, dt, order, delay))
+                for delay in (DELAYS if delays is None else delays)]
+    delay, log_tc, _ = min(searched, key=lambda found: found[2])
     time_constants = sorted((float(v) for v in np.exp(log_tc)), reverse=True)
     coef, residual = _solve(y, _basis(u, dt, time_constants, delay))
     gain = float(coef[0])
-    errors = _relative_errors(y, u, dt, gain, time_constants, delay, float(residual @ residual))
+    errors = _relative_errors(y, u, dt, gain, time_constants, delay, residual)
     worst = max([errors['K']] + list(np.atleast_1d(errors['T'])))
     if not worst <= max_relative_error:
         raise IdentificationError(
