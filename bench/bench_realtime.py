@@ -76,11 +76,9 @@ Run: ``python bench/bench_realtime.py [--duration 60] [--repeats 3] [--hogs N]
 import argparse
 import ast
 import bisect
-import json
 from operator import itemgetter
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -90,10 +88,11 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_lockstep import bench_env, RESULTS, run_loop, write_result  # noqa: E402
 from bench_timer_floor import DT_NS  # noqa: E402
-from dob_servo.core.timing_rules import timer_floor_statistics  # noqa: E402
+from dob_servo.core.timing_rules import timer_floor_statistics, witness_saw  # noqa: E402
 from dob_servo.runtime.cpu_latency import CpuLatencyRequest  # noqa: E402
 from dob_servo.runtime.host_probe import timer_floor_loop  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_CONTROLLER_PRIORITY  # noqa: E402
+from stall_probe import StallWitnesses  # noqa: E402
 
 TARGET_P99_MS = 0.2
 TARGET_MISSED_PERCENT = 0.1
@@ -173,51 +172,9 @@ class StealSampler(threading.Thread):
         return max(b - a for a, b in zip(inside[0][1:], inside[-1][1:]))
 
 
-class StallWitnesses:
-    """
-    One :mod:`stall_probe` process per CPU this process may use, for the length of a run.
-
-    Their gaps (intervals over 2 ms in which a SCHED_FIFO process on that CPU did
-    not run) tell a stall of the host from one of the plant's own.
-    """
-
-    def __init__(self, env):
-        probe = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'stall_probe.py')
-        self.procs = [subprocess.Popen([sys.executable, probe, '--cpu', str(cpu)], env=env,
-                                       stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                       text=True)
-                      for cpu in sorted(os.sched_getaffinity(0))]
-        self.gaps = {}
-        self.scheduling = {}
-        self.floors = {}
-
-    def stop(self):
-        """Stop every witness (SIGTERM, by PID) and collect its gaps."""
-        for proc in self.procs:
-            proc.send_signal(signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                out, _ = proc.communicate(timeout=10.0)
-                report = json.loads(out)
-            except (subprocess.TimeoutExpired, ValueError):
-                proc.kill()
-                proc.communicate()
-                continue
-            self.gaps[report['cpu']] = report['gaps']
-            self.scheduling[report['cpu']] = report['scheduling']
-            self.floors[report['cpu']] = {key: report[key] for key in (
-                'periods', 'missed_periods', 'missed_percent')}
-
-    def floor_missed_percent(self):
-        """Return the witnesses' mean missed-period rate (%): the floor during the run."""
-        rates = [floor['missed_percent'] for floor in self.floors.values()]
-        return sum(rates) / len(rates) if rates else None
-
-    def longest_gap_ms(self, start_ns, end_ns):
-        """Return ``{cpu: the longest gap overlapping start_ns..end_ns (ms), 0 if none}``."""
-        return {cpu: max([ms for end, ms in gaps
-                          if end > start_ns and end - ms * 1e6 < end_ns], default=0.0)
-                for cpu, gaps in self.gaps.items()}
+def start_ns(interval):
+    """Return where a late interval (``{'end_monotonic_ns', 'period_ms'}``) began (ns)."""
+    return interval['end_monotonic_ns'] - interval['period_ms'] * 1e6
 
 
 def missed_in(interval):
@@ -261,11 +218,10 @@ def measure(duration, env, peers, composed=False):
     stalls = stats.get('longest_periods', [])
     for stall in stalls:
         end = stall['end_monotonic_ns']
-        start = end - stall['period_ms'] * 1e6
-        stall['worst_cpu_steal_ms'] = sampler.worst_cpu_ms(start, end)
-        stall['witness_gap_ms'] = witnesses.longest_gap_ms(start, end)
+        stall['worst_cpu_steal_ms'] = sampler.worst_cpu_ms(start_ns(stall), end)
+        stall['witness_gap_ms'] = witnesses.longest_gap_ms(start_ns(stall), end)
     long_stalls = [s for s in stalls if s['period_ms'] > 5.0]
-    witnessed = [s for s in stalls if any(s['witness_gap_ms'].values())]
+    witnessed = [s for s in stalls if witnesses.host_stall(start_ns(s), s['end_monotonic_ns'])]
     nodes = 'plant, controller, reference, disturbance' if peers else 'plant alone'
     if composed and peers:
         nodes += ' (composed: one servo process)'
@@ -274,7 +230,8 @@ def measure(duration, env, peers, composed=False):
               'stalls_over_5_ms': long_stalls,
               'stalls_over_5_ms_every_witness_saw': sum(
                   1 for s in long_stalls if witnesses.gaps and all(
-                      gap > 0.5 * s['period_ms'] for gap in s['witness_gap_ms'].values())),
+                      witness_saw(gaps, start_ns(s), s['end_monotonic_ns'])
+                      for gaps in witnesses.gaps.values())),
               'missed_in_late_intervals': sum(map(missed_in, stalls)),
               'missed_in_witness_gaps': sum(map(missed_in, witnessed)),
               'witness_gap_time_percent': {

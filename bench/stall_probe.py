@@ -21,8 +21,9 @@ CPU from the loop it watches), at SCHED_FIFO just under the plant's stepping
 thread when permitted, so no ordinary process can hold it off. An interval
 longer than ``--threshold-ms`` means that this CPU ran nothing of this guest's
 user space (the hypervisor descheduled the vCPU, or the kernel was busy there).
-``bench_realtime`` starts one per CPU beside the nodes: a plant stall that both
-witnesses saw too is the host's, one they did not see is the plant's own; and
+``bench_realtime`` and the tests start one per CPU beside the nodes
+(:class:`StallWitnesses`): a stall that a witness saw too is the host's, one no
+witness saw is the loop's own (``dob_servo.core.timing_rules.host_stall``); and
 the witnesses' missed periods, sum(max(round(interval / 1 ms) - 1, 0)) as for
 the plant and ``bench_timer_floor``, are the machine's floor measured during the
 run itself, under the same host stalls.
@@ -38,17 +39,74 @@ from array import array
 import json
 import os
 import signal
+import subprocess
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from dob_servo.core.timing_rules import timer_floor_statistics  # noqa: E402
+from dob_servo.core.timing_rules import host_stall, timer_floor_statistics  # noqa: E402
 from dob_servo.runtime.realtime import REALTIME_PRIORITY, realtime_scheduling  # noqa: E402
 from dob_servo.runtime.realtime import wait_for_deadline  # noqa: E402
 
 #: Below the plant's stepping thread, above every other thread of the nodes.
 PROBE_PRIORITY = REALTIME_PRIORITY - 1
 PERIOD_NS = 1_000_000
+
+
+class StallWitnesses:
+    """
+    One stall probe process per CPU this process may use, for the length of a run.
+
+    Their gaps (intervals over 2 ms in which a SCHED_FIFO process on that CPU did
+    not run) tell a stall of the host from one of the loop's own (:meth:`host_stall`).
+
+    Parameters
+    ----------
+    env : dict, optional
+        The probes' environment (this process's by default).
+
+    """
+
+    def __init__(self, env=None):
+        self.procs = [subprocess.Popen([sys.executable, os.path.abspath(__file__),
+                                        '--cpu', str(cpu)], env=env, stdout=subprocess.PIPE,
+                                       stdin=subprocess.DEVNULL, text=True)
+                      for cpu in sorted(os.sched_getaffinity(0))]
+        self.gaps = {}
+        self.scheduling = {}
+        self.floors = {}
+
+    def stop(self):
+        """Stop every witness (SIGTERM, by PID) and collect its gaps."""
+        for proc in self.procs:
+            proc.send_signal(signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                out, _ = proc.communicate(timeout=10.0)
+                report = json.loads(out)
+            except (subprocess.TimeoutExpired, ValueError):
+                proc.kill()
+                proc.communicate()
+                continue
+            self.gaps[report['cpu']] = report['gaps']
+            self.scheduling[report['cpu']] = report['scheduling']
+            self.floors[report['cpu']] = {key: report[key] for key in (
+                'periods', 'missed_periods', 'missed_percent')}
+
+    def floor_missed_percent(self):
+        """Return the witnesses' mean missed-period rate (%): the floor during the run."""
+        rates = [floor['missed_percent'] for floor in self.floors.values()]
+        return sum(rates) / len(rates) if rates else None
+
+    def longest_gap_ms(self, start_ns, end_ns):
+        """Return ``{cpu: the longest gap overlapping start_ns..end_ns (ms), 0 if none}``."""
+        return {cpu: max([ms for end, ms in gaps
+                          if end > start_ns and end - ms * 1e6 < end_ns], default=0.0)
+                for cpu, gaps in self.gaps.items()}
+
+    def host_stall(self, start_ns, end_ns):
+        """Return whether a witness saw the stall `start_ns`..`end_ns` (monotonic ns)."""
+        return host_stall(self.gaps, start_ns, end_ns)
 
 
 def main(argv=None):

@@ -26,6 +26,7 @@ the offline simulator reads too (:meth:`Loop.experiment`).
 
 import ast
 import fcntl
+import functools
 import os
 from pathlib import Path
 import re
@@ -37,10 +38,14 @@ import threading
 import time
 
 from dob_servo.core.config import experiment_files, experiment_from_files
+from dob_servo.core.timing_rules import host_stall
 from dob_servo.wire.topics import CONTROLLER_STATE, CONTROLLER_STATE_FIELDS, PLANT_STATE
 from dob_servo.wire.topics import PLANT_STATE_FIELDS
 import numpy as np
 import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
+from stall_probe import StallWitnesses  # noqa: E402, I100
 
 #: Domains :func:`private_domain` picks from when ROS_DOMAIN_ID is not set (Fast DDS: <= 232).
 FREE_DOMAINS = range(200, 233)
@@ -103,6 +108,15 @@ PATIENCE = 60.0
 RESEND_AFTER = 5.0
 #: Keep-last depth of the test's readers (messages), more than any run here sends.
 PROBE_DEPTH = 10_000
+#: At most this many host stalls (a witness saw them) may be left out of a judged run,
+MAX_HOST_STALLS = 3
+#: and they and their recovery at most this share of its judged time.
+MAX_LEFT_OUT_SHARE = 0.10
+#: A loop's |y| may be at most this much (share) better than the offline best case
+#: (issue 18's plausibility rule for a DOB amplitude), and
+BEST_CASE_MARGIN = 0.10
+#: the disturbance the plant applied must fit the commanded amplitude within this share.
+DISTURBANCE_TOLERANCE = 0.05
 
 
 def deep_servo_qos():
@@ -594,13 +608,15 @@ class Recorder:
 
 class Stalls:
     """
-    The steps of a recorded loop whose |y| is judged: outside the host's stalls.
+    The steps of a recorded loop whose |y| is judged: all but the host's stalls.
 
-    Beside two CPU hogs this host stops delivering to a node for 60-260 ms now and then
-    while the plant steps on; the plant's watchdog then zeroes u and y drifts open loop
-    with the disturbance. A step is a stall's when the command the plant applied is older
-    than `stale_after` or there is none (NaN, zeroed), once the first command came; the
-    `recovery` after each such step is not judged either.
+    A step is stale when the command the plant applied is older than `stale_after`,
+    or there is none (NaN: the watchdog zeroed u), once the first command came. A
+    run of stale steps is a stall, over the span from `stale_after` before its first
+    step to its last one. A stall is the host's only when a witness saw it
+    (``dob_servo.core.timing_rules.host_stall``): then it and the `recovery` after it
+    are left out. A stall no witness saw (of the controller, the link, the delay
+    line) is judged like every other step.
 
     Parameters
     ----------
@@ -611,24 +627,169 @@ class Stalls:
     stale_after : float
         Age (s) past which a command is a stall's.
     recovery : float
-        Time (s) the loop gets to bring y back after a stall.
+        Time (s) the loop gets to bring y back after a host stall.
+    step_ns : numpy.ndarray
+        When each step was published (CLOCK_MONOTONIC ns; :func:`plant_step_ns`).
+    witness_gaps : dict
+        ``{cpu: gaps}`` of the run's witnesses (:class:`Witnesses`).
 
     """
 
-    def __init__(self, t, command_t, stale_after, recovery):
+    def __init__(self, t, command_t, stale_after, recovery, step_ns, witness_gaps):
         started = np.cumsum(np.isfinite(command_t)) > 0
         #: Steps whose command is stale or missing (NaN compares false).
         self.stale = started & ~(t - command_t <= stale_after)
-        last_stale = np.maximum.accumulate(np.where(self.stale, t, -np.inf))
-        #: Steps more than `recovery` after the last stale one.
-        self.judged = t - last_stale > recovery
         edges = np.flatnonzero(np.diff(np.r_[False, self.stale, False].astype(int)))
-        self._spans = [(t[a], t[b - 1]) for a, b in zip(edges[::2], edges[1::2])]
+        #: (first, last) step index of each stall, and whether a witness saw it.
+        self.stalls = [(a, b - 1, host_stall(witness_gaps, step_ns[a] - stale_after * 1e9,
+                                             step_ns[b - 1]))
+                       for a, b in zip(edges[::2], edges[1::2])]
+        host = np.zeros(t.size, dtype=bool)
+        for first, last, seen in self.stalls:
+            host[first:last + 1] = seen
+        last_host = np.maximum.accumulate(np.where(host, t, -np.inf))
+        #: Steps outside the host's stalls and more than `recovery` after the last one.
+        self.judged = t - last_host > recovery
+        self._t = t
+        self._dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+
+    def host_stalls(self, after=-np.inf):
+        """Return how many stalls a witness saw, of those ending after `after` (s)."""
+        return sum(1 for _, last, seen in self.stalls if seen and self._t[last] > after)
+
+    def left_out(self, within):
+        """Return the time (s) left out among the steps `within` (a boolean mask)."""
+        return float(np.sum(within & ~self.judged)) * self._dt
 
     def describe(self, after=-np.inf):
-        """Name the stalls that end after `after` (s): duration and start of each."""
-        spans = [(a, b) for a, b in self._spans if b > after]
-        return ', '.join(f'{(b - a) * 1e3:.0f} ms at t={a:.3f} s' for a, b in spans) or 'none'
+        """Name the stalls that end after `after` (s): duration, start, whose."""
+        t = self._t
+        return ', '.join(f"{(t[b] - t[a]) * 1e3:.0f} ms at t={t[a]:.3f} s "
+                         f"({'host, witnessed' if seen else 'no witness saw it'})"
+                         for a, b, seen in self.stalls if t[b] > after) or 'none'
+
+    def check(self, within, what, max_stalls=MAX_HOST_STALLS, max_share=MAX_LEFT_OUT_SHARE):
+        """
+        Assert that at most `max_stalls` host stalls left out at most `max_share` of `within`.
+
+        Parameters
+        ----------
+        within : numpy.ndarray of bool
+            The steps the test judges (before stalls are left out).
+        what : str
+            The run, for the message.
+        max_stalls : int
+            Host stalls that may be left out.
+        max_share : float
+            Share (0..1) of the steps `within` that may be left out.
+
+        """
+        after = self._t[within][0] if within.any() else np.inf
+        count = self.host_stalls(after)
+        left_out, total = self.left_out(within), float(np.sum(within)) * self._dt
+        assert total > 0 and count <= max_stalls and left_out <= max_share * total, (
+            f'{what}: {count} host stalls (at most {max_stalls}) left {left_out:.3f} s of '
+            f'{total:.3f} s out (at most {max_share:.0%}): {self.describe(after)}')
+
+
+class Witnesses(StallWitnesses):
+    """
+    :class:`stall_probe.StallWitnesses` for a test: stopped once, every report required.
+
+    As a context manager it stops the witnesses on exit and, unless an exception is
+    on its way, checks that each reported (:meth:`check_reported`).
+    """
+
+    def __init__(self):
+        super().__init__(node_env())
+        self._stopped = False
+
+    def stop(self):
+        """Stop every witness and collect its gaps (once; later calls do nothing)."""
+        if not self._stopped:
+            self._stopped = True
+            super().stop()
+
+    def check_reported(self):
+        """Assert that every witness (one per CPU) reported its gaps."""
+        assert self._stopped and len(self.gaps) == len(self.procs), \
+            f'{len(self.gaps)} of {len(self.procs)} stall witnesses reported'
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        if exc[0] is None:
+            self.check_reported()
+        return False
+
+
+def plant_step_ns(bag_dir, t):
+    """
+    Return when the plant published each step of `t` (s), in CLOCK_MONOTONIC ns.
+
+    A plant state's publish time in the bag is the writer's wall clock (the
+    middleware's source stamp); this process's offset of the wall clock from the
+    monotonic one (constant but for a clock step) maps it to the witnesses' clock.
+    """
+    from dob_servo.bag.reader import BagReader
+    from dob_servo.wire.cdr import decode_float64_multi_array
+    offset = time.time_ns() - time.monotonic_ns()
+    with BagReader(str(bag_dir)) as bag:
+        published = {decode_float64_multi_array(data)[1][PLANT['t']]: publish_ns
+                     for _, _, data, publish_ns in bag.messages([PLANT_STATE])}
+    return np.array([published[step] for step in t], dtype=float) - offset
+
+
+@functools.lru_cache(maxsize=None)
+def best_case_amplitude(experiment='sine_disturbance'):
+    """
+    Return the applied-input DOB's best case (rad): its steady |y| amplitude at zero delay.
+
+    Offline (``core.simulate.steady_sine_amplitude``: the paper's pid_dob with
+    ``dob.input: applied``, no command delay, sine fit after 4 s of the 8-s run;
+    0.005027 rad for the sine disturbance, ``bench/results/delay.json``). A real
+    loop's commands are at least one period old, which only raises it.
+    """
+    from dob_servo.core.simulate import steady_sine_amplitude
+    with tempfile.TemporaryDirectory() as workdir:
+        overrides = Path(workdir) / 'applied.yaml'
+        overrides.write_text(yaml.safe_dump({
+            '/controller': {'ros__parameters': {'dob.input': 'applied'}},
+            '/plant': {'ros__parameters': {'command_delay': 0}}}), encoding='utf-8')
+        applied = experiment_from_files([*experiment_files(experiment, 'pid_dob'), overrides])
+    return steady_sine_amplitude(applied, applied.disturbance['frequency_hz'], t_min=4.0)
+
+
+def check_amplitude(worst, low, high, what):
+    """Assert that the largest |y| judged, `worst` (rad), is in [`low`, `high`)."""
+    assert low <= worst < high, (
+        f'{what}: |y| reached {worst:.5f} rad, outside [{low:.5f}, {high}): above, the DOB did '
+        f'not hold the disturbance; below, better than the offline best case '
+        f'{best_case_amplitude():.6f} rad less {BEST_CASE_MARGIN:.0%}: a broken measurement')
+
+
+def check_disturbance(t, d, experiment, what):
+    """
+    Assert that the disturbance reached the plant: the plant's applied `d` fits the commanded sine.
+
+    Parameters
+    ----------
+    t, d : numpy.ndarray
+        The plant's step times (s) and the disturbance it applied (V).
+    experiment : ExperimentConfig
+        The run's settings (the disturbance node's ``amplitude`` and ``frequency_hz``).
+    what : str
+        The run, for the message.
+
+    """
+    from dob_servo.core.metrics import fit_sine
+    commanded = experiment.disturbance['amplitude']
+    fitted = fit_sine(t, d, experiment.disturbance['frequency_hz']).amplitude
+    assert abs(fitted - commanded) <= DISTURBANCE_TOLERANCE * commanded, (
+        f'{what}: the disturbance the plant applied fits {fitted:.4f} V, not the commanded '
+        f'{commanded} V (+-{DISTURBANCE_TOLERANCE:.0%}): it did not reach the plant')
 
 
 def summary_faults(output, node):

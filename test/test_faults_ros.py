@@ -39,8 +39,9 @@ import numpy as np
 import pytest
 
 import ros_helpers
-from ros_helpers import BIN, FIELD, Loop, NodeProcess, PATIENCE, PLANT
-from ros_helpers import Recorder, summary_faults
+from ros_helpers import best_case_amplitude, BEST_CASE_MARGIN, BIN, check_amplitude
+from ros_helpers import check_disturbance, FIELD, Loop, NodeProcess, PATIENCE, PLANT
+from ros_helpers import plant_step_ns, Recorder, summary_faults, Witnesses
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -62,11 +63,13 @@ ROUNDS = 40
 APPLIED = {'dob.input': 'applied'}
 #: The amplifier limit of the restart test (V): the SRV02's +-10 V command range.
 AMPLIFIER_LIMIT = 10.0
-#: Time the loop gets to bring y back after a stall of the controller (s): from 3 rad it
-#: took 0.5 s beside two CPU hogs.
-RECOVERY = 1.0
-#: The least time of the restarted loop, outside its stalls, that |y| is judged over (s).
-JUDGED = 0.5
+#: Time the loop gets to bring y back after a host stall (s): offline, |y| is back under
+#: 0.1 rad 0.55 s after a 260-ms stall (u = 0) at the worst phase.
+RECOVERY = 0.6
+#: Wall time the restarted controller runs (s), and the least time of it, from 2 s after
+#: its first command, that |y| is judged over (s) before host stalls are left out.
+RESTARTED_RUN = 11.0
+JUDGED = 6.0
 #: A command older than this (s; 20 periods) when the plant applies it is a stall's.
 STALE = 0.02
 #: Step of the paper's loop (s).
@@ -225,6 +228,7 @@ SHORT_LEASE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
+@pytest.mark.stress
 def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, monkeypatch):
     """
     SIGKILL of the realtime controller, then a restart: watchdog zero, clipped resume.
@@ -250,6 +254,7 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
                          plant_args=['-p', f'command_timeout:={timeout}',
                                      '-p', f'input_limit:={AMPLIFIER_LIMIT}'])
     recorder = Recorder(tmp_path)
+    witnesses = Witnesses()
     try:
         recorder.start(probe)
         loop.start()
@@ -270,7 +275,8 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
             restarted = [plant, loop.nodes['restarted'], recorder.proc]
             probe.wait_for(lambda: 'executor thread:' in loop.nodes['restarted'].output(),
                            PATIENCE, 'the restarted controller to answer', restarted)
-            run_for(probe, 5.0, '5 s of the restarted controller', restarted)
+            run_for(probe, RESTARTED_RUN, f'{RESTARTED_RUN} s of the restarted controller',
+                    restarted)
         except AssertionError as error:
             loop.stop()
             raise AssertionError(f'{error}:\n{loop.logs()}') from None
@@ -278,8 +284,10 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
         codes['recorder'] = recorder.stop()
         logs = loop.logs() + f'\n--- recorder ---\n{recorder.output()}'
     finally:
+        witnesses.stop()
         loop.close()
         recorder.close()
+    witnesses.check_reported()
     assert codes['plant'] == 0 and codes['restarted'] == 0 and codes['recorder'] == 0, \
         f'exit codes {codes}:\n{logs}'
     steps = int(json.loads(stats.read_text(encoding='utf-8'))['steps'])
@@ -342,24 +350,26 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
     # Until the restarted controller's last command: the loop is stopped controller first,
     # and the plant steps open loop (u = 0 past command_timeout) until its own SIGINT.
     last_command = int(np.flatnonzero(command_t == np.nanmax(command_t))[0])
-    settled = (t >= t[resumed[0]] + 2.0) & (np.arange(len(t)) <= last_command)
-    # A stall of the restarted controller (the host's: beside two CPU hogs its answers
-    # stopped for 60-215 ms a few times in 14 runs, while the plant stepped) lets y drift
-    # with the disturbance; the loop must be back within RECOVERY of each. Those windows
-    # are left out, and at least JUDGED s must remain.
-    stalls = ros_helpers.Stalls(t, command_t, STALE, RECOVERY)
-    settled &= stalls.judged
+    window = (t >= t[resumed[0]] + 2.0) & (np.arange(len(t)) <= last_command)
+    assert window.sum() * DT >= JUDGED, \
+        (f'less than {JUDGED} s of the loop from 2 s after the restart (first restarted '
+         f'command at t={t[resumed[0]]:.3f} s, last at t={t[last_command]:.3f} s)')
+    # A stall of the host (beside two CPU hogs the restarted controller's answers stopped
+    # for 60-215 ms a few times in 14 runs, while the plant stepped) lets y drift with the
+    # disturbance: stalls a witness saw, and the RECOVERY after each, are left out, within
+    # bounds (a loop that keeps stalling fails); every other step is judged.
+    stalls = ros_helpers.Stalls(t, command_t, STALE, RECOVERY,
+                                plant_step_ns(recorder.bag, t), witnesses.gaps)
+    stalls.check(window, 'the restarted loop')
+    settled = window & stalls.judged
     stalled = stalls.describe(after=t[resumed[0]])
-    assert settled.sum() * DT >= JUDGED, \
-        (f'less than {JUDGED} s of the loop to judge from 2 s after the restart (first restarted '
-         f'command at t={t[resumed[0]]:.3f} s, last at t={t[last_command]:.3f} s); '
-         f'commands older than {STALE} s or none: {stalled}')
     late = float(np.max(np.abs(y[settled])))
     said = '\n'.join(line for line in logs.splitlines()
                      if 'supervisor' in line or 'faults' in line)
-    assert late < 0.1, \
-        (f'|y| {late:.3g} rad 2 s after the restart, outside the stalls of the restarted '
-         f'controller ({stalled}): the loop did not resume:\n{said}')
+    check_amplitude(late, (1 - BEST_CASE_MARGIN) * best_case_amplitude(), 0.1,
+                    f'2 s after the restart, outside the host stalls ({stalled}) and '
+                    f'{RECOVERY} s after each; the loop did not resume?\n{said}')
+    check_disturbance(t, rows[:, PLANT['d']], loop.experiment(), 'the restart run')
     kick = commanded.get(float(command_t[resumed[0]]), math.nan)
     print(f'zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived, '
           f'{after_stamp * 1e3:.1f} ms after its stamp; dead for '
@@ -367,6 +377,7 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
           f'(applied {u[resumed[0]]:.3g} V); max |y| {worst:.3g} rad, {late:.3g} rad 2 s on')
 
 
+@pytest.mark.stress
 def test_dead_lockstep_controller_stops_the_plant_with_exit_3(probe, tmp_path):
     peer_timeout = 2.0
     loop = Loop(probe, tmp_path, 'sine_disturbance', 'pid_dob',

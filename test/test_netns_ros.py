@@ -17,16 +17,22 @@ The loop across two network namespaces (issue 12, requirement 9): scripts/netns_
 
 The plant's side (plant, reference, disturbance, recorder) runs in one namespace,
 the controller in another, joined by a veth pair; realtime, ``dob.input:
-applied``, 4 s of the sine disturbance (3 V at 1 Hz). Each step sends one joint
-state to the controller and one command back, so both directions of the veth
-carry at least one UDP packet per step: the veth's packet counters show that the
+applied``, the paper's 8 s of the sine disturbance (3 V at 1 Hz). Each step sends
+one joint state to the controller and one command back, so both directions of the
+veth carry at least one UDP packet per step: the veth's packet counters show that the
 loop ran across it, not over loopback or shared memory. With pid_dob the
 applied-input DOB keeps |y| (offline, ``core.simulate``, first 4 s) under 7 mrad
 at 1 step of command age, 17 mrad at 6 (2 ms each way) and 26 mrad at 10; PID
 alone reaches 0.34 rad. The 0.05-rad bound leaves twice the 10-step value for a
-loaded host and fails if the DOB does not act; a stall of the host (a command over
-20 periods old, or none) and the 0.5 s after it are not judged. With ``--delay-ms 2``
-each direction is 2 ms late (tc netem on the veth; without netem in the kernel, ``--link tun`` and
+loaded host and fails if the DOB does not act; |y| below the DOB's offline best
+case (zero delay, 0.005027 rad) less 10 % fails too (a broken measurement), and the
+disturbance the plant applied must fit the commanded 3 V within 5 %. A stall of the
+host (a command over 20 periods old, or none, that a stall witness saw:
+``core.timing_rules.host_stall``) and the 0.5 s after it are not judged (offline,
+|y| is back under 0.05 rad 0.49 s after a 100-ms stall at the worst phase); at
+most 3 such stalls, and at most 10 % of the run, may be left out. A stall no
+witness saw is judged. With ``--delay-ms 2`` each direction is 2 ms late (tc
+netem on the veth; without netem in the kernel, ``--link tun`` and
 scripts/tun_delay.py, compared with a 0-ms tun run), so the command the plant
 applies is 4 ms = 4 periods older at 1 kHz. The 5th percentile of the command
 age (from the plant's stats_file histogram) must rise by 3 to 6 periods: a low
@@ -45,22 +51,22 @@ import subprocess
 import tempfile
 
 from dob_servo.bag.series import load_run
+from dob_servo.core.config import experiment_files, experiment_from_files
 import numpy as np
 import pytest
 
-from ros_helpers import node_env, REPO, Stalls
+from ros_helpers import best_case_amplitude, BEST_CASE_MARGIN, check_amplitude
+from ros_helpers import check_disturbance, node_env, plant_step_ns, REPO, Stalls, Witnesses
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 NETNS_LOOP = REPO / 'scripts' / 'netns_loop.sh'
-DURATION_S = 4.0
+DURATION_S = 8.0
 STEPS = int(DURATION_S * 1000)
 #: |y| (rad) the applied-input DOB must stay under (offline: 0.026 at 10 steps of delay).
 Y_BOUND = 0.05
-#: Seconds after a watchdog step that |y| is not judged (the loop brings it back), and the
-#: least time that must be judged.
+#: Seconds after a host stall that |y| is not judged (the loop brings it back).
 RECOVERY_S = 0.5
-JUDGED_S = 2.0
 #: A command older than this (s; 20 periods, 5x the 2-ms run's median age) is a stall's.
 STALE_S = 0.02
 DELAY_MS = 2
@@ -90,7 +96,14 @@ def needs_netns():
 
 
 def run_loop(out, delay_ms, link='veth'):
-    """Run netns_loop.sh (pid_dob, 4 s); return (code, stdout, stderr)."""
+    """Run netns_loop.sh (pid_dob, 8 s) beside stall witnesses; return (code, out, err, gaps)."""
+    with Witnesses() as witnesses:
+        code, stdout, stderr = run_script(out, delay_ms, link)
+    return code, stdout, stderr, witnesses.gaps
+
+
+def run_script(out, delay_ms, link):
+    """Run netns_loop.sh (pid_dob, 8 s); return (code, stdout, stderr)."""
     env = node_env(DOB_SERVO_PLANT_ARGS=f'-p duration:={DURATION_S}')
     proc = subprocess.Popen(
         ['bash', str(NETNS_LOOP), '--delay-ms', str(delay_ms), '--link', link,
@@ -107,7 +120,7 @@ def run_loop(out, delay_ms, link='veth'):
     return proc.returncode, stdout, stderr
 
 
-def checked(out, delay_ms, code, stdout, stderr):
+def checked(out, delay_ms, code, stdout, stderr, witness_gaps):
     """Assert the loop's run worked across the veth; return the plant's stats."""
     log = Path(f'{out}.log').read_text(encoding='utf-8') if Path(f'{out}.log').exists() else ''
     assert code == 0, f'netns_loop.sh exit {code}:\n{stdout}\n{stderr}\n{log[-3000:]}'
@@ -123,19 +136,17 @@ def checked(out, delay_ms, code, stdout, stderr):
     y, t, command_t = run.plant['y_true'], run.plant['t'], run.plant['command_t']
     assert y.size >= STEPS - 100, f'{delay_ms} ms: {y.size} plant states recorded'
     assert np.all(np.isfinite(y)), f'{delay_ms} ms: non-finite y'
-    # A stall of the controller or the link (the host's: beside two CPU hogs once a command
-    # 62 periods old, then 31 steps the watchdog zeroed u) lets y drift open loop: steps
-    # whose command is older than STALE_S, or zeroed, and the RECOVERY_S after each are
-    # left out, and JUDGED_S must remain.
-    stalls = Stalls(t, command_t, STALE_S, RECOVERY_S)
-    judged = stalls.judged
-    assert judged.sum() * 1e-3 >= JUDGED_S, (
-        f'{delay_ms} ms: {judged.sum()} steps to judge (commands older than {STALE_S} s or '
-        f'none: {stalls.describe()}); at least {JUDGED_S} s needed')
-    worst = float(np.max(np.abs(y[judged])))
-    assert worst < Y_BOUND, (
-        f'{delay_ms} ms: |y| reached {worst:.4f} rad >= {Y_BOUND} (the DOB did not hold the '
-        f'disturbance), outside stalls ({stalls.describe()}) and {RECOVERY_S} s after each')
+    check_disturbance(t, run.plant['d'], experiment_from_files(
+        experiment_files('sine_disturbance', 'pid_dob')), f'{delay_ms} ms')
+    # A stall of the host (beside two CPU hogs once a command 62 periods old, then 31
+    # steps the watchdog zeroed u) lets y drift open loop: stalls a witness saw, and the
+    # RECOVERY_S after each, are left out, within bounds; every other step is judged.
+    stalls = Stalls(t, command_t, STALE_S, RECOVERY_S, plant_step_ns(out, t), witness_gaps)
+    stalls.check(np.ones(t.size, dtype=bool), f'{delay_ms} ms')
+    worst = float(np.max(np.abs(y[stalls.judged])))
+    check_amplitude(worst, (1 - BEST_CASE_MARGIN) * best_case_amplitude(), Y_BOUND,
+                    f'{delay_ms} ms, outside the host stalls ({stalls.describe()}) and '
+                    f'{RECOVERY_S} s after each')
     return stats
 
 
@@ -152,17 +163,18 @@ def age_percentile(stats, percent):
     raise AssertionError(f'empty command age histogram: {counts}')
 
 
+@pytest.mark.stress
 def test_loop_across_namespaces_and_delay(tmp_path):
     direct = checked(tmp_path / 'veth', 0, *run_loop(tmp_path / 'veth', 0))
-    code, stdout, stderr = run_loop(tmp_path / 'delayed', DELAY_MS)
+    code, stdout, stderr, gaps = run_loop(tmp_path / 'delayed', DELAY_MS)
     if code == 2 and 'netem is not available' in stderr:
         # This kernel has no sch_netem: the same delay in user space, over tun devices.
         direct = checked(tmp_path / 'tun', 0, *run_loop(tmp_path / 'tun', 0, 'tun'))
-        code, stdout, stderr = run_loop(tmp_path / 'tun_delayed', DELAY_MS, 'tun')
+        code, stdout, stderr, gaps = run_loop(tmp_path / 'tun_delayed', DELAY_MS, 'tun')
         out = tmp_path / 'tun_delayed'
     else:
         out = tmp_path / 'delayed'
-    delayed = checked(out, DELAY_MS, code, stdout, stderr)
+    delayed = checked(out, DELAY_MS, code, stdout, stderr, gaps)
     before, after = (age_percentile(stats, AGE_PERCENTILE) for stats in (direct, delayed))
     assert AGE_RISE[0] <= after - before <= AGE_RISE[1], (
         f'{AGE_PERCENTILE}th-percentile command age rose by {after - before} periods with '
@@ -172,7 +184,7 @@ def test_loop_across_namespaces_and_delay(tmp_path):
 
 
 def test_refuses_a_bad_delay(tmp_path):
-    code, _, stderr = run_loop(tmp_path / 'bad', 'x')
+    code, _, stderr = run_script(tmp_path / 'bad', 'x', 'veth')
     assert code == 2, f'exit {code} for --delay-ms x: {stderr}'
     assert '--delay-ms must be a number' in stderr, f'message: {stderr}'
 

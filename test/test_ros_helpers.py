@@ -13,14 +13,20 @@
 # limitations under the License.
 
 
-"""The test domain: ROS_DOMAIN_ID when set, else one no other test process holds."""
+"""
+The test helpers without ROS: the test domain, and which stalls a test leaves out.
+
+The domain is ROS_DOMAIN_ID when set, else one no other test process holds. A
+stall (commands over 20 ms old) is left out only when a witness saw it.
+"""
 
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from ros_helpers import private_domain, REPO
+from ros_helpers import private_domain, REPO, Stalls
 
 CHILD = """
 import sys
@@ -51,3 +57,47 @@ def test_no_free_domain_is_an_error(tmp_path):
     private_domain({}, range(210, 211), tmp_path)
     with pytest.raises(RuntimeError, match='ROS_DOMAIN_ID'):
         private_domain({}, range(210, 211), tmp_path)
+
+
+def stall_run(witness_gaps):
+    """
+    Return the Stalls of a synthetic 4-s record with two stalls of 100 ms (commands 20+ ms old).
+
+    One stall starts at step 1000, one at step 3000; step k is published at k ms
+    (monotonic ns), and `witness_gaps` are the witnesses' ``{cpu: [[end_ns, ms]]}``.
+    """
+    t = np.arange(4000) * 1e-3
+    command_t = t - 1e-3
+    for first in (1000, 3000):
+        command_t[first:first + 100] = t[first] - 0.021  # held: it ages past 20 ms
+    command_t[3050:3100] = np.nan  # the watchdog zeroed u
+    return Stalls(t, command_t, 0.02, 0.5, t * 1e9, witness_gaps)
+
+
+def test_only_a_witnessed_stall_is_left_out():
+    ms = 1_000_000
+    # A witness on CPU 1 did not run from 980 to 1100 ms: the first stall (the span
+    # from 20 ms before its first stale step, 980..1099 ms) is the host's.
+    stalls = stall_run({0: [], 1: [[1100 * ms, 120.0]]})
+    assert [seen for _, _, seen in stalls.stalls] == [True, False], \
+        f'the first stall is the host\'s, the second no witness saw: {stalls.describe()}'
+    assert not stalls.judged[1000:1600].any() and stalls.judged[1600], \
+        'the host stall and the 0.5 s after it are left out, then judged again'
+    assert stalls.judged[3000:3100].all(), 'a stall no witness saw is judged'
+    everything = np.ones(4000, dtype=bool)
+    np.testing.assert_allclose(stalls.left_out(everything), 0.6, atol=1.5e-3,
+                               err_msg='100 ms of stall + 0.5 s of recovery left out')
+    with pytest.raises(AssertionError, match='1 host stalls'):
+        stalls.check(everything, 'synthetic', max_share=0.10)  # 0.6 s of 4 s > 10 %
+    stalls.check(everything, 'synthetic', max_share=0.16)
+    with pytest.raises(AssertionError, match='at most 0'):
+        stalls.check(everything, 'synthetic', max_stalls=0, max_share=1.0)
+
+
+def test_a_stall_no_witness_saw_is_judged():
+    stalls = stall_run({0: [], 1: []})
+    assert stalls.judged.all(), f'no witness saw a stall, so every step is judged: ' \
+        f'{stalls.describe()}'
+    gaps_elsewhere = {0: [[500 * 1_000_000, 50.0]], 1: []}
+    assert stall_run(gaps_elsewhere).judged.all(), 'a witness gap outside the stalls ' \
+        'excuses nothing'

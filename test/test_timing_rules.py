@@ -25,8 +25,8 @@ import json
 
 from dob_servo.core.config import paper_experiment
 from dob_servo.core.simulate import simulate
-from dob_servo.core.timing_rules import period_problems, round_trip_statistics
-from dob_servo.core.timing_rules import timer_floor_statistics, timing_verdict
+from dob_servo.core.timing_rules import host_stall, period_problems, round_trip_statistics
+from dob_servo.core.timing_rules import timer_floor_statistics, timing_verdict, witness_saw
 from dob_servo.report import cli
 from dob_servo.report.synthetic import write_result_bag
 from dob_servo.runtime.host_probe import timer_floor_in_thread
@@ -44,6 +44,26 @@ def test_timer_floor_statistics_by_hand():
     assert stats['period_error_max_ms'] == pytest.approx(2.0), f'max: {stats}'
     assert stats['period_error_p50_ms'] == pytest.approx(0.0), f'p50: {stats}'
     assert stats['periods'] == 100, f'periods: {stats}'
+
+
+def test_a_stall_is_the_hosts_only_when_a_witness_saw_it():
+    ms = 1_000_000
+    # A stall 100..200 ms; gaps as stall_probe prints them: [end_ns, length_ms].
+    start, end = 100 * ms, 200 * ms
+    assert witness_saw([[190 * ms, 80.0]], start, end), '80 of 100 ms covered: seen'
+    assert witness_saw([[150 * ms, 50.0]], start, end), 'exactly half covered: seen'
+    assert not witness_saw([[149 * ms, 49.0]], start, end), '49 of 100 ms: not seen'
+    # Two gaps of 30 ms inside and one outside: 60 ms of 100 covered.
+    assert witness_saw([[130 * ms, 30.0], [200 * ms, 30.0], [400 * ms, 100.0]], start, end), \
+        'gaps add up: 60 of 100 ms'
+    # A gap longer than the stall covers only the stall's span.
+    assert witness_saw([[500 * ms, 450.0]], start, end), 'a gap around the stall'
+    assert not witness_saw([[100 * ms, 60.0]], start, end), 'a gap that ends at the start'
+    assert not witness_saw([[190 * ms, 80.0]], start, start), 'an empty span is never seen'
+    assert host_stall({0: [], 1: [[190 * ms, 80.0]]}, start, end), 'one witness is enough'
+    assert not host_stall({0: [[130 * ms, 30.0]], 1: [[200 * ms, 30.0]]}, start, end), \
+        'each witness covers 30 %: shares of different witnesses do not add'
+    assert not host_stall({}, start, end), 'no witness, no host stall'
 
 
 def test_round_trip_statistics_by_hand():

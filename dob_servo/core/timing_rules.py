@@ -29,6 +29,12 @@ age p99 exceeds the delay its design tolerates: :data:`COMMANDED_DOB_TOLERATED_A
 period for the paper's commanded DOB (its sampled loop with the real plant has
 spectral radius 0.99883 at one step of delay, 1.0154 at two: ``docs/DELAY.md``),
 :data:`TOLERATED_AGE` periods otherwise (issue 11's realtime target).
+
+A stall (an interval in which a process of the loop did not run, or the loop
+delivered nothing) is the host's only when a witness saw it: some witness
+(``bench/stall_probe.py``, one SCHED_FIFO process pinned to each CPU, waking
+every 1 ms) has gaps covering at least :data:`WITNESSED_SHARE` of the stall's
+span (:func:`host_stall`). A stall no witness saw is the loop's own.
 """
 
 import math
@@ -36,9 +42,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ['COMMANDED_DOB_TOLERATED_AGE', 'MISSED_PERCENT_LIMIT', 'period_problems',
-           'round_trip_statistics', 'timer_floor_statistics', 'timing_verdict',
-           'tolerated_command_age', 'TOLERATED_AGE']
+__all__ = ['COMMANDED_DOB_TOLERATED_AGE', 'host_stall', 'MISSED_PERCENT_LIMIT',
+           'period_problems', 'round_trip_statistics', 'timer_floor_statistics',
+           'timing_verdict', 'tolerated_command_age', 'TOLERATED_AGE', 'witness_saw',
+           'WITNESSED_SHARE']
 
 #: A run that missed more than this share of its periods (%) is flagged.
 MISSED_PERCENT_LIMIT = 1.0
@@ -46,6 +53,8 @@ MISSED_PERCENT_LIMIT = 1.0
 COMMANDED_DOB_TOLERATED_AGE = 1
 #: Command age (periods) tolerated by the other designs (PID, applied-input DOB).
 TOLERATED_AGE = 3
+#: Share of a stall's span that one witness's gaps must cover for it to have seen the stall.
+WITNESSED_SHARE = 0.5
 
 
 def timer_floor_statistics(periods_ns: Sequence[int], dt_ns: int) -> dict[str, Any]:
@@ -75,6 +84,52 @@ def timer_floor_statistics(periods_ns: Sequence[int], dt_ns: int) -> dict[str, A
             'period_error_p99_ms': float(np.percentile(error, 99)),
             'period_error_max_ms': float(error.max()),
             'missed_periods': missed, 'missed_percent': 100.0 * missed / periods.size}
+
+
+def witness_saw(gaps: Sequence[Sequence[float]], start_ns: float, end_ns: float) -> bool:
+    """
+    Return whether one witness saw the stall `start_ns`..`end_ns` (CLOCK_MONOTONIC ns).
+
+    Parameters
+    ----------
+    gaps : sequence of (end_ns, length_ms)
+        The witness's gaps (intervals it did not run), as ``stall_probe`` prints them.
+    start_ns, end_ns : float
+        The stall's span (ns).
+
+    Returns
+    -------
+    bool
+        True when its gaps cover at least :data:`WITNESSED_SHARE` of the span
+        (never for an empty span).
+
+    """
+    covered = 0.0
+    for gap_end, length_ms in gaps:
+        gap_start = gap_end - length_ms * 1e6
+        covered += max(0.0, min(gap_end, end_ns) - max(gap_start, start_ns))
+    return end_ns > start_ns and covered >= WITNESSED_SHARE * (end_ns - start_ns)
+
+
+def host_stall(witness_gaps: Mapping[Any, Sequence[Sequence[float]]], start_ns: float,
+               end_ns: float) -> bool:
+    """
+    Return whether the stall `start_ns`..`end_ns` (monotonic ns) is the host's.
+
+    Parameters
+    ----------
+    witness_gaps : mapping
+        ``{cpu: gaps}`` of every witness of the run (see :func:`witness_saw`).
+    start_ns, end_ns : float
+        The stall's span (ns).
+
+    Returns
+    -------
+    bool
+        True when some witness saw it (:func:`witness_saw`); no witness, no host stall.
+
+    """
+    return any(witness_saw(gaps, start_ns, end_ns) for gaps in witness_gaps.values())
 
 
 def round_trip_statistics(round_trips_ns: Sequence[int]) -> dict[str, Any]:
