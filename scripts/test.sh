@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Run the whole test suite (linters, numeric core, nodes over real DDS, bags,
-# report) inside the project's .venv. Extra arguments go to pytest.
+# report) inside the project's .venv: every tier. Extra arguments go to pytest;
+# the tiers (markers, pytest.ini): -m "not ros" (no DDS, under a minute),
+# -m "not stress" (no CPU hogs, netns, SIGKILL/restart or long runs; a few minutes).
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${DOB_SERVO_VENV:-$repo/.venv}"

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-LeanExecutor and polled subscriptions, over real DDS in a child process.
+LeanExecutor and polled subscriptions, over real DDS, in-process on the test's own context.
 
 The realtime plant's stepping thread takes its inputs itself
 (``poll_subscription`` / ``take_messages``): the executor must neither call
@@ -21,69 +21,80 @@ such a subscription's callback nor wake up for it (its QoS event handlers share
 the reader's status condition, which stays triggered while data waits).
 """
 
-import json
-import subprocess
-import sys
+import time
 
 import pytest
 
-from ros_helpers import node_env
+from ros_helpers import DOMAIN
+
+rclpy = pytest.importorskip('rclpy')
 
 pytestmark = pytest.mark.ros
 
-POLLED = """
-import json, time
-import rclpy
-from rclpy.duration import Duration
-from sensor_msgs.msg import JointState
-from dob_servo.runtime.executor import LeanExecutor, poll_subscription, take_messages
-from dob_servo.runtime.messages import joint_state, SERVO_QOS
 
-rclpy.init()
-node = rclpy.create_node('polled_probe')
-served, polled_calls = [], []
-normal = node.create_subscription(JointState, '/probe/served',
-                                  lambda m: served.append(m.effort[0]), SERVO_QOS)
-polled = poll_subscription(node.create_subscription(
-    JointState, '/probe/polled', lambda m: polled_calls.append(m), SERVO_QOS))
-pub_served = node.create_publisher(JointState, '/probe/served', SERVO_QOS)
-pub_polled = node.create_publisher(JointState, '/probe/polled', SERVO_QOS)
-executor = LeanExecutor()
-executor.add_node(node)
-deadline = time.monotonic() + 60.0  # upper bounds for a loaded host
-while (pub_served.get_subscription_count() < 1 or pub_polled.get_subscription_count() < 1) \\
-        and time.monotonic() < deadline:
-    executor.spin_once(timeout_sec=0.05)
-for k in range(5):
-    pub_served.publish(joint_state('servo', k, effort=[float(k)]))
-    pub_polled.publish(joint_state('servo', k, effort=[10.0 + k]))
-# Acknowledged: all 5 polled samples wait in the reader's queue (a loaded host may
-# deliver them after the served ones).
-acked = pub_polled.wait_for_all_acked(Duration(seconds=60.0))
-deadline = time.monotonic() + 60.0
-while len(served) < 5 and time.monotonic() < deadline:
-    executor.spin_once(timeout_sec=0.05)
-# Data now waits on the polled subscription: count the executor's wake-ups.
-wakeups, start = 0, time.monotonic()
-while time.monotonic() - start < 0.5:
-    executor.spin_once(timeout_sec=0.1)
-    wakeups += 1
-taken = [m.effort[0] for m in take_messages(polled)]
-again = take_messages(polled)
-print(json.dumps({'served': served, 'polled_calls': len(polled_calls), 'wakeups': wakeups,
-                  'taken': taken, 'again': len(again), 'acked': acked}))
-executor.shutdown()
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+def polled_run(context):
+    """
+    Publish 5 samples to an ordinary and 5 to a polled subscription; spin a LeanExecutor.
+
+    Returns
+    -------
+    dict
+        ``served`` (ordinary callback's values), ``polled_calls`` (calls of the polled
+        callback), ``wakeups`` (spin_once returns in 0.5 s with data waiting on the
+        polled reader), ``taken`` and ``again`` (two take_messages), ``acked``.
+
+    """
+    from rclpy.duration import Duration
+    from sensor_msgs.msg import JointState
+
+    from dob_servo.runtime.executor import LeanExecutor, poll_subscription, take_messages
+    from dob_servo.runtime.messages import joint_state, SERVO_QOS
+    node = rclpy.create_node('polled_probe', context=context)
+    executor = LeanExecutor(context=context)
+    try:
+        served, polled_calls = [], []
+        node.create_subscription(JointState, '/probe/served',
+                                 lambda m: served.append(m.effort[0]), SERVO_QOS)
+        polled = poll_subscription(node.create_subscription(
+            JointState, '/probe/polled', lambda m: polled_calls.append(m), SERVO_QOS))
+        pub_served = node.create_publisher(JointState, '/probe/served', SERVO_QOS)
+        pub_polled = node.create_publisher(JointState, '/probe/polled', SERVO_QOS)
+        executor.add_node(node)
+        deadline = time.monotonic() + 60.0  # upper bounds for a loaded host
+        while (pub_served.get_subscription_count() < 1
+               or pub_polled.get_subscription_count() < 1) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        for k in range(5):
+            pub_served.publish(joint_state('servo', k, effort=[float(k)]))
+            pub_polled.publish(joint_state('servo', k, effort=[10.0 + k]))
+        # Acknowledged: all 5 polled samples wait in the reader's queue (a loaded host may
+        # deliver them after the served ones).
+        acked = pub_polled.wait_for_all_acked(Duration(seconds=60.0))
+        deadline = time.monotonic() + 60.0
+        while len(served) < 5 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        # Data now waits on the polled subscription: count the executor's wake-ups.
+        wakeups, start = 0, time.monotonic()
+        while time.monotonic() - start < 0.5:
+            executor.spin_once(timeout_sec=0.1)
+            wakeups += 1
+        taken = [m.effort[0] for m in take_messages(polled)]
+        again = take_messages(polled)
+        return {'served': served, 'polled_calls': len(polled_calls), 'wakeups': wakeups,
+                'taken': taken, 'again': len(again), 'acked': acked}
+    finally:
+        executor.shutdown()
+        node.destroy_node()
 
 
 def test_polled_subscription_is_left_to_its_owner():
     """The executor serves the ordinary subscription, never the polled one, and stays asleep."""
-    done = subprocess.run([sys.executable, '-c', POLLED], capture_output=True, text=True,
-                          timeout=180, env=node_env())
-    assert done.returncode == 0, f'child failed ({done.returncode}):\n{done.stderr}'
-    result = json.loads(done.stdout.strip().splitlines()[-1])
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    try:
+        result = polled_run(context)
+    finally:
+        rclpy.try_shutdown(context=context)
     assert result['acked'], f'the polled samples were not all acknowledged: {result}'
     assert result['served'] == [0.0, 1.0, 2.0, 3.0, 4.0], \
         f'the ordinary subscription must get its 5 messages in order: {result}'

@@ -220,6 +220,7 @@ def test_two_default_runs_pick_different_domains_and_give_the_papers_samples(tmp
 # -- requirement 6: determinism under load ----------------------------------------------------
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.stress
 def test_lockstep_runs_are_bit_identical_beside_two_cpu_hogs(tmp_path):
     outs = [tmp_path / f'run{i}' for i in range(2)]
     env = node_env(DOB_SERVO_PLANT_ARGS=f'-p duration:={STEPS / 1000}',

@@ -95,6 +95,7 @@ def test_realtime_pid_dob_idle_stays_bounded(tmp_path):
         f'the controller\'s closing summary lacks its skip count:\n{log}'
 
 
+@pytest.mark.stress
 def test_realtime_under_two_cpu_hogs_bounded_and_attenuated(tmp_path):
     with CpuHogs(2):
         dob_run, dob_log = run_realtime(tmp_path, 'pid_dob')

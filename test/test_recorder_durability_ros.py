@@ -190,6 +190,7 @@ def recovered_messages(bag):
     return by_topic
 
 
+@pytest.mark.stress
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_sigkill_at_a_random_time_loses_at_most_chunk_period(tmp_path, mode):
     seed = kill_seed()
@@ -250,6 +251,7 @@ def test_sigkill_at_a_random_time_loses_at_most_chunk_period(tmp_path, mode):
         f'{what}: a SIGKILL lost more than {bound} s (chunk_period + margin): {lost}'
 
 
+@pytest.mark.stress
 def test_realtime_under_two_cpu_hogs_records_every_message(tmp_path):
     out = tmp_path / 'loaded'
     with CpuHogs(2):

@@ -291,6 +291,7 @@ def test_messages_the_middleware_lost_fail_the_recording(node, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.stress
 def test_sigkill_then_recover_lz4(node, tmp_path):
     bag = str(tmp_path / 'killed')
     n = 600

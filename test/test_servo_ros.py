@@ -40,7 +40,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 COMPOSED_AGE_P99 = 3
 
 
-@pytest.mark.parametrize('hogs', [0, 2], ids=['idle', 'two CPU hogs'])
+@pytest.mark.parametrize('hogs', [0, pytest.param(2, marks=pytest.mark.stress)],
+                         ids=['idle', 'two CPU hogs'])
 def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_path, hogs):
     """
     run_experiment.sh --composed ... realtime: |y| < 0.1 rad past 1 s, command age p99.
