@@ -22,7 +22,9 @@ new settings (new gains on the last error and filtered rate, the corrected
 integral, the new filters' estimate) gives the command that was applied.
 """
 
+import copy
 import dataclasses
+import functools
 import math
 
 from dob_servo.core.controller import ControllerConfig, QUADRATIC_GAP_MAX, ServoController
@@ -338,7 +340,7 @@ def restart_with_gap_runs(drift, first_gap_at, gaps):
     """
     config = dataclasses.replace(ControllerConfig(), dob_input='applied', u_min=-10.0,
                                  u_max=10.0, anti_windup='back_calculation')
-    plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
+    plant = copy.deepcopy(drifted_plant(drift))
     controller = ServoController(config)
     answered_at = set(range(first_gap_at))
     k = first_gap_at
@@ -347,7 +349,7 @@ def restart_with_gap_runs(drift, first_gap_at, gaps):
         answered_at.add(k)
     answered_at |= set(range(k + 1, 2000))
     u, answered = 0.0, None
-    for k in range(drift + 2000):
+    for k in range(drift, drift + 2000):
         j = k - drift
         y = plant.position()
         if j == 0:
@@ -358,6 +360,15 @@ def restart_with_gap_runs(drift, first_gap_at, gaps):
             u, answered = controller.step(0.0, y, u).u, (k, y)
         plant.step(float(np.clip(u, -10.0, 10.0)) + 3.0 * math.sin(2.0 * math.pi * k * 1e-3))
     return controller.supervisor.fault
+
+
+@functools.lru_cache(maxsize=None)
+def drifted_plant(drift):
+    """Return the paper's plant after `drift` open-loop steps (u = 0) of the 3 V, 1 Hz sine."""
+    plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
+    for k in range(drift):
+        plant.step(3.0 * math.sin(2.0 * math.pi * k * 1e-3))
+    return plant
 
 
 def test_the_path_across_gaps_is_not_judged_for_growth(monkeypatch):
@@ -381,27 +392,44 @@ def test_the_path_across_gaps_is_not_judged_for_growth(monkeypatch):
     assert judged, 'judged on every step, no restart of the grid trips: it tests nothing'
 
 
-def stall_after_a_steady_loop(steps, skipped=342, y_after=0.2275, applied=0.0):
+def steady_loops(starts):
     """
-    Return the supervisor faults of (caught up, twin) after a stall of a steady loop.
+    Yield ``(start, caught_up, twin, y)`` of the paper's loop at each of `starts`.
 
     The paper's servo under its 3 V, 1 Hz disturbance, held at 0 by the applied DOB
-    for `steps` samples; then the controller misses `skipped` samples while the servo
-    drifts to `y_after` (rad) with `applied` (V), as a controller beside two CPU hogs
-    did for 343 ms in a restart test. The caught-up controller bridges the stall
-    (``step_skipped``); its twin answers the same samples of the chord as measured.
+    (``dob.input: applied``, limits +-10 V, back-calculation), run once; at each start
+    copies of its two identical controllers and the last measured y (rad): the state
+    a run of `start` steps ends in.
     """
     config = dataclasses.replace(ControllerConfig(), dob_input='applied', u_min=-10.0,
                                  u_max=10.0, anti_windup='back_calculation')
     plant = Plant(TransferFunction(P_NUM, P_DEN), 1e-3)
     caught_up, twin = ServoController(config), ServoController(config)
     u = y = 0.0
-    for k in range(steps):
+    wanted = sorted(starts)
+    for k in range(wanted[-1] + 1):
+        if k in wanted:
+            yield k, *copy.deepcopy((caught_up, twin)), y
+        if k == wanted[-1]:
+            return
         y = plant.position()
         u_next = caught_up.step(0.0, y, u).u
         twin.step(0.0, y, u)
         plant.step(u + 3.0 * math.sin(2.0 * math.pi * k * 1e-3))
         u = u_next
+
+
+def stall_after_a_steady_loop(loop, skipped=342, y_after=0.2275, applied=0.0):
+    """
+    Return the supervisor faults of (caught up, twin) after a stall of a steady loop.
+
+    `loop` is one of :func:`steady_loops`; then the controller misses `skipped`
+    samples while the servo drifts to `y_after` (rad) with `applied` (V), as a
+    controller beside two CPU hogs did for 343 ms in a restart test. The caught-up
+    controller bridges the stall (``step_skipped``); its twin answers the same
+    samples of the chord as measured.
+    """
+    _, caught_up, twin, y = loop
     caught_up.step_skipped(skipped, 0.0, y, y_after, applied)
     for i in range(1, skipped + 1):
         twin.step(0.0, y + (y_after - y) * i / (skipped + 1), applied)
@@ -419,8 +447,8 @@ def test_a_stall_is_not_judged_with_the_windows_before_it():
     Over one period of the disturbance no bridged stall trips, while a twin that answers
     the same samples as measured does at some phases (else the sweep tests nothing).
     """
-    starts = range(1000, 2000, 20)
-    faults = {start: stall_after_a_steady_loop(start) for start in starts}
+    faults = {loop[0]: stall_after_a_steady_loop(loop)
+              for loop in steady_loops(range(1000, 2000, 20))}
     tripped = [start for start, (bridged, _) in faults.items() if bridged]
     assert not tripped, f'bridged stalls tripped the supervisor after {tripped} steps'
     judged = [start for start, (_, twin) in faults.items() if twin]
