@@ -249,7 +249,7 @@ def test_recover_on_a_full_disk_then_retry(tmp_path, mode, truncate):
     assert contents(tmp_path) == before, 'a failed recover changed files'
     assert temp_files(tmp_path) == [], f'temporary files left: {temp_files(tmp_path)}'
     assert not (tmp_path / 'b.recovered').exists(), 'a failed recover left its output'
-    code, _, err = run(DOB_SERVO, 'bag', 'recover', bag, *mode)
+    code, _, err = run_cli('bag', 'recover', bag, *mode)
     assert code == 0, f'the retry with space failed: {err}'
     assert temp_files(tmp_path) == [], f'temporary files left: {temp_files(tmp_path)}'
 
