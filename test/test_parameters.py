@@ -35,6 +35,8 @@ from dob_servo.core.controller import ControllerConfig
 from dob_servo.core.errors import ConfigError
 from dob_servo.core.param_tables import (CONTROLLER_PARAMETERS, NODE_PARAMETERS,
                                          parameters_markdown, PLANT_PARAMETERS, SOURCE_PARAMETERS)
+import dob_servo.core.settings as core_settings
+from dob_servo.core.stability import check_design_stability, DEFAULT_GAIN_MARGIN
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
@@ -89,15 +91,16 @@ def test_source_fields_are_profile_settings():
 
 
 def test_validated_config_builds_q_once(monkeypatch):
-    """On-set candidate, staging and bumpless apply: Q(s) is built once per change."""
+    """On-set candidate, stability check, staging and bumpless apply: Q(s) built once."""
     calls = []
-    original = core_controller.umeno_hori
-    monkeypatch.setattr(core_controller, 'umeno_hori',
+    original = core_settings.umeno_hori
+    monkeypatch.setattr(core_settings, 'umeno_hori',
                         lambda *args: calls.append(args) or original(*args))
     controller = core_controller.ServoController(ControllerConfig())
     controller.step(0.1, 0.0)
     calls.clear()
     candidate = controller_config_from_params({'dob.tau': 0.002}, base=controller.config)
+    check_design_stability(candidate, 0, DEFAULT_GAIN_MARGIN)
     controller.reconfigure(candidate)
     controller.step(0.1, 0.0)
     assert len(calls) == 1, f'Q built {len(calls)} times for one change: {calls}'

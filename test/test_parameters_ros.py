@@ -50,11 +50,11 @@ COUNT_Q_BUILDS = textwrap.dedent("""\
     import rclpy
     from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
-    import dob_servo.core.controller as core_controller
+    import dob_servo.core.settings as core_settings
     from dob_servo.nodes.controller import ControllerNode
     builds = []
-    original = core_controller.umeno_hori
-    core_controller.umeno_hori = lambda *args: builds.append(args) or original(*args)
+    original = core_settings.umeno_hori
+    core_settings.umeno_hori = lambda *args: builds.append(args) or original(*args)
     rclpy.init()
     node = ControllerNode()
     node.step(0, Time(), 0.0, 0.1)

@@ -97,7 +97,7 @@ def test_simulator_applies_the_amplifier_limit(variant):
 
 def test_the_loop_reports_the_clipped_input_as_applied():
     base = paper_experiment('step_disturbance', 'pid_dob')
-    loop = ClosedLoop(dataclasses.replace(
+    loop = ClosedLoop.from_experiment(dataclasses.replace(
         base, plant=dataclasses.replace(base.plant, input_limit=10.0)))
     row = loop.step()
     u = row[10]  # RESULT_FIELDS: ..., 'delta', 'u', ...

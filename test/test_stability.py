@@ -100,37 +100,26 @@ def test_unstable_designs_are_refused_with_their_radius(changes, plant, radius):
         assert part in message, f'{part!r} missing from {message!r}'
 
 
-def test_controller_refuses_an_unstable_nominal_loop():
-    """The controller runs the check on the nominal model, at start and in reconfigure()."""
+def test_design_check_refuses_an_unstable_nominal_loop():
+    """The design check runs on the nominal model; the controller object does not check itself."""
     bad = PAPER.with_changes(dob_order=3, dob_tau=5e-4)
     with pytest.raises(ConfigError, match='spectral radius 1.152'):
-        ServoController(bad)
+        check_design_stability(bad)
+    with pytest.raises(ConfigError, match='spectral radius 1.0000'):
+        check_design_stability(PAPER.with_changes(kp=0.0, ki=0.0, kd=0.0))
     controller = ServoController()
     controller.step(0.0, 0.0)
-    with pytest.raises(ConfigError, match='spectral radius'):
-        controller.reconfigure(bad)
-    assert controller.config == PAPER, 'a refused reconfigure must change nothing'
-    with pytest.raises(ConfigError, match='spectral radius 1.0000'):
-        ServoController(PAPER.with_changes(kp=0.0, ki=0.0, kd=0.0))
+    assert controller.check(bad) == bad, 'check() validates only; stability is asked before'
+    with pytest.raises(ConfigError, match='sample_time cannot change'):
+        controller.check(PAPER.with_changes(sample_time=2e-3))
+    assert controller.config == PAPER, 'check() must change nothing'
 
 
-def test_checked_reconfigure_runs_the_check_once(monkeypatch):
-    """The node's path: check() in the on-set callback, reconfigure(checked=True) at apply."""
-    from dob_servo.core import stability
-    calls = []
-    original = stability.check_design_stability
-    monkeypatch.setattr(stability, 'check_design_stability',
-                        lambda *args: calls.append(args) or original(*args))
-    controller = ServoController(PAPER, delay_steps=1)
-    controller.step(0.0, 0.0)
-    calls.clear()
+def test_design_check_names_the_delay():
+    """A refusal at dob.design_delay 1 names that delay (the node's on-set reason)."""
     with pytest.raises(ConfigError, match=r'spectral radius 1\.\d+ .* command delay 1 step'):
-        controller.check(PAPER.with_changes(dob_order=3, dob_tau=5e-4))
-    candidate = controller.check(PAPER.with_changes(dob_tau=2e-3))
-    assert [args[1] for args in calls] == [1, 1], f'checked at delays {calls}, expected 1, 1'
-    controller.reconfigure(candidate, checked=True)
-    assert len(calls) == 2, 'reconfigure(checked=True) ran the stability check again'
-    assert controller.config.dob_tau == 2e-3, 'the checked change was not applied'
+        check_design_stability(PAPER.with_changes(dob_order=3, dob_tau=5e-4), 1)
+    assert check_design_stability(PAPER.with_changes(dob_tau=2e-3), 1) < 1.0, 'tau 2 ms at 1'
 
 
 def test_paper_design_accepted_where_the_loop_holds():
@@ -142,17 +131,17 @@ def test_paper_design_accepted_where_the_loop_holds():
     """
     for delay in (0, 1, 2):
         assert check_sampled_stability(PAPER, delay) < 0.9928, f'nominal, delay {delay}'
-        ServoController(PAPER, delay_steps=delay, gain_margin=1.0)
+        check_design_stability(PAPER, delay, 1.0)
     for delay in (0, 1):
         assert check_sampled_stability(PAPER, delay, P) < 0.9989, f'real plant, delay {delay}'
-        ServoController(PAPER, delay_steps=delay)
+        check_design_stability(PAPER, delay)
     with pytest.raises(ConfigError, match='spectral radius 1.0154'):
         check_sampled_stability(PAPER, 2, P)
     with pytest.raises(ConfigError, match=r'spectral radius 1\.0445 >= 1 with the nominal model '
                        r'Pn x 1\.25.* delay 2'):
-        ServoController(PAPER, delay_steps=2)
+        check_design_stability(PAPER, 2)
     with pytest.raises(ConfigError, match='delay 3'):
-        ServoController(PAPER, delay_steps=3)
+        check_design_stability(PAPER, 3)
 
 
 @pytest.mark.parametrize('delay', range(11))
@@ -205,24 +194,15 @@ def test_model_error_set_radius_matches_python_control(label, gain, delay):
     ({'dob_order': 4}, '1.1398', 'Pn x 1.25'),
     ({'dob_order': 3, 'dob_tau': 5e-4}, '1.1521', 'Pn,'),
 ])
-def test_controller_refuses_designs_unstable_under_model_error(changes, radius, plant):
+def test_design_check_refuses_designs_unstable_under_model_error(changes, radius, plant):
     """N = 4 / r = 2 at 1 ms (stable with Pn alone: 0.99277) and N = 3 / r = 2 at 0.5 ms."""
     bad = PAPER.with_changes(**changes)
     pattern = f'spectral radius {radius} >= 1 with the nominal model {plant}'
     with pytest.raises(ConfigError, match=pattern.replace('.', r'\.')):
-        ServoController(bad)
-    controller = ServoController()
-    controller.step(0.0, 0.1)
-    before = controller.state().copy()
-    with pytest.raises(ConfigError, match=f'spectral radius {radius}'):
-        controller.check(bad)
-    with pytest.raises(ConfigError, match=f'spectral radius {radius}'):
-        controller.reconfigure(bad)
-    assert controller.config == PAPER, 'a refused change must keep the old design'
-    np.testing.assert_array_equal(controller.state(), before, err_msg='state changed')
+        check_design_stability(bad)
     # Pn alone (g = 1) accepts N = 4 / r = 2: only the model-error set refuses it.
     if changes == {'dob_order': 4}:
-        ServoController(bad, gain_margin=1.0)
+        check_design_stability(bad, 0, 1.0)
 
 
 @pytest.mark.parametrize('changes', [{}, {'dob_tau': 2e-3}, {'dob_input': 'applied'}])
@@ -232,24 +212,10 @@ def test_controller_accepts_robust_designs(changes):
     for margin in (1.25, 2.0):
         radius = check_design_stability(config, 0, margin)
         assert radius < 0.993, f'{changes}, margin {margin}: radius {radius}'
-    ServoController(config)
 
 
-def test_model_error_check_is_cached_and_validates_the_margin():
-    """A repeated check of one (config, delay, margin) runs no loop again; g < 1 is refused."""
-    from dob_servo.core import stability
-    config = PAPER.with_changes(kp=11.0)
-    first = check_design_stability(config, 1, 1.25)
-    calls = []
-    original = stability.sampled_loop_spectral_radius
-    try:
-        stability.sampled_loop_spectral_radius = lambda *a: calls.append(a) or original(*a)
-        assert check_design_stability(config, 1, 1.25) == first, 'cached radius differs'
-        assert not calls, f'the cached check ran {len(calls)} loop(s)'
-        check_design_stability(config, 1, 1.5)
-        assert len(calls) == 3, f'a new margin ran {len(calls)} loops, expected 3'
-    finally:
-        stability.sampled_loop_spectral_radius = original
+def test_model_error_check_validates_the_margin():
+    """A gain margin below 1, inf or NaN is refused, naming the parameter."""
     for bad in (0.9, math.inf, math.nan):
         with pytest.raises(ConfigError, match='check_gain_margin'):
-            check_design_stability(config, 0, bad)
+            check_design_stability(PAPER, 0, bad)

@@ -21,28 +21,24 @@ A params file maps node names (``/plant``, ``plant`` or ``/**``) to
 ``--params-file`` arguments.
 """
 
-from dataclasses import dataclass, field
-import math
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 
 import yaml
 
-from .controller import ControllerConfig
 from .errors import ConfigError
-from .paper import (PAPER_CONTROLLERS, PAPER_DURATION, PAPER_EXPERIMENTS, PAPER_PLANT_DEN,
-                    PAPER_PLANT_NUM, PAPER_SAMPLE_TIME)
+from .paper import PAPER_CONTROLLERS, PAPER_EXPERIMENTS
 from .param_tables import (config_values, CONTROLLER_PARAMETERS, NODE_PARAMETERS,
-                           PLANT_PARAMETERS, SOURCE_PARAMETERS, unknown_parameters)
-from .xferfcn import TransferFunction
+                           SOURCE_PARAMETERS, unknown_parameters)
+from .settings import ControllerConfig, ExperimentConfig, Params, PlantConfig
 
+# ExperimentConfig and PlantConfig live in the data-only settings module; named here too
+# because a run's settings are read from params files here.
 __all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
            'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
            'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'unknown_names']
 
-#: Parameters of one node, flattened to dotted names.
-Params = Dict[str, Any]
 PathLike = Union[str, Path]
 
 NODE_NAMES = ('plant', 'controller', 'reference', 'disturbance')
@@ -240,123 +236,9 @@ def controller_config_from_params(params: Params,
     return (base or ControllerConfig()).with_changes(**changes)
 
 
-@dataclass(frozen=True)
-class PlantConfig:
-    """
-    Settings of the simulated plant.
-
-    Attributes
-    ----------
-    num, den : tuple of float
-        P(s) coefficients (rad/V), descending powers of s.
-    sample_time : float
-        Step dt (s).
-    substeps : int
-    initial_state : tuple of float
-        Empty for zeros.
-    noise_stddev : float
-        Measurement noise zeta (rad), 0 for none.
-    noise_seed : int
-    duration : float
-        Run length (s); 0 = no end.
-    input_limit : float
-        The amplifier's output limit (V): the command is clipped to it
-        (:func:`~dob_servo.core.plausibility.saturate`); inf for none.
-    command_plausible_limit : float
-        Commands with a larger ``|u|`` (V) are rejected by the plant node;
-        > 0 and >= a finite `input_limit`.
-
-    """
-
-    num: Tuple[float, ...] = PAPER_PLANT_NUM
-    den: Tuple[float, ...] = PAPER_PLANT_DEN
-    sample_time: float = PAPER_SAMPLE_TIME
-    substeps: int = 1
-    initial_state: Tuple[float, ...] = ()
-    noise_stddev: float = 0.0
-    noise_seed: int = 0
-    duration: float = PAPER_DURATION
-    input_limit: float = math.inf
-    command_plausible_limit: float = 1e4
-
-    def model(self) -> TransferFunction:
-        """Return P(s)."""
-        return TransferFunction(self.num, self.den, name='plant model P')
-
-    def steps(self) -> int:
-        """Return the number of steps of the run."""
-        return int(round(self.duration / self.sample_time))
-
-    def validate(self) -> 'PlantConfig':
-        """
-        Check the model and the run length.
-
-        Raises
-        ------
-        ConfigError
-            With the offending value.
-
-        """
-        self.model()
-        if not (self.duration >= 0.0 and math.isfinite(self.duration)):
-            raise ConfigError(f'plant duration must be >= 0 and finite, got {self.duration}')
-        if not self.input_limit > 0.0:
-            raise ConfigError(f'plant input_limit must be > 0 V, got {self.input_limit}')
-        if not self.command_plausible_limit > 0.0 or (
-                math.isfinite(self.input_limit)
-                and not self.command_plausible_limit >= self.input_limit):
-            raise ConfigError(
-                f'plant command_plausible_limit ({self.command_plausible_limit} V) must be >= '
-                f'a finite input_limit ({self.input_limit} V) and > 0: a command the amplifier '
-                'can apply is plausible')
-        return self
-
-    @classmethod
-    def from_params(cls, params: Params) -> 'PlantConfig':
-        """Build a validated config from plant node parameters (missing ones: defaults)."""
-        values = config_values(PLANT_PARAMETERS, params)
-        scalars = {'sample_time': float, 'substeps': int, 'noise_stddev': float,
-                   'noise_seed': int, 'duration': float, 'input_limit': float,
-                   'command_plausible_limit': float}
-        for name, kind in scalars.items():
-            if name in values:
-                values[name] = kind(values[name])
-        if 'initial_state' in values:
-            values['initial_state'] = tuple(float(v) for v in values['initial_state'])
-        return cls(**values).validate()
-
-
 def profile_spec(params: Params) -> Params:
     """Return the profile settings of a reference/disturbance parameter dict."""
     return config_values(SOURCE_PARAMETERS, params)
-
-
-@dataclass(frozen=True)
-class ExperimentConfig:
-    """
-    One run: the plant, the controller, the two signal sources and the command delay.
-
-    Attributes
-    ----------
-    delay_steps : int
-        Constant command delay (steps) between controller and plant
-        (:class:`~dob_servo.core.delay.CommandDelay`); from params files, the
-        plant's ``command_delay``.
-    random_delay : int
-        If > 0, each command is delayed by a further 0..random_delay steps,
-        drawn with `delay_seed`.
-    delay_seed : int
-
-    """
-
-    name: str = 'custom'
-    plant: PlantConfig = field(default_factory=PlantConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
-    reference: Params = field(default_factory=lambda: {'profile': 'none'})
-    disturbance: Params = field(default_factory=lambda: {'profile': 'none'})
-    delay_steps: int = 0
-    random_delay: int = 0
-    delay_seed: int = 0
 
 
 def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> ExperimentConfig:

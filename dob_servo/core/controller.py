@@ -21,207 +21,28 @@ moves by the opposite, so u = u_r - delta stays where it was (bumpless transfer
 by integral re-initialisation).
 """
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass
 import math
-from typing import Any, Callable, Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .checks import finite_number
-from .dob import DisturbanceObserver, DOB_INPUTS
+from .dob import DisturbanceObserver
 from .errors import ConfigError
-from .lti import DISCRETISATION_METHODS
-from .paper import (PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN, PAPER_NOMINAL_NUM,
-                    PAPER_ORDER, PAPER_RELATIVE_DEGREE, PAPER_SAMPLE_TIME, PAPER_TAU,
-                    SERVO_DERIVATIVE_FILTER_TIME)
-from .pid import AntiWindup, Pid, PidGains
-from .qfilter import check_realizable, umeno_hori
+from .pid import AntiWindup, Pid
+from .settings import ControllerConfig
 from .supervisor import DOB_OFF, FAULT_NAMES, HOLD, NO_FAULT, SAFE_COMMAND, Supervisor
-from .supervisor import SupervisorLimits
 from .timebase import step_time
-from .xferfcn import TransferFunction
 
+# ControllerConfig lives in the data-only settings module; named here too, with the
+# controller it configures.
 __all__ = ['ControllerConfig', 'ControllerOutput', 'QUADRATIC_GAP_MAX', 'ServoController']
 
 #: Longest gap (samples from the last answered one to the new one) that catch-up
 #: bridges with a parabola (ServoController.step_skipped); longer ones on the chord. Constant
 #: acceleration holds over a fraction of Pn's mechanical time constant, 25.4 ms.
 QUADRATIC_GAP_MAX = 20
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """
-    Every setting of the servo controller (defaults: the paper's design).
-
-    Attributes
-    ----------
-    kp, ki, kd : float
-        PID gains (V/rad, V/(rad s), V s/rad); the paper's C(s) = 10 + 40/s + 0.2 s.
-    derivative_filter_time : float
-        Tf (s) of the derivative filter; 0.1 ms changes the paper's step peak by 0.1 %.
-    derivative_on : {'error', 'measurement'}
-    u_min, u_max : float
-        Command limits (V); unlimited by default, as in the paper's simulation.
-    anti_windup : str
-        ``none``, ``back_calculation`` or ``conditional_integration``.
-    tracking_time : float
-        Tt (s) for back-calculation, 0 = automatic.
-    dob_enabled : bool
-        Subtract the disturbance estimate from the PID output.
-    dob_tau : float
-        Q filter time constant tau (s).
-    dob_order, dob_relative_degree : int
-        N and r of the Umeno-Hori filter, eq. (5); r must be >= Pn's relative degree.
-    dob_method : str
-        Discretisation of the DOB filters (``tustin``, ``zoh``, ``foh``).
-    nominal_num, nominal_den : tuple of float
-        Pn(s) coefficients, descending powers of s.
-    sample_time : float
-        Control step dt (s).
-    dob_input : {'commanded', 'applied'}
-        What the DOB's Q path sees: the controller's own command (the paper's
-        structure) or the input applied to the plant over the last step (the
-        delay-tolerant structure of :mod:`dob_servo.core.dob`).
-    dob_prediction_steps : float
-        Horizon (steps) over which the ``applied`` DOB extrapolates its
-        estimate: the expected command delay; 0 with ``commanded``.
-    supervisor_enabled, supervisor_delta_limit, supervisor_delta_step_floor, \
-    supervisor_window, supervisor_growth_ratio, supervisor_growth_windows, \
-    supervisor_command_limit, supervisor_error_floor
-        The fields of :class:`~dob_servo.core.supervisor.SupervisorLimits`
-        (V, V per step, steps, -, windows, V, rad).
-
-    """
-
-    kp: float = PAPER_KP
-    ki: float = PAPER_KI
-    kd: float = PAPER_KD
-    derivative_filter_time: float = SERVO_DERIVATIVE_FILTER_TIME
-    derivative_on: str = 'error'
-    u_min: float = -math.inf
-    u_max: float = math.inf
-    anti_windup: str = 'none'
-    tracking_time: float = 0.0
-    dob_enabled: bool = True
-    dob_tau: float = PAPER_TAU
-    dob_order: int = PAPER_ORDER
-    dob_relative_degree: int = PAPER_RELATIVE_DEGREE
-    dob_method: str = 'tustin'
-    nominal_num: Tuple[float, ...] = field(default=PAPER_NOMINAL_NUM)
-    nominal_den: Tuple[float, ...] = field(default=PAPER_NOMINAL_DEN)
-    sample_time: float = PAPER_SAMPLE_TIME
-    dob_input: str = 'commanded'
-    dob_prediction_steps: float = 0.0
-    supervisor_enabled: bool = SupervisorLimits.enabled
-    supervisor_delta_limit: float = SupervisorLimits.delta_limit
-    supervisor_delta_step_floor: float = SupervisorLimits.delta_step_floor
-    supervisor_window: int = SupervisorLimits.window
-    supervisor_growth_ratio: float = SupervisorLimits.growth_ratio
-    supervisor_growth_windows: int = SupervisorLimits.growth_windows
-    supervisor_command_limit: float = SupervisorLimits.command_limit
-    supervisor_error_floor: float = SupervisorLimits.error_floor
-
-    def supervisor_limits(self) -> SupervisorLimits:
-        """Return the supervisor's bounds (not validated)."""
-        return SupervisorLimits(
-            self.supervisor_enabled, self.supervisor_delta_limit,
-            self.supervisor_delta_step_floor, self.supervisor_window,
-            self.supervisor_growth_ratio, self.supervisor_growth_windows,
-            self.supervisor_command_limit, self.supervisor_error_floor)
-
-    def gains(self) -> PidGains:
-        """Build the validated PID gains."""
-        return PidGains(self.kp, self.ki, self.kd, self.derivative_filter_time)
-
-    def nominal(self) -> TransferFunction:
-        """Return Pn(s) (built once by ``validate``, then reused)."""
-        cached = self.__dict__.get('_models')
-        if cached is not None:
-            return cached[1]
-        return TransferFunction(self.nominal_num, self.nominal_den, name='nominal model Pn')
-
-    def q_filter(self) -> TransferFunction:
-        """Return Q(s) of eq. (5) (built once by ``validate``, then reused)."""
-        cached = self.__dict__.get('_models')
-        if cached is not None:
-            return cached[0]
-        return umeno_hori(self.dob_order, self.dob_relative_degree, self.dob_tau)
-
-    def validate(self) -> 'ControllerConfig':
-        """
-        Check every rule, including the ones that tie settings together.
-
-        Runs once per object: a validated config keeps its Q(s) and Pn(s)
-        (the config is frozen), and validating it again returns at once.
-
-        Raises
-        ------
-        ConfigError
-            With a message naming the offending values.
-
-        """
-        if '_models' in self.__dict__:
-            return self
-        self.gains()
-        for name in ('sample_time', 'u_min', 'u_max', 'tracking_time', 'dob_order',
-                     'dob_relative_degree'):
-            value = getattr(self, name)
-            try:
-                number = None if isinstance(value, (bool, str)) else float(value)
-            except (TypeError, ValueError):
-                number = None
-            if number is None or (name.startswith('dob_') and not math.isfinite(number)):
-                raise ConfigError(f'{name} must be a number, got {value!r}')
-        if self.dob_enabled not in (True, False):
-            raise ConfigError(f'dob_enabled must be true or false, got {self.dob_enabled!r}')
-        if not (self.sample_time > 0.0 and math.isfinite(self.sample_time)):
-            raise ConfigError(f'sample_time must be positive and finite, got {self.sample_time}')
-        if math.isnan(self.u_min) or math.isnan(self.u_max) or not self.u_min < self.u_max:
-            raise ConfigError(
-                f'u_min must be < u_max, got u_min={self.u_min}, u_max={self.u_max}')
-        AntiWindup.parse(self.anti_windup)
-        if self.derivative_on not in ('error', 'measurement'):
-            raise ConfigError(
-                f"derivative_on must be 'error' or 'measurement', got {self.derivative_on!r}")
-        if self.dob_method not in DISCRETISATION_METHODS:
-            raise ConfigError(
-                f'dob.method must be one of {DISCRETISATION_METHODS}, got {self.dob_method!r}')
-        if not (self.tracking_time >= 0.0 and math.isfinite(self.tracking_time)):
-            raise ConfigError(f'tracking_time must be >= 0 and finite, got {self.tracking_time}')
-        if self.dob_input not in DOB_INPUTS:
-            raise ConfigError(f'dob.input must be one of {DOB_INPUTS}, got {self.dob_input!r}')
-        prediction = finite_number('dob_prediction_steps', self.dob_prediction_steps, 0.0)
-        if prediction and self.dob_input != 'applied':
-            raise ConfigError(
-                f"dob_prediction_steps needs dob.input 'applied', got {prediction} with "
-                f'{self.dob_input!r}')
-        self.supervisor_limits().validate()
-        q, nominal = self.q_filter(), self.nominal()
-        check_realizable(q, nominal)
-        # Not a dataclass field: left out of ==, repr and replace() (a copy validates anew).
-        object.__setattr__(self, '_models', (q, nominal))
-        return self
-
-    def linear(self) -> 'ControllerConfig':
-        """
-        Return a validated copy whose loop is linear: no command limits, no supervisor.
-
-        u_min, u_max = -inf, +inf and the supervisor off; the same Q and Pn.
-        """
-        unlimited = replace(self.validate(), u_min=-math.inf, u_max=math.inf,
-                            supervisor_enabled=False)
-        # Only the limits differ, and +-inf are valid limits: keep the built models.
-        object.__setattr__(unlimited, '_models', self.__dict__['_models'])
-        return unlimited
-
-    def with_changes(self, **changes: Any) -> 'ControllerConfig':
-        """Return a validated copy with `changes` applied."""
-        unknown = set(changes) - {f.name for f in fields(self)}
-        if unknown:
-            raise ConfigError(f'unknown controller setting(s): {sorted(unknown)}')
-        return replace(self, **changes).validate()
 
 
 @dataclass(frozen=True)
@@ -261,15 +82,9 @@ class ServoController:
     Parameters
     ----------
     config : ControllerConfig
-    delay_steps : int
-        Command delay (steps) the loop is expected to have; the sampled loop
-        with this delay must be stable for every plant of the model-error set
-        (:func:`dob_servo.core.stability.check_design_stability`).
-    check_stability : bool
-        False skips that check (the analysis builds its loops this way).
-    gain_margin : float, optional
-        g >= 1: the set is Pn, Pn x g and Pn / g (default
-        :data:`~dob_servo.core.stability.DEFAULT_GAIN_MARGIN`, 1.25; 1 = Pn only).
+        Validated here. Whether its sampled loop is stable is asked by the
+        caller, before (:func:`dob_servo.core.stability.check_design_stability`;
+        the node asks at start-up and on every change).
 
     Attributes
     ----------
@@ -283,19 +98,12 @@ class ServoController:
     Raises
     ------
     ConfigError
-        An invalid `config`, or one whose sampled loop is not stable for a
-        plant of the set (the message names the radius and that plant).
+        An invalid `config`.
 
     """
 
-    def __init__(self, config: Optional[ControllerConfig] = None, delay_steps: int = 0,
-                 check_stability: bool = True, gain_margin: Optional[float] = None) -> None:
-        from .stability import check_design_stability, DEFAULT_GAIN_MARGIN
+    def __init__(self, config: Optional[ControllerConfig] = None) -> None:
         self.config = (config or ControllerConfig()).validate()
-        self.delay_steps = delay_steps
-        self.gain_margin = DEFAULT_GAIN_MARGIN if gain_margin is None else gain_margin
-        if check_stability:
-            check_design_stability(self.config, delay_steps, self.gain_margin)
         c = self.config
         self.pid = Pid(c.gains(), c.sample_time, c.u_min, c.u_max, c.anti_windup,
                        c.tracking_time, c.derivative_on)
@@ -464,9 +272,7 @@ class ServoController:
         Raises
         ------
         ConfigError
-            If `config` is invalid, changes the sample time or gives an unstable
-            sampled loop at :attr:`delay_steps` for a plant of the model-error set
-            (:attr:`gain_margin`; the reason names the spectral radius and the plant).
+            If `config` is invalid or changes the sample time.
 
         """
         config = config.validate()
@@ -474,8 +280,6 @@ class ServoController:
             raise ConfigError(
                 f'sample_time cannot change at runtime '
                 f'({self.config.sample_time} -> {config.sample_time})')
-        from .stability import check_design_stability
-        check_design_stability(config, self.delay_steps, self.gain_margin)
         return config
 
     def reconfigure(self, config: ControllerConfig, checked: bool = False) -> None:
@@ -488,7 +292,7 @@ class ServoController:
             The settings to switch to.
         checked : bool
             `config` came from :meth:`check` (the node checks in its on-set
-            callback, so that the refusal reaches ``ros2 param set``); skip it here.
+            callback, so that a refusal reaches ``ros2 param set``); skip it here.
 
         Raises
         ------

@@ -15,15 +15,12 @@
 """
 Offline simulator: the core objects in a plain loop, no ROS.
 
-Each step k (t_k = k dt): y_k = plant position (+ zeta_k), r_k = reference(t_k),
-d_k = disturbance(t_k), u_k from the controller, then the plant advances with
-u_applied,k + d_k held for dt. The nodes run the same sequence in lockstep mode.
-
-u_applied,k is u_k unless the experiment has a command delay
-(:class:`~dob_servo.core.delay.CommandDelay`: the newest command that has
-arrived), clipped to the plant's ``input_limit`` (the amplifier's saturation,
-:func:`~dob_servo.core.plausibility.saturate`); the controller gets the input
-applied over the last step, u_applied,k-1, as the servo amplifier's report.
+Each step k (t_k = k dt): y_k = the plant's measured position, r_k =
+reference(t_k), d_k = disturbance(t_k), u_k from the controller, then the plant
+side (:class:`~dob_servo.core.plant_side.PlantSide`: command delay, clip,
+plant) applies u_k with d_k over [t_k, t_k+1]; the controller gets the input
+applied over the last step, u_applied,k-1, as the servo amplifier's report. The
+nodes run the same objects in lockstep mode.
 """
 
 from dataclasses import dataclass
@@ -32,18 +29,19 @@ from typing import Callable, Optional, Tuple
 
 import numpy as np
 
-from .config import ExperimentConfig
 from .controller import ServoController
-from .delay import CommandDelay
 from .errors import DobServoError
 from .metrics import fit_sine
-from .plant import MeasurementNoise, Plant
-from .plausibility import saturate
+from .plant_side import PlantSide
+from .settings import ExperimentConfig
 from .signals import make_profile
 from .timebase import step_time
 
 __all__ = ['ClosedLoop', 'DIVERGED', 'RESULT_FIELDS', 'simulate', 'SimResult',
            'steady_sine_amplitude']
+
+#: A signal of time: r(t) (rad) or d(t) (V) of t (s).
+Signal = Callable[[float], float]
 
 #: |y| (rad) beyond which steady_sine_amplitude calls a run diverged.
 DIVERGED = 1e3
@@ -88,46 +86,57 @@ class SimResult:
 
 class ClosedLoop:
     """
-    The loop of one experiment, stepped one sample at a time.
+    A controller and a plant side in one loop, stepped one sample at a time.
 
     Parameters
     ----------
-    experiment : ExperimentConfig
+    controller : ServoController
+    plant_side : PlantSide
+        Same sample time as the controller.
+    reference, disturbance : callable, optional
+        r(t) (rad) and d(t) (V) of t (s); 0 if None.
 
     """
 
-    def __init__(self, experiment: ExperimentConfig) -> None:
-        self.experiment = experiment
-        plant_config = experiment.plant
-        self.dt = plant_config.sample_time
-        self.plant = Plant(plant_config.model(), self.dt, plant_config.substeps,
-                           plant_config.initial_state or None)
-        self.noise = MeasurementNoise(plant_config.noise_stddev, plant_config.noise_seed)
-        self.controller = ServoController(experiment.controller, check_stability=False)
-        self.delay = CommandDelay(experiment.delay_steps, experiment.random_delay,
-                                  experiment.delay_seed)
-        self.reference = make_profile(experiment.reference)
-        self.disturbance = make_profile(experiment.disturbance)
-        self.input_limit = plant_config.input_limit
+    def __init__(self, controller: ServoController, plant_side: PlantSide,
+                 reference: Optional[Signal] = None,
+                 disturbance: Optional[Signal] = None) -> None:
+        self.controller = controller
+        self.plant_side = plant_side
+        self.dt = plant_side.dt
+        self.reference = reference or _zero
+        self.disturbance = disturbance or _zero
         self.k = 0
+
+    @classmethod
+    def from_experiment(cls, experiment: ExperimentConfig) -> 'ClosedLoop':
+        """Build the loop of `experiment` (no stability check: ask stability for that)."""
+        return cls(ServoController(experiment.controller),
+                   PlantSide(experiment.plant, experiment.delay_steps, experiment.random_delay,
+                             experiment.delay_seed),
+                   make_profile(experiment.reference), make_profile(experiment.disturbance))
 
     def applied(self) -> float:
         """Return the input applied over the last step (V): delayed, clipped (the report)."""
-        return saturate(self.delay.last_applied, self.input_limit)
+        return self.plant_side.applied()
 
     def step(self) -> Tuple[float, ...]:
         """Run step k and return its row, in the order of RESULT_FIELDS."""
         k = self.k
         t = step_time(k, self.dt)
-        y_true = self.plant.position()
-        y = y_true + self.noise.sample(k)
+        sample = self.plant_side.measure()
         r = self.reference(t)
         d = self.disturbance(t)
-        out = self.controller.step(r, y, self.applied())
-        self.plant.step(saturate(self.delay.apply(k, out.u), self.input_limit) + d)
+        out = self.controller.step(r, sample.y, sample.applied)
+        self.plant_side.step(out.u, d)
         self.k += 1
-        return (t, r, y, y_true, out.error, out.u_r, out.p, out.i, out.d, out.delta, out.u, d,
-                float(out.dob_enabled), float(out.saturated), float(out.supervisor_fault))
+        return (t, r, sample.y, sample.y_true, out.error, out.u_r, out.p, out.i, out.d,
+                out.delta, out.u, d, float(out.dob_enabled), float(out.saturated),
+                float(out.supervisor_fault))
+
+
+def _zero(t: float) -> float:
+    return 0.0
 
 
 def simulate(experiment: ExperimentConfig, steps: Optional[int] = None,
@@ -150,7 +159,7 @@ def simulate(experiment: ExperimentConfig, steps: Optional[int] = None,
     SimResult
 
     """
-    loop = ClosedLoop(experiment)
+    loop = ClosedLoop.from_experiment(experiment)
     n = experiment.plant.steps() if steps is None else int(steps)
     rows = np.empty((n, len(RESULT_FIELDS)))
     for k in range(n):

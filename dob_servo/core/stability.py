@@ -23,8 +23,10 @@ loop's state x = (plant, commands in flight, PID, DOB filters)::
 
     x_k+1 = Phi x_k
 
-Phi is identified column by column: the offline loop
-(:class:`~dob_servo.core.simulate.ClosedLoop`) is set to each unit state
+Phi is identified column by column: the loop of a
+:class:`~dob_servo.core.controller.ServoController` and a
+:class:`~dob_servo.core.plant_side.PlantSide` (the offline simulator's
+:class:`~dob_servo.core.simulate.ClosedLoop`) is set to each unit state
 vector and stepped once. The loop is asymptotically stable iff the spectral
 radius max |eig(Phi)| is < 1. This checks the controller's own
 discretisation (Tustin DOB, Euler integral, Tustin derivative filter) and the
@@ -42,14 +44,15 @@ Pn x 1.25), much less on its time constant (the paper's design stays at
 """
 
 import math
-from typing import Dict, List, Optional, Tuple, Union
+from typing import List, Optional
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import ExperimentConfig, PlantConfig
-from .controller import ControllerConfig
+from .controller import ServoController
 from .errors import ConfigError
+from .plant_side import PlantSide
+from .settings import ControllerConfig, PlantConfig
 from .simulate import ClosedLoop
 from .xferfcn import TransferFunction
 
@@ -68,22 +71,22 @@ DEFAULT_GAIN_MARGIN = 1.25
 def _loop(config: ControllerConfig, delay_steps: int,
           plant: Optional[TransferFunction]) -> ClosedLoop:
     model = plant if plant is not None else config.nominal()
-    unlimited = config.linear()
-    return ClosedLoop(ExperimentConfig(
-        name='stability', plant=PlantConfig(num=tuple(model.num), den=tuple(model.den),
-                                            sample_time=config.sample_time),
-        controller=unlimited, delay_steps=delay_steps))
+    plant_config = PlantConfig(num=tuple(model.num), den=tuple(model.den),
+                               sample_time=config.sample_time)
+    return ClosedLoop(ServoController(config.linear()), PlantSide(plant_config, delay_steps))
 
 
 def _state(loop: ClosedLoop) -> NDArray[np.float64]:
-    return np.concatenate((loop.plant.state, loop.delay.state(), loop.controller.state()))
+    side = loop.plant_side
+    return np.concatenate((side.plant.state, side.delay.state(), loop.controller.state()))
 
 
 def _set_state(loop: ClosedLoop, x: NDArray[np.float64]) -> None:
-    n_plant = loop.plant.state.size
-    n_delay = loop.delay.delay_steps + 1
-    loop.plant.reset(x[:n_plant])
-    loop.delay.set_state(x[n_plant:n_plant + n_delay], loop.k)
+    side = loop.plant_side
+    n_plant = side.plant.state.size
+    n_delay = side.delay.delay_steps + 1
+    side.plant.reset(x[:n_plant])
+    side.delay.set_state(x[n_plant:n_plant + n_delay], side.k)
     loop.controller.set_state(x[n_plant + n_delay:])
 
 
@@ -114,7 +117,7 @@ def sampled_loop_matrix(config: ControllerConfig, delay_steps: int = 0,
     for column in range(n):
         unit = np.zeros(n)
         unit[column] = 1.0
-        loop.k = 0
+        loop.k = loop.plant_side.k = 0
         _set_state(loop, unit)
         loop.step()
         phi[:, column] = _state(loop)
@@ -203,8 +206,9 @@ def check_design_stability(config: ControllerConfig, delay_steps: int = 0,
     Refuse a design that is not stable for every plant of the model-error set.
 
     The controller's check: :func:`check_sampled_stability` for each plant of
-    :func:`model_error_set` (Pn, Pn x g, Pn / g) at `delay_steps`. Results are
-    cached per (config, delay, margin): a repeated on-set check costs nothing.
+    :func:`model_error_set` (Pn, Pn x g, Pn / g) at `delay_steps`. The node
+    runs it at start-up and for every runtime change (off its executor thread:
+    ``bench/bench_stability_check.py`` measures its time).
 
     Returns
     -------
@@ -218,22 +222,6 @@ def check_design_stability(config: ControllerConfig, delay_steps: int = 0,
         names the radius, that plant (e.g. ``Pn x 1.25``) and the delay.
 
     """
-    key = (config.validate(), int(delay_steps), float(gain_margin))
-    cached = _CHECKED.get(key)
-    if cached is None:
-        try:
-            cached = max(check_sampled_stability(config, delay_steps, plant)
-                         for plant in model_error_set(config.nominal(), gain_margin))
-        except ConfigError as error:
-            cached = error
-        if len(_CHECKED) >= _CACHE_SIZE:
-            _CHECKED.pop(next(iter(_CHECKED)))
-        _CHECKED[key] = cached
-    if isinstance(cached, ConfigError):
-        raise ConfigError(str(cached))
-    return cached
-
-
-#: Outcome of check_design_stability per (config, delay, margin): radius or the refusal.
-_CHECKED: Dict[Tuple[ControllerConfig, int, float], Union[float, ConfigError]] = {}
-_CACHE_SIZE = 64
+    config = config.validate()
+    return max(check_sampled_stability(config, delay_steps, plant)
+               for plant in model_error_set(config.nominal(), gain_margin))

@@ -30,10 +30,13 @@ stamped like the joint state, else the newest before it (``late_reference``).
 
 The design must keep the sampled loop with ``dob.design_delay`` steps of
 command delay stable for the nominal model Pn and for Pn x g and Pn / g
-(g = ``dob.check_gain_margin``): an unstable design stops the node at start-up
-(exit 2, one line naming the spectral radius and the plant), and a runtime
-change that makes it unstable is refused by the on-set callback, with that
-reason. Accepted changes take effect, bumplessly, at the next step. A
+(g = ``dob.check_gain_margin``; ``core.stability.check_design_stability``): an
+unstable design stops the node at start-up (exit 2, one line naming the
+spectral radius and the plant), and a runtime change that makes it unstable is
+refused by the on-set callback, with that reason. A set over ROS is checked in
+a worker thread first (``runtime.param_precheck``: tens of ms, measured by
+``bench/bench_stability_check.py``), so the executor keeps answering joint
+states meanwhile. Accepted changes take effect, bumplessly, at the next step. A
 ``sample_time`` other than the step of the plant's /joint_states stamps stops
 the node (exit 2, naming both; ``core.timebase.SampleTimeCheck``).
 
@@ -59,7 +62,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from ..core.config import controller_config_from_params
+from ..core.controller import ServoController
+from ..core.errors import ConfigError, DobServoError
 from ..core.param_tables import CONTROLLER_PARAMETERS
+from ..core.stability import check_design_stability
 from ..core.supervisor import HOLD
 from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
@@ -68,6 +74,7 @@ from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
 from ..runtime.node import run_node
+from ..runtime.param_precheck import precheck_parameter_sets
 from ..runtime.realtime import middleware_scheduling, realtime_scheduling
 from ..wire.topics import CLOCK, COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 from ..wire.topics import JOINT_STATES, REFERENCE
@@ -91,11 +98,13 @@ class ControllerNode(Node):
         mode = self.get_parameter('mode').value
         self.realtime = mode == 'realtime'
         self.controller_config = controller_config_from_params(values)
-        from ..core.controller import ServoController
+        self.design_delay = self.get_parameter('dob.design_delay').value
+        self.gain_margin = self.get_parameter('dob.check_gain_margin').value
         # An unstable design raises ConfigError here: exit 2 with the spectral radius.
-        self.controller = ServoController(
-            self.controller_config, delay_steps=self.get_parameter('dob.design_delay').value,
-            gain_margin=self.get_parameter('dob.check_gain_margin').value)
+        check_design_stability(self.controller_config, self.design_delay, self.gain_margin)
+        self.controller = ServoController(self.controller_config)
+        # (config, radius or refusal) of the last stability check run in the worker thread.
+        self.stability_verdict = None
         # A sample_time other than the step of the plant's stamps stops the node (exit 2).
         # Realtime keeps only the newest joint state: a skip lengthens an interval, so
         # it looks at more of them before it decides.
@@ -128,6 +137,7 @@ class ControllerNode(Node):
         self.wait_for_reference = self.get_parameter('wait_for_reference').value
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
+        precheck_parameter_sets(self, self.prepare_stability_check)
         self.cmd_pub = self.create_publisher(JointState, COMMAND, SERVO_QOS)
         self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
         self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,),
@@ -156,8 +166,8 @@ class ControllerNode(Node):
             f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {state} '
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}, input '
             f'{c.dob_input}), dt={c.sample_time}; sampled loop stable at '
-            f'{self.controller.delay_steps} step(s) of command delay for Pn x/ '
-            f'{self.controller.gain_margin:g}; {mode}: answers '
+            f'{self.design_delay} step(s) of command delay for Pn x/ '
+            f'{self.gain_margin:g}; {mode}: answers '
             + ('the newest joint state' if self.realtime else 'every joint state'))
 
     def _controller_params(self, overrides=None):
@@ -172,26 +182,71 @@ class ControllerNode(Node):
         Accept a set of changes only if the whole resulting configuration is valid.
 
         The candidate config is built (and validated, Q(s) included) and its
-        sampled loop checked for stability at ``dob.design_delay`` here, once;
-        ``stage_parameters`` stages that same object after the set succeeds, and
-        the next step applies it without checking again.
+        sampled loop checked for stability at ``dob.design_delay`` here, once
+        (the worker thread's verdict if it checked this config, see
+        :meth:`prepare_stability_check`); ``stage_parameters`` stages that same
+        object after the set succeeds, and the next step applies it without
+        checking again.
         """
         self.candidate_config = None
-        fields = {p.name for p in CONTROLLER_PARAMETERS if p.field}
-        overrides = {p.name: parameter_value(p) for p in parameters if p.name in fields}
+        overrides = self.config_overrides(parameters)
         for name, value in overrides.items():
             if isinstance(value, float) and math.isnan(value):
                 self.faults['rejected_parameters'] += 1
                 return SetParametersResult(successful=False, reason=f'{name} must not be NaN')
 
         def build(changes):
-            self.candidate_config = self.controller.check(controller_config_from_params(
-                self._controller_params(changes),
-                base=self.pending_config or self.controller.config))
+            config = self.candidate_for(changes)
+            verdict = self.stability_verdict
+            outcome = verdict[1] if verdict is not None and verdict[0] == config else \
+                self.stability_outcome(config)
+            if isinstance(outcome, ConfigError):
+                raise ConfigError(str(outcome))
+            self.candidate_config = config
         result = check_parameters(overrides, build, self.faults)
         if not result.successful:
             self.candidate_config = None
         return result
+
+    @staticmethod
+    def config_overrides(parameters):
+        """Return ``{name: value}`` of the parameters that are controller settings."""
+        fields = {p.name for p in CONTROLLER_PARAMETERS if p.field}
+        return {p.name: parameter_value(p) for p in parameters if p.name in fields}
+
+    def candidate_for(self, overrides):
+        """Return the validated config the parameter `overrides` would give (not checked)."""
+        return self.controller.check(controller_config_from_params(
+            self._controller_params(overrides),
+            base=self.pending_config or self.controller.config))
+
+    def stability_outcome(self, config):
+        """Return the spectral radius of `config`'s check, or its refusal (a ConfigError)."""
+        try:
+            return check_design_stability(config, self.design_delay, self.gain_margin)
+        except ConfigError as error:
+            return error
+
+    def prepare_stability_check(self, parameters):
+        """
+        Executor thread, before a set over ROS: return the stability check to run in a worker.
+
+        None if the set changes no controller setting or cannot build a config
+        (the on-set callback refuses it). The worker leaves its verdict in
+        :attr:`stability_verdict`, where :meth:`validate_parameters` finds it.
+        """
+        overrides = self.config_overrides(parameters)
+        if not overrides or any(isinstance(v, float) and math.isnan(v)
+                                for v in overrides.values()):
+            return None
+        try:
+            config = self.candidate_for(overrides)
+        except (DobServoError, TypeError, ValueError):
+            return None
+
+        def check():
+            self.stability_verdict = (config, self.stability_outcome(config))
+        return check
 
     def stage_parameters(self, parameters):
         """After acceptance: stage the validated config; it takes effect at the next step."""

@@ -53,11 +53,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
-from ..core.delay import CommandDelay
 from ..core.errors import ConfigError
 from ..core.param_tables import PLANT_PARAMETERS, RUN_MODES
-from ..core.plant import MeasurementNoise, Plant
-from ..core.plausibility import joint_entry, saturate
+from ..core.plant_side import PlantSide
+from ..core.plausibility import joint_entry
 from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.declare_params import declare_parameters
@@ -98,29 +97,25 @@ class PlantNode(Node):
         if command_delay and self.mode != 'lockstep':
             raise ConfigError(f'command_delay is lockstep only (got {command_delay} steps with '
                               f'mode {self.mode!r}): a realtime loop has its own delay')
-        self.delay = CommandDelay(command_delay) if command_delay else None
-        self.plant = Plant(self.config.model(), self.config.sample_time, self.config.substeps,
-                           self.config.initial_state or None)
-        self.noise = MeasurementNoise(self.config.noise_stddev, self.config.noise_seed)
+        # Delay, clip, plant, noise and the watchdog: the core's, as in the simulator.
+        self.side = PlantSide(self.config, command_delay,
+                              command_timeout=self.get_parameter('command_timeout').value)
+        self.add_post_set_parameters_callback(self.on_parameters_set)
         self.dt_ns = dt_to_ns(self.config.sample_time)
         # Lockstep: the disturbance node publishes one sample per step, on its own grid.
         self.disturbance_check = SampleTimeCheck(
             self.NODE_NAME, self.config.sample_time, DISTURBANCE,
             stamped_by='the disturbance node')
         self.steps = self.config.steps() if self.config.duration > 0 else math.inf
-        self.k = 0
         self.started = False
         # bad_command / bad_disturbance: all rejections; command_<kind>: each kind of them.
+        # 'watchdog' is the core's count (fault_counts).
         self.faults = {'bad_command': 0, 'bad_disturbance': 0, 'watchdog': 0, 'stale': 0}
-        self.input_limit = self.config.input_limit
         self.plausible_limits = {'bad_command': self.config.command_plausible_limit,
                                  'bad_disturbance': math.inf}
-        self.saturated_steps = 0
         self.commands = {}
         self.disturbances = {}
         self.applied = None
-        # The command applied over the last step: the joint state's effort (V).
-        self.last_command = 0.0
         # Lockstep hot path: the read-only wait_for_disturbance and the plant state layout.
         self.wait_disturbance = self.get_parameter('wait_for_disturbance').value
         self.clock_every = self.get_parameter('clock_every').value
@@ -279,12 +274,7 @@ class PlantNode(Node):
             d = 0.0
         else:
             d = self.disturbances.pop(ns)
-        u = self.commands.pop(ns)
-        if self.delay is not None:
-            u = self.delay.apply(self.k, u)
-            applied_k = self.delay.last_applied_step
-            ns = applied_k * self.dt_ns if applied_k >= 0 else None
-        self.apply(u, d, ns)
+        self.apply(self.commands.pop(ns), d, ns)
         self.last_progress = time.monotonic()
         if self.k >= self.steps:
             self.publish_applied()
@@ -301,36 +291,49 @@ class PlantNode(Node):
                            f'error: realtime stepping failed: {self.stepper.error!r}')
         self.finish()
 
-    def apply(self, u, d, command_ns):
+    def apply(self, u, d, command_ns, silent_for=0.0):
         """
         Advance the plant over step k with u + d and stage the plant state of the step.
 
         Parameters
         ----------
-        u : float
-            The command for the step (V): held, late or watchdog-zeroed included.
-            The amplifier clips it to ``input_limit``; the clipped value is applied,
-            in the plant state, and reported in the next joint state's ``effort[0]``.
+        u : float or None
+            The command for the step (V), None if none has come yet (0 V). The core's
+            plant side zeroes it after ``command_timeout`` s of `silent_for`
+            (watchdog), delays it by ``command_delay`` and clips it to
+            ``input_limit``; the value applied is in the plant state and in the
+            next joint state's ``effort[0]``.
         d : float
             The input disturbance of the step (V).
         command_ns : int or None
-            Stamp (ns) of the command `u` came from; None if none (u = 0).
+            Stamp (ns) of the command `u`; None if none.
+        silent_for : float
+            Time since `u` was received (s).
 
         """
-        y_true = self.plant.position()
-        y_measured = y_true + self.noise.sample(self.k)
-        velocity = self.plant.velocity()
+        sample = self.side.measure()
         t = self.k * self.dt_ns / 1e9
-        clipped = saturate(u, self.input_limit)
-        if clipped != u:
-            self.saturated_steps += 1
-            u = clipped
-        self.plant.step(u + d)
-        self.last_command = u
-        command_t = math.nan if command_ns is None else command_ns / 1e9
+        step = self.side.step(u, d, command_ns, silent_for)
+        command_t = math.nan if step.stamp is None else step.stamp / 1e9
         self.applied = self._plant_state(
-            (t, y_true, y_measured, velocity, u, d, u + d, command_t))
-        self.k += 1
+            (t, sample.y_true, sample.y, sample.velocity, step.applied, d, step.applied + d,
+             command_t))
+
+    @property
+    def k(self):
+        """Return the current step (the core plant side's)."""
+        return self.side.k
+
+    def on_parameters_set(self, parameters):
+        """Hand a new ``command_timeout`` to the core's watchdog."""
+        for parameter in parameters:
+            if parameter.name == 'command_timeout':
+                self.side.command_timeout = float(parameter.value)
+
+    def fault_counts(self):
+        """Return the fault counters, the core's watchdog count included."""
+        self.faults['watchdog'] = self.side.watchdog_steps
+        return self.faults
 
     def _plant_state(self, values):
         return Float64MultiArray(layout=self.state_layout, data=array('d', values))
@@ -347,9 +350,9 @@ class PlantNode(Node):
         stepping thread takes the bursts of early samples it causes, cheaply).
         """
         ns = self.k * self.dt_ns
-        y = self.plant.position() + self.noise.sample(self.k)
-        self.js_pub.publish(joint_state(self.joint, ns, [y], [self.plant.velocity()],
-                                        [self.last_command]))
+        sample = self.side.measure()
+        self.js_pub.publish(joint_state(self.joint, ns, [sample.y], [sample.velocity],
+                                        [sample.applied]))
         if self.k % self.clock_every == 0:
             clock = Clock()
             ns_to_stamp(ns, clock.clock)
@@ -376,7 +379,8 @@ class PlantNode(Node):
                        if ns not in store]
             what = ' or '.join(missing) or 'reply'
             if 'command' in missing and self.faults['bad_command']:
-                what += f" ({self.faults['bad_command']} commands rejected: {self.faults})"
+                what += (f" ({self.faults['bad_command']} commands rejected: "
+                         f'{self.fault_counts()})')
             hint = ''
             if self.clock_every > 1 and self.k % self.clock_every:
                 hint = (f' (with clock_every={self.clock_every} the sources need '
@@ -397,9 +401,9 @@ class PlantNode(Node):
             if timer is not None:
                 timer.cancel()
         self.summary = (f'done: {self.k} steps in {wall:.3f} s wall '
-                        f'({self.k / wall:.0f} steps/s); faults {self.faults}; '
-                        f'{self.saturated_steps} steps saturated at input_limit '
-                        f'{self.input_limit:g} V')
+                        f'({self.k / wall:.0f} steps/s); faults {self.fault_counts()}; '
+                        f'{self.side.saturated_steps} steps saturated at input_limit '
+                        f'{self.side.input_limit:g} V')
         self.wall = wall
         if self.self_check is not None:
             self.self_check.finish()  # if the run ended before the round trip was measured
@@ -413,8 +417,8 @@ class PlantNode(Node):
 
     def run_stats(self):
         """Return the run's statistics: steps, faults and, in realtime, timing and self-check."""
-        stats = {'mode': self.mode, 'steps': self.k, 'faults': self.faults,
-                 'saturated_steps': self.saturated_steps,
+        stats = {'mode': self.mode, 'steps': self.k, 'faults': self.fault_counts(),
+                 'saturated_steps': self.side.saturated_steps,
                  'wall_s': getattr(self, 'wall', None),
                  'clock_every': self.clock_every, 'cpu_latency': self.cpu_latency.status}
         if self.stepper is not None and self.stepper.thread is not None:

@@ -47,14 +47,15 @@ class RealtimeStepper:
 
     The stepping thread sleeps until ``REALTIME_SPIN_NS`` before each deadline
     and spins the rest (SCHED_FIFO when permitted). The last command is held,
-    and zeroed after the plant's ``command_timeout`` s without one (watchdog).
+    and zeroed after the plant's ``command_timeout`` s without one (the core
+    plant side's watchdog).
     A deadline missed by more than a period is counted and the grid moves on to
     the next deadline after now: one late step, no burst.
 
     Parameters
     ----------
     plant : dob_servo.nodes.plant.PlantNode
-        The node stepped: its ``k``, ``steps``, ``dt_ns``, ``faults``,
+        The node stepped: its ``k``, ``steps``, ``dt_ns``, ``faults``, ``side``,
         ``read_raw_input``, ``apply``, ``publish_step``, ``publish_applied``.
     command_sub, disturbance_sub : rclpy.subscription.Subscription
         Raw subscriptions of the command and the disturbance; left out of the
@@ -111,7 +112,6 @@ class RealtimeStepper:
         self.lateness = array('q')  # ns after the step's deadline
         self.ages = array('q')  # command age at each step (periods)
         self.work = array('q')  # ns from waking to the end of the step's work
-        self.no_command = 0
         self.skipped = 0
         self.policy = None
         self.stop_event = threading.Event()
@@ -196,29 +196,27 @@ class RealtimeStepper:
 
     def step(self, now):
         """
-        Apply step k with the held command (watchdog-zeroed when stale) and publish.
+        Apply step k with the held command (the core's watchdog zeroes a stale one), publish.
 
         The plant state names the stamp of the command applied (none when zeroed).
         """
         plant = self.plant
         self.take_inputs(now)
         u, received, stamp = self.held_command
+        silent_for = 0.0
         if received is None:
-            self.no_command += 1
-            u = 0.0
+            u = None  # the core counts steps_without_command
         else:
             # Command age in periods: 0 = the answer to the joint state of this step.
             self.ages.append(plant.k - stamp // plant.dt_ns)
-            if now - received > plant.get_parameter('command_timeout').value * 1e9:
-                plant.faults['watchdog'] += 1
-                u, stamp = 0.0, None
+            silent_for = (now - received) / 1e9
         # The disturbance of this step: the newest one stamped at or before t_k
         # (a source publishing ahead sends some early).
         due = plant.k * plant.dt_ns
         early = self.early_disturbances
         while early and early[0][0] <= due:
             self.held_disturbance = early.popleft()[1]
-        plant.apply(u, self.held_disturbance, stamp)
+        plant.apply(u, self.held_disturbance, stamp, silent_for)
         if plant.k >= plant.steps:
             plant.publish_applied()
             return
@@ -292,7 +290,7 @@ class RealtimeStepper:
                           'step_work_p99_ms': float(np.percentile(work, 99)),
                           'step_work_max_ms': float(work.max())})
         ages = np.frombuffer(self.ages, dtype=np.int64)
-        stats['steps_without_command'] = int(self.no_command)
+        stats['steps_without_command'] = int(self.plant.side.steps_without_command)
         if ages.size:
             counts = {str(a): int(c) for a, c in zip(*np.unique(np.minimum(ages, 10),
                                                                 return_counts=True))}
