@@ -13,7 +13,10 @@
 # limitations under the License.
 
 """
-Tests of dob_servo.core.plant: the exact ZOH plant and the seeded measurement noise.
+Tests of dob_servo.core.plant and core.plant_side: plant, noise, delay, clip, watchdog.
+
+The exact ZOH plant, the seeded measurement noise, and the plant side of a
+step (command delay, amplifier clip, watchdog).
 
 References are scipy's: ``cont2discrete(..., 'zoh')`` + ``dlsim`` for a held
 random input and an initial state, ``signal.step``/``signal.impulse`` of the
@@ -169,3 +172,50 @@ def test_measurement_noise_zero_and_bad_settings():
     for stddev in (-0.1, math.nan, math.inf):
         with pytest.raises(ConfigError, match='standard deviation'):
             MeasurementNoise(stddev)
+
+
+# -- the plant side of a step (core.plant_side): delay, clip, plant, noise, watchdog ----------
+def test_plant_side_applies_the_delayed_clipped_command_plus_d():
+    """The plant is scipy's ZOH driven by clip(u_k-D) + d_k; stamps travel with commands."""
+    from dob_servo.core.plant_side import PlantSide
+    rng = np.random.default_rng(3)
+    n, delay, limit = 200, 2, 4.0
+    u = rng.uniform(-8.0, 8.0, n)
+    d = rng.uniform(-1.0, 1.0, n)
+    side = PlantSide(PlantConfig(num=tuple(P_NUM), den=tuple(P_DEN), input_limit=limit),
+                     delay_steps=delay)
+    y, applied, stamps = [], [], []
+    for k in range(n):
+        y.append(side.measure().y)
+        step = side.step(u[k], d[k], stamp=f'u{k}')
+        applied.append(step.applied)
+        stamps.append(step.stamp)
+    delayed = np.concatenate((np.zeros(delay), u[:n - delay]))
+    expected_applied = np.clip(delayed, -limit, limit)
+    np.testing.assert_array_equal(applied, expected_applied,
+                                  err_msg='applied is not clip(u delayed by 2 steps)')
+    assert stamps[:delay] == [None] * delay and stamps[delay:] == [
+        f'u{k}' for k in range(n - delay)], f'stamps {stamps[:5]}... do not follow the delay'
+    assert side.saturated_steps == int(np.sum(np.abs(delayed) > limit)), \
+        f'{side.saturated_steps} saturated steps counted'
+    ad, bd, cd, dd, _ = signal.cont2discrete(signal.tf2ss(P_NUM, P_DEN), DT, method='zoh')
+    _, expected_y, _ = signal.dlsim((ad, bd, cd, dd, DT), expected_applied + d)
+    scale = np.max(np.abs(expected_y))
+    np.testing.assert_allclose(y, expected_y[:, 0], rtol=0, atol=1e-11 * scale,
+                               err_msg='y is not the ZOH plant driven by clip(u) + d')
+    assert side.measure().applied == expected_applied[-1], 'the report is the last input'
+
+
+def test_plant_side_watchdog_zeroes_a_silent_command():
+    """A command silent for longer than command_timeout is zeroed and counted; none is 0 V."""
+    from dob_servo.core.plant_side import PlantSide
+    side = PlantSide(PlantConfig(), command_timeout=0.05)
+    first = side.step(None, 0.5)
+    fresh = side.step(2.0, 0.0, stamp=7, silent_for=0.05)
+    stale = side.step(2.0, 0.0, stamp=7, silent_for=0.0501)
+    assert (first.applied, first.stamp, side.steps_without_command) == (0.0, None, 1), \
+        f'no command yet: {first}, {side.steps_without_command} counted'
+    assert (fresh.applied, fresh.stamp) == (2.0, 7), f'a 50-ms-old command is held: {fresh}'
+    assert (stale.applied, stale.stamp, side.watchdog_steps) == (0.0, None, 1), \
+        f'a 50.1-ms-old command must be zeroed and counted: {stale}, {side.watchdog_steps}'
+    assert side.k == 3, f'three steps taken, k = {side.k}'

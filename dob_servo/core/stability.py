@@ -68,12 +68,13 @@ STABILITY_TOLERANCE = 1e-9
 DEFAULT_GAIN_MARGIN = 1.25
 
 
-def _loop(config: ControllerConfig, delay_steps: int,
+def _loop(controller: ServoController, delay_steps: int,
           plant: Optional[TransferFunction]) -> ClosedLoop:
+    config = controller.config
     model = plant if plant is not None else config.nominal()
     plant_config = PlantConfig(num=tuple(model.num), den=tuple(model.den),
                                sample_time=config.sample_time)
-    return ClosedLoop(ServoController(config.linear()), PlantSide(plant_config, delay_steps))
+    return ClosedLoop(controller, PlantSide(plant_config, delay_steps))
 
 
 def _state(loop: ClosedLoop) -> NDArray[np.float64]:
@@ -111,7 +112,13 @@ def sampled_loop_matrix(config: ControllerConfig, delay_steps: int = 0,
         x_k+1 = Phi x_k for the state (plant, delay line, PID, DOB).
 
     """
-    loop = _loop(config, delay_steps, plant)
+    return _identified(ServoController(config.linear()), delay_steps, plant)
+
+
+def _identified(controller: ServoController, delay_steps: int,
+                plant: Optional[TransferFunction]) -> NDArray[np.float64]:
+    """Return Phi of `controller` (linear) with `plant`; every column sets its whole state."""
+    loop = _loop(controller, delay_steps, plant)
     n = _state(loop).size
     phi = np.empty((n, n))
     for column in range(n):
@@ -133,7 +140,10 @@ def sampled_loop_spectral_radius(config: ControllerConfig, delay_steps: int = 0,
     integral with Ki = 0) is a constant offset, not a mode of the loop; it is
     left out.
     """
-    phi = sampled_loop_matrix(config, delay_steps, plant)
+    return _radius(sampled_loop_matrix(config, delay_steps, plant))
+
+
+def _radius(phi: NDArray[np.float64]) -> float:
     unit = np.eye(phi.shape[0])
     moving = [j for j in range(phi.shape[0]) if not np.array_equal(phi[j], unit[j])]
     return float(np.max(np.abs(np.linalg.eigvals(phi[np.ix_(moving, moving)])), initial=0.0))
@@ -158,7 +168,12 @@ def check_sampled_stability(config: ControllerConfig, delay_steps: int = 0,
         (PID gains; DOB N, r, tau, method, input; dt), the plant and the delay.
 
     """
-    radius = sampled_loop_spectral_radius(config, delay_steps, plant)
+    return _refuse_unstable(sampled_loop_spectral_radius(config, delay_steps, plant), config,
+                            delay_steps, plant)
+
+
+def _refuse_unstable(radius: float, config: ControllerConfig, delay_steps: int,
+                     plant: Optional[TransferFunction]) -> float:
     if not radius < 1.0 - STABILITY_TOLERANCE:
         c = config
         dob = (f'DOB N={c.dob_order}, r={c.dob_relative_degree}, tau={c.dob_tau:g} s, '
@@ -223,5 +238,9 @@ def check_design_stability(config: ControllerConfig, delay_steps: int = 0,
 
     """
     config = config.validate()
-    return max(check_sampled_stability(config, delay_steps, plant)
-               for plant in model_error_set(config.nominal(), gain_margin))
+    plants = model_error_set(config.nominal(), gain_margin)
+    # One controller for the set: each column of Phi sets its whole state (built once, as
+    # the DOB's discretisation is most of the check's time).
+    controller = ServoController(config.linear())
+    return max(_refuse_unstable(_radius(_identified(controller, delay_steps, plant)), config,
+                                delay_steps, plant) for plant in plants)
