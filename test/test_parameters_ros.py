@@ -45,10 +45,15 @@ def test_unknown_names_in_a_params_file_are_warned_about(tmp_path):
 
 
 # A controller node in its own process: Q(s) builds counted around one ros2-param-set-like
-# change of dob.tau and the controller step that applies it.
+# change of dob.tau and the controller step that applies it; in-process
+# (Node.set_parameters) or through the set_parameters service's callback, which runs the
+# stability check in a worker thread first (driven here without an executor).
 COUNT_Q_BUILDS = textwrap.dedent("""\
+    import sys
+    import time
     import rclpy
     from builtin_interfaces.msg import Time
+    from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     import dob_servo.core.settings as core_settings
     from dob_servo.nodes.controller import ControllerNode
@@ -59,18 +64,34 @@ COUNT_Q_BUILDS = textwrap.dedent("""\
     node = ControllerNode()
     node.step(0, Time(), 0.0, 0.1)
     builds.clear()
-    result = node.set_parameters([Parameter('dob.tau', value=0.002)])[0]
+    change = Parameter('dob.tau', value=0.002)
+    if sys.argv[1] == 'service':
+        service = next(s for s in node.services if s.srv_name.endswith('/set_parameters'))
+        answer = service.callback(SetParameters.Request(parameters=[change.to_parameter_msg()]),
+                                  SetParameters.Response())
+        while True:
+            try:
+                answer.send(None)
+            except StopIteration as done:
+                result = done.value.results[0]
+                break
+            time.sleep(0.001)
+        checked = node.stability_verdict is not None
+    else:
+        result = node.set_parameters([change])[0]
+        checked = True
     node.step(1000000, Time(), 0.0, 0.1)
     print('accepted', result.successful, 'tau', node.controller.config.dob_tau,
-          'builds', len(builds))
+          'builds', len(builds), 'checked', checked)
     node.destroy_node()
     rclpy.shutdown()
     """)
 
 
-def test_runtime_tau_change_builds_q_once():
+@pytest.mark.parametrize('via', ['in_process', 'service'])
+def test_runtime_tau_change_builds_q_once(via):
     code, out, err = ros_helpers.run_executable(ros_helpers.BIN / 'python',
-                                                ['-c', COUNT_Q_BUILDS])
+                                                ['-c', COUNT_Q_BUILDS, via])
     assert code == 0, f'the counting process failed:\n{out}{err}'
-    assert 'accepted True tau 0.002 builds 1' in out, \
+    assert 'accepted True tau 0.002 builds 1 checked True' in out, \
         f'expected the change applied with one Q(s) build:\n{out}{err}'

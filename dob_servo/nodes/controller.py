@@ -103,7 +103,7 @@ class ControllerNode(Node):
         # An unstable design raises ConfigError here: exit 2 with the spectral radius.
         check_design_stability(self.controller_config, self.design_delay, self.gain_margin)
         self.controller = ServoController(self.controller_config)
-        # (config, radius or refusal) of the last stability check run in the worker thread.
+        # (inputs, config, radius or refusal) of the last check run in the worker thread.
         self.stability_verdict = None
         # A sample_time other than the step of the plant's stamps stops the node (exit 2).
         # Realtime keeps only the newest joint state: a skip lengthens an interval, so
@@ -196,10 +196,13 @@ class ControllerNode(Node):
                 return SetParametersResult(successful=False, reason=f'{name} must not be NaN')
 
         def build(changes):
-            config = self.candidate_for(changes)
+            inputs = self.candidate_inputs(changes)
             verdict = self.stability_verdict
-            outcome = verdict[1] if verdict is not None and verdict[0] == config else \
-                self.stability_outcome(config)
+            if verdict is not None and verdict[0] == inputs:
+                config, outcome = verdict[1], verdict[2]  # built and checked before the set
+            else:
+                config = self.candidate_from(inputs)
+                outcome = self.stability_outcome(config)
             if isinstance(outcome, ConfigError):
                 raise ConfigError(str(outcome))
             self.candidate_config = config
@@ -214,11 +217,14 @@ class ControllerNode(Node):
         fields = {p.name for p in CONTROLLER_PARAMETERS if p.field}
         return {p.name: parameter_value(p) for p in parameters if p.name in fields}
 
-    def candidate_for(self, overrides):
-        """Return the validated config the parameter `overrides` would give (not checked)."""
-        return self.controller.check(controller_config_from_params(
-            self._controller_params(overrides),
-            base=self.pending_config or self.controller.config))
+    def candidate_inputs(self, overrides):
+        """Return what the candidate config of `overrides` is built from: (params, base)."""
+        return self._controller_params(overrides), self.pending_config or self.controller.config
+
+    def candidate_from(self, inputs):
+        """Return the validated config of :meth:`candidate_inputs` (stability not checked)."""
+        params, base = inputs
+        return self.controller.check(controller_config_from_params(params, base=base))
 
     def stability_outcome(self, config):
         """Return the spectral radius of `config`'s check, or its refusal (a ConfigError)."""
@@ -232,20 +238,22 @@ class ControllerNode(Node):
         Executor thread, before a set over ROS: return the stability check to run in a worker.
 
         None if the set changes no controller setting or cannot build a config
-        (the on-set callback refuses it). The worker leaves its verdict in
-        :attr:`stability_verdict`, where :meth:`validate_parameters` finds it.
+        (the on-set callback refuses it). The worker leaves the candidate and its
+        verdict in :attr:`stability_verdict`, where :meth:`validate_parameters`
+        takes both when its inputs are the same (Q(s) is built once per set).
         """
         overrides = self.config_overrides(parameters)
         if not overrides or any(isinstance(v, float) and math.isnan(v)
                                 for v in overrides.values()):
             return None
+        inputs = self.candidate_inputs(overrides)
         try:
-            config = self.candidate_for(overrides)
+            config = self.candidate_from(inputs)
         except (DobServoError, TypeError, ValueError):
             return None
 
         def check():
-            self.stability_verdict = (config, self.stability_outcome(config))
+            self.stability_verdict = (inputs, config, self.stability_outcome(config))
         return check
 
     def stage_parameters(self, parameters):

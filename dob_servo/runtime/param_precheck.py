@@ -29,12 +29,13 @@ called in-process does not pass the services and runs the on-set callbacks
 alone.
 """
 
+import os
 import threading
 
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
-__all__ = ['precheck_parameter_sets', 'SET_SERVICES']
+__all__ = ['normal_scheduling', 'precheck_parameter_sets', 'SET_SERVICES']
 
 #: The parameter services whose requests are prechecked.
 SET_SERVICES = ('set_parameters', 'set_parameters_atomically')
@@ -67,6 +68,19 @@ def precheck_parameter_sets(node, prepare):
     return wrapped
 
 
+def normal_scheduling():
+    """
+    Put the calling thread on SCHED_OTHER (Linux; a no-op elsewhere or when not allowed).
+
+    A thread starts with its creator's policy: a worker started from a SCHED_FIFO
+    executor thread would run the check at realtime priority.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+
+
 def _prechecked(answer, prepare, wake):
     async def prechecked_answer(request, response):
         work = prepare([Parameter.from_parameter_msg(p) for p in request.parameters])
@@ -75,6 +89,7 @@ def _prechecked(answer, prepare, wake):
 
             def run():
                 try:
+                    normal_scheduling()
                     work()
                 finally:
                     done.set_result(None)
