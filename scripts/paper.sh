@@ -52,6 +52,23 @@ claim_domain paper.sh
 experiments=(step_disturbance sine_disturbance sine_tracking)
 controllers=(pid pid_dob)
 mkdir -p "$out"
+# ^C (SIGINT to the terminal's foreground process group) or SIGINT/SIGTERM to this
+# script: the run under way is asked to stop (SIGTERM: it stops every node it started
+# and finalises its bag), waited for, and no further run or report starts.
+run_pid=""
+on_stop_signal() {  # on_stop_signal SIGNAL CODE
+  trap '' INT TERM
+  echo "paper.sh: $1, stopping the run under way" >&2
+  if [ -n "$run_pid" ]; then
+    kill -TERM "$run_pid" 2>/dev/null || true
+    wait "$run_pid" 2>/dev/null || true
+  fi
+  echo "paper.sh: stopped by $1; no report written" >&2
+  exit "$2"
+}
+trap 'on_stop_signal SIGINT 130' INT
+trap 'on_stop_signal SIGTERM 143' TERM
+faulty=()
 total=$(( ${#experiments[@]} * ${#controllers[@]} ))
 n=0
 start=$SECONDS
@@ -60,11 +77,30 @@ for experiment in "${experiments[@]}"; do
     n=$((n + 1))
     echo "paper.sh: [$n/$total] $experiment / $controller ..."
     mkdir -p "$out/$experiment"
+    # In the background, so that this script's traps run while it waits; the indenting
+    # filter ignores ^C and ends with the run's output.
     bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} \
       ${composed[@]+"${composed[@]}"} \
       ${user_params[@]+"${user_params[@]}"} "$experiment" \
-      "$controller" "$out/$experiment/$controller" lockstep | sed 's/^/    /'
+      "$controller" "$out/$experiment/$controller" lockstep \
+      > >(trap '' INT TERM; exec sed 's/^/    /') &
+    run_pid=$!
+    set +e; wait "$run_pid"; rc=$?; set -e
+    run_pid=""
+    # A run with a fault (exit 5) goes into the report, which says so; any other
+    # failure stops here.
+    if [ "$rc" -eq 5 ]; then
+      faulty+=("$experiment/$controller: $(grep -m1 -E '^\[[a-z_]+\] fault at t=' \
+        "$out/$experiment/$controller.log")")
+    elif [ "$rc" -ne 0 ]; then
+      exit "$rc"
+    fi
   done
 done
 echo "paper.sh: $total runs in $((SECONDS - start)) s; writing the report"
 "$venv/bin/report" --paper "$out" --out "$out" ${overwrite[@]+"${overwrite[@]}"}
+if [ ${#faulty[@]} -gt 0 ]; then
+  printf 'paper.sh: fault in %s\n' "${faulty[@]}" >&2
+  echo "paper.sh: fault (exit 5): ${#faulty[@]} of $total runs reported a fault, first ${faulty[0]}" >&2
+  exit 5
+fi

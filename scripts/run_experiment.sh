@@ -19,7 +19,9 @@
 # Without ROS_DOMAIN_ID it picks a domain no other live run uses (scripts/domain.sh:
 # a lock per domain, DOB_SERVO_DOMAINS=20-99) and says which.
 set -euo pipefail
-set -m  # each background node in its own process group, so a signal reaches all of it
+# Each background node runs in a process group of its own (set -m around its start), so
+# a signal to it reaches all of it; the script's own foreground commands stay in the
+# script's group, the terminal's foreground one, so that ^C reaches the script itself.
 
 usage() {
   echo "usage: $0 [--overwrite] [--composed] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
@@ -105,31 +107,55 @@ pids=()
 names=()
 start() {  # start NAME EXE ARGS...: a node in the background, output to the log
   local name=$1; shift
-  "$@" >>"$log" 2>&1 &
+  set -m; "$@" >>"$log" 2>&1 & set +m
   pids+=("$!"); names+=("$name")
   echo "run_experiment.sh: started $name, pid $!" >>"$log"
 }
+plant_pid=""
 stop_all() {  # SIGTERM: the nodes end cleanly on it, and unlike SIGINT it raises no
   local pid    # KeyboardInterrupt traceback in a node that is still importing
-  for pid in "${pids[@]}"; do kill -TERM -- "-$pid" 2>/dev/null || true; done
+  for pid in ${plant_pid:+"$plant_pid"} "${pids[@]}"; do kill -TERM -- "-$pid" 2>/dev/null || true; done
 }
 trap 'stop_all' EXIT
 recover_hint() {  # the recorder died: its bag has no summary, but its closed chunks are on disk
   echo "run_experiment.sh: the recorder died, $out is not finalised; recover what it wrote" \
     "(beside it, in $out.recovered) with: dob-servo bag recover $(printf '%q' "$out")" >&2
 }
-stop_one() {  # stop_one INDEX: SIGTERM, wait up to 30 s, then SIGKILL; sets rc
-  local pid=${pids[$1]} waited=0
+stop_pid() {  # stop_pid PID NAME: SIGTERM, wait up to 30 s, then SIGKILL; sets rc
+  local pid=$1 waited=0
   kill -TERM -- "-$pid" 2>/dev/null || true
   while kill -0 "$pid" 2>/dev/null && [ "$waited" -lt 600 ]; do
     sleep 0.05; waited=$((waited + 1))
   done
   if kill -0 "$pid" 2>/dev/null; then
-    echo "run_experiment.sh: node ${names[$1]} did not stop within 30 s of SIGTERM; killed" >&2
+    echo "run_experiment.sh: node $2 did not stop within 30 s of SIGTERM; killed" >&2
     kill -KILL -- "-$pid" 2>/dev/null || true
   fi
   set +e; wait "$pid"; rc=$?; set -e
 }
+stop_one() { stop_pid "${pids[$1]}" "${names[$1]}"; }  # stop_one INDEX
+# ^C (SIGINT to the terminal's foreground process group: this script alone, as every
+# node runs in a process group of its own) or SIGINT/SIGTERM to this script: stop the
+# plant first, then the other nodes, the recorder last (it finalises its bag), each
+# waited for; exit 130 (SIGINT) or 143 (SIGTERM).
+on_stop_signal() {  # on_stop_signal SIGNAL CODE
+  local i
+  trap '' INT TERM
+  trap - EXIT
+  echo "run_experiment.sh: $1, stopping every node" >&2
+  if [ -n "$plant_pid" ]; then stop_pid "$plant_pid" plant; fi
+  for ((i = ${#pids[@]} - 1; i >= 0; i--)); do stop_one "$i"; done
+  if [ "$recording" -eq 1 ] && [ -f "$out/metadata.yaml" ]; then
+    echo "run_experiment.sh: stopped by $1; bag $out finalised" >&2
+  elif [ "$recording" -eq 1 ] && compgen -G "$out/*.mcap" >/dev/null; then
+    recover_hint
+  else
+    echo "run_experiment.sh: stopped by $1" >&2
+  fi
+  exit "$2"
+}
+trap 'on_stop_signal SIGINT 130' INT
+trap 'on_stop_signal SIGTERM 143' TERM
 
 # The plant starts once every link to the recorder is matched: the recorder sees
 # the publishers of the three other nodes (ready file), the plant sees the
@@ -178,8 +204,10 @@ plant_args=(-p "mode:=$mode" -p "wait_for_subscribers:=$js_subscribers"
 if [ "$composed" -eq 1 ]; then
   # One process: the plant in it starts once the recorder has matched its topics.
   # shellcheck disable=SC2086  # DOB_SERVO_PLANT_ARGS: words, as for the plant below
+  set -m
   "$venv/bin/servo" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"} \
     "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
+  set +m
   plant_pid=$!
   echo "run_experiment.sh: started servo, pid $plant_pid" >>"$log"
   pids+=("$plant_pid"); names+=(servo)
@@ -201,8 +229,10 @@ else
   start disturbance nice -n "$source_nice" "$venv/bin/disturbance" --ros-args "${params[@]}"
   wait_for_recorder
   # shellcheck disable=SC2086
+  set -m
   "$venv/bin/plant" --ros-args "${params[@]}" "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} \
     >>"$log" 2>&1 &
+  set +m
   plant_pid=$!
   echo "run_experiment.sh: started plant, pid $plant_pid" >>"$log"
 fi
@@ -228,28 +258,45 @@ done
 # The recorder (started first) stops last.
 for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
   stop_one "$i"
+  # The recorder finalises its bag on SIGTERM (exit 0). It exits 1 with the bag finalised
+  # when the middleware lost messages before it got them (a fault, its fault line names
+  # them); any other end leaves the bag unfinalised.
+  if [ "${names[$i]}" = recorder ] && [ "$rc" -ne 0 ]; then
+    if [ -f "$out/metadata.yaml" ] && grep -q '^\[recorder\] fault at' "$log"; then
+      continue
+    elif [ ! -f "$out/metadata.yaml" ]; then
+      recorder_failed=1
+    fi
+  fi
   if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ]; then
     echo "run_experiment.sh: node ${names[$i]} exited with code $rc (see $log)" >&2
     failed=1
   fi
-  # The recorder finalises its bag on SIGTERM (exit 0). It exits 1 with the bag finalised
-  # when the middleware lost messages before it got them (it names them); any other end
-  # leaves the bag unfinalised.
-  if [ "${names[$i]}" = recorder ] && [ "$rc" -ne 0 ]; then
-    if [ -f "$out/metadata.yaml" ]; then
-      grep -m1 '\[recorder\] error' "$log" | sed 's/^/run_experiment.sh: /' >&2 || true
-    else
-      recorder_failed=1
-    fi
-  fi
 done
 trap - EXIT
+# A node that saw a fault that invalidates the run (a supervisor trip, an implausible
+# state held, lost messages, the watchdog zeroing beyond its bound) printed
+# "[node] fault at t=T s: WHAT" at its end (dob_servo.runtime.node): exit 5, the last
+# line naming the first of them.
+faults=$(grep -E '^\[[a-z_]+\] fault at t=' "$log" || true)
+report_faults() {  # the fault lines, then the first one as the last line; exit 5
+  local count first
+  count=$(printf '%s\n' "$faults" | wc -l)
+  first=$(printf '%s\n' "$faults" | head -n 1)
+  printf '%s\n' "$faults" | sed 's/^/run_experiment.sh: /' >&2
+  [ "$recording" -eq 1 ] && [ -f "$out/metadata.yaml" ] && echo "run_experiment.sh: bag $out (a faulty run)" >&2
+  first=${first#\[}
+  echo "run_experiment.sh: fault (exit 5): node ${first%%]*} ${first#*] fault }$(
+    [ "$count" -gt 1 ] && echo " (and $((count - 1)) more above)")" >&2
+  exit 5
+}
 [ "$recorder_failed" -eq 0 ] || { failed=1; recover_hint; }
 if [ "$plant_rc" -ne 0 ]; then
   echo "run_experiment.sh: plant failed (code $plant_rc): $(grep -m1 'error' "$log" || tail -n 1 "$log")" >&2
   exit 1
 fi
-[ "$failed" -eq 0 ] || exit 1
+[ "$failed" -eq 0 ] || { [ -z "$faults" ] || printf '%s\n' "$faults" | sed 's/^/run_experiment.sh: /' >&2; exit 1; }
 grep -m1 'done:' "$log" | sed 's/^/run_experiment.sh: /' || true
+[ -z "$faults" ] || report_faults
 [ "$recording" -eq 1 ] && echo "run_experiment.sh: bag $out"
 exit 0
