@@ -149,4 +149,7 @@ print("netns_loop.sh: command age p50 %s, p99 %s periods; %s steps" % (
     s.get("command_age_p50_periods"), s.get("command_age_p99_periods"), s.get("steps")))
 ' "$stats"
 fi
+if [ "$rc" -eq 5 ]; then  # the run's fault line last, as run_experiment.sh ends
+  echo "netns_loop.sh: fault (exit 5): $(grep -m1 -E '^\[[a-z_]+\] fault at t=' "$out.log")" >&2
+fi
 exit "$rc"

@@ -123,6 +123,8 @@ class ControllerNode(Node):
         # Set by a set of dob.enabled:=true: clear the supervisor's latch at the next step.
         self.rearm_pending = False
         self.last_u = 0.0
+        # The run's first fault, (t in s, what): the node's closing fault line (run_fault).
+        self.first_fault = None
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
         self.wait_for_reference = self.get_parameter('wait_for_reference').value
@@ -261,6 +263,7 @@ class ControllerNode(Node):
         y, kind, reason = first_value(msg, 'position', self.joint, self.position_limit)
         if reason:
             self.count_rejection('joint_state', kind)
+            self.note_fault(ns, f'bad joint state ({reason}); held u={self.last_u} V')
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
             self.publish_command(ns, self.last_u)
@@ -325,7 +328,7 @@ class ControllerNode(Node):
         trip = self.controller.step_skipped(skipped, r, self.answered_y, y, applied,
                                             max_steps=self.MAX_CATCH_UP)
         if trip:
-            self.count_trip(trip)
+            self.count_trip(trip, self.answered_ns)
 
     def reference_for(self, ns):
         """
@@ -389,11 +392,12 @@ class ControllerNode(Node):
                                    'from its own last command', throttle_duration_sec=1.0)
         out = self.controller.step(r, y, applied)
         if self.controller.trip:
-            self.count_trip(self.controller.trip)
+            self.count_trip(self.controller.trip, ns)
         if not math.isfinite(out.u):
             # A diverged loop (e.g. a DOB with more delay than it tolerates):
             # restart the controller from rest and hold the last finite command.
             self.faults['non_finite'] += 1
+            self.note_fault(ns, f'non-finite command; controller reset, held u={self.last_u} V')
             self.get_logger().error(
                 f'non-finite command at t={ns / 1e9:.3f} s; controller reset, holding '
                 f'u={self.last_u}', throttle_duration_sec=1.0)
@@ -405,11 +409,21 @@ class ControllerNode(Node):
         row = out.as_row(ns / 1e9)
         self.state_pub.publish(Float64MultiArray(layout=self.state_layout, data=array('d', row)))
 
-    def count_trip(self, trip):
-        """Count and log a supervisor trip (the reason `trip` names the bound and value)."""
+    def count_trip(self, trip, ns):
+        """Count and log a supervisor trip at `ns` (the reason `trip` names the bound, value)."""
         held = self.controller.supervisor.fault == HOLD
         self.faults['supervisor_hold' if held else 'supervisor_dob_off'] += 1
+        self.note_fault(ns, trip)
         self.get_logger().error(f'{trip}; set dob.enabled to re-arm')
+
+    def note_fault(self, ns, what):
+        """Keep `what`, at the stamp `ns`, as the run's fault if it is the first."""
+        if self.first_fault is None:
+            self.first_fault = ((ns or 0) / 1e9, what)
+
+    def run_fault(self):
+        """Return the run's first fault, (t in s, what), or None (``runtime.node``)."""
+        return self.first_fault
 
     def on_shutdown(self):
         """Return the closing summary: steps and fault counters."""

@@ -74,8 +74,11 @@ from ..wire.topics import PLANT_STATS
 
 #: Longest wait at the end of a run for the readers' acknowledgements (s).
 EXIT_ACK_TIMEOUT = 5.0
+#: Realtime: a run whose watchdog zeroed the command on more than this fraction of its
+#: steps is reported as a fault (the axis stood at 0 V for 1 % of the experiment).
+WATCHDOG_FAULT_FRACTION = 0.01
 
-__all__ = ['EXIT_ACK_TIMEOUT', 'main', 'PlantNode']
+__all__ = ['EXIT_ACK_TIMEOUT', 'main', 'PlantNode', 'WATCHDOG_FAULT_FRACTION']
 
 
 class PlantNode(Node):
@@ -112,6 +115,8 @@ class PlantNode(Node):
         self.started = False
         # bad_command / bad_disturbance: all rejections; command_<kind>: each kind of them.
         self.faults = {'bad_command': 0, 'bad_disturbance': 0, 'watchdog': 0, 'stale': 0}
+        # Realtime: the first step whose command the watchdog zeroed (run_fault).
+        self.first_watchdog_step = None
         self.input_limit = self.config.input_limit
         self.plausible_limits = {'bad_command': self.config.command_plausible_limit,
                                  'bad_disturbance': math.inf}
@@ -444,6 +449,20 @@ class PlantNode(Node):
                 f'exiting with samples of {waiting} not acknowledged after '
                 f'{EXIT_ACK_TIMEOUT:g} s: a reader that lags may miss the last ones')
         raise NodeExit(EXIT_OK, self.summary)
+
+    def run_fault(self):
+        """
+        Return (t of the first zeroing in s, what) if the watchdog zeroed too many steps.
+
+        More than ``WATCHDOG_FAULT_FRACTION`` of the steps run; else None.
+        """
+        zeroed = self.faults['watchdog']
+        if self.first_watchdog_step is None or zeroed <= WATCHDOG_FAULT_FRACTION * self.k:
+            return None
+        return (self.first_watchdog_step * self.dt_ns / 1e9,
+                f'the watchdog zeroed the command on {zeroed} of {self.k} steps (more than '
+                f'{WATCHDOG_FAULT_FRACTION:.0%}; command_timeout '
+                f"{self.get_parameter('command_timeout').value:g} s)")
 
     def on_shutdown(self):
         """Drop the CPU latency request; write the timing statistics, if asked."""

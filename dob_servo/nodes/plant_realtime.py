@@ -211,6 +211,8 @@ class RealtimeStepper:
             self.ages.append(plant.k - stamp // plant.dt_ns)
             if now - received > plant.get_parameter('command_timeout').value * 1e9:
                 plant.faults['watchdog'] += 1
+                if plant.first_watchdog_step is None:
+                    plant.first_watchdog_step = plant.k
                 u, stamp = 0.0, None
         # The disturbance of this step: the newest one stamped at or before t_k
         # (a source publishing ahead sends some early).

@@ -420,6 +420,8 @@ class RecorderNode(Node):
             if not name.startswith('/'):
                 raise BagError(f'{self.output}: topic {name!r} is not an absolute name')
         self.use_sim_time = self.get_parameter('use_sim_time').value
+        # Log time (s) of the first message_lost event (run_fault).
+        self.first_lost_s = None
         self.writer = BagWriter(self.output, compression=self.compression,
                                 chunk_size=chunk_size, chunk_period=chunk_period,
                                 overwrite=overwrite,
@@ -549,6 +551,8 @@ class RecorderNode(Node):
             put(topic, items)
 
         def on_lost(info):
+            if self.first_lost_s is None:
+                self.first_lost_s = clock.now().nanoseconds / 1e9
             if not topic.lost:
                 self.get_logger().warning(
                     f'{name}: the middleware reports {info.total_count} messages '
@@ -705,6 +709,15 @@ class RecorderNode(Node):
             raise BagError(f'{self.output}: the middleware lost {sum(lost.values())} messages '
                            f'before the recorder got them ({lost}); the bag is finalised '
                            'without them')
+
+    def run_fault(self):
+        """Return (t of the first loss in s, what) if the middleware lost messages, else None."""
+        lost = {t.name: t.lost for t in self.topics.values() if t.lost}
+        if not lost:
+            return None
+        return (self.first_lost_s or 0.0,
+                f'the middleware lost {sum(lost.values())} messages before the recorder got '
+                f'them ({lost})')
 
     def _finalise(self, writer):
         for topic in self.topics.values():

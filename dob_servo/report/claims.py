@@ -33,8 +33,11 @@ from dob_servo.core.config import CONTROLLER_VARIANTS, EXPERIMENTS
 
 from .sections import BAND
 
-__all__ = ['ABOUT_TWO_ORDERS', 'evaluate', 'FIGURES', 'paper_bags', 'stability_claims',
-           'TWO_ORDERS']
+__all__ = ['ABOUT_TWO_ORDERS', 'evaluate', 'FIGURES', 'NOT_APPLICABLE', 'paper_bags',
+           'stability_claims', 'TWO_ORDERS']
+
+#: The verdict of a claim whose run's supervisor tripped (the DOB did not run throughout).
+NOT_APPLICABLE = 'not applicable'
 
 #: Paper figure(s) of each experiment.
 FIGURES = {'step_disturbance': 'Fig. 4', 'sine_disturbance': 'Figs. 5-6',
@@ -130,6 +133,12 @@ class _Claim:
                 entry[where]['text'] += f' (ratio {without / with_:.4g})'
         entry['verdict'] = 'supported' if entry['measured']['pass'] else 'not supported'
         entry['prediction_agrees'] = entry['predicted']['pass'] == entry['measured']['pass']
+        faulty = [f"{s['label']}: {s['supervisor']['verdict']}" for s in runs.values()
+                  if 'supervisor' in s]
+        if faulty:
+            entry['verdict'] = NOT_APPLICABLE
+            entry['prediction_agrees'] = None
+            entry['measured']['text'] += ' -- ' + '; '.join(faulty)
         return entry
 
 
@@ -253,7 +262,8 @@ def stability_claims(report):
     }
     small_gain['verdict'] = 'supported' if norm <= 1.0 else 'not supported'
     small_gain['prediction_agrees'] = True
-    runs = report['runs']
+    # A run whose supervisor tripped did not run the loop the poles describe.
+    runs = [s for s in report['runs'] if 'supervisor' not in s] or report['runs']
     worst = max(float(abs(s['measured']['errors']['max_abs_error'])) for s in runs)
     settled = [s for s in runs if 'step' in s['measured']]
     end_errors = [abs(s['measured']['step']['steady_state_error']) for s in settled]
@@ -262,6 +272,9 @@ def stability_claims(report):
     poles_ok = rs['with_dob']['stable'] and rs['without_dob']['stable']
     measured_text = (f'max |r - y| over all runs {worst:.4g} rad; step steady-state errors ' +
                      ', '.join(f'{e:.2g}' for e in end_errors) + ' rad')
+    left_out = [s['label'] for s in report['runs'] if 'supervisor' in s]
+    if left_out and len(left_out) < len(report['runs']):
+        measured_text += ' (left out, their supervisor tripped: ' + ', '.join(left_out) + ')'
     stable = {
         'id': 'closed-loop-stable', 'experiment': 'robust stability', 'figure': 'eq. (1)',
         'claim': 'the PID + DOB loop is stable although eq. (12) fails (the test is only '

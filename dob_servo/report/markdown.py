@@ -171,8 +171,7 @@ def _claim_rows(claims):
     rows = []
     for i, c in enumerate(claims, 1):
         rows.append([i, c['figure'], c['claim'], '{quantity}; {criterion}'.format(**c),
-                     c['predicted']['text'], c['measured']['text'],
-                     ('**supported**' if c['verdict'] == 'supported' else '**not supported**')])
+                     c['predicted']['text'], c['measured']['text'], f"**{c['verdict']}**"])
     return rows
 
 
@@ -359,10 +358,16 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         lines += [f'## {group}', '',
                   'Reference: ' + _signal_text(first['reference'], 'rad') + '; disturbance: ' +
                   _signal_text(first['disturbance'], 'V') + '.', '']
+        for s in members:
+            if 'supervisor' in s:
+                lines += [f"**`{s['label']}`: {s['supervisor']['verdict']}.** Its predicted "
+                          'values are left out: they are of the loop the run was configured '
+                          'with, which it left.', '']
         if claims is not None:
             for c in claims:
                 if c['experiment'] == group:
-                    mark = 'PASS' if c['verdict'] == 'supported' else 'FAIL'
+                    mark = {'supported': 'PASS', 'not supported': 'FAIL'}.get(c['verdict'],
+                                                                              'N/A')
                     lines.append(f'- **{mark}** ' + '({figure}) {claim} -- {quantity}, criterion '
                                  '{criterion}: measured {measured[text]}; predicted '
                                  '{predicted[text]}.'.format(**c))
@@ -381,7 +386,9 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     rows = []
     for s in runs:
         flag = 'on' if s['dob_enabled'] else 'off'
-        if s['dob_changed_during_run']:
+        if 'supervisor' in s:
+            flag += ' ({fault} at {t:.3f} s)'.format(**s['supervisor'])
+        elif s['dob_changed_during_run']:
             flag += ' (changed during the run)'
         rows.append([s['label'], '`{bag}`'.format(**s), s['steps'], s['missing_steps'],
                      fmt(s['dt'], 's'), flag, s.get('timing', {}).get('note', ''),

@@ -34,6 +34,7 @@ from dob_servo.bag.errors import BagError
 from dob_servo.bag.plant_stats import read_plant_stats
 from dob_servo.bag.recorded_params import read_parameters
 from dob_servo.bag.series import load_states
+from dob_servo.core.supervisor import FAULT_NAMES
 from dob_servo.wire import topics
 import numpy as np
 
@@ -64,9 +65,15 @@ class Run:
     d_previous : ndarray, shape (n,)
         d of step k - 1 (NaN where that step is missing).
     dob : bool
-        Whether the DOB compensated (dob_enabled on more than half the steps).
+        Whether the DOB compensated (dob_enabled on more than half the steps, or
+        until the supervisor switched it off).
     dob_mixed : bool
         dob_enabled changed during the run.
+    supervisor_fault : str
+        The worst fault the controller's supervisor latched during the run
+        (``DOB switched off``, ``command held``), '' if none.
+    supervisor_trip_t : float or None
+        Time of the first step with a latched fault (s), None if none.
     missing_steps : int
         Steps absent from one of the two state topics within the run.
     topics : dict
@@ -101,11 +108,21 @@ class Run:
     disturbance: SignalInfo = None
     parameters: object = None
     plant_stats: object = None
+    supervisor_fault: str = ''
+    supervisor_trip_t: object = None
 
     @property
     def variant(self):
         """Return ``pid_dob`` or ``pid``."""
         return 'pid_dob' if self.dob else 'pid'
+
+    @property
+    def fault_verdict(self):
+        """Return the verdict line of a run whose supervisor tripped, '' if it did not."""
+        if not self.supervisor_fault:
+            return ''
+        return (f'{self.supervisor_fault} at {self.supervisor_trip_t:.3f} s: claims about '
+                'the DOB do not apply to this run')
 
 
 def _state_steps(bag_dir, topic, states, dt=None):
@@ -167,6 +184,13 @@ def load(bag_dir, label=None, experiment=None, require=()):
               saturated=c['saturated'][ic] > 0.5, dob=bool(np.mean(enabled) > 0.5),
               dob_mixed=bool(enabled.any() and not enabled.all()), missing_steps=missing,
               topics=dict(data.topics), **values)
+    faults = c['supervisor_fault'][ic]
+    tripped = np.flatnonzero(faults > 0.5)
+    if tripped.size:
+        run.supervisor_fault = FAULT_NAMES.get(int(np.max(faults)), 'supervisor fault')
+        run.supervisor_trip_t = float(values['t'][tripped[0]])
+        # The variant is the one configured: on until the supervisor switched it off.
+        run.dob = bool(enabled[:tripped[0] + 1].any()) or run.dob
     run.parameters = read_parameters(bag_dir)
     run.plant_stats = read_plant_stats(bag_dir)
     run.reference = recognise(run.t, run.r)

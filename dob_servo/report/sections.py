@@ -209,19 +209,36 @@ def run_section(run, models):
     peak_u, rms_u = metrics.control_effort(run.t, run.u)
     sat_s, sat_frac = metrics.time_in_saturation(run.t, run.saturated)
     predicted_y = predict_output(run, models)
-    return {
+    predicted = response_metrics(run, predicted_y)
+    if run.supervisor_fault:
+        # The prediction assumes the loop the run was configured with, which it left.
+        predicted = _not_applicable(predicted)
+    section = {
         'label': run.label, 'bag': run.bag_dir, 'experiment': run.experiment,
         'variant': run.variant, 'dob_enabled': run.dob, 'dob_changed_during_run': run.dob_mixed,
         'dt': run.dt, 'steps': int(run.t.size), 'missing_steps': run.missing_steps,
         'duration': float(run.t[-1] - run.t[0]), 'topics': run.topics,
         'reference': run.reference.as_dict(), 'disturbance': run.disturbance.as_dict(),
         'measured': response_metrics(run, run.y),
-        'predicted': response_metrics(run, predicted_y),
+        'predicted': predicted,
         'effort': {'peak': peak_u, 'rms': rms_u},
         'saturation': {'seconds': sat_s, 'fraction': sat_frac},
         'estimate_error': estimate_error(run),
         'timing': timing_section(run),
     }
+    if run.supervisor_fault:
+        section['supervisor'] = {'fault': run.supervisor_fault, 't': run.supervisor_trip_t,
+                                 'verdict': run.fault_verdict}
+    return section
+
+
+def _not_applicable(metrics_):
+    """Return `metrics_` (nested dicts of numbers) with every number NaN (n/a)."""
+    if isinstance(metrics_, dict):
+        return {key: _not_applicable(value) for key, value in metrics_.items()}
+    if isinstance(metrics_, (int, float)) and not isinstance(metrics_, bool):
+        return math.nan
+    return metrics_
 
 
 def build(runs, models):

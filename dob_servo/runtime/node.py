@@ -42,6 +42,28 @@ code  name                meaning
                           publish (another run on the same ROS_DOMAIN_ID;
                           runtime.graph.SingleWriterGuard)
 ====  ==================  ====================================================
+
+A node that saw a fault that invalidates its run (``run_fault()``: a
+supervisor trip, an implausible joint state held, messages lost, the plant's
+watchdog zeroing beyond its bound) prints one line at its end,
+``[node] fault at t=T s: WHAT`` (:data:`FAULT_LINE`), whatever its exit code.
+The scripts (``run_experiment.sh``, ``paper.sh``, ``netns_loop.sh``) exit with
+:data:`EXIT_RUN_FAULT` when any node of the run printed one, and their last
+line names the fault, the node and the time.
+
+Exit codes of the scripts
+-------------------------
+====  ==================  ====================================================
+code  name                meaning
+====  ==================  ====================================================
+0                         the run went through, no node reported a fault
+1                         a node failed or died (its exit code, or the
+                          plant's error, is named)
+2                         bad usage or settings, refused before the run
+5     EXIT_RUN_FAULT      a node of the run reported a fault (its fault line)
+130                       stopped by SIGINT (^C), every node stopped
+143                       stopped by SIGTERM, every node stopped
+====  ==================  ====================================================
 """
 
 import os
@@ -61,9 +83,9 @@ from ..core.errors import DobServoError
 from ..core.param_tables import parameter_help
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
-           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'components', 'help_text', 'init_ros',
-           'make_executor', 'NodeExit', 'params_file_warnings', 'run_node', 'STRICT_VARIABLE',
-           'strict_mode', 'wants_help']
+           'EXIT_PEER_TIMEOUT', 'EXIT_RUN_FAULT', 'EXIT_USER_ERROR', 'FAULT_LINE', 'components',
+           'help_text', 'init_ros', 'make_executor', 'NodeExit', 'params_file_warnings',
+           'run_node', 'STRICT_VARIABLE', 'strict_mode', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -75,6 +97,10 @@ EXIT_USER_ERROR = 2
 EXIT_PEER_TIMEOUT = 3
 #: Another publisher of a topic only this node of the run may write (cross-talk).
 EXIT_CROSS_TALK = 4
+#: Scripts only: a node of the run reported a fault that invalidates it (its FAULT_LINE).
+EXIT_RUN_FAULT = 5
+#: The line a node prints at its end for a run fault: node name, time (s), what.
+FAULT_LINE = '[{node}] fault at t={t:.3f} s: {what}'
 #: Set to 1: unknown names in a params file stop every node (see :func:`strict_mode`).
 STRICT_VARIABLE = 'DOB_SERVO_STRICT'
 
@@ -326,7 +352,17 @@ def _shut_down(node, name, code):
     except DobServoError as error:
         # The recorder could not finalise its bag: a fault, unless one came first.
         print(f'[{name}] error: {error}', file=sys.stderr)
-        return code or EXIT_FAULT
+        code = code or EXIT_FAULT
     except Exception as error:  # noqa: BLE001 - report, never mask the exit code
         print(f'[{name}] shutdown: {error}', file=sys.stderr)
+    _print_run_fault(node, name)
     return code
+
+
+def _print_run_fault(node, name):
+    """Print the node's FAULT_LINE if its ``run_fault()`` returns (t in s, what)."""
+    run_fault = getattr(node, 'run_fault', None)
+    fault = run_fault() if run_fault is not None else None
+    if fault is not None:
+        t, what = fault
+        print(FAULT_LINE.format(node=name, t=t, what=what), file=sys.stderr, flush=True)
