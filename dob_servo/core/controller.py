@@ -181,6 +181,11 @@ class ControllerConfig:
         if math.isnan(self.u_min) or math.isnan(self.u_max) or not self.u_min < self.u_max:
             raise ConfigError(
                 f'u_min must be < u_max, got u_min={self.u_min}, u_max={self.u_max}')
+        if self.u_min > 0.0 or self.u_max < 0.0:
+            # Every command would push one way: the axis runs away and cannot be held.
+            raise ConfigError(
+                f'the command range [u_min, u_max] must contain 0 V, got u_min={self.u_min}, '
+                f'u_max={self.u_max}: no command could hold the axis, it would run away')
         AntiWindup.parse(self.anti_windup)
         if self.derivative_on not in ('error', 'measurement'):
             raise ConfigError(
@@ -371,6 +376,26 @@ class ServoController:
         realtime); ``DisturbanceObserver.settle_at``. Call it before the first step.
         """
         self.dob.settle_at(y)
+
+    def resume_at(self, r: float, y: float, u: float) -> None:
+        """
+        Continue from the present state: set-point `r`, the servo at `y` (rad), command `u` (V).
+
+        For a controller whose measurements were rejected for a while (the
+        axis moved meanwhile): the DOB's filters restart at rest at `y`, the
+        PID's derivative at the present error, and the integral is set so that
+        a step at these inputs sends `u`, the command last sent, again
+        (bumpless). A latched supervisor fault stays latched.
+        """
+        self.dob.reset()
+        self.dob.settle_at(y)
+        self.pid.set_state((0.0, 0.0, 0.0, r - y, -y))
+        self._last_inputs = (r, y)
+        self._previous_y = None
+        self._last_measured = False
+        self._last_u = u
+        u_r, delta = self._command_parts()
+        self.pid.integral += u - (u_r - delta)
 
     def step_skipped(self, skipped: int, r: float, y_last: float, y: float,
                      u_applied: Optional[float] = None,

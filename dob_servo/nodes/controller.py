@@ -37,6 +37,15 @@ reason. Accepted changes take effect, bumplessly, at the next step. A
 ``sample_time`` other than the step of the plant's /joint_states stamps stops
 the node (exit 2, naming both; ``core.timebase.SampleTimeCheck``).
 
+A joint state that is not plausible (``position_plausible_limit``, non-finite,
+another joint) is not stepped on: the last command is held. At the first
+plausible one after such a hold the controller resumes from the present state,
+bumplessly (``ServoController.resume_at``: its filters restart at the present
+position, the command continues from the one held). The ``~/reset`` service
+(``std_srvs/Trigger``) clears the supervisor's latch and the filters and
+resumes the same way at the next plausible joint state; while the joint state
+stays implausible after a reset, 0 V is held instead of the last command.
+
 The core's supervisor (``core.supervisor``) watches every step. A trip (the
 DOB switched off, or the command held at 0 V) shows in the state's
 ``supervisor_fault``, in one error line naming the bound, the value and t, and
@@ -57,10 +66,11 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_srvs.srv import Trigger
 
 from ..core.config import controller_config_from_params
 from ..core.param_tables import CONTROLLER_PARAMETERS
-from ..core.supervisor import HOLD
+from ..core.supervisor import HOLD, SAFE_COMMAND
 from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.executor import poll_subscription, take_messages
@@ -125,6 +135,11 @@ class ControllerNode(Node):
         self.last_u = 0.0
         # The run's first fault, (t in s, what): the node's closing fault line (run_fault).
         self.first_fault = None
+        # Implausible joint states are being answered with a held command; resume_pending:
+        # restart from the present state at the next step (after a hold, or ~/reset).
+        self.holding = False
+        self.resume_pending = False
+        self.reset_service = self.create_service(Trigger, '~/reset', self.on_reset)
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
         self.wait_for_reference = self.get_parameter('wait_for_reference').value
@@ -264,11 +279,15 @@ class ControllerNode(Node):
         if reason:
             self.count_rejection('joint_state', kind)
             self.note_fault(ns, f'bad joint state ({reason}); held u={self.last_u} V')
+            self.holding = True
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
             self.publish_command(ns, self.last_u)
             return
         self.sample_check.observe(ns)
+        if self.holding:
+            self.holding = False
+            self.resume_pending = True
         # The command applied over the last step (None: no finite effort[0]).
         applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.realtime:
@@ -276,7 +295,7 @@ class ControllerNode(Node):
             if self.answered_y is None and self.controller.steps == 0:
                 # Started on a servo away from 0 (e.g. restarted): no step from 0 in y.
                 self.controller.settle_at(y)
-            elif skipped and self.answered_y is not None:
+            elif skipped and self.answered_y is not None and not self.resume_pending:
                 self.catch_up(skipped, r, y, applied)
             self.answered_y = y
             self.step(ns, msg.header.stamp, y, r, applied)
@@ -386,6 +405,11 @@ class ControllerNode(Node):
             if self.controller.rearm():
                 self.get_logger().info(f'supervisor re-armed at t={ns / 1e9:.3f} s by '
                                        f'dob.enabled (cleared: {reason}); DOB on, bumplessly')
+        if self.resume_pending:
+            self.resume_pending = False
+            self.controller.resume_at(r, y, self.last_u)
+            self.get_logger().info(f'resumed at t={ns / 1e9:.3f} s from the present state '
+                                   f'(y={y:.6g} rad, u={self.last_u:.6g} V), bumplessly')
         if applied is None and self.controller.config.dob_input == 'applied':
             self.faults['no_applied_input'] += 1
             self.get_logger().warn('joint state without a finite effort[0]: the DOB estimates '
@@ -408,6 +432,28 @@ class ControllerNode(Node):
         self.publish_command(ns, out.u)
         row = out.as_row(ns / 1e9)
         self.state_pub.publish(Float64MultiArray(layout=self.state_layout, data=array('d', row)))
+
+    def on_reset(self, request, response):
+        """
+        ``~/reset`` (std_srvs/Trigger): clear the supervisor's latch, resume at the next step.
+
+        The next plausible joint state restarts the controller from the present
+        state, bumplessly; while the joint states stay implausible, 0 V is held.
+        """
+        cleared = self.controller.supervisor.reason
+        self.controller.supervisor.clear()
+        self.resume_pending = True
+        if self.holding:
+            self.last_u = SAFE_COMMAND
+        response.success = True
+        response.message = (
+            'reset: ' + (f'supervisor latch cleared ({cleared}); ' if cleared else '')
+            + ('the joint state is implausible: holding 0 V until it is back within '
+               f'{self.position_limit:g} rad; ' if self.holding else '')
+            + f'resuming from the present state at the next joint state, from u='
+            f'{self.last_u:g} V')
+        self.get_logger().info(response.message)
+        return response
 
     def count_trip(self, trip, ns):
         """Count and log a supervisor trip at `ns` (the reason `trip` names the bound, value)."""
