@@ -34,7 +34,7 @@ import sys
 import numpy as np
 
 from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
-from .core.config import experiment_from_files
+from .core.config import experiment_from_files, load_params_file
 from .core.errors import DobServoError
 from .core.param_tables import NODE_PARAMETERS, parameter_help, parameters_markdown
 from .core.simulate import simulate
@@ -47,6 +47,17 @@ __all__ = ['main', 'params_main', 'simulate_main']
 def _amplitude(y, t, start):
     window = y[t >= start]
     return float((window.max() - window.min()) / 2.0) if window.size else float('nan')
+
+
+def _files_setting_dob_enabled(paths):
+    """Return (path, value) for each params file whose /controller or /** sets dob.enabled."""
+    found = []
+    for path in paths:
+        sections = load_params_file(path)
+        for section in ('controller', '**'):
+            if 'dob.enabled' in sections.get(section, {}):
+                found.append((path, sections[section]['dob.enabled']))
+    return found
 
 
 def simulate_main(argv=None):
@@ -78,13 +89,22 @@ def simulate_main(argv=None):
     variants = CONTROLLER_VARIANTS if args.controller == 'both' else (args.controller,)
     rows = []
     try:
+        # A `ros2 param dump` of a running controller sets dob.enabled: it would make
+        # every variant that one. Each variant keeps its own, and this says so.
+        for path, value in _files_setting_dob_enabled(args.params_file):
+            overruled = [v for v in variants if value is not (v == 'pid_dob')]
+            if overruled:
+                print(f'dob-servo simulate: note: {path} sets dob.enabled: {value!r}; kept '
+                      f"only where the variant has it: {', '.join(overruled)} keeps its own "
+                      '(pid: false, pid_dob: true)', file=sys.stderr)
         for experiment in args.experiments:
             for variant in variants:
                 files = experiment_files(experiment, variant) + args.params_file
                 config = experiment_from_files(files, f'{experiment}/{variant}')
                 delay = config.delay_steps if args.delay is None else args.delay
+                changes = dict(controller_changes, dob_enabled=variant == 'pid_dob')
                 config = dataclasses.replace(
-                    config, controller=config.controller.with_changes(**controller_changes),
+                    config, controller=config.controller.with_changes(**changes),
                     delay_steps=delay, random_delay=args.random_delay,
                     delay_seed=args.seed)
                 for steps in range(delay, delay + args.random_delay + 1):

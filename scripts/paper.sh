@@ -1,25 +1,29 @@
 #!/usr/bin/env bash
 # The main job: the paper's three experiments, each with PID and PID+DOB, run over
 # ROS 2 with the real nodes (lockstep), recorded as MCAP bags, then the report.
-#   scripts/paper.sh [--overwrite] [--composed] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
+#   scripts/paper.sh [--overwrite] [--composed] [--lenient] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
 # Lays out OUT/<experiment>/<pid|pid_dob>/ (bag directories) and OUT/report.md.
 # An OUT that is not empty is refused (exit 2) unless --overwrite, which replaces
 # the files the runs and the report write and keeps every other file in OUT.
 # --params-file FILE (repeatable) is passed to every run (scripts/run_experiment.sh -h):
 # its values override the package's; the report predicts from what each run recorded.
 # --composed runs each experiment's loop as one `servo` process (scripts/run_experiment.sh -h).
+# --lenient: a name no node knows in a params file is a warning, not exit 2.
+# Exit codes as run_experiment.sh's; 5 after the report when a run reported a fault.
 # Without ROS_DOMAIN_ID it picks one free domain for all its runs (scripts/domain.sh).
 set -euo pipefail
 overwrite=()
 composed=()
+lenient=()
 user_params=()
 positional=()
-usage() { echo "usage: $0 [--overwrite] [--composed] [--params-file FILE]... [OUT]" >&2; exit 2; }
+usage() { echo "usage: $0 [--overwrite] [--composed] [--lenient] [--params-file FILE]... [OUT]" >&2; exit 2; }
 while [ $# -gt 0 ]; do
   arg=$1; shift
   case "$arg" in
     --overwrite) overwrite=(--overwrite) ;;
     --composed) composed=(--composed) ;;
+    --lenient) lenient=(--lenient) ;;
     --params-file)
       [ $# -gt 0 ] || { echo "paper.sh: --params-file needs a FILE" >&2; usage; }
       [ -f "$1" ] && [ -r "$1" ] || { echo "paper.sh: params file '$1' is not a readable file" >&2; exit 2; }
@@ -51,6 +55,8 @@ source "$repo/scripts/domain.sh"
 claim_domain paper.sh
 experiments=(step_disturbance sine_disturbance sine_tracking)
 controllers=(pid pid_dob)
+out_existed=0
+[ -e "$out" ] && out_existed=1
 mkdir -p "$out"
 # ^C (SIGINT to the terminal's foreground process group) or SIGINT/SIGTERM to this
 # script: the run under way is asked to stop (SIGTERM: it stops every node it started
@@ -80,7 +86,7 @@ for experiment in "${experiments[@]}"; do
     # In the background, so that this script's traps run while it waits; the indenting
     # filter ignores ^C and ends with the run's output.
     bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} \
-      ${composed[@]+"${composed[@]}"} \
+      ${composed[@]+"${composed[@]}"} ${lenient[@]+"${lenient[@]}"} \
       ${user_params[@]+"${user_params[@]}"} "$experiment" \
       "$controller" "$out/$experiment/$controller" lockstep \
       > >(trap '' INT TERM; exec sed 's/^/    /') &
@@ -93,6 +99,9 @@ for experiment in "${experiments[@]}"; do
       faulty+=("$experiment/$controller: $(grep -m1 -E '^\[[a-z_]+\] fault at t=' \
         "$out/$experiment/$controller.log")")
     elif [ "$rc" -ne 0 ]; then
+      # Refused before any run: the empty directories made here go too.
+      [ "$n" -gt 1 ] || rmdir -- "$out/$experiment" 2>/dev/null || true
+      [ "$n" -gt 1 ] || [ "$out_existed" -eq 1 ] || rmdir -- "$out" 2>/dev/null || true
       exit "$rc"
     fi
   done

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run one experiment over ROS 2 with the real nodes, no launch file:
-#   scripts/run_experiment.sh [--overwrite] [--composed] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
+#   scripts/run_experiment.sh [--overwrite] [--composed] [--lenient] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
 # EXPERIMENT: step_disturbance | sine_disturbance | sine_tracking (config/experiments/)
 # CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
 # OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output
@@ -16,6 +16,13 @@
 # so its values override theirs (node-sectioned: /plant, /controller, /reference,
 # /disturbance, /recorder or /**; later files override earlier ones). The recorder stores
 # the parameters every node ran with in the bag, and the report predicts from them.
+# The params files are checked before anything starts or is written: malformed YAML, a
+# value of the wrong type, or a name no node knows is refused (exit 2, naming it);
+# --lenient makes unknown names a warning in OUT.log instead. A node that stops at
+# start-up has its own error lines printed, and a run refused before its first step
+# leaves no OUT or OUT.log behind (files that were there before stay).
+# Exit codes: docs/DESIGN.md "Exit codes (scripts)": 0, 1 a node failed, 2 refused,
+# 5 a node reported a fault (last line: fault, node, time), 130/143 stopped by a signal.
 # Without ROS_DOMAIN_ID it picks a domain no other live run uses (scripts/domain.sh:
 # a lock per domain, DOB_SERVO_DOMAINS=20-99) and says which.
 set -euo pipefail
@@ -24,11 +31,12 @@ set -euo pipefail
 # script's group, the terminal's foreground one, so that ^C reaches the script itself.
 
 usage() {
-  echo "usage: $0 [--overwrite] [--composed] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
+  echo "usage: $0 [--overwrite] [--composed] [--lenient] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
   exit 2
 }
 overwrite=0
 composed=0
+lenient=0
 positional=()
 user_params=()
 while [ $# -gt 0 ]; do
@@ -36,6 +44,7 @@ while [ $# -gt 0 ]; do
   case "$arg" in
     --overwrite) overwrite=1 ;;
     --composed) composed=1 ;;
+    --lenient) lenient=1 ;;
     --params-file|--params-file=*)
       if [ "$arg" = --params-file ]; then
         [ $# -gt 0 ] || { echo "run_experiment.sh: --params-file needs a FILE" >&2; usage; }
@@ -101,6 +110,36 @@ fi
 params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
         --params-file "$config/experiments/$experiment.yaml"
         ${user_params[@]+"${user_params[@]}"})
+# Unknown names stop every node (exit 2) unless --lenient; the files are checked here
+# first, before anything is written, with the nodes' own checks (dob_servo.runtime.node).
+[ "$lenient" -eq 1 ] || export DOB_SERVO_STRICT=1
+"$venv/bin/python" - "$lenient" "${params[@]}" <<'EOF' || exit 2
+import sys
+
+from dob_servo.core.config import load_params_file
+from dob_servo.core.errors import DobServoError
+from dob_servo.runtime.node import params_file_type_errors, params_file_warnings
+
+lenient, args = sys.argv[1] == '1', sys.argv[1:]
+nodes = ('plant', 'controller', 'reference', 'disturbance', 'recorder')
+errors = []
+for path in args[2::2]:
+    try:
+        load_params_file(path)
+    except DobServoError as error:
+        errors.append(str(error))
+errors += params_file_type_errors(args, nodes)
+if not lenient:
+    errors += [f'{text} (--lenient: a warning)' for text in params_file_warnings(args, nodes)]
+for error in errors:
+    print(f'run_experiment.sh: params file: {error}', file=sys.stderr)
+sys.exit(2 if errors else 0)
+EOF
+# A run refused before its first step removes what it created (never what was there).
+out_existed=0 out_had_bag=0 log_existed=0
+{ [ -e "$out" ] || [ -L "$out" ]; } && out_existed=1
+{ [ -e "$out/metadata.yaml" ] || compgen -G "$out/*.mcap" >/dev/null; } && out_had_bag=1
+[ -e "$log" ] && log_existed=1
 mkdir -p "$(dirname "$out")"
 : >"$log"
 pids=()
@@ -178,15 +217,33 @@ fi
 # In realtime the DOB estimates from the input the plant applied (joint state effort[0]):
 # commands arrive late or are held there, and the paper's structure (dob.input
 # commanded, the lockstep default) diverges from two steps of delay (docs/DELAY.md).
+node_errors() {  # node_errors NAME: the node's own last error lines in the log
+  grep -E "^\[$1\] (error|warning)|^\[(ERROR|FATAL)\] \[[0-9.]+\] \[$1\]|^Traceback|^[A-Za-z_.]+(Error|Exception): " \
+    "$log" | tail -n 5 | sed 's/^/    /' >&2 || true
+}
+refused_at_start_up() {  # refused_at_start_up INDEX: a node stopped before the first step
+  local i=$1 j code
+  set +e; wait "${pids[$i]}"; code=$?; set -e
+  echo "run_experiment.sh: node ${names[$i]} stopped at start-up (exit $code):" >&2
+  node_errors "${names[$i]}"
+  for ((j = ${#pids[@]} - 1; j >= 0; j--)); do [ "$j" -eq "$i" ] || stop_one "$j"; done
+  trap - EXIT
+  # No step ran: remove what this run created (the recorder's empty bag, the log).
+  if [ "$out_had_bag" -eq 0 ] && [ -d "$out" ]; then
+    rm -f -- "$out/metadata.yaml" "$out"/*.mcap
+    [ "$out_existed" -eq 1 ] || rmdir -- "$out" 2>/dev/null || true
+  fi
+  [ "$log_existed" -eq 1 ] || rm -f -- "$log"
+  rm -f -- "$ready"
+  [ "$code" -eq 2 ] && exit 2
+  exit 1
+}
 wait_for_recorder() {  # the recorder has seen the publishers of the other nodes (ready file)
   if [ "$recording" -eq 1 ]; then
     for _ in $(seq 600); do
       [ -f "$ready" ] && break
       for i in "${!pids[@]}"; do
-        kill -0 "${pids[$i]}" 2>/dev/null || {
-          echo "run_experiment.sh: node ${names[$i]} died at start-up (see $log)" >&2
-          [ "$i" -eq 0 ] && compgen -G "$out/*.mcap" >/dev/null && recover_hint
-          exit 1; }
+        kill -0 "${pids[$i]}" 2>/dev/null || refused_at_start_up "$i"
       done
       sleep 0.05
     done

@@ -35,7 +35,8 @@ from .signals import PROFILE_KINDS
 __all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values', 'MAX_CATCH_UP',
            'NODE_PARAMETERS', 'Parameter', 'parameter_help', 'parameters_markdown',
            'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS', 'RUN_MODES',
-           'SOURCE_PARAMETERS', 'table_names', 'unknown_parameters']
+           'SOURCE_PARAMETERS', 'table_names', 'type_words', 'unknown_parameters',
+           'value_type_name', 'wrong_types']
 
 #: Most steps a clock-triggered source publishes at once to catch up with the clock.
 MAX_CATCH_UP = 1000
@@ -111,6 +112,20 @@ class Parameter:
             return '[' + ', '.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
         return str(value)
 
+    def type_error(self, value: Any) -> Optional[str]:
+        """
+        Return why `value` cannot be this parameter's value: its name, the type got, the wanted.
+
+        As ROS types it: an integer is not a double (``10``, not ``10.0``). None if it fits.
+        """
+        got = value_type_name(value)
+        if got == self.type_name:
+            return None
+        return (f'{self.name} has the wrong type: got {type_words(got)} ({value!r}), wants '
+                f'{type_words(self.type_name)}'
+                + (f' (write {float(value)!r})' if got == 'int' and self.type_name == 'float'
+                   else ''))
+
     def coerce(self, value: Any) -> Any:
         """Return a params value as the core config stores it (a list becomes a tuple)."""
         if self.type_name == 'float[]':
@@ -118,6 +133,32 @@ class Parameter:
         if self.type_name.endswith('[]'):
             return tuple(value)
         return value
+
+
+#: How the type errors name the parameter types.
+_TYPE_WORDS = {'bool': ('a bool', 'bools'), 'int': ('an integer', 'integers'),
+               'float': ('a double', 'doubles'), 'str': ('a string', 'strings'),
+               'NoneType': ('nothing', 'nothings')}
+
+
+def value_type_name(value: Any) -> str:
+    """Return the ROS type of a params value as ``Parameter.type_name`` writes it."""
+    if isinstance(value, (list, tuple)):
+        kinds = {type(item).__name__ for item in value}
+        if len(kinds) == 1:
+            return kinds.pop() + '[]'
+        return 'mixed[]' if kinds else 'empty[]'
+    return type(value).__name__
+
+
+def type_words(type_name: str) -> str:
+    """Return a type name (``float``, ``int[]``...) in words: 'a double', 'a list of integers'."""
+    if type_name.endswith('[]'):
+        item = type_name[:-2]
+        if item in _TYPE_WORDS:
+            return f'a list of {_TYPE_WORDS[item][1]}'
+        return {'mixed': 'a list of mixed types', 'empty': 'an empty list'}.get(item, type_name)
+    return _TYPE_WORDS.get(type_name, (f'a {type_name}',))[0]
 
 
 def _p(name: str, default: Any, description: str, unit: str = '', minimum: Any = None,
@@ -391,6 +432,26 @@ def unknown_parameters(table: Iterable[Parameter], params: Iterable[str]) -> Lis
     known = set(table_names(table)) | set(BUILTIN_PARAMETERS)
     return sorted(name for name in params
                   if name not in known and not name.startswith('qos_overrides.'))
+
+
+def wrong_types(tables: Iterable[Iterable[Parameter]], params: Mapping[str, Any]) -> List[str]:
+    """
+    Return a type error for each value of `params` that its parameter cannot take.
+
+    A name is looked up in the `tables` in order (the first that has it
+    decides); unknown names are left to :func:`unknown_parameters`.
+    """
+    by_name: Dict[str, Parameter] = {}
+    for table in tables:
+        for parameter in table:
+            by_name.setdefault(parameter.name, parameter)
+    errors = []
+    for name, value in params.items():
+        parameter = by_name.get(name)
+        error = parameter.type_error(value) if parameter is not None else None
+        if error:
+            errors.append(error)
+    return errors
 
 
 def _rows(table: Iterable[Parameter]) -> List[Tuple[str, ...]]:

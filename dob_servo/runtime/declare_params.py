@@ -19,15 +19,23 @@ Every node declares its parameters with ``declare_parameters(node, table)``,
 from its table in ``dob_servo.core.param_tables``: each entry becomes
 ``node.declare_parameter(name, default, descriptor(...))`` with a description,
 its units, a range where one exists, the choices and a read-only flag.
+
+Types are checked here, in the table's words, not by rclpy (the descriptors
+allow dynamic typing): a value of the wrong type, from ``-p`` at start-up,
+stops the node (``ConfigError``, exit 2), and a runtime set of one is refused
+(:func:`reject_wrong_types`), both with ``Parameter.type_error``'s text naming
+the key, the type got and the type wanted. A params file's value of another
+type than an earlier file's never reaches the node (rcl keeps the first
+type), so ``runtime.node`` checks the files before ``rclpy.init``.
 """
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 
-from ..core.errors import DobServoError
+from ..core.errors import ConfigError, DobServoError
 
 __all__ = ['check_parameters', 'declare_parameters', 'descriptor', 'parameter_descriptor',
-           'parameter_value']
+           'parameter_value', 'reject_wrong_types']
 
 
 def descriptor(description, units=None, minimum=None, maximum=None, read_only=False,
@@ -38,7 +46,8 @@ def descriptor(description, units=None, minimum=None, maximum=None, read_only=Fa
     A float range needs both bounds in ROS 2; an open side is written as +-1e300.
     """
     text = description + (f' [{units}]' if units else '')
-    kwargs = {'description': text, 'read_only': read_only}
+    # dynamic_typing: the node checks the types itself, in its own words (module docstring).
+    kwargs = {'description': text, 'read_only': read_only, 'dynamic_typing': True}
     if additional:
         kwargs['additional_constraints'] = additional
     if minimum is not None or maximum is not None:
@@ -70,12 +79,39 @@ def declare_parameters(node, table):
     dict
         ``{name: value}`` after the overrides (params files, ``-p``), lists as lists.
 
+    Raises
+    ------
+    ConfigError
+        A value of the wrong type (named with the type got and wanted).
+
     """
     for parameter in table:
         node.declare_parameter(parameter.name, parameter.default,
                                parameter_descriptor(parameter))
-    return {parameter.name: parameter_value(node.get_parameter(parameter.name))
-            for parameter in table}
+    values = {parameter.name: parameter_value(node.get_parameter(parameter.name))
+              for parameter in table}
+    errors = [error for error in (p.type_error(values[p.name]) for p in table) if error]
+    if errors:
+        raise ConfigError('; '.join(errors))
+    return values
+
+
+def reject_wrong_types(table):
+    """
+    Return an on-set callback that refuses a value of the wrong type for `table`.
+
+    The reason is ``Parameter.type_error``'s, the words of the start-up check.
+    """
+    by_name = {parameter.name: parameter for parameter in table}
+
+    def check(parameters):
+        for parameter in parameters:
+            entry = by_name.get(parameter.name)
+            error = entry.type_error(parameter_value(parameter)) if entry is not None else None
+            if error:
+                return SetParametersResult(successful=False, reason=error)
+        return SetParametersResult(successful=True)
+    return check
 
 
 def check_parameters(overrides, check, faults):

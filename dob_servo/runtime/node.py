@@ -24,6 +24,8 @@ and ``create_nodes()`` (the nodes, wired), run the same way.
 description and its parameter table and exits 0, without initialising ROS.
 A name in a ``--params-file`` that no node knows is a warning; with ``--strict``
 (before any ``--ros-args``) or ``DOB_SERVO_STRICT=1`` it is exit 2, naming it.
+A value of the wrong type in a ``--params-file`` is always exit 2, naming the
+key, the type got and the type wanted (:func:`params_file_type_errors`).
 
 Exit codes
 ----------
@@ -75,17 +77,18 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .declare_params import reject_wrong_types
 from .executor import LeanExecutor
 from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 from .exit_signals import sigint_without_keyboard_interrupt
 from ..core.config import load_params_file, overridden_names, unknown_names
 from ..core.errors import DobServoError
-from ..core.param_tables import parameter_help
+from ..core.param_tables import NODE_PARAMETERS, parameter_help, wrong_types
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
            'EXIT_PEER_TIMEOUT', 'EXIT_RUN_FAULT', 'EXIT_USER_ERROR', 'FAULT_LINE', 'components',
-           'help_text', 'init_ros', 'make_executor', 'NodeExit', 'params_file_warnings',
-           'run_node', 'STRICT_VARIABLE', 'strict_mode', 'wants_help']
+           'help_text', 'init_ros', 'make_executor', 'NodeExit', 'params_file_type_errors',
+           'params_file_warnings', 'run_node', 'STRICT_VARIABLE', 'strict_mode', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -189,6 +192,35 @@ def params_file_warnings(args, node_names):
     return warnings + overridden_names(readable, tuple(node_names))
 
 
+def params_file_type_errors(args, node_names):
+    """
+    Return an error for each value in the ``--params-file`` files of `args` of the wrong type.
+
+    Sections of `node_names` and ``/**`` are checked against those nodes'
+    tables. Checked before ``rclpy.init``: rcl keeps the type a parameter had
+    in the first file that set it and silently drops a later value of another
+    type, so the node would never see it. A file that cannot be read is left
+    to ``rclpy.init`` to report.
+    """
+    paths = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
+    tables = [NODE_PARAMETERS[name] for name in node_names if name in NODE_PARAMETERS]
+    errors = []
+    for path in paths:
+        try:
+            sections = load_params_file(path)
+        except DobServoError:
+            continue
+        for section, params in sections.items():
+            if section == '**':
+                checked = tables
+            elif section in node_names and section in NODE_PARAMETERS:
+                checked = [NODE_PARAMETERS[section]]
+            else:
+                continue
+            errors += [f'{path}: /{section}: {text}' for text in wrong_types(checked, params)]
+    return errors
+
+
 def strict_mode(args):
     """
     Return whether unknown names in a params file stop the node (exit 2).
@@ -227,6 +259,11 @@ def run_node(node_class, args=None):
         print(help_text(node_class), end='')
         return EXIT_OK
     names = [part.NODE_NAME for part in components(node_class)]
+    type_errors = params_file_type_errors(argv, names)
+    if type_errors:
+        print(f'[{node_class.NODE_NAME}] error: params file: ' + '; '.join(type_errors),
+              file=sys.stderr, flush=True)
+        return EXIT_USER_ERROR
     warnings = params_file_warnings(argv, names)
     if warnings and strict_mode(argv):
         print(f'[{node_class.NODE_NAME}] error: params file (strict): '
@@ -307,6 +344,9 @@ def _run_node(node_class, args):
         node = nodes[0]
         executor = make_executor(stepped)
         for part in nodes:
+            # Added last, so called first: a wrong type is refused in the table's words.
+            part.add_on_set_parameters_callback(
+                reject_wrong_types(getattr(part, 'PARAMETERS', ())))
             executor.add_node(part)
         if stepped:
             while not stop.raised and not node.done and rclpy.ok():
