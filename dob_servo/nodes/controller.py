@@ -52,6 +52,12 @@ DOB switched off, or the command held at 0 V) shows in the state's
 in the fault counts of the closing summary; setting ``dob.enabled`` (true)
 again clears the latch and brings the DOB back, bumplessly.
 
+A lockstep plant restarted alone (its joint states' stamps start again from
+0) stops the node (exit 3) with a message saying so: the restarted plant would
+take this controller's commands of the earlier run, still in its writer's
+history, for its own, and so ran ahead (which the lockstep check would blame
+on a realtime plant); every node of a lockstep run restarts together.
+
 A ``/joint_states`` writer that has matched for 5 s without one sample is
 said once, as an error naming it (``runtime.graph.SilentWriterCheck``: a
 node restarted after a SIGKILL can be left so by Fast DDS's shared memory).
@@ -77,7 +83,7 @@ from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
-from ..runtime.node import run_node
+from ..runtime.node import EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.realtime import middleware_scheduling, realtime_scheduling
 from ..wire.topics import CLOCK, COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 from ..wire.topics import JOINT_STATES, REFERENCE
@@ -139,6 +145,8 @@ class ControllerNode(Node):
         # restart from the present state at the next step (after a hold, or ~/reset).
         self.holding = False
         self.resume_pending = False
+        # Lockstep: the newest joint state stamp (ns), to tell a restarted plant.
+        self.last_joint_state_ns = None
         self.reset_service = self.create_service(Trigger, '~/reset', self.on_reset)
         self.realtime_priority = self.get_parameter('realtime_priority').value
         # Read per step: cached here and refreshed by stage_parameters.
@@ -256,8 +264,16 @@ class ControllerNode(Node):
 
     def on_lockstep_joint_state(self, msg, info):
         """Lockstep, over DDS: check the plant waited for the last command, then step."""
-        self.lockstep_check.joint_state_sent(stamp_to_ns(msg.header.stamp),
-                                             info.get('source_timestamp', 0))
+        ns = stamp_to_ns(msg.header.stamp)
+        last, self.last_joint_state_ns = self.last_joint_state_ns, max(
+            ns, self.last_joint_state_ns or 0)
+        if last is not None and ns < last:
+            raise NodeExit(EXIT_PEER_TIMEOUT, (
+                f'error: the plant restarted (a joint state stamped t={ns / 1e9:.3f} s after '
+                f't={last / 1e9:.3f} s): in lockstep it would take the commands this '
+                'controller sent in the earlier run for its own; restart every node of the '
+                'run together (scripts/run_experiment.sh), or the controller with the plant'))
+        self.lockstep_check.joint_state_sent(ns, info.get('source_timestamp', 0))
         self.on_joint_state(msg)
 
     def publish_command(self, ns, u):
