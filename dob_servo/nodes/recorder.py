@@ -28,6 +28,12 @@ Samples the middleware reports lost before the recorder got them (the
 subscription's ``message_lost`` event: a publisher's history overwrote them,
 a gap in a reliable stream) are counted per topic and warned about when they
 happen; the bag is still finalised, and the recorder then exits 1, naming them.
+A publisher whose QoS the subscription cannot serve (``ros2 topic pub``'s
+volatile default) gets a new subscription that serves every offer; the old
+one is kept until the new one has matched every publisher, and a message both
+deliver (the same source time, sequence number and bytes) is written once, so
+the switch loses nothing of the servo nodes' streams. The log names the
+publishers that asked for it.
 
 Parameters: ``RECORDER_PARAMETERS`` in ``dob_servo.core.param_tables``.
 Log time: the rmw receive time stamp (wall clock), or the node clock when
@@ -106,7 +112,7 @@ class _Topic:
     """A recorded topic: subscription, type, offered QoS and channel (once written)."""
 
     __slots__ = ('name', 'type', 'subscription', 'offers', 'type_hash', 'channel_id', 'msgs',
-                 'largest_take', 'lost')
+                 'largest_take', 'lost', 'retired', 'seen', 'seen_order')
 
     def __init__(self, name, type_name):
         self.name = name
@@ -120,6 +126,24 @@ class _Topic:
         self.largest_take = 0
         #: Messages the middleware reported lost (``message_lost`` events).
         self.lost = 0
+        #: Subscriptions replaced by a re-subscription, kept until it matched every writer.
+        self.retired = []
+        #: Keys of the messages written lately, once two subscriptions may deliver one.
+        self.seen = None
+        self.seen_order = None
+
+    def is_duplicate(self, info, data, limit):
+        """Return whether another subscription of this topic delivered this message already."""
+        if self.seen is None:
+            return False
+        key = (info['source_timestamp'], info.get('publication_sequence_number'), bytes(data))
+        if key in self.seen:
+            return True
+        self.seen.add(key)
+        self.seen_order.append(key)
+        if len(self.seen_order) > limit:
+            self.seen.discard(self.seen_order.popleft())
+        return False
 
 
 class DiskThread(threading.Thread):
@@ -528,21 +552,24 @@ class RecorderNode(Node):
         clock = self.get_clock()
         put = self.disk.put
         sim = self.use_sim_time
+        own = []  # this subscription, once made: a topic may have two for a while
+        # Duplicates can be a whole queue behind: keep twice its depth of keys.
+        limit = 2 * self.queue_depth
 
         def on_message(data, info):
-            if sim:
-                stamp = clock.now().nanoseconds
-                items = [(stamp, data, info['source_timestamp'])]
-            else:
-                items = [(info['received_timestamp'], data, info['source_timestamp'])]
-            handle = topic.subscription.handle
+            stamp = clock.now().nanoseconds if sim else None
+            items = []
+            handle = own[0].handle
             while True:
+                if not topic.is_duplicate(info, data, limit):
+                    items.append((stamp if sim else info['received_timestamp'], data,
+                                  info['source_timestamp']))
                 taken = handle.take_message(msg_type, True)
                 if taken is None:
                     break
                 data, info = taken
-                items.append((stamp if sim else info['received_timestamp'], data,
-                              info['source_timestamp']))
+            if not items:
+                return
             if topic.offers is None:
                 self._offers(topic)
             topic.msgs += len(items)
@@ -562,6 +589,7 @@ class RecorderNode(Node):
         topic.subscription = self.create_subscription(
             msg_type, name, on_message, qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+        own.append(topic.subscription)
         self.topics[name] = topic
 
     def _offers(self, topic):
@@ -587,7 +615,29 @@ class RecorderNode(Node):
         for topic in list(self.topics.values()):
             if topic.offers is None:
                 self._offers(topic)
+            self._retire(topic)
             self._adapt(topic)
+
+    def _retire(self, topic, force=False):
+        """Drain and destroy the replaced subscriptions once the new one matched every writer."""
+        if not topic.retired:
+            return
+        writers = len(self.get_publishers_info_by_topic(topic.name))
+        if not force and topic.subscription.get_publisher_count() < writers:
+            return
+        for old in topic.retired:
+            topic.lost += _lost_so_far(old)
+            self._take_all(old)
+            self.destroy_subscription(old)
+        topic.retired = []
+
+    def _take_all(self, subscription):
+        """Take what waits on `subscription` through its callback (which takes the rest)."""
+        handle = subscription.handle
+        with handle:
+            taken = handle.take_message(subscription.msg_type, True)
+        if taken is not None:
+            subscription.callback(*taken)
 
     def _adapt(self, topic):
         """
@@ -610,11 +660,21 @@ class RecorderNode(Node):
         if (current.durability == DurabilityPolicy.VOLATILE
                 and current.reliability == wanted.reliability):
             return  # a volatile request is served by every durability
-        self.destroy_subscription(topic.subscription)
+        # The new subscription first, the old one kept until the new one matched every
+        # writer: destroying it first lost 3 of 6000 commands to a `ros2 topic pub`.
+        topic.retired.append(topic.subscription)
+        if topic.seen is None:
+            topic.seen, topic.seen_order = set(), collections.deque()
         self._subscribe(topic.name, topic.type, topic)
+        asking = sorted({
+            f'{e.node_name} ({e.qos_profile.reliability.name.lower()}, '
+            f'{e.qos_profile.durability.name.lower()})' for e in endpoints
+            if e.qos_profile.durability != current.durability
+            or e.qos_profile.reliability != current.reliability})
         self.get_logger().info(
             f'{topic.name}: re-subscribed for the publishers\' QoS '
-            f'({wanted.reliability.name.lower()}, {wanted.durability.name.lower()})')
+            f'({wanted.reliability.name.lower()}, {wanted.durability.name.lower()}), asked '
+            f"for by {', '.join(asking) or 'a publisher'}; every message is recorded once")
 
     # -- loop and end --------------------------------------------------------
     def run_once(self, executor):
@@ -654,14 +714,12 @@ class RecorderNode(Node):
         while time.monotonic() - last < quiet and time.monotonic() - start < limit:
             for topic in list(self.topics.values()):
                 before = topic.msgs
-                handle = topic.subscription.handle
-                with handle:
-                    taken = handle.take_message(topic.subscription.msg_type, True)
-                if taken is not None:
-                    topic.subscription.callback(*taken)
+                for subscription in (topic.subscription, *topic.retired):
+                    self._take_all(subscription)
                 if topic.msgs != before:
                     last = time.monotonic()
         for topic in self.topics.values():
+            self._retire(topic, force=True)
             topic.lost = max(topic.lost, _lost_so_far(topic.subscription))
 
     def on_shutdown(self):
