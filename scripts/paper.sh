@@ -97,7 +97,7 @@ for experiment in "${experiments[@]}"; do
     # failure stops here.
     if [ "$rc" -eq 5 ]; then
       faulty+=("$experiment/$controller: $(grep -m1 -E '^\[[a-z_]+\] fault at t=' \
-        "$out/$experiment/$controller.log")")
+        "$out/$experiment/$controller.log" || true)")
     elif [ "$rc" -ne 0 ]; then
       # Refused before any run: the empty directories made here go too.
       [ "$n" -gt 1 ] || rmdir -- "$out/$experiment" 2>/dev/null || true

@@ -443,12 +443,12 @@ def wrong_types(tables: Iterable[Iterable[Parameter]], params: Mapping[str, Any]
     """
     by_name: Dict[str, Parameter] = {}
     for table in tables:
-        for parameter in table:
-            by_name.setdefault(parameter.name, parameter)
+        for entry in table:
+            by_name.setdefault(entry.name, entry)
     errors = []
     for name, value in params.items():
-        parameter = by_name.get(name)
-        error = parameter.type_error(value) if parameter is not None else None
+        found = by_name.get(name)
+        error = found.type_error(value) if found is not None else None
         if error:
             errors.append(error)
     return errors
