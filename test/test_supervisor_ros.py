@@ -101,7 +101,8 @@ def test_supervisor_trips_in_lockstep_and_dob_enabled_rearms(probe, tmp_path):
     assert states[rearm, FIELD['dob_enabled']] == 1.0, 'the DOB is not back on after re-arm'
     # The delay is still there, so the re-armed DOB diverges and is caught again.
     assert len(trips) == 2 and trips[1] > rearm, f'trips at {trips}, re-arm at {rearm}'
-    errors = [line for line in out.splitlines() if 'supervisor: DOB switched off' in line]
+    errors = [line for line in out.splitlines()
+              if 'supervisor: DOB switched off' in line and '[ERROR]' in line]
     assert len(errors) == 2 and 'delta_step_floor' in errors[0] and 't=0.070 s' in errors[0], \
         f'expected two error lines naming the bound and t:\n{out}'
     assert re.search(r're-armed at t=[\d.]+ s by dob.enabled', out), f'no re-arm line:\n{out}'
