@@ -182,6 +182,26 @@ class ServoController:
         """
         self.dob.settle_at(y)
 
+    def resume_at(self, r: float, y: float, u: float) -> None:
+        """
+        Continue from the present state: set-point `r`, the servo at `y` (rad), command `u` (V).
+
+        For a controller whose measurements were rejected for a while (the
+        axis moved meanwhile): the DOB's filters restart at rest at `y`, the
+        PID's derivative at the present error, and the integral is set so that
+        a step at these inputs sends `u`, the command last sent, again
+        (bumpless). A latched supervisor fault stays latched.
+        """
+        self.dob.reset()
+        self.dob.settle_at(y)
+        self.pid.set_state((0.0, 0.0, 0.0, r - y, -y))
+        self._last_inputs = (r, y)
+        self._previous_y = None
+        self._last_measured = False
+        self._last_u = u
+        u_r, delta = self._command_parts()
+        self.pid.integral += u - (u_r - delta)
+
     def step_skipped(self, skipped: int, r: float, y_last: float, y: float,
                      u_applied: Optional[float] = None,
                      max_steps: Optional[int] = None) -> str:

@@ -111,6 +111,8 @@ class PlantSide:
     saturated_steps, watchdog_steps, steps_without_command : int
         Steps whose command the clip changed, the watchdog zeroed, and steps
         before the first command (0 V).
+    first_watchdog_step : int or None
+        The first step whose command the watchdog zeroed.
 
     """
 
@@ -128,6 +130,7 @@ class PlantSide:
         self.k = 0
         self.saturated_steps = 0
         self.watchdog_steps = 0
+        self.first_watchdog_step: Optional[int] = None
         self.steps_without_command = 0
         # The stamps of the commands in the delay line, by step (oldest kept: _first_stamp).
         self._stamps: Dict[int, Optional[object]] = {}
@@ -176,6 +179,8 @@ class PlantSide:
             command, stamp = 0.0, None
         elif silent_for > self.command_timeout:
             self.watchdog_steps += 1
+            if self.first_watchdog_step is None:
+                self.first_watchdog_step = k
             command, stamp = 0.0, None
         self._stamps[k] = stamp
         delayed = self.delay.apply(k, command)

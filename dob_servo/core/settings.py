@@ -176,6 +176,11 @@ class ControllerConfig:
         if math.isnan(self.u_min) or math.isnan(self.u_max) or not self.u_min < self.u_max:
             raise ConfigError(
                 f'u_min must be < u_max, got u_min={self.u_min}, u_max={self.u_max}')
+        if self.u_min > 0.0 or self.u_max < 0.0:
+            # Every command would push one way: the axis runs away and cannot be held.
+            raise ConfigError(
+                f'the command range [u_min, u_max] must contain 0 V, got u_min={self.u_min}, '
+                f'u_max={self.u_max}: no command could hold the axis, it would run away')
         AntiWindup.parse(self.anti_windup)
         if self.derivative_on not in ('error', 'measurement'):
             raise ConfigError(

@@ -40,11 +40,26 @@ states meanwhile. Accepted changes take effect, bumplessly, at the next step. A
 ``sample_time`` other than the step of the plant's /joint_states stamps stops
 the node (exit 2, naming both; ``core.timebase.SampleTimeCheck``).
 
+A joint state that is not plausible (``position_plausible_limit``, non-finite,
+another joint) is not stepped on: the last command is held. At the first
+plausible one after such a hold the controller resumes from the present state,
+bumplessly (``ServoController.resume_at``: its filters restart at the present
+position, the command continues from the one held). The ``~/reset`` service
+(``std_srvs/Trigger``) clears the supervisor's latch and the filters and
+resumes the same way at the next plausible joint state; while the joint state
+stays implausible after a reset, 0 V is held instead of the last command.
+
 The core's supervisor (``core.supervisor``) watches every step. A trip (the
 DOB switched off, or the command held at 0 V) shows in the state's
 ``supervisor_fault``, in one error line naming the bound, the value and t, and
 in the fault counts of the closing summary; setting ``dob.enabled`` (true)
 again clears the latch and brings the DOB back, bumplessly.
+
+A lockstep plant restarted alone (its joint states' stamps start again from
+0) stops the node (exit 3) with a message saying so: the restarted plant would
+take this controller's commands of the earlier run, still in its writer's
+history, for its own, and so ran ahead (which the lockstep check would blame
+on a realtime plant); every node of a lockstep run restarts together.
 
 A ``/joint_states`` writer that has matched for 5 s without one sample is
 said once, as an error naming it (``runtime.graph.SilentWriterCheck``: a
@@ -60,6 +75,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_srvs.srv import Trigger
 
 from ..core.config import controller_config_from_params
 from ..core.controller import ServoController
@@ -67,14 +83,14 @@ from ..core.errors import ConfigError, DobServoError
 from ..core.param_tables import CONTROLLER_PARAMETERS
 from ..core.sample_alignment import SampleAlignment
 from ..core.stability import check_design_stability
-from ..core.supervisor import HOLD
+from ..core.supervisor import HOLD, SAFE_COMMAND
 from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
-from ..runtime.node import run_node
+from ..runtime.node import EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.param_precheck import precheck_parameter_sets
 from ..runtime.ports import Ports
 from ..runtime.realtime import middleware_scheduling, realtime_scheduling
@@ -129,6 +145,15 @@ class ControllerNode(Node):
         # Set by a set of dob.enabled:=true: clear the supervisor's latch at the next step.
         self.rearm_pending = False
         self.last_u = 0.0
+        # The run's first fault, (t in s, what): the node's closing fault line (run_fault).
+        self.first_fault = None
+        # Implausible joint states are being answered with a held command; resume_pending:
+        # restart from the present state at the next step (after a hold, or ~/reset).
+        self.holding = False
+        self.resume_pending = False
+        # Lockstep: the newest joint state stamp (ns), to tell a restarted plant.
+        self.last_joint_state_ns = None
+        self.reset_service = self.create_service(Trigger, '~/reset', self.on_reset)
         self.realtime_priority = self.get_parameter('realtime_priority').value
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(self.stage_parameters)
@@ -288,8 +313,16 @@ class ControllerNode(Node):
 
     def on_lockstep_joint_state(self, msg, info):
         """Lockstep, over DDS: check the plant waited for the last command, then step."""
-        self.lockstep_check.joint_state_sent(stamp_to_ns(msg.header.stamp),
-                                             info.get('source_timestamp', 0))
+        ns = stamp_to_ns(msg.header.stamp)
+        last, self.last_joint_state_ns = self.last_joint_state_ns, max(
+            ns, self.last_joint_state_ns or 0)
+        if last is not None and ns < last:
+            raise NodeExit(EXIT_PEER_TIMEOUT, (
+                f'error: the plant restarted (a joint state stamped t={ns / 1e9:.3f} s after '
+                f't={last / 1e9:.3f} s): in lockstep it would take the commands this '
+                'controller sent in the earlier run for its own; restart every node of the '
+                'run together (scripts/run_experiment.sh), or the controller with the plant'))
+        self.lockstep_check.joint_state_sent(ns, info.get('source_timestamp', 0))
         self.on_joint_state(msg)
 
     def publish_command(self, ns, u):
@@ -310,17 +343,24 @@ class ControllerNode(Node):
         if reason:
             self.alignment.rejected(ns)
             self.count_rejection('joint_state', kind)
+            self.note_fault(ns, f'bad joint state ({reason}); held u={self.last_u} V')
+            self.holding = True
             self.get_logger().warn(
                 f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
             self.publish_command(ns, self.last_u)
             return
         self.sample_check.observe(ns)
+        if self.holding:
+            self.holding = False
+            self.resume_pending = True
         # The command applied over the last step (None: no finite effort[0]).
         applied, _, _ = first_value(msg, 'effort', self.joint)
         if self.realtime:
             self.drain_references()
         for sample in self.alignment.accepted(ns, y, applied):
-            self.catch_up(sample)
+            if not self.resume_pending or sample.starts_run:
+                # After a hold the controller resumes from the present state instead.
+                self.catch_up(sample)
             self.step(sample)
 
     def drain_references(self):
@@ -346,7 +386,7 @@ class ControllerNode(Node):
         self.apply_staged()
         trip = self.alignment.catch_up(self.controller, sample)
         if trip:
-            self.count_trip(trip)
+            self.count_trip(trip, sample.ns)
 
     def count_rejection(self, what, kind):
         """Count a rejected `what` (joint_state, reference) in bad_<what> and <what>_<kind>."""
@@ -393,17 +433,24 @@ class ControllerNode(Node):
             if self.controller.rearm():
                 self.get_logger().info(f'supervisor re-armed at t={ns / 1e9:.3f} s by '
                                        f'dob.enabled (cleared: {reason}); DOB on, bumplessly')
+        if self.resume_pending:
+            self.resume_pending = False
+            self.controller.resume_at(sample.r, sample.y, self.last_u)
+            self.get_logger().info(f'resumed at t={ns / 1e9:.3f} s from the present state '
+                                   f'(y={sample.y:.6g} rad, u={self.last_u:.6g} V), '
+                                   'bumplessly')
         if applied is None and self.controller.config.dob_input == 'applied':
             self.faults['no_applied_input'] += 1
             self.get_logger().warn('joint state without a finite effort[0]: the DOB estimates '
                                    'from its own last command', throttle_duration_sec=1.0)
         out = self.controller.step(sample.r, sample.y, applied)
         if self.controller.trip:
-            self.count_trip(self.controller.trip)
+            self.count_trip(self.controller.trip, ns)
         if not math.isfinite(out.u):
             # A diverged loop (e.g. a DOB with more delay than it tolerates):
             # restart the controller from rest and hold the last finite command.
             self.faults['non_finite'] += 1
+            self.note_fault(ns, f'non-finite command; controller reset, held u={self.last_u} V')
             self.get_logger().error(
                 f'non-finite command at t={ns / 1e9:.3f} s; controller reset, holding '
                 f'u={self.last_u}', throttle_duration_sec=1.0)
@@ -415,11 +462,43 @@ class ControllerNode(Node):
         row = out.as_row(ns / 1e9)
         self.state_pub.publish(Float64MultiArray(layout=self.state_layout, data=array('d', row)))
 
-    def count_trip(self, trip):
-        """Count and log a supervisor trip (the reason `trip` names the bound and value)."""
+    def on_reset(self, request, response):
+        """
+        ``~/reset`` (std_srvs/Trigger): clear the supervisor's latch, resume at the next step.
+
+        The next plausible joint state restarts the controller from the present
+        state, bumplessly; while the joint states stay implausible, 0 V is held.
+        """
+        cleared = self.controller.supervisor.reason
+        self.controller.supervisor.clear()
+        self.resume_pending = True
+        if self.holding:
+            self.last_u = SAFE_COMMAND
+        response.success = True
+        response.message = (
+            'reset: ' + (f'supervisor latch cleared ({cleared}); ' if cleared else '')
+            + ('the joint state is implausible: holding 0 V until it is back within '
+               f'{self.position_limit:g} rad; ' if self.holding else '')
+            + f'resuming from the present state at the next joint state, from u='
+            f'{self.last_u:g} V')
+        self.get_logger().info(response.message)
+        return response
+
+    def count_trip(self, trip, ns):
+        """Count and log a supervisor trip at `ns` (the reason `trip` names the bound, value)."""
         held = self.controller.supervisor.fault == HOLD
         self.faults['supervisor_hold' if held else 'supervisor_dob_off'] += 1
+        self.note_fault(ns, trip)
         self.get_logger().error(f'{trip}; set dob.enabled to re-arm')
+
+    def note_fault(self, ns, what):
+        """Keep `what`, at the stamp `ns`, as the run's fault if it is the first."""
+        if self.first_fault is None:
+            self.first_fault = ((ns or 0) / 1e9, what)
+
+    def run_fault(self):
+        """Return the run's first fault, (t in s, what), or None (``runtime.node``)."""
+        return self.first_fault
 
     def on_shutdown(self):
         """Return the closing summary: steps and fault counters."""

@@ -24,6 +24,8 @@ and ``create_nodes()`` (the nodes, wired), run the same way.
 description and its parameter table and exits 0, without initialising ROS.
 A name in a ``--params-file`` that no node knows is a warning; with ``--strict``
 (before any ``--ros-args``) or ``DOB_SERVO_STRICT=1`` it is exit 2, naming it.
+A value of the wrong type in a ``--params-file`` is always exit 2, naming the
+key, the type got and the type wanted (:func:`params_file_type_errors`).
 
 Exit codes
 ----------
@@ -42,6 +44,28 @@ code  name                meaning
                           publish (another run on the same ROS_DOMAIN_ID;
                           runtime.graph.SingleWriterGuard)
 ====  ==================  ====================================================
+
+A node that saw a fault that invalidates its run (``run_fault()``: a
+supervisor trip, an implausible joint state held, messages lost, the plant's
+watchdog zeroing beyond its bound) prints one line at its end,
+``[node] fault at t=T s: WHAT`` (:data:`FAULT_LINE`), whatever its exit code.
+The scripts (``run_experiment.sh``, ``paper.sh``, ``netns_loop.sh``) exit with
+:data:`EXIT_RUN_FAULT` when any node of the run printed one, and their last
+line names the fault, the node and the time.
+
+Exit codes of the scripts
+-------------------------
+====  ==================  ====================================================
+code  name                meaning
+====  ==================  ====================================================
+0                         the run went through, no node reported a fault
+1                         a node failed or died (its exit code, or the
+                          plant's error, is named)
+2                         bad usage or settings, refused before the run
+5     EXIT_RUN_FAULT      a node of the run reported a fault (its fault line)
+130                       stopped by SIGINT (^C), every node stopped
+143                       stopped by SIGTERM, every node stopped
+====  ==================  ====================================================
 """
 
 import os
@@ -53,17 +77,18 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .declare_params import reject_wrong_types
 from .executor import LeanExecutor
 from .exit_signals import exit_if_teardown_hangs, ignore_stop_signals
 from .exit_signals import sigint_without_keyboard_interrupt
 from ..core.config import load_params_file, overridden_names, unknown_names
 from ..core.errors import DobServoError
-from ..core.param_tables import parameter_help
+from ..core.param_tables import NODE_PARAMETERS, parameter_help, wrong_types
 
 __all__ = ['destroy_and_shut_down', 'EXIT_CROSS_TALK', 'EXIT_FAULT', 'EXIT_OK',
-           'EXIT_PEER_TIMEOUT', 'EXIT_USER_ERROR', 'components', 'help_text', 'init_ros',
-           'make_executor', 'NodeExit', 'params_file_warnings', 'run_node', 'STRICT_VARIABLE',
-           'strict_mode', 'wants_help']
+           'EXIT_PEER_TIMEOUT', 'EXIT_RUN_FAULT', 'EXIT_USER_ERROR', 'FAULT_LINE', 'components',
+           'help_text', 'init_ros', 'make_executor', 'NodeExit', 'params_file_type_errors',
+           'params_file_warnings', 'run_node', 'STRICT_VARIABLE', 'strict_mode', 'wants_help']
 
 #: A clean stop: the node is done, or SIGINT/SIGTERM asked it to stop.
 EXIT_OK = 0
@@ -75,6 +100,10 @@ EXIT_USER_ERROR = 2
 EXIT_PEER_TIMEOUT = 3
 #: Another publisher of a topic only this node of the run may write (cross-talk).
 EXIT_CROSS_TALK = 4
+#: Scripts only: a node of the run reported a fault that invalidates it (its FAULT_LINE).
+EXIT_RUN_FAULT = 5
+#: The line a node prints at its end for a run fault: node name, time (s), what.
+FAULT_LINE = '[{node}] fault at t={t:.3f} s: {what}'
 #: Set to 1: unknown names in a params file stop every node (see :func:`strict_mode`).
 STRICT_VARIABLE = 'DOB_SERVO_STRICT'
 
@@ -163,6 +192,35 @@ def params_file_warnings(args, node_names):
     return warnings + overridden_names(readable, tuple(node_names))
 
 
+def params_file_type_errors(args, node_names):
+    """
+    Return an error for each value in the ``--params-file`` files of `args` of the wrong type.
+
+    Sections of `node_names` and ``/**`` are checked against those nodes'
+    tables. Checked before ``rclpy.init``: rcl keeps the type a parameter had
+    in the first file that set it and silently drops a later value of another
+    type, so the node would never see it. A file that cannot be read is left
+    to ``rclpy.init`` to report.
+    """
+    paths = [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
+    tables = [NODE_PARAMETERS[name] for name in node_names if name in NODE_PARAMETERS]
+    errors = []
+    for path in paths:
+        try:
+            sections = load_params_file(path)
+        except DobServoError:
+            continue
+        for section, params in sections.items():
+            if section == '**':
+                checked = tables
+            elif section in node_names and section in NODE_PARAMETERS:
+                checked = [NODE_PARAMETERS[section]]
+            else:
+                continue
+            errors += [f'{path}: /{section}: {text}' for text in wrong_types(checked, params)]
+    return errors
+
+
 def strict_mode(args):
     """
     Return whether unknown names in a params file stop the node (exit 2).
@@ -201,6 +259,11 @@ def run_node(node_class, args=None):
         print(help_text(node_class), end='')
         return EXIT_OK
     names = [part.NODE_NAME for part in components(node_class)]
+    type_errors = params_file_type_errors(argv, names)
+    if type_errors:
+        print(f'[{node_class.NODE_NAME}] error: params file: ' + '; '.join(type_errors),
+              file=sys.stderr, flush=True)
+        return EXIT_USER_ERROR
     warnings = params_file_warnings(argv, names)
     if warnings and strict_mode(argv):
         print(f'[{node_class.NODE_NAME}] error: params file (strict): '
@@ -281,6 +344,9 @@ def _run_node(node_class, args):
         node = nodes[0]
         executor = make_executor(stepped)
         for part in nodes:
+            # Added last, so called first: a wrong type is refused in the table's words.
+            part.add_on_set_parameters_callback(
+                reject_wrong_types(getattr(part, 'PARAMETERS', ())))
             executor.add_node(part)
         if stepped:
             while not stop.raised and not node.done and rclpy.ok():
@@ -326,7 +392,17 @@ def _shut_down(node, name, code):
     except DobServoError as error:
         # The recorder could not finalise its bag: a fault, unless one came first.
         print(f'[{name}] error: {error}', file=sys.stderr)
-        return code or EXIT_FAULT
+        code = code or EXIT_FAULT
     except Exception as error:  # noqa: BLE001 - report, never mask the exit code
         print(f'[{name}] shutdown: {error}', file=sys.stderr)
+    _print_run_fault(node, name)
     return code
+
+
+def _print_run_fault(node, name):
+    """Print the node's FAULT_LINE if its ``run_fault()`` returns (t in s, what)."""
+    run_fault = getattr(node, 'run_fault', None)
+    fault = run_fault() if run_fault is not None else None
+    if fault is not None:
+        t, what = fault
+        print(FAULT_LINE.format(node=name, t=t, what=what), file=sys.stderr, flush=True)
