@@ -132,7 +132,7 @@ errors += params_file_type_errors(args, nodes)
 if not lenient:
     errors += [f'{text} (--lenient: a warning)' for text in params_file_warnings(args, nodes)]
 for error in errors:
-    print(f'run_experiment.sh: params file: {error}', file=sys.stderr)
+    print(f'run_experiment.sh: error: params file: {error}', file=sys.stderr)
 sys.exit(2 if errors else 0)
 EOF
 # A run refused before its first step removes what it created (never what was there).
@@ -286,8 +286,10 @@ else
   # Realtime: the sources must publish 1000 samples/s each. At SCHED_OTHER, the
   # SCHED_FIFO threads (plant, controller, a tun delay line) starved them on 2 CPUs: the
   # disturbance reached the plant up to 1 s late and its 1-Hz part fell from 3 V to ~1 V
-  # (bench/bench_netem.py). SCHED_FIFO below the controller (where permitted) keeps them on time.
-  source_priority="${DOB_SERVO_SOURCE_PRIORITY:-50}"
+  # (bench/bench_netem.py). DOB_SERVO_SOURCE_PRIORITY=50 runs them at SCHED_FIFO 50 (where
+  # permitted), which keeps them on time there; it is off by default because beside two CPU
+  # hogs the FIFO sources starved the recorder instead (it lost /joint_states).
+  source_priority="${DOB_SERVO_SOURCE_PRIORITY:-0}"
   if [ "$mode" = realtime ] && [ "$source_priority" -gt 0 ] && chrt -f "$source_priority" true 2>/dev/null; then
     source_sched=(chrt -f "$source_priority")
   fi

@@ -369,7 +369,7 @@ def test_killed_realtime_controller_is_zeroed_and_restarted(probe, tmp_path, mon
     check_amplitude(late, (1 - BEST_CASE_MARGIN) * best_case_amplitude(), 0.1,
                     f'2 s after the restart, outside the host stalls ({stalled}) and '
                     f'{RECOVERY} s after each; the loop did not resume?\n{said}')
-    check_disturbance(t[window], rows[window, PLANT['d']], loop.experiment(),
+    check_disturbance(t[window], rows[window, PLANT['disturbance']], loop.experiment(),
                       'the restarted loop, from 2 s after its first command')
     kick = commanded.get(float(command_t[resumed[0]]), math.nan)
     print(f'zeroed {zeroed_after * 1e3:.1f} ms after the last command arrived, '

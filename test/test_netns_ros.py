@@ -136,7 +136,7 @@ def checked(out, delay_ms, code, stdout, stderr, witness_gaps):
     y, t, command_t = run.plant['y_true'], run.plant['t'], run.plant['command_t']
     assert y.size >= STEPS - 100, f'{delay_ms} ms: {y.size} plant states recorded'
     assert np.all(np.isfinite(y)), f'{delay_ms} ms: non-finite y'
-    check_disturbance(t, run.plant['d'], experiment_from_files(
+    check_disturbance(t, run.plant['disturbance'], experiment_from_files(
         experiment_files('sine_disturbance', 'pid_dob')), f'{delay_ms} ms')
     # A stall of the host (beside two CPU hogs once a command 62 periods old, then 31
     # steps the watchdog zeroed u) lets y drift open loop: stalls a witness saw, and the

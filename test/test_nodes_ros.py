@@ -475,10 +475,12 @@ def test_run_experiment_rejects_malformed_experiment_file(tmp_path):
         'bash', [str(tmp_path / 'scripts' / 'run_experiment.sh'), 'broken', 'pid_dob',
                  str(tmp_path / 'out' / 'run')],
         timeout=60.0, DOB_SERVO_VENV=str(ros_helpers.VENV), DOB_SERVO_RECORD='0')
-    log = (tmp_path / 'out' / 'run.log').read_text(encoding='utf-8')
-    assert code != 0, f'run_experiment.sh succeeded on a malformed file:\n{out}{err}'
-    assert 'Traceback' not in out + err + log, f'traceback:\n{out}{err}{log}'
+    assert code == 2, f'run_experiment.sh exited {code} on a malformed file:\n{out}{err}'
+    assert 'Traceback' not in out + err, f'traceback:\n{out}{err}'
     assert 'error' in err and 'broken.yaml' in err, f'unclear error:\n{err}'
+    # Refused before any node ran: nothing of the run is left behind.
+    leftovers = sorted(p.name for p in (tmp_path / 'out').glob('run*'))
+    assert leftovers == [], f'a refused run left {leftovers}'
 
 
 @contextmanager
@@ -581,13 +583,14 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     offline = ServoController(paper_experiment('sine_disturbance', 'pid_dob').controller)
     u0 = offline.step(0.0, 0.1).u
     u1 = offline.step(0.0, 0.2).u
-    u4 = offline.step(0.0, 0.4).u  # the bad states did not step the controller
-    expected = [u0, u1, u1, u1, u4]
+    # The bad states did not step the controller; at the next good one it resumes from
+    # the present state, bumplessly (ServoController.resume_at): the held command again.
+    expected = [u0, u1, u1, u1, u1]
     got = [m.effort[0] for m in commands]
     stamps = [m.header.stamp.nanosec for m in commands]
     assert stamps == [k * 1_000_000 for k in range(5)], f'command stamps {stamps}'
     np.testing.assert_allclose(got, expected, rtol=0, atol=TOL,
-                               err_msg='commands for good, good, wrong-joint, NaN, good states')
+                               err_msg='commands for good, good, wrong-joint, NaN, good (resumed) states')
     assert code == 0 and 'Traceback' not in out, f'controller exit {code}:\n{out}'
     assert "'bad_joint_state': 2" in out, f'bad joint states not counted:\n{out}'
 

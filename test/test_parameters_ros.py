@@ -52,7 +52,7 @@ COUNT_Q_BUILDS = textwrap.dedent("""\
     import sys
     import time
     import rclpy
-    from builtin_interfaces.msg import Time
+    from dob_servo.core.sample_alignment import AlignedSample
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     import dob_servo.core.settings as core_settings
@@ -62,7 +62,7 @@ COUNT_Q_BUILDS = textwrap.dedent("""\
     core_settings.umeno_hori = lambda *args: builds.append(args) or original(*args)
     rclpy.init()
     node = ControllerNode()
-    node.step(0, Time(), 0.0, 0.1)
+    node.step(AlignedSample(ns=0, y=0.0, r=0.1, applied=None))
     builds.clear()
     change = Parameter('dob.tau', value=0.002)
     if sys.argv[1] == 'service':
@@ -80,7 +80,7 @@ COUNT_Q_BUILDS = textwrap.dedent("""\
     else:
         result = node.set_parameters([change])[0]
         checked = True
-    node.step(1000000, Time(), 0.0, 0.1)
+    node.step(AlignedSample(ns=1000000, y=0.0, r=0.1, applied=None))
     print('accepted', result.successful, 'tau', node.controller.config.dob_tau,
           'builds', len(builds), 'checked', checked)
     node.destroy_node()

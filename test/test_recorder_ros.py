@@ -194,7 +194,7 @@ def check_rosbags(bag_dir, expected):
 
 
 def check_mcap(bag_dir, expected):
-    mcap_path = bag_reader.resolve_bag(bag_dir)[1]
+    mcap_path = bag_reader.resolve_bag(bag_dir)[1][0]
     with open(mcap_path, 'rb') as stream:
         rdr = make_reader(stream)
         summary = rdr.get_summary()

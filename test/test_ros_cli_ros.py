@@ -71,9 +71,11 @@ def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
             f'ros2 param set kp 12.5: exit {code}\n{out}{err}\n{node.output()}'
         code, out, err = get_kp()
         assert 'Double value is: 12.5' in out, f'ros2 param get kp: exit {code}\n{out}{err}'
-        code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '-1.0')
+        # An unstable design: refused by the on-set check, with the spectral radius.
+        code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '5000000000.0')
         assert code == 0, f'ros2 param set exits 0 on a refused set (ros2cli 0.32.2); got {code}'
-        assert 'Setting parameter failed' in err, f'kp -1.0 was not refused:\n{out}{err}'
+        assert 'Setting parameter failed' in err and 'spectral radius' in err, \
+            f'kp 5e9 V/rad was not refused with its reason:\n{out}{err}'
         code, out, err = get_kp()
         assert 'Double value is: 12.5' in out, \
             f'a refused set changed kp:\n{out}{err}'

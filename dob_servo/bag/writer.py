@@ -473,9 +473,29 @@ class BagWriter:
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._write_metadata_record()
 
+    def _keep_unchunked_records(self) -> None:
+        """
+        Write the schemas and channels to the data section if the open chunk has no message.
+
+        mcap's writer drops a chunk without messages, and with it the schemas and
+        channels registered since the last chunk: the summary would then name
+        channels the data section lacks (``mcap doctor`` fails a bag with a topic
+        that got no message). Identical repeats of these records are valid MCAP.
+        """
+        writer = self._writer
+        chunk = getattr(writer, '_Writer__chunk_builder', None)
+        if chunk is None or chunk.num_messages or not chunk.count:
+            return
+        records = getattr(writer, '_Writer__record_builder')
+        for schema in getattr(writer, '_Writer__schemas').values():
+            schema.write(records)
+        for channel in getattr(writer, '_Writer__channels').values():
+            channel.write(records)
+
     def _finish_file(self) -> None:
         """Write the open file's summary and final metadata record; fsync and close it."""
         try:
+            self._keep_unchunked_records()
             self._write_metadata_record()
             self._writer.finish()
             self._stream.sync()
