@@ -11,6 +11,8 @@
 # if missing). --link tun (kernels without sch_netem): two tun devices instead of the
 # veth, and scripts/tun_delay.py copies the packets between them, each X ms late (user
 # space, SCHED_FIFO 75).
+# The sources run at SCHED_FIFO 50 (DOB_SERVO_SOURCE_PRIORITY; 0: ordinary): across the
+# namespaces the loop's realtime threads and the tun delay line starve them otherwise.
 # Mode realtime, dob.input applied (scripts/run_experiment.sh does the run inside the
 # namespaces). Writes the bag OUT, OUT.log (the nodes' output), OUT.stats.json (the
 # plant's timing and command-age statistics) and OUT.netns.json (delay, link packet
@@ -119,6 +121,7 @@ echo "netns_loop.sh: plant side $plant_ns ($plant_ip), controller $controller_ns
 set +e
 ip netns exec "$plant_ns" env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET \
   DOB_SERVO_DISCOVERY_RANGE=SUBNET \
+  DOB_SERVO_SOURCE_PRIORITY="${DOB_SERVO_SOURCE_PRIORITY:-50}" \
   DOB_SERVO_CONTROLLER_PREFIX="ip netns exec $controller_ns env FASTDDS_BUILTIN_TRANSPORTS=UDPv4" \
   DOB_SERVO_PLANT_ARGS="${DOB_SERVO_PLANT_ARGS:-} -p stats_file:=$stats" \
   bash "$repo/scripts/run_experiment.sh" "${passed[@]}" realtime
