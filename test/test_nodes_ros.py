@@ -590,7 +590,8 @@ def test_bad_joint_states_are_counted_and_last_command_held(probe, tmp_path):
     stamps = [m.header.stamp.nanosec for m in commands]
     assert stamps == [k * 1_000_000 for k in range(5)], f'command stamps {stamps}'
     np.testing.assert_allclose(got, expected, rtol=0, atol=TOL,
-                               err_msg='commands for good, good, wrong-joint, NaN, good (resumed) states')
+                               err_msg='commands for good, good, wrong-joint, NaN, good (resumed) '
+                                       'states')
     assert code == 0 and 'Traceback' not in out, f'controller exit {code}:\n{out}'
     assert "'bad_joint_state': 2" in out, f'bad joint states not counted:\n{out}'
 
