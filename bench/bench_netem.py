@@ -91,10 +91,7 @@ def run_once(scratch, delay_ms, link, controller, repeat):
     proc = subprocess.run(['bash', NETNS_LOOP, '--delay-ms', str(delay_ms), '--link', link,
                            '--params-file', SOURCES_PARAMS, 'sine_disturbance', controller,
                            out],
-                          capture_output=True, text=True,
-                          # The sources at SCHED_FIFO 50: across namespaces the loop's
-                          # realtime threads starve them otherwise (run_experiment.sh).
-                          env={**os.environ, 'DOB_SERVO_SOURCE_PRIORITY': '50'})
+                          capture_output=True, text=True)
     if proc.returncode != 0 and not os.path.exists(f'{out}.stats.json'):
         raise SystemExit(f'bench_netem: {link} {delay_ms} ms {controller} failed '
                          f'({proc.returncode}):\n{proc.stdout}\n{proc.stderr}')

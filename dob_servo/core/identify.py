@@ -244,27 +244,26 @@ def _search(y: NDArray[np.float64], u: NDArray[np.float64], dt: float, order: in
     return np.asarray(found.x), float(found.fun)
 
 
-def _relative_errors(y: NDArray[np.float64], u: NDArray[np.float64], dt: float,
-                     gain: float, time_constants: Sequence[float], delay: int,
+def _relative_errors(u: NDArray[np.float64], dt: float, time_constants: Sequence[float],
+                     delay: int, coef: NDArray[np.float64],
                      residual: NDArray[np.float64]) -> dict:
-    """Relative standard errors of K and T from the Jacobian of the full model."""
+    """Relative standard errors of K and T from the Jacobian of the fitted model (`coef`)."""
     def positions(theta: NDArray[np.float64]) -> NDArray[np.float64]:
         k, tcs, free = theta[0], theta[1:1 + len(time_constants)], theta[1 + len(time_constants):]
         basis = _basis(u, dt, [float(v) for v in np.exp(tcs)], delay)
         return basis @ np.concatenate(([k], free))
 
-    residual_power = float(residual @ residual)
-    coef, _ = _solve(y, _basis(u, dt, time_constants, delay))
+    gain = float(coef[0])
     theta = np.concatenate(([gain], np.log(time_constants), coef[1:]))
-    jac = np.empty((y.size, theta.size))
+    jac = np.empty((residual.size, theta.size))
     for j in range(theta.size):
         step = 1e-6 * max(abs(theta[j]), 1e-3)
         plus, minus = theta.copy(), theta.copy()
         plus[j] += step
         minus[j] -= step
         jac[:, j] = (positions(plus) - positions(minus)) / (2.0 * step)
-    dof = max(y.size - theta.size, 1)
-    sigma2 = residual_power / dof
+    dof = max(residual.size - theta.size, 1)
+    sigma2 = float(residual @ residual) / dof
     try:
         cov = sigma2 * np.linalg.pinv(jac.T @ jac)
     except np.linalg.LinAlgError:
@@ -327,7 +326,7 @@ def fit_nominal_model(y: ArrayLike, u: ArrayLike, dt: float, order: int = 2,
     time_constants = sorted((float(v) for v in np.exp(log_tc)), reverse=True)
     coef, residual = _solve(y, _basis(u, dt, time_constants, delay))
     gain = float(coef[0])
-    errors = _relative_errors(y, u, dt, gain, time_constants, delay, residual)
+    errors = _relative_errors(u, dt, time_constants, delay, coef, residual)
     worst = max([errors['K']] + list(np.atleast_1d(errors['T'])))
     if not worst <= max_relative_error:
         raise IdentificationError(
