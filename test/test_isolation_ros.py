@@ -97,8 +97,14 @@ def recorded(bag):
 
 
 def log_of(out):
-    """Return the nodes' output of a run_experiment.sh run (OUT.log)."""
-    return Path(f'{out}.log').read_text(encoding='utf-8')
+    """
+    Return the nodes' output of a run_experiment.sh run (OUT.log), '' if there is none.
+
+    A run refused at start-up removes the log it created and says the node's
+    error lines on its standard error instead.
+    """
+    log = Path(f'{out}.log')
+    return log.read_text(encoding='utf-8') if log.exists() else ''
 
 
 def assert_simulator_samples(bag, what, experiment='sine_disturbance', variant='pid',
@@ -188,7 +194,7 @@ def test_two_runs_on_one_explicit_domain_stop_naming_the_second_writer(tmp_path)
     for i in failed:
         code, _, err = results[i]
         # Its own words first: a long report is cut short in CI's summary.
-        assert named.search(log_of(outs[i])), \
+        assert named.search(log_of(outs[i])) or named.search(err), \
             f'run{i} failed (code {code}) without naming the second writer; it said:\n' \
             f'{err}\n{report}'
     for i, code in enumerate(codes):

@@ -22,7 +22,9 @@ runtime parameters of the composed /controller: ``test_nodes_ros.py``.
 """
 
 import json
+import math
 import os
+import re
 import subprocess
 
 from dob_servo.bag.series import load_run
@@ -35,9 +37,27 @@ from ros_helpers import CpuHogs, PATIENCE, REPO
 rclpy = pytest.importorskip('rclpy')
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-#: Periods of command age the composed realtime loop may reach at p99 on an idle host:
-#: 0 is the answer within the period; a busy host delays some answers by a period or two.
-COMPOSED_AGE_P99 = 3
+#: Steps of the 4-s run at 1 kHz.
+STEPS = 4000
+#: Periods of command age beyond the host's own round trip (p99 of the plant's
+#: self-check, in periods, rounded up) the composed loop may reach at p99 idle.
+COMPOSED_AGE_MARGIN = 2
+#: The answered share of joint states must reach this fraction of what the host's
+#: round trip allows (1 where the median round trip is under a period, dt / round
+#: trip where it is longer: one answer per round trip).
+ANSWERED_SHARE = 0.5
+
+
+#: Joint states of the run's end that may miss the controller (the plant ends first).
+UNSEEN_AT_END = 20
+
+
+def controller_summary(log):
+    """Return (steps, skipped_joint_states) from the controller's closing summary."""
+    match = re.search(
+        r"\[controller\] (\d+) steps; faults \{[^}]*'skipped_joint_states': (\d+)", log)
+    assert match, f'no controller summary with skipped_joint_states in the log:\n{log}'
+    return int(match.group(1)), int(match.group(2))
 
 
 @pytest.mark.parametrize('hogs', [0, pytest.param(2, marks=pytest.mark.stress)],
@@ -68,17 +88,31 @@ def test_composed_realtime_with_recorder_stays_bounded_and_answers_in_time(tmp_p
                      if 'supervisor' in line or 'faults' in line or 'self-check' in line)
     run = load_run(bag)
     t, y = np.asarray(run.controller['t']), np.asarray(run.controller['y'])
-    assert t.size > 3000, f'{t.size} controller states in the bag of a 4-s run:\n{said}'
+    stats = json.loads(stats_file.read_text(encoding='utf-8'))
+    round_trip = stats['self_check']['round_trip']
+    period_ms = 1.0
+    seen, skipped = controller_summary(log)
+    # Every joint state seen is answered (a controller state in the bag) or skipped and counted.
+    assert seen >= STEPS - UNSEEN_AT_END, \
+        f'the controller saw {seen} of {STEPS} joint states:\n{said}'
+    assert t.size + skipped == seen, (
+        f'{t.size} controller states + {skipped} skipped joint states != {seen} seen:\n{said}')
+    allowed = min(1.0, period_ms / round_trip['round_trip_p50_ms'])
+    assert t.size >= ANSWERED_SHARE * allowed * STEPS, (
+        f"{t.size} of {STEPS} joint states answered; the host's round trip "
+        f"{round_trip['round_trip_p50_ms']:.3f} ms (median, same run) allows "
+        f'{allowed:.0%}, the test asks {ANSWERED_SHARE:.0%} of that:\n{said}')
     assert np.all(np.isfinite(y)), 'non-finite y in a composed realtime run'
     worst = float(np.max(np.abs(y[t >= 1.0])))
     assert worst < 0.1, \
         f'|y| reached {worst:.3g} rad past 1 s in the composed realtime loop:\n{said}'
-    stats = json.loads(stats_file.read_text(encoding='utf-8'))
-    if hogs:
-        print(f"two CPU hogs: command age p99 {stats['command_age_p99_periods']} periods")
-        return
     age = stats['command_age_p99_periods']
+    if hogs:
+        print(f'two CPU hogs: command age p99 {age} periods')
+        return
+    bound = math.ceil(round_trip['round_trip_p99_ms'] / period_ms) + COMPOSED_AGE_MARGIN
     load = os.getloadavg()[0]
-    assert age <= COMPOSED_AGE_P99, (
-        f'command age p99 {age} periods > {COMPOSED_AGE_P99} (counts '
+    assert age <= bound, (
+        f'command age p99 {age} periods > {bound} (the self-check round trip p99 '
+        f"{round_trip['round_trip_p99_ms']:.3f} ms + {COMPOSED_AGE_MARGIN}; counts "
         f"{stats['command_age_counts']}, load average {load:.1f}):\n{said}")

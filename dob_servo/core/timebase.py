@@ -23,7 +23,8 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'SampleTimeCheck', 'step_ns', 'step_time']
+__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS', 'SampleTimeCheck',
+           'step_ns', 'step_time']
 
 
 def dt_to_ns(dt: float) -> int:
@@ -61,6 +62,11 @@ def step_time(k: int, dt: float) -> float:
 def ns_to_time(ns: int) -> float:
     """Return integer nanoseconds as seconds (float)."""
     return int(ns) / 1e9
+
+
+#: Intervals a reader of only the newest sample (realtime) sees before the
+#: sample-time check decides: it skips samples, a whole run of them at start-up.
+REALTIME_CHECK_INTERVALS = 200
 
 
 class SampleTimeCheck:

@@ -84,7 +84,7 @@ from ..core.param_tables import CONTROLLER_PARAMETERS
 from ..core.sample_alignment import SampleAlignment
 from ..core.stability import check_design_stability
 from ..core.supervisor import HOLD, SAFE_COMMAND
-from ..core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
+from ..core.timebase import dt_to_ns, LockstepCheck, REALTIME_CHECK_INTERVALS, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
@@ -123,8 +123,9 @@ class ControllerNode(Node):
         # A sample_time other than the step of the plant's stamps stops the node (exit 2).
         # Realtime keeps only the newest joint state: a skip lengthens an interval, so
         # it looks at more of them before it decides.
-        self.sample_check = SampleTimeCheck(self.NODE_NAME, self.controller_config.sample_time,
-                                            JOINT_STATES, intervals=200 if self.realtime else 10)
+        self.sample_check = SampleTimeCheck(
+            self.NODE_NAME, self.controller_config.sample_time, JOINT_STATES,
+            intervals=REALTIME_CHECK_INTERVALS if self.realtime else 10)
         # The reference node publishes one set-point per step, stamped on its own grid.
         self.reference_check = SampleTimeCheck(
             self.NODE_NAME, self.controller_config.sample_time, REFERENCE,

@@ -30,10 +30,13 @@ Lockstep gives the samples of the separate processes (and of ``dob-servo
 simulate``), only faster. In realtime the plant's stepping thread only hands
 the joint state over (the newest one; one not answered in time is skipped and
 counted in the controller's faults as ``skipped_joint_states``) and wakes the
-executor thread, which runs the sources and the controller; the command goes
-back as one assignment the stepping thread reads at its next deadline. The
-stepping thread never runs the controller: no GIL-bound work on its deadline
-path but its own.
+executor thread, which runs the sources and the controller by direct calls;
+the command goes back as one assignment the stepping thread reads at its next
+deadline. The executor thread sends its DDS copies (set-points, command,
+controller state) only after the command is handed over: a DDS send costs
+0.1 ms on a slow host with a recorder, four of them per step were most of the
+round trip. The stepping thread never runs the controller: no GIL-bound work
+on its deadline path but its own.
 """
 
 from collections import deque
@@ -74,6 +77,7 @@ class IntraProcess:
     def __init__(self, node):
         self.queue = deque()
         self.newest = deque(maxlen=1)  # append and popleft are atomic across threads
+        self.later = deque()  # (publisher, msg): DDS sends held until a delivery ends
         self.delivering = False
         self.wake = node.create_guard_condition(self.deliver)
 
@@ -82,6 +86,19 @@ class IntraProcess:
         self.queue.append((callbacks, msg))
         if not self.delivering:
             self.deliver()
+
+    @staticmethod
+    def post_now(callbacks, msg):
+        """Deliver `msg` to each of `callbacks` now (realtime: no reader answers in turn)."""
+        for callback in callbacks:
+            callback(msg)
+
+    def send_after_delivery(self, publisher, msg):
+        """Send `msg` over DDS once the running delivery has ended (now, if none runs)."""
+        if self.delivering:
+            self.later.append((publisher, msg))
+        else:
+            publisher.publish(msg)
 
     def post_newest(self, callbacks, msg):
         """Hand `msg` over from any thread, replacing the one waiting; wake the executor."""
@@ -101,7 +118,7 @@ class IntraProcess:
                 pass
             for _ in range(DELIVERY_BATCH):
                 if not queue:
-                    return
+                    break
                 callbacks, msg = queue.popleft()
                 for callback in callbacks:
                     callback(msg)
@@ -109,9 +126,13 @@ class IntraProcess:
                 self.wake.trigger()
         finally:
             self.delivering = False
+        later = self.later
+        while later:
+            publisher, msg = later.popleft()
+            publisher.publish(msg)
 
 
-def _wire(intra, publisher, topic, readers):
+def _wire(intra, publisher, topic, readers, realtime):
     """
     Deliver `publisher`'s `topic` to each of `readers` by direct call, not over DDS.
 
@@ -122,9 +143,13 @@ def _wire(intra, publisher, topic, readers):
     output = publisher.ports.output_port(topic)
     takes = [reader.ports.input_port(topic).take for reader in readers]
     replaced = sum(reader.ports.serve_locally(topic) for reader in readers)
-    # A message published in another thread waits as the newest one for the executor.
-    post = intra.post_newest if output.from_other_thread else intra.post
-    output.connect(takes, post, replaced)
+    if output.from_other_thread:
+        # It waits as the newest one for the executor, which is woken before the DDS send.
+        output.connect(takes, intra.post_newest, replaced, local_first=True)
+    elif realtime:
+        output.connect(takes, intra.post_now, replaced, local_first=True)
+    else:
+        output.connect(takes, intra.post, replaced)
 
 
 def compose(plant, controller, reference, disturbance):
@@ -143,12 +168,16 @@ def compose(plant, controller, reference, disturbance):
             "(-p mode:=... joins /**, or a params file's /** section)")
     intra = IntraProcess(controller)
     # A joint state reaches the sources before the controller: the set-points they
-    # publish for it are queued ahead of the command that answers it.
-    _wire(intra, plant, JOINT_STATES, (reference, disturbance, controller))
-    _wire(intra, controller, COMMAND, (plant,))
-    _wire(intra, reference, REFERENCE, (controller,))
-    _wire(intra, disturbance, DISTURBANCE, (plant,))
+    # publish for it reach the controller ahead of the joint state they answer
+    # (realtime) or are queued ahead of the command that answers it (lockstep).
+    _wire(intra, plant, JOINT_STATES, (reference, disturbance, controller), realtime)
+    _wire(intra, controller, COMMAND, (plant,), realtime)
+    _wire(intra, reference, REFERENCE, (controller,), realtime)
+    _wire(intra, disturbance, DISTURBANCE, (plant,), realtime)
     if realtime:
+        for node in (controller, reference, disturbance):
+            for output in node.ports.outputs.values():
+                output.send_through(intra.send_after_delivery)
         # The plant already raised the shared executor thread (above the controller's).
         controller.leave_thread_scheduling()
     # The process ends with the plant's run: every node's readers get their last samples.

@@ -59,7 +59,7 @@ from ..core.config import profile_spec
 from ..core.errors import DobServoError
 from ..core.param_tables import MAX_SOURCE_BURST_STEPS, SOURCE_PARAMETERS
 from ..core.signals import make_profile
-from ..core.timebase import dt_to_ns, SampleTimeCheck
+from ..core.timebase import dt_to_ns, REALTIME_CHECK_INTERVALS, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
@@ -86,7 +86,10 @@ class SignalSourceNode(Node):
         sample_time = self.get_parameter('sample_time').value
         self.dt_ns = dt_to_ns(sample_time)
         # Trigger joint_states: a sample_time other than the plant's stops the node (exit 2).
-        self.sample_check = SampleTimeCheck(self.NODE_NAME, sample_time, JOINT_STATES)
+        # In a composed realtime loop the source gets only the newest joint state, as the
+        # controller does, so it looks at as many intervals as the realtime controller.
+        self.sample_check = SampleTimeCheck(self.NODE_NAME, sample_time, JOINT_STATES,
+                                            intervals=REALTIME_CHECK_INTERVALS)
         self.lookahead = self.get_parameter('lookahead').value
         self.lead_ns = self.get_parameter('lookahead_steps').value * self.dt_ns \
             if self.lookahead else 0

@@ -120,8 +120,10 @@ class OutputPort:
         self.callbacks = ()
         self.post = None
         self.local_subscriptions = 0
+        self.local_first = False
+        self.send = publisher.publish
 
-    def connect(self, callbacks, post, local_subscriptions):
+    def connect(self, callbacks, post, local_subscriptions, local_first=False):
         """
         Deliver each message published from now on to `callbacks` too.
 
@@ -131,19 +133,33 @@ class OutputPort:
             The in-process readers' ``take(msg)``.
         post : callable
             ``post(callbacks, msg)``: how a message is delivered (the composed
-            servo's ``IntraProcess.post`` or ``post_newest``).
+            servo's ``IntraProcess.post``, ``post_now`` or ``post_newest``).
         local_subscriptions : int
             How many DDS subscriptions of the topic in the process these replace.
+        local_first : bool
+            Deliver in the process before sending over DDS (the realtime loop:
+            the in-process readers are the control path, DDS readers observe).
 
         """
         self.callbacks = tuple(callbacks)
         self.post = post
         self.local_subscriptions = local_subscriptions
+        self.local_first = local_first
+
+    def send_through(self, send):
+        """Send over DDS with ``send(publisher, msg)`` from now on (the composed servo's)."""
+        publisher = self.publisher
+        self.send = lambda msg: send(publisher, msg)
 
     def publish(self, msg):
-        """Publish `msg` over DDS, then deliver it in the process (if connected)."""
-        self.publisher.publish(msg)
-        if self.post is not None:
+        """Send `msg` over DDS and deliver it in the process (if connected)."""
+        if self.post is None:
+            self.send(msg)
+        elif self.local_first:
+            self.post(self.callbacks, msg)
+            self.send(msg)
+        else:
+            self.send(msg)
             self.post(self.callbacks, msg)
 
     def get_subscription_count(self):
