@@ -23,8 +23,8 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS', 'SampleTimeCheck',
-           'step_ns', 'step_time']
+__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS',
+           'SampleTimeCheck', 'step_ns', 'step_time']
 
 
 def dt_to_ns(dt: float) -> int:
