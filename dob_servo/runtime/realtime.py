@@ -25,7 +25,7 @@ import time
 
 __all__ = ['lock_memory', 'MCL_CURRENT', 'MCL_FUTURE', 'middleware_scheduling', 'pin_to_cpu',
            'REALTIME_CONTROLLER_PRIORITY', 'REALTIME_EXECUTOR_PRIORITY',
-           'REALTIME_MIDDLEWARE_PRIORITY', 'REALTIME_PRIORITY', 'realtime_scheduling',
+           'REALTIME_MIDDLEWARE_NICE', 'REALTIME_PRIORITY', 'realtime_scheduling',
            'REALTIME_SPIN_NS', 'REALTIME_SWITCH_INTERVAL', 'wait_for_deadline']
 
 #: SCHED_FIFO priority of the stepping thread (when permitted).
@@ -41,7 +41,7 @@ REALTIME_CONTROLLER_PRIORITY = 60
 #: control path passes a receive thread, which ordinary load (two CPU hogs, other
 #: jobs) would otherwise hold up for hundreds of ms. Not from the start: under
 #: SCHED_FIFO, Fast DDS start-up spins and starved this 2-CPU machine.
-REALTIME_MIDDLEWARE_PRIORITY = 50
+REALTIME_MIDDLEWARE_NICE = -20
 #: Busy-wait this long before each deadline (ns): sleeping closer overshoots by
 #: the timer slack.
 REALTIME_SPIN_NS = 100_000
@@ -124,13 +124,19 @@ def realtime_scheduling(priority, tid=0):
     return f'SCHED_FIFO {priority}'
 
 
-def middleware_scheduling(priority=REALTIME_MIDDLEWARE_PRIORITY):
+def middleware_scheduling(nice=REALTIME_MIDDLEWARE_NICE):
     """
-    Make every SCHED_OTHER thread of the process SCHED_FIFO `priority` if permitted.
+    Give every SCHED_OTHER thread of the process the nice value `nice` if permitted.
 
     Called once the loop runs (after discovery) by a thread already raised: the
     threads left at ordinary scheduling are the middleware's, and those it starts
-    later inherit the policy of their creator.
+    later inherit it from their creator. They stay SCHED_OTHER: their time does
+    not count against the kernel's realtime budget (``sched_rt_runtime_us``, 95 %
+    of each CPU), which the stepping and executor threads need. As SCHED_FIFO 50
+    they pushed a slow host past it, and the kernel stopped every realtime thread
+    for the rest of its second: stalls of 30-57 ms, the command zeroed by the
+    plant's watchdog. At nice -20 they still run first among ordinary threads
+    (86 times the weight of a CPU hog's nice 0).
 
     Returns
     -------
@@ -143,13 +149,13 @@ def middleware_scheduling(priority=REALTIME_MIDDLEWARE_PRIORITY):
         try:
             if os.sched_getscheduler(int(tid)) != os.SCHED_OTHER:
                 continue
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
             raised += 1
         except ProcessLookupError:  # the thread ended meanwhile
             continue
         except (AttributeError, OSError) as error:
-            return f'middleware threads SCHED_OTHER (SCHED_FIFO not permitted: {error})'
-    return f'{raised} middleware thread(s) SCHED_FIFO {priority}'
+            return f'middleware threads at their nice value (nice {nice} not permitted: {error})'
+    return f'{raised} middleware thread(s) SCHED_OTHER nice {nice}'
 
 
 def wait_for_deadline(deadline, period, spin_ns=REALTIME_SPIN_NS, clock=time.monotonic_ns):
