@@ -3,7 +3,7 @@
 # Q(s) = 1 / (1e-6 s^2 + 0.002 s + 1) (eq. 13, tau = 1 ms), at a 1 kHz control rate.
 # The offline simulator (`dob-servo simulate`) reads this same file; the values are
 # those of dob_servo/core/paper.py (test/test_paper_config.py checks them).
-/plant:
+/**/plant:
   ros__parameters:
     # P(s) = (15.985 s + 18.75) / (0.239 s^3 + 10.107 s^2 + 0.634 s + 0.00677), rad/V
     model.num: [15.985, 18.75]
@@ -22,7 +22,7 @@
     # Realtime only: -1 lets the plant's threads run on any CPU; N pins them to CPU N
     # (best an isolated one).
     realtime_cpu: -1
-/controller:
+/**/controller:
   ros__parameters:
     use_sim_time: true
     kp: 10.0
@@ -39,11 +39,11 @@
     # Pn(s) = 1.53 / (0.0254 s^2 + s), rad/V
     nominal.num: [1.53]
     nominal.den: [0.0254, 1.0, 0.0]
-/reference:
+/**/reference:
   ros__parameters:
     use_sim_time: true
     lookahead_steps: 20
-/disturbance:
+/**/disturbance:
   ros__parameters:
     use_sim_time: true
     lookahead_steps: 20

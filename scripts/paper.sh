@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: the paper's three experiments, each with PID and PID+DOB, run over
 # ROS 2 with the real nodes (lockstep), recorded as MCAP bags, then the report.
-#   scripts/paper.sh [--overwrite] [--composed] [--lenient] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
+#   scripts/paper.sh [--overwrite] [--composed] [--lenient] [--namespace NS] [--params-file FILE]... [OUT]   (default OUT: runs/paper)
 # Lays out OUT/<experiment>/<pid|pid_dob>/ (bag directories) and OUT/report.md.
 # An OUT that is not empty is refused (exit 2) unless --overwrite, which replaces
 # the files the runs and the report write and keeps every other file in OUT.
@@ -9,21 +9,26 @@
 # its values override the package's; the report predicts from what each run recorded.
 # --composed runs each experiment's loop as one `servo` process (scripts/run_experiment.sh -h).
 # --lenient: a name no node knows in a params file is a warning, not exit 2.
+# --namespace NS runs every experiment in namespace /NS (scripts/run_experiment.sh -h).
 # Exit codes as run_experiment.sh's; 5 after the report when a run reported a fault.
 # Without ROS_DOMAIN_ID it picks one free domain for all its runs (scripts/domain.sh).
 set -euo pipefail
 overwrite=()
 composed=()
 lenient=()
+namespace=()
 user_params=()
 positional=()
-usage() { echo "usage: $0 [--overwrite] [--composed] [--lenient] [--params-file FILE]... [OUT]" >&2; exit 2; }
+usage() { echo "usage: $0 [--overwrite] [--composed] [--lenient] [--namespace NS] [--params-file FILE]... [OUT]" >&2; exit 2; }
 while [ $# -gt 0 ]; do
   arg=$1; shift
   case "$arg" in
     --overwrite) overwrite=(--overwrite) ;;
     --composed) composed=(--composed) ;;
     --lenient) lenient=(--lenient) ;;
+    --namespace)
+      [ $# -gt 0 ] || { echo "paper.sh: --namespace needs a name" >&2; usage; }
+      namespace=(--namespace "$1"); shift ;;
     --params-file)
       [ $# -gt 0 ] || { echo "paper.sh: --params-file needs a FILE" >&2; usage; }
       [ -f "$1" ] && [ -r "$1" ] || { echo "paper.sh: params file '$1' is not a readable file" >&2; exit 2; }
@@ -87,6 +92,7 @@ for experiment in "${experiments[@]}"; do
     # filter ignores ^C and ends with the run's output.
     bash "$repo/scripts/run_experiment.sh" ${overwrite[@]+"${overwrite[@]}"} \
       ${composed[@]+"${composed[@]}"} ${lenient[@]+"${lenient[@]}"} \
+      ${namespace[@]+"${namespace[@]}"} \
       ${user_params[@]+"${user_params[@]}"} "$experiment" \
       "$controller" "$out/$experiment/$controller" lockstep \
       > >(trap '' INT TERM; exec sed 's/^/    /') &

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run one experiment over ROS 2 with the real nodes, no launch file:
-#   scripts/run_experiment.sh [--overwrite] [--composed] [--lenient] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
+#   scripts/run_experiment.sh [--overwrite] [--composed] [--lenient] [--namespace NS] [--params-file FILE]... EXPERIMENT CONTROLLER OUT [MODE]
 # EXPERIMENT: step_disturbance | sine_disturbance | sine_tracking (config/experiments/)
 # CONTROLLER: pid | pid_dob;  MODE: lockstep (default) | realtime
 # OUT becomes a rosbag2 (MCAP) bag directory of the run, plus OUT.log with the nodes' output
@@ -11,6 +11,9 @@
 # --composed: run plant, controller, reference and disturbance as one `servo` process
 # (four nodes, their control path by direct calls, every topic still on DDS); the recorder
 # stays a process of its own. Lockstep gives the same samples, faster.
+# --namespace NS: every node of the run, the recorder included, in namespace /NS, and so
+# every topic (/NS/joint_states, /NS/servo/...; the lockstep clock /NS/clock): several
+# axes run side by side in one domain. The params files' /**/NODE sections match there.
 # --params-file FILE (repeatable): your own ROS 2 params file, given to every node after
 # the package's config/paper.yaml, controllers/CONTROLLER.yaml and experiments/EXPERIMENT.yaml,
 # so its values override theirs (node-sectioned: /plant, /controller, /reference,
@@ -31,12 +34,13 @@ set -euo pipefail
 # script's group, the terminal's foreground one, so that ^C reaches the script itself.
 
 usage() {
-  echo "usage: $0 [--overwrite] [--composed] [--lenient] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
+  echo "usage: $0 [--overwrite] [--composed] [--lenient] [--namespace NS] [--params-file FILE]... EXPERIMENT pid|pid_dob OUT [lockstep|realtime]" >&2
   exit 2
 }
 overwrite=0
 composed=0
 lenient=0
+namespace=""
 positional=()
 user_params=()
 while [ $# -gt 0 ]; do
@@ -45,6 +49,16 @@ while [ $# -gt 0 ]; do
     --overwrite) overwrite=1 ;;
     --composed) composed=1 ;;
     --lenient) lenient=1 ;;
+    --namespace|--namespace=*)
+      if [ "$arg" = --namespace ]; then
+        [ $# -gt 0 ] || { echo "run_experiment.sh: --namespace needs a name" >&2; usage; }
+        namespace=$1; shift
+      else
+        namespace=${arg#--namespace=}
+      fi
+      namespace="/${namespace#/}"
+      [[ "$namespace" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] || {
+        echo "run_experiment.sh: namespace '$namespace' is not a ROS namespace (letters, digits, _ and /, no leading digit)" >&2; exit 2; } ;;
     --params-file|--params-file=*)
       if [ "$arg" = --params-file ]; then
         [ $# -gt 0 ] || { echo "run_experiment.sh: --params-file needs a FILE" >&2; usage; }
@@ -110,6 +124,9 @@ fi
 params=(--params-file "$config/paper.yaml" --params-file "$config/controllers/$controller.yaml"
         --params-file "$config/experiments/$experiment.yaml"
         ${user_params[@]+"${user_params[@]}"})
+# Every node in the run's namespace; ROS's time source reads /clock, so it moves too.
+ns_args=()
+[ -n "$namespace" ] && ns_args=(-r "__ns:=$namespace" -r "/clock:=$namespace/clock")
 # Unknown names stop every node (exit 2) unless --lenient; the files are checked here
 # first, before anything is written, with the nodes' own checks (dob_servo.runtime.node).
 [ "$lenient" -eq 1 ] || export DOB_SERVO_STRICT=1
@@ -206,7 +223,7 @@ rm -f "$ready"  # a stale one of a killed run
 if [ "$recording" -eq 1 ]; then
   recorder_args=()
   [ "$overwrite" -eq 1 ] && recorder_args=(-p overwrite:=true)
-  start recorder "$venv/bin/recorder" --ros-args "${params[@]}" -p "output:=$out" \
+  start recorder "$venv/bin/recorder" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} -p "output:=$out" \
     -p use_sim_time:=true -p "ready_file:=$ready" -p ready_publishers:=4 \
     ${recorder_args[@]+"${recorder_args[@]}"}
   js_subscribers=2 clock_subscribers=5 state_subscribers=1
@@ -262,7 +279,7 @@ if [ "$composed" -eq 1 ]; then
   # One process: the plant in it starts once the recorder has matched its topics.
   # shellcheck disable=SC2086  # DOB_SERVO_PLANT_ARGS: words, as for the plant below
   set -m
-  "$venv/bin/servo" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"} \
+  "$venv/bin/servo" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} ${controller_args[@]+"${controller_args[@]}"} \
     "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} >>"$log" 2>&1 &
   set +m
   plant_pid=$!
@@ -274,7 +291,7 @@ else
   # DOB_SERVO_CONTROLLER_PREFIX: words put before the controller's command, such as
   # "ip netns exec NS" (scripts/netns_loop.sh runs it in another network namespace).
   read -r -a controller_prefix <<<"${DOB_SERVO_CONTROLLER_PREFIX:-}"
-  start controller ${controller_prefix[@]+"${controller_prefix[@]}"} "$venv/bin/controller" --ros-args "${params[@]}" ${controller_args[@]+"${controller_args[@]}"}
+  start controller ${controller_prefix[@]+"${controller_prefix[@]}"} "$venv/bin/controller" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} ${controller_args[@]+"${controller_args[@]}"}
   # The sources have a whole step to answer, the plant and the controller do not:
   # without a recorder, at a lower CPU priority they stay off the critical path
   # (~20 % more steps/s here). With one they would queue behind the busy recorder
@@ -293,12 +310,12 @@ else
   if [ "$mode" = realtime ] && [ "$source_priority" -gt 0 ] && chrt -f "$source_priority" true 2>/dev/null; then
     source_sched=(chrt -f "$source_priority")
   fi
-  start reference "${source_sched[@]}" "$venv/bin/reference" --ros-args "${params[@]}"
-  start disturbance "${source_sched[@]}" "$venv/bin/disturbance" --ros-args "${params[@]}"
+  start reference "${source_sched[@]}" "$venv/bin/reference" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"}
+  start disturbance "${source_sched[@]}" "$venv/bin/disturbance" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"}
   wait_for_recorder
   # shellcheck disable=SC2086
   set -m
-  "$venv/bin/plant" --ros-args "${params[@]}" "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} \
+  "$venv/bin/plant" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} "${plant_args[@]}" ${DOB_SERVO_PLANT_ARGS:-} \
     >>"$log" 2>&1 &
   set +m
   plant_pid=$!

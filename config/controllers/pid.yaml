@@ -1,4 +1,4 @@
 # PID alone: the DOB observes but does not compensate.
-/controller:
+/**/controller:
   ros__parameters:
     dob.enabled: false

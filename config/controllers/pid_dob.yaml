@@ -1,4 +1,4 @@
 # PID with the disturbance observer compensating.
-/controller:
+/**/controller:
   ros__parameters:
     dob.enabled: true

@@ -1,11 +1,11 @@
 # Figs. 5-6: zero set-point, sinusoidal input disturbance of amplitude 3 at 1 Hz, 8 s.
-/plant:
+/**/plant:
   ros__parameters:
     duration: 8.0
-/reference:
+/**/reference:
   ros__parameters:
     profile: none
-/disturbance:
+/**/disturbance:
   ros__parameters:
     profile: sine
     amplitude: 3.0

@@ -1,14 +1,14 @@
 # Fig. 7: track a 1 Hz sine of amplitude 1 against a sine disturbance of
 # amplitude 5 at 2*pi Hz (the paper's wording), 8 s.
-/plant:
+/**/plant:
   ros__parameters:
     duration: 8.0
-/reference:
+/**/reference:
   ros__parameters:
     profile: sine
     amplitude: 1.0
     frequency_hz: 1.0
-/disturbance:
+/**/disturbance:
   ros__parameters:
     profile: sine
     amplitude: 5.0

@@ -1,13 +1,13 @@
 # Fig. 4: unit step set-point, input disturbance step of 0.5 at 4 s, 8 s.
-/plant:
+/**/plant:
   ros__parameters:
     duration: 8.0
-/reference:
+/**/reference:
   ros__parameters:
     profile: step
     amplitude: 1.0
     start_time: 0.0
-/disturbance:
+/**/disturbance:
   ros__parameters:
     profile: step
     amplitude: 0.5

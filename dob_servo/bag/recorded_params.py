@@ -55,14 +55,18 @@ class RecordedParameters:
     Attributes
     ----------
     nodes : dict
-        ``{node full name: {parameter: value}}``, e.g. ``{'/controller': {'kp': 10.0}}``.
+        ``{'/' + node name: {parameter: value}}``, e.g. ``{'/controller': {'kp': 10.0}}``,
+        without the run's namespace.
     missing : dict
-        ``{node full name: reason}`` of the nodes whose parameters are not known.
+        ``{'/' + node name: reason}`` of the nodes whose parameters are not known.
+    namespace : str
+        The namespace the nodes ran in (``''``: the root), e.g. ``'/axis1'``.
 
     """
 
     nodes: dict = field(default_factory=dict)
     missing: dict = field(default_factory=dict)
+    namespace: str = ''
 
     def params_by_node(self) -> dict[str, dict[str, Any]]:
         """
@@ -124,6 +128,13 @@ def decode_parameters(content: Mapping[str, str], where: str = 'bag') -> Recorde
 
     """
     result = RecordedParameters()
+    namespaces = {key.rsplit('/', 1)[0] for key in content if key != _MISSING_KEY}
+    if len(namespaces) == 1:
+        result.namespace = namespaces.pop()
+
+    def node_key(name: str) -> str:
+        return name[len(result.namespace):] if name.startswith(result.namespace + '/') else name
+
     for key, text in content.items():
         try:
             value = json.loads(text)
@@ -133,9 +144,9 @@ def decode_parameters(content: Mapping[str, str], where: str = 'bag') -> Recorde
             raise BagError(f'{where}: metadata {PARAMETERS_RECORD} key {key!r} is not a JSON '
                            'object')
         if key == _MISSING_KEY:
-            result.missing = {str(k): str(v) for k, v in value.items()}
+            result.missing = {node_key(str(k)): str(v) for k, v in value.items()}
         else:
-            result.nodes[key] = value
+            result.nodes[node_key(key)] = value
     return result
 
 

@@ -82,7 +82,10 @@ class RunData:
     metadata : dict
         ``metadata.yaml`` (``rosbag2_bagfile_information``).
     topics : dict of str to int
-        Message count per topic.
+        Message count per topic, the run's own without its namespace.
+    namespace : str
+        The namespace of the run's topics (``''``: the root), e.g. ``'/axis1'``;
+        the series above are its topics.
     bag_dir : str
         Where it was read from.
 
@@ -97,6 +100,7 @@ class RunData:
     clock: Series = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
     topics: dict[str, int] = field(default_factory=dict)
+    namespace: str = ''
     bag_dir: str = ''
 
 
@@ -161,17 +165,24 @@ def _read(bag_dir: str, wanted: Iterable[str],
           require: Iterable[str]) -> tuple[RunData, dict[str, list[Any]]]:
     """Read the rows of the `wanted` topics present in a bag; return (RunData, rows)."""
     with BagReader(bag_dir) as bag:
-        bag.require_topics(require)
-        present = [t for t in wanted if t in bag.topics]
-        rows: dict[str, list[Any]] = {t: [] for t in present}
-        for topic, log_time, data, _ in bag.messages(present):
+        try:
+            namespace = topics.servo_namespace(bag.topics)
+        except ValueError as error:
+            raise BagError(f'{bag.bag_dir}: {error}') from None
+        bag.require_topics(namespace + t for t in require)
+        servo_name = {namespace + t: t for t in wanted}
+        present = [name for name in servo_name if name in bag.topics]
+        rows: dict[str, list[Any]] = {servo_name[name]: [] for name in present}
+        for name, log_time, data, _ in bag.messages(present):
+            topic = servo_name[name]
             try:
                 rows[topic].append(_decode(topic, log_time, data))
             except WireError as error:
                 raise BagError(f'{bag.bag_dir}: cannot decode a {topic} message '
                                f'({error})') from None
-        run = RunData(metadata=bag.metadata, bag_dir=bag.bag_dir,
-                      topics={name: info.count for name, info in bag.topics.items()})
+        run = RunData(metadata=bag.metadata, bag_dir=bag.bag_dir, namespace=namespace,
+                      topics={name[len(namespace):] if name.startswith(namespace + '/')
+                              else name: info.count for name, info in bag.topics.items()})
     run.controller = _state_series(run.bag_dir, topics.CONTROLLER_STATE,
                                    rows.get(topics.CONTROLLER_STATE, []))
     run.plant = _state_series(run.bag_dir, topics.PLANT_STATE, rows.get(topics.PLANT_STATE, []))

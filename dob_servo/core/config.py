@@ -37,7 +37,8 @@ from .settings import ControllerConfig, ExperimentConfig, Params, PlantConfig
 __all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
            'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
-           'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'unknown_names']
+           'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'section_node',
+           'unknown_names']
 
 PathLike = Union[str, Path]
 
@@ -103,8 +104,20 @@ def load_params_file(path: PathLike) -> Dict[str, Params]:
             raise ConfigError(f'{path}: section {node!r} has no ros__parameters')
         params: Params = {}
         _flatten('', section['ros__parameters'] or {}, params)
-        result.setdefault(str(node).lstrip('/'), {}).update(params)
+        result.setdefault(section_node(str(node)), {}).update(params)
     return result
+
+
+def section_node(key: str) -> str:
+    """
+    Return the node a params-file section is for: ``'**'`` or the node's base name.
+
+    ``/plant``, ``/**/plant`` and ``/axis1/plant`` are all ``'plant'`` (the
+    nodes of one run share a namespace, and a ``/**/``-keyed file matches them
+    in any); ``/**`` is ``'**'``, every node.
+    """
+    name = key.strip('/')
+    return name if name == '**' else name.rsplit('/', 1)[-1]
 
 
 def merge_params_files(paths: Iterable[PathLike]) -> Dict[str, Params]:

@@ -379,9 +379,9 @@ RECORDER_PARAMETERS = (
        '(summed over the recorded topics), for scripts to wait on', read_only=_RO),
     _p('ready_publishers', 0, 'Matched publishers that make the recorder ready', 'publishers',
        0, None, read_only=_RO),
-    _p('parameter_nodes', ['/plant', '/controller', '/reference', '/disturbance'],
-       'Nodes whose parameters are stored in the bag (metadata dob_servo.parameters); '
-       "[''] for none", read_only=_RO),
+    _p('parameter_nodes', ['plant', 'controller', 'reference', 'disturbance'],
+       'Nodes whose parameters are stored in the bag (metadata dob_servo.parameters), '
+       "relative names in the recorder's namespace; [''] for none", read_only=_RO),
     _p('parameter_timeout', 5.0, 'Time a node has to answer once it appears, then it is '
        'recorded as missing', 's', 0.0, None, read_only=_RO),
 )

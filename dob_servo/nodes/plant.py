@@ -70,7 +70,7 @@ from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import CLOCK, COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE
 from ..wire.topics import PLANT_STATE_FIELDS
-from ..wire.topics import PLANT_STATS
+from ..wire.topics import PLANT_STATS, relative
 
 #: Longest wait at the end of a run for the readers' acknowledgements (s).
 EXIT_ACK_TIMEOUT = 5.0
@@ -133,7 +133,7 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(Clock, CLOCK, SERVO_QOS)
         self.js_pub = self.ports.publisher(JointState, JOINT_STATES, JOINT_STATES_QOS,
                                            from_other_thread=realtime)
-        self.state_pub = self.create_publisher(Float64MultiArray, PLANT_STATE, SERVO_QOS)
+        self.state_pub = self.create_publisher(Float64MultiArray, relative(PLANT_STATE), SERVO_QOS)
         # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
         # the newest command only (keep-last 1), every disturbance (each waits for its step).
         self.cmd_sub = self.ports.subscribe(
@@ -149,7 +149,7 @@ class PlantNode(Node):
         #: (the composed servo adds the other nodes' ones).
         self.exit_publishers = [self.js_pub, self.state_pub, self.clock_pub]
         # Realtime: the self-check at the start and the run's statistics at the end (latched).
-        self.stats_pub = self.create_publisher(String, PLANT_STATS, PLANT_STATS_QOS) \
+        self.stats_pub = self.create_publisher(String, relative(PLANT_STATS), PLANT_STATS_QOS) \
             if realtime else None
         if realtime:
             self.exit_publishers.append(self.stats_pub)

@@ -71,7 +71,7 @@ from dob_servo.runtime.host_probe import PLANT_STATS_QOS
 from dob_servo.runtime.messages import get_message, type_hash_string
 from dob_servo.runtime.node import EXIT_FAULT, NodeExit, run_node
 from dob_servo.runtime.replay_qos import request_for_offers
-from dob_servo.wire.topics import PLANT_STATS, SERVO_TOPICS
+from dob_servo.wire.topics import PLANT_STATS, relative, SERVO_TOPICS
 from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
@@ -383,7 +383,7 @@ class PlantStatsCapture:
 
     def __init__(self, node):
         self.stats = {}
-        self.subscription = node.create_subscription(String, PLANT_STATS, self.on_message,
+        self.subscription = node.create_subscription(String, relative(PLANT_STATS), self.on_message,
                                                      PLANT_STATS_QOS)
 
     def on_message(self, msg):
@@ -441,7 +441,10 @@ class RecorderNode(Node):
         if self.queue_depth < 1 or period <= 0:
             raise BagError(f'{self.output}: queue_depth must be >= 1 and discovery_period > 0')
         names = [t for t in selected if t]
-        self.selection = names or list(SERVO_TOPICS)
+        # The servo topics of the recorder's namespace, as the nodes there name them.
+        self.servo_types = {self.resolve_topic_name(relative(name)): type_name
+                            for name, type_name in SERVO_TOPICS.items()}
+        self.selection = names or list(self.servo_types)
         for name in self.selection:
             if not name.startswith('/'):
                 raise BagError(f'{self.output}: topic {name!r} is not an absolute name')
@@ -461,15 +464,17 @@ class RecorderNode(Node):
         self.disk.start()
         self.topics = {}
         for name in self.selection:
-            if name in SERVO_TOPICS:
-                self._subscribe(name, SERVO_TOPICS[name])
+            if name in self.servo_types:
+                self._subscribe(name, self.servo_types[name])
         self._discover()
         # Wall-clock timers: with use_sim_time the node clock stands still until /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = self.create_timer(period, self._discover, clock=steady)
         self.done = False
         self.plant_stats = PlantStatsCapture(self)
-        self._start_parameter_capture([n for n in values['parameter_nodes'] if n],
+        namespace = self.get_namespace().rstrip('/')
+        self._start_parameter_capture([n if n.startswith('/') else f'{namespace}/{n}'
+                                       for n in values['parameter_nodes'] if n],
                                       values['parameter_timeout'],
                                       steady)
         self.get_logger().info(
@@ -546,7 +551,7 @@ class RecorderNode(Node):
             self.get_logger().warning(f'cannot record {name}: type {type_name} ({error})')
             return
         qos = request_for_offers(offers, self.queue_depth)
-        if not offers and name in SERVO_TOPICS:
+        if not offers and name in self.servo_types:
             # No publisher yet: ask for what every dob_servo publisher offers
             # (reliable, transient-local), so samples sent before discovery
             # completes are still delivered from the publisher's history.

@@ -126,7 +126,8 @@ class SignalSourceNode(Node):
             # use_sim_time's /clock subscription is best effort: a /clock sent before it
             # has matched the plant is lost. Publishing the first steps only once it has
             # matched holds the loop (which waits for them) until no step can be missed.
-            self.clock_sub = next(sub for sub in self.subscriptions if sub.topic_name == CLOCK)
+            clock = self.resolve_topic_name(CLOCK)
+            self.clock_sub = next(sub for sub in self.subscriptions if sub.topic_name == clock)
             self.start_timer = self.create_timer(
                 0.005, self.start_when_clock_matched,
                 clock=RclpyClock(clock_type=ClockType.STEADY_TIME))

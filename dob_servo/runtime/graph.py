@@ -47,6 +47,7 @@ import time
 from rclpy.clock import Clock, ClockType
 
 from .node import EXIT_CROSS_TALK, NodeExit
+from ..wire.topics import relative
 
 __all__ = ['CHECK_PERIOD', 'NAME_WAIT', 'SILENT_WRITER_S', 'SilentWriterCheck',
            'SingleWriterGuard', 'writer_name']
@@ -90,9 +91,9 @@ class SingleWriterGuard:
 
     def __init__(self, node, topics, watched=(), shared=(), period=CHECK_PERIOD):
         self.node = node
-        self.topics = tuple(node.resolve_topic_name(topic) for topic in topics)
-        self.watched = tuple(node.resolve_topic_name(topic) for topic in watched)
-        self.shared = tuple(node.resolve_topic_name(topic) for topic in shared)
+        self.topics = tuple(node.resolve_topic_name(relative(topic)) for topic in topics)
+        self.watched = tuple(node.resolve_topic_name(relative(topic)) for topic in watched)
+        self.shared = tuple(node.resolve_topic_name(relative(topic)) for topic in shared)
         self.expected = {}  # topic: GIDs of the writers no warning is needed for
         self.warned = set()
         self.nameless_since = {}  # topic: monotonic time a nameless second writer was seen
@@ -203,7 +204,7 @@ class SilentWriterCheck:
     """
 
     def __init__(self, node, topic, after=SILENT_WRITER_S):
-        self.node, self.topic, self.after = node, node.resolve_topic_name(topic), after
+        self.node, self.topic, self.after = node, node.resolve_topic_name(relative(topic)), after
         self.matched_since = None
         self.timer = node.create_timer(1.0, self.check,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))

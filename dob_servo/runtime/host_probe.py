@@ -47,7 +47,7 @@ from .realtime import REALTIME_PRIORITY, realtime_scheduling, wait_for_deadline
 from ..core.timing_rules import period_problems, round_trip_statistics, timer_floor_statistics
 from ..wire.cdr import decode_joint_state
 from ..wire.errors import WireError
-from ..wire.topics import COMMAND, JOINT_STATES
+from ..wire.topics import COMMAND, JOINT_STATES, relative
 
 __all__ = ['host_description', 'HostSelfCheck', 'PLANT_STATS_QOS', 'ROUND_TRIP_PAIRS',
            'ROUND_TRIP_TIMEOUT', 'RoundTripMonitor', 'TIMER_FLOOR_PERIODS',
@@ -145,9 +145,9 @@ class RoundTripMonitor:
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
         self.subscriptions = [
-            node.create_subscription(JointState, JOINT_STATES, self.on_joint_state, qos,
+            node.create_subscription(JointState, relative(JOINT_STATES), self.on_joint_state, qos,
                                      raw=True),
-            node.create_subscription(JointState, COMMAND, self.on_command, qos, raw=True)]
+            node.create_subscription(JointState, relative(COMMAND), self.on_command, qos, raw=True)]
         self.timer = node.create_timer(0.05, self.check, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
 

@@ -25,6 +25,8 @@ DDS reading of a topic (its messages then come by direct call), and
 callables too. A topic a node has no port for raises :class:`UnknownPortError`.
 """
 
+from ..wire.topics import relative
+
 __all__ = ['InputPort', 'LocalSubscription', 'OutputPort', 'Ports', 'UnknownPortError']
 
 
@@ -174,6 +176,10 @@ class Ports:
     """
     The inputs and outputs of one node, keyed by topic name.
 
+    A port's key is the topic's name in the root namespace
+    (:mod:`dob_servo.wire.topics`); over DDS the node reads and writes it as
+    a relative name, so the node's namespace moves it.
+
     Parameters
     ----------
     node : rclpy.node.Node
@@ -199,7 +205,8 @@ class Ports:
         ``create_subscription``); `take` (default: `callback`) takes a message
         delivered in the process. Returns the :class:`InputPort`.
         """
-        subscription = self.node.create_subscription(msg_type, topic, callback, qos, **options)
+        subscription = self.node.create_subscription(msg_type, relative(topic), callback, qos,
+                                                     **options)
         return self.add_input(topic, take or callback, subscription, on_local)
 
     def add_input(self, topic, take, subscription=None, on_local=None):
@@ -210,7 +217,8 @@ class Ports:
 
     def publisher(self, msg_type, topic, qos, from_other_thread=False):
         """Create the DDS publisher of `topic` and return it as an output port."""
-        port = OutputPort(self.node.create_publisher(msg_type, topic, qos), from_other_thread)
+        port = OutputPort(self.node.create_publisher(msg_type, relative(topic), qos),
+                          from_other_thread)
         self.outputs[topic] = port
         return port
 

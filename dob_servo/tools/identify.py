@@ -61,7 +61,7 @@ def params_text(model: IdentifiedModel, source: str) -> str:
     return (f'# Pn(s) = {shape} identified by {PROG} from {source}\n'
             f'# (nrmse {model.nrmse:.3g}, {model.samples} samples, input band '
             f'{model.excited_band_hz[0]:.3g}-{model.excited_band_hz[1]:.3g} Hz)\n'
-            '/controller:\n'
+            '/**/controller:\n'
             '  ros__parameters:\n'
             f'    nominal.num: {json.dumps(model.num)}\n'
             f'    nominal.den: {json.dumps(model.den)}\n')

@@ -21,7 +21,8 @@ it. The contract is fixed in ``docs/DESIGN.md``.
 
 __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STATE_FIELDS',
            'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
-           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'RENAMED_FIELDS', 'SERVO_TOPICS']
+           'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'relative', 'RENAMED_FIELDS',
+           'SERVO_TOPICS', 'servo_namespace']
 
 #: Labels of the ``std_msgs/Float64MultiArray`` on ``/servo/controller_state``:
 #: ``p``, ``i``, ``d_term`` the PID terms (V), ``dob_enabled`` 1 when the DOB compensated
@@ -41,6 +42,10 @@ CONTROLLER_STATE_FIELDS = (
 PLANT_STATE_FIELDS = ('t', 'y_true', 'y_measured', 'velocity', 'u', 'disturbance',
                       'u_plus_d', 'command_t')
 
+#: The names below are those of a run in the root namespace, as its bag holds them. The
+#: nodes use them as relative names (:func:`relative`), so ``-r __ns:=/axis1`` moves
+#: every one of them to ``/axis1/...``; ``/clock`` stays absolute, as ROS's time source
+#: reads it (a namespaced lockstep run remaps it: ``-r /clock:=/axis1/clock``).
 JOINT_STATES = '/joint_states'
 COMMAND = '/servo/command'
 DISTURBANCE = '/servo/disturbance'
@@ -70,3 +75,32 @@ SERVO_TOPICS = {
     CONTROLLER_STATE: MULTI_ARRAY_TYPE,
     PLANT_STATE: MULTI_ARRAY_TYPE,
 }
+
+
+def relative(topic: str) -> str:
+    """
+    Return the name a node gives `topic`: relative, so that its namespace moves it.
+
+    ``'/servo/command'`` -> ``'servo/command'``; :data:`CLOCK` stays ``'/clock'``,
+    the name ROS's time source reads (a remap moves it).
+    """
+    return topic if topic == CLOCK else topic.lstrip('/')
+
+
+def servo_namespace(names) -> str:
+    """
+    Return the namespace of a run's topics among `names` (``''`` for the root).
+
+    The namespace is the prefix of the one ``.../servo/controller_state``,
+    ``.../servo/plant_state`` or ``.../joint_states`` found, e.g. ``'/axis1'``.
+    Raises ValueError when the names hold the topics of runs in several namespaces.
+    """
+    found = set()
+    for name in names:
+        for topic in (CONTROLLER_STATE, PLANT_STATE, JOINT_STATES):
+            if name.endswith(topic):
+                found.add(name[:-len(topic)])
+    if len(found) > 1:
+        raise ValueError('the topics of runs in several namespaces: '
+                         + ', '.join(sorted(ns or '/' for ns in found)))
+    return found.pop() if found else ''
