@@ -82,8 +82,8 @@ def test_two_namespaced_lockstep_axes_in_one_domain_each_equal_their_offline_run
         assert config.controller.dob_tau == TAUS[ns], \
             f'{ns}: the offline run has tau {config.controller.dob_tau}, not {TAUS[ns]}'
         sim = simulate(config, steps=STEPS)
-        assert run.controller['y'].size == STEPS, \
-            f'{ns}: {run.controller["y"].size} controller states, wanted {STEPS}'
+        states = run.controller['y'].size
+        assert states == STEPS, f'{ns}: {states} controller states, wanted {STEPS}'
         for name in COMPARED:
             np.testing.assert_allclose(
                 run.controller[name], getattr(sim, name), rtol=0, atol=TOL,

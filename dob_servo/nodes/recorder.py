@@ -383,8 +383,8 @@ class PlantStatsCapture:
 
     def __init__(self, node):
         self.stats = {}
-        self.subscription = node.create_subscription(String, relative(PLANT_STATS), self.on_message,
-                                                     PLANT_STATS_QOS)
+        self.subscription = node.create_subscription(
+            String, relative(PLANT_STATS), self.on_message, PLANT_STATS_QOS)
 
     def on_message(self, msg):
         """Keep a statistics message by its ``kind`` (one that is not a JSON object is ignored)."""
