@@ -71,9 +71,10 @@ def script_env(lock_dir, domain=None, record=True, steps=STEPS):
     return env
 
 
-def start_run(out, env, experiment='sine_disturbance', variant='pid'):
+def start_run(out, env, experiment='sine_disturbance', variant='pid', namespace=None):
     """Start scripts/run_experiment.sh (lockstep) in its own session; return the Popen."""
-    return subprocess.Popen(['bash', str(RUN_EXPERIMENT), experiment, variant, str(out)],
+    options = ['--namespace', namespace] if namespace else []
+    return subprocess.Popen(['bash', str(RUN_EXPERIMENT), *options, experiment, variant, str(out)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             stdin=subprocess.DEVNULL, text=True, start_new_session=True)
 
@@ -179,10 +180,11 @@ def test_explicit_domain_held_by_another_run_is_warned(tmp_path):
 # -- two runs at once over DDS ----------------------------------------------------------------
 @pytest.mark.ros
 @pytest.mark.slow
-def test_two_runs_on_one_explicit_domain_stop_naming_the_second_writer(tmp_path):
+@pytest.mark.parametrize('namespace', [None, 'axis1'], ids=['root', 'one namespace'])
+def test_two_runs_on_one_explicit_domain_stop_naming_the_second_writer(tmp_path, namespace):
     outs = [tmp_path / f'run{i}' for i in range(2)]
     env = script_env(tmp_path, domain=SHARED_DOMAIN, steps=2 * STEPS)
-    procs = [start_run(out, env) for out in outs]
+    procs = [start_run(out, env, namespace=namespace) for out in outs]
     results = [finish(proc) for proc in procs]
     report = '\n'.join(f'--- run{i}: code {code}\n{out}\n{err}\n{log_of(outs[i])}'
                        for i, (code, out, err) in enumerate(results))

@@ -65,8 +65,9 @@ def test_two_namespaced_lockstep_axes_in_one_domain_each_equal_their_offline_run
     for ns, (code, out, err) in results.items():
         bag = started[ns][1]
         assert code == 0, f'{ns} failed (code {code}):\n{out}\n{err}\n{log_of(bag)}'
-        assert 'second writer' not in log_of(bag) + err, \
-            f'{ns} named the other namespace as a second writer:\n{log_of(bag)}'
+        said = log_of(bag) + err
+        assert 'error: a second writer' not in said and 'another writer of' not in said, \
+            f'{ns} named the other namespace as a second writer:\n{said}'
     for ns, (_, bag, params) in started.items():
         with BagReader(str(bag)) as reader:
             names = set(reader.topics)
