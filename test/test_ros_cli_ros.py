@@ -23,6 +23,7 @@ real ``ros2 param set`` exits 0 even when a set is refused, so its output is rea
 import re
 import shutil
 import subprocess
+import time
 
 from dob_servo.core.config import paper_experiment
 from dob_servo.core.simulate import simulate
@@ -56,6 +57,21 @@ def test_ros2_run_finds_every_executable():
             f'ros2 run dob_servo {node} --help printed no parameter table:\n{out}'
 
 
+def started(node, timeout=60.0):
+    """Wait for the controller's start-up line, then for the CLI to see the node."""
+    end = time.monotonic() + timeout
+    while 'PID kp=' not in node.output():
+        assert node.poll() is None and time.monotonic() < end, \
+            f'the controller did not start in {timeout} s:\n{node.output()}'
+        time.sleep(0.1)
+    while True:  # ros2 --no-daemon discovers anew each call: on a loaded host it may miss
+        code, out, err = ros2('node', 'list', '--no-daemon', '--spin-time', '2')
+        if '/controller' in out.split():
+            return
+        assert time.monotonic() < end, \
+            f'ros2 node list never showed /controller in {timeout} s:\n{out}{err}'
+
+
 def get_kp():
     """Return ``ros2 param get /controller kp`` (discovery given 5 s on a loaded host)."""
     return ros2('param', 'get', '--no-daemon', '--spin-time', '5', '/controller', 'kp')
@@ -66,6 +82,7 @@ def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
     node = ros_helpers.NodeProcess('controller', ros_helpers.BIN / 'controller', [],
                                    tmp_path)
     try:
+        started(node)
         code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '12.5')
         assert 'Set parameter successful' in out, \
             f'ros2 param set kp 12.5: exit {code}\n{out}{err}\n{node.output()}'

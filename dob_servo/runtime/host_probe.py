@@ -147,7 +147,8 @@ class RoundTripMonitor:
         self.subscriptions = [
             node.create_subscription(
                 JointState, relative(JOINT_STATES), self.on_joint_state, qos, raw=True),
-            node.create_subscription(JointState, relative(COMMAND), self.on_command, qos, raw=True)]
+            node.create_subscription(
+                JointState, relative(COMMAND), self.on_command, qos, raw=True)]
         self.timer = node.create_timer(0.05, self.check, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
 

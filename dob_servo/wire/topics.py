@@ -19,6 +19,8 @@ This module imports no rclpy, so offline code (bag reading, report) can use
 it. The contract is fixed in ``docs/DESIGN.md``.
 """
 
+from collections.abc import Iterable
+
 __all__ = ['CLOCK', 'CLOCK_TYPE', 'COMMAND', 'CONTROLLER_STATE', 'CONTROLLER_STATE_FIELDS',
            'DISTURBANCE', 'JOINT_STATE_TYPE', 'JOINT_STATES', 'MULTI_ARRAY_TYPE', 'PLANT_STATE',
            'PLANT_STATE_FIELDS', 'PLANT_STATS', 'REFERENCE', 'relative', 'RENAMED_FIELDS',
@@ -87,7 +89,7 @@ def relative(topic: str) -> str:
     return topic if topic == CLOCK else topic.lstrip('/')
 
 
-def servo_namespace(names) -> str:
+def servo_namespace(names: Iterable[str]) -> str:
     """
     Return the namespace of a run's topics among `names` (``''`` for the root).
 
