@@ -28,13 +28,14 @@ import yaml
 
 from .errors import ConfigError
 from .paper import PAPER_CONTROLLERS, PAPER_EXPERIMENTS
-from .param_tables import (config_values, CONTROLLER_PARAMETERS, NODE_PARAMETERS,
-                           SOURCE_PARAMETERS, unknown_parameters)
+from .param_tables import (canonical_params, config_values, CONTROLLER_PARAMETERS,
+                           CONTROLLER_ALIASES, mirror_aliases, NODE_PARAMETERS, SOURCE_PARAMETERS,
+                           unknown_parameters)
 from .settings import ControllerConfig, ExperimentConfig, Params, PlantConfig
 
 # ExperimentConfig and PlantConfig live in the data-only settings module; named here too
 # because a run's settings are read from params files here.
-__all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
+__all__ = ['check_known_names', 'config_dir', 'controller_aliases', 'controller_config_from_params',
            'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
            'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'section_node',
@@ -244,8 +245,13 @@ def check_known_names(paths: Iterable[PathLike]) -> None:
 
 def controller_config_from_params(params: Params,
                                   base: Optional[ControllerConfig] = None) -> ControllerConfig:
-    """Return a validated ControllerConfig from controller node parameters."""
-    changes = config_values(CONTROLLER_PARAMETERS, params)
+    """
+    Return a validated ControllerConfig from controller node parameters.
+
+    control_toolbox names (``p``, ``i``, ...) set ours; a name and its alias of
+    different values are refused (ConfigError).
+    """
+    changes = config_values(CONTROLLER_PARAMETERS, mirror_aliases(params))
     return (base or ControllerConfig()).with_changes(**changes)
 
 
@@ -267,6 +273,7 @@ def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> Ex
     paths = list(paths)
     check_known_names(paths)
     params = merge_params_files(paths)
+    params['controller'].update(controller_aliases(paths))
     return ExperimentConfig(
         name=name,
         plant=PlantConfig.from_params(params['plant']),
@@ -275,6 +282,34 @@ def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> Ex
         disturbance=profile_spec(params['disturbance']),
         delay_steps=int(params['plant'].get('command_delay', 0)),
     )
+
+
+def controller_aliases(paths: Iterable[PathLike], extra: Optional[Params] = None) -> Params:
+    """
+    Return the controller's aliased parameters the params files set, both names alike.
+
+    Each file's ``/**`` and controller sections are one source, `extra` (the
+    ``-p`` rules) the last; a later source wins, a source that gives a name and
+    its control_toolbox alias different values is refused (ConfigError, naming
+    the file and both values).
+    """
+    sources = []
+    for path in paths:
+        source: Params = {}
+        for node, values in load_params_file(path).items():
+            if node in ('**', 'controller'):
+                source.update(values)
+        sources.append((str(path), source))
+    if extra:
+        sources.append(('-p', dict(extra)))
+    resolved: Params = {}
+    for where, source in sources:
+        try:
+            resolved = canonical_params([resolved, source])
+        except ConfigError as error:
+            raise ConfigError(f'{where}: {error}') from None
+    return {name: value for name, value in resolved.items()
+            if name in CONTROLLER_ALIASES or name in CONTROLLER_ALIASES.values()}
 
 
 def experiment_files(experiment: str, variant: str,

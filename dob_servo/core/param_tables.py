@@ -26,14 +26,18 @@ from dataclasses import dataclass
 import math
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
+from .diagnostics import HealthThresholds
+from .errors import ConfigError
 from .paper import (PAPER_DURATION, PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_DEN,
                     PAPER_NOMINAL_NUM, PAPER_ORDER, PAPER_PLANT_DEN, PAPER_PLANT_NUM,
                     PAPER_RELATIVE_DEGREE, PAPER_SAMPLE_TIME, PAPER_TAU,
                     SERVO_DERIVATIVE_FILTER_TIME)
 from .signals import PROFILE_KINDS
 
-__all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values',
-           'MAX_SOURCE_BURST_STEPS', 'NODE_PARAMETERS', 'Parameter', 'parameter_help',
+__all__ = ['BUILTIN_PARAMETERS', 'canonical_params', 'CONTROL_TOOLBOX_NAMES',
+           'CONTROLLER_ALIASES', 'CONTROLLER_PARAMETERS', 'config_values',
+           'DIAGNOSTICS_PARAMETERS', 'diagnostics_thresholds', 'MAX_SOURCE_BURST_STEPS',
+           'mirror_aliases', 'NODE_PARAMETERS', 'Parameter', 'parameter_help',
            'parameters_markdown', 'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS',
            'RUN_MODES', 'SOURCE_PARAMETERS', 'table_names', 'type_words', 'unknown_parameters',
            'value_type_name', 'wrong_types']
@@ -70,6 +74,9 @@ class Parameter:
         Settable at start-up only.
     field : str
         Field of the core config this parameter sets ('' for none).
+    alias_of : str
+        The parameter this one is another name of ('' for none): setting either sets
+        both (:data:`CONTROL_TOOLBOX_NAMES`).
 
     """
 
@@ -82,6 +89,7 @@ class Parameter:
     choices: Tuple[str, ...] = ()
     read_only: bool = False
     field: str = ''
+    alias_of: str = ''
 
     @property
     def type_name(self) -> str:
@@ -170,6 +178,37 @@ def _p(name: str, default: Any, description: str, unit: str = '', minimum: Any =
                      read_only, field)
 
 
+_THRESHOLDS = HealthThresholds()
+
+
+def _threshold(quantity: str, what: str, unit: str, maximum: Optional[float]) -> Tuple[
+        Parameter, Parameter]:
+    return tuple(  # type: ignore[return-value]
+        _p(f'diagnostics.{quantity}.{level}', getattr(_THRESHOLDS, f'{quantity}_{level}'),
+           f'/diagnostics: {level.upper()} when {what} exceeds this (warn < error)', unit, 0.0,
+           maximum)
+        for level in ('warn', 'error'))
+
+
+#: The /diagnostics settings of the plant and of the controller (``core.diagnostics``).
+DIAGNOSTICS_PARAMETERS = (
+    _p('diagnostics.period', 1.0, 'publish the loop health on /diagnostics every this long '
+       '(diagnostic_updater: 1 s)', 's', 0.1, 60.0, read_only=True),
+    *_threshold('period_error', 'realtime, |measured period - target| / target', '%', None),
+    *_threshold('missed_periods', 'realtime, the missed periods (the plant: missed deadlines; '
+                'the controller: skipped joint states), share of the run', '%', 100.0),
+    *_threshold('command_age', "realtime, the plant's command age p99 (the commanded DOB "
+                'tolerates 1, the other designs 3)', 'periods', None),
+    *_threshold('watchdog', "the plant's watchdog zeroings, share of the steps (a run fault "
+                'above 1 %)', '%', 100.0),
+)
+
+
+def diagnostics_thresholds(params: Mapping[str, Any]) -> HealthThresholds:
+    """Return the thresholds of ``diagnostics.*`` parameters (ConfigError: warn >= error)."""
+    return HealthThresholds.from_params(params)
+
+
 _RO = True
 #: The run modes of the plant, and of the controller that follows it.
 RUN_MODES = ('lockstep', 'realtime')
@@ -239,7 +278,7 @@ PLANT_PARAMETERS = (
     _p('command_delay', 0, 'lockstep: apply each command this many steps late (as '
        '`dob-servo simulate --delay`; the same core CommandDelay)', 'steps', 0, 1000,
        read_only=_RO),
-)
+) + DIAGNOSTICS_PARAMETERS
 
 #: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).
 CONTROLLER_PARAMETERS = (
@@ -321,6 +360,113 @@ CONTROLLER_PARAMETERS = (
     _p('sample_time', PAPER_SAMPLE_TIME, 'control step', 's', 1e-6, 1.0, read_only=_RO,
        field='sample_time'),
 )
+
+#: control_toolbox's PID parameters (``pid_ros.cpp``) and ours: (its name, ours or '',
+#: same meaning, note). Those of the same meaning are aliases on the controller.
+CONTROL_TOOLBOX_NAMES = (
+    ('p', 'kp', True, 'proportional gain: p e'),
+    ('i', 'ki', True, 'integral gain of the same parallel form: i_term += i e dt, added to the '
+     'command as it stands (forward Euler; the term is stored, so a change of i does not move '
+     'the command)'),
+    ('d', 'kd', True, 'derivative gain; control_toolbox differentiates the error unfiltered, '
+     '(e_k - e_k-1) / dt: ours with derivative_filter_time 0 and derivative_on error'),
+    ('u_clamp_max', 'u_max', True, 'upper command limit (inf: none); ours limits the PID '
+     'command plus the DOB compensation'),
+    ('u_clamp_min', 'u_min', True, 'lower command limit (-inf: none); as u_clamp_max'),
+    ('antiwindup_strategy', 'anti_windup', True, 'none, back_calculation or '
+     'conditional_integration; conditional integration holds the integral while saturated '
+     'and e u_unsat > 0, ours while e drives u further into the limit it is past: the same '
+     'for limits either side of 0 V'),
+    ('tracking_time_constant', 'tracking_time', True, 'back-calculation Tt; 0 = sqrt(d / i), '
+     'or p / i when d = 0, in both (with i = 0 control_toolbox leaves the integral alone, ours '
+     'still tracks, with Tt = dt)'),
+    ('i_clamp_max', '', False, 'a clamp of the integral term: no counterpart (anti_windup '
+     'bounds the integral through u_max / u_min); not accepted'),
+    ('i_clamp_min', '', False, 'as i_clamp_max; not accepted'),
+    ('saturation', '', False, 'false drops the u_clamp limits: here u_min -inf, u_max inf; '
+     'not accepted'),
+    ('error_deadband', '', False, 'no integration while |e| is below it: no counterpart; not '
+     'accepted'),
+)
+
+#: Alias -> our parameter: the control_toolbox names of the same meaning.
+CONTROLLER_ALIASES: Dict[str, str] = {theirs: ours for theirs, ours, same, _ in
+                                      CONTROL_TOOLBOX_NAMES if same}
+
+
+def _alias(name: str, of: Parameter) -> Parameter:
+    return Parameter(name, of.default, f'control_toolbox name of {of.name}: setting either '
+                     f'sets both ({of.description})', of.unit, of.minimum, of.maximum, of.choices,
+                     of.read_only, '', of.name)
+
+
+_BY_NAME = {p.name: p for p in CONTROLLER_PARAMETERS}
+CONTROLLER_PARAMETERS = CONTROLLER_PARAMETERS + DIAGNOSTICS_PARAMETERS + tuple(
+    _alias(alias, _BY_NAME[ours]) for alias, ours in CONTROLLER_ALIASES.items())
+
+
+def _partner(name: str) -> Optional[str]:
+    if name in CONTROLLER_ALIASES:
+        return CONTROLLER_ALIASES[name]
+    for alias, ours in CONTROLLER_ALIASES.items():
+        if ours == name:
+            return alias
+    return None
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return bool(a == b)
+
+
+def mirror_aliases(changes: Mapping[str, Any]) -> Dict[str, Any]:
+    """
+    Return `changes` with each aliased name's partner set alike (``p`` -> ``kp`` and back).
+
+    Raises
+    ------
+    ConfigError
+        `changes` sets a name and its alias to different values (naming both).
+
+    """
+    result = dict(changes)
+    for name, value in changes.items():
+        partner = _partner(name)
+        if partner is None:
+            continue
+        if partner in changes and not _same(changes[partner], value):
+            alias, ours = (name, partner) if name in CONTROLLER_ALIASES else (partner, name)
+            raise ConfigError(
+                f"{alias}={changes[alias]!r} and {ours}={changes[ours]!r} conflict: "
+                f"control_toolbox's {alias} is {ours}; set one of them, or both alike")
+        result[partner] = value
+    return result
+
+
+def canonical_params(sources: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
+    """
+    Merge controller parameter sources in order, aliases resolved to our names.
+
+    Each source is one params file's settings for the node (or the ``-p`` rules);
+    a later source wins, as in ROS. A source that sets a name and its alias to
+    different values is refused.
+
+    Returns
+    -------
+    dict
+        The merged parameters; every alias set is also set under our name, alike.
+
+    Raises
+    ------
+    ConfigError
+        A conflicting pair in one source, naming both values.
+
+    """
+    merged: Dict[str, Any] = {}
+    for source in sources:
+        merged.update(mirror_aliases(source))
+    return merged
 
 #: Parameters of the reference and disturbance nodes (profile settings where ``field`` is set).
 SOURCE_PARAMETERS = (
@@ -507,4 +653,18 @@ def parameters_markdown() -> str:
             cells = [f'`{row[0]}`'] + [cell.replace('|', '\\|') for cell in row[1:]]
             lines.append('| ' + ' | '.join(cells) + ' |')
         lines.append('')
-    return '\n'.join(lines)
+    return '\n'.join(lines + _control_toolbox_markdown())
+
+
+def _control_toolbox_markdown() -> List[str]:
+    lines = ['## control_toolbox names', '',
+             "control_toolbox's PID (`pid_ros.cpp`) names and the controller's. Where the "
+             'meaning is the same, the controller accepts its name too: setting either sets '
+             'both (at start-up and with `ros2 param set`, bumplessly); one params file or '
+             'one set giving both different values is refused, naming both.', '',
+             '| control_toolbox | ours | alias | meaning |', '| --- | --- | --- | --- |']
+    for theirs, ours, same, note in CONTROL_TOOLBOX_NAMES:
+        lines.append(f"| `{theirs}` | {f'`{ours}`' if ours else '(none)'} | "
+                     f"{'yes' if same else 'no'} | {note.replace('|', chr(92) + '|')} |")
+    lines.append('')
+    return lines

@@ -69,6 +69,7 @@ node restarted after a SIGKILL can be left so by Fast DDS's shared memory).
 from array import array
 import gc
 import math
+import sys
 import time
 
 from rcl_interfaces.msg import SetParametersResult
@@ -80,12 +81,15 @@ from std_srvs.srv import Trigger
 from ..core.config import controller_config_from_params
 from ..core.controller import ServoController
 from ..core.errors import ConfigError, DobServoError
-from ..core.param_tables import CONTROLLER_PARAMETERS
+from ..core.diagnostics import HealthSample
+from ..core.param_tables import CONTROLLER_ALIASES, CONTROLLER_PARAMETERS, mirror_aliases
 from ..core.sample_alignment import SampleAlignment
 from ..core.stability import check_design_stability
-from ..core.supervisor import HOLD, SAFE_COMMAND
+from ..core.supervisor import FAULT_NAMES, HOLD, SAFE_COMMAND
 from ..core.timebase import dt_to_ns, LockstepCheck, REALTIME_CHECK_INTERVALS, SampleTimeCheck
-from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
+from ..runtime.declare_params import alias_parameter_sets, check_parameters, declare_parameters
+from ..runtime.declare_params import parameter_value, start_up_aliases
+from ..runtime.diagnostics import NodeDiagnostics
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
@@ -97,7 +101,10 @@ from ..runtime.realtime import middleware_scheduling, realtime_scheduling
 from ..wire.topics import CLOCK, COMMAND, CONTROLLER_STATE, CONTROLLER_STATE_FIELDS
 from ..wire.topics import JOINT_STATES, REFERENCE
 
-__all__ = ['ControllerNode', 'main']
+__all__ = ['ControllerNode', 'main', 'WATCHED_FAULTS']
+
+#: Fault counts whose growth is a WARN on /diagnostics (the rest have their own rule).
+WATCHED_FAULTS = ('bad_joint_state', 'bad_reference', 'non_finite', 'no_applied_input')
 
 
 class ControllerNode(Node):
@@ -108,7 +115,9 @@ class ControllerNode(Node):
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
-        values = declare_parameters(self, CONTROLLER_PARAMETERS)
+        # control_toolbox's names (p, i, d, ...) set ours alike, at start-up and later.
+        values = start_up_aliases(self, sys.argv, declare_parameters(self, CONTROLLER_PARAMETERS))
+        self.add_pre_set_parameters_callback(alias_parameter_sets)
         self.joint = self.get_parameter('joint_name').value
         mode = self.get_parameter('mode').value
         self.realtime = mode == 'realtime'
@@ -179,6 +188,9 @@ class ControllerNode(Node):
             self.on_joint_state if self.realtime else self.on_lockstep_joint_state,
             control_path_qos(mode), take=self.on_joint_state)
         self.silent_writer = SilentWriterCheck(self, JOINT_STATES)
+        self.last_fault = ''
+        self.diagnostics = NodeDiagnostics(self, self.health, lambda: {
+            name: self.faults[name] for name in WATCHED_FAULTS})
         self.label = ','.join(CONTROLLER_STATE_FIELDS)
         # One layout for every controller state message (built once, not per step).
         size = len(CONTROLLER_STATE_FIELDS)
@@ -213,7 +225,11 @@ class ControllerNode(Node):
         checking again.
         """
         self.candidate_config = None
-        overrides = self.config_overrides(parameters)
+        try:
+            overrides = self.config_overrides(parameters)
+        except ConfigError as error:
+            self.faults['rejected_parameters'] += 1
+            return SetParametersResult(successful=False, reason=str(error))
         for name, value in overrides.items():
             if isinstance(value, float) and math.isnan(value):
                 self.faults['rejected_parameters'] += 1
@@ -237,9 +253,15 @@ class ControllerNode(Node):
 
     @staticmethod
     def config_overrides(parameters):
-        """Return ``{name: value}`` of the parameters that are controller settings."""
+        """
+        Return ``{name: value}`` of the parameters that are controller settings, by our names.
+
+        A control_toolbox alias sets its parameter; ConfigError if both differ.
+        """
         fields = {p.name for p in CONTROLLER_PARAMETERS if p.field}
-        return {p.name: parameter_value(p) for p in parameters if p.name in fields}
+        changes = mirror_aliases({p.name: parameter_value(p) for p in parameters
+                                  if p.name in fields or p.name in CONTROLLER_ALIASES})
+        return {name: value for name, value in changes.items() if name in fields}
 
     def candidate_inputs(self, overrides):
         """Return what the candidate config of `overrides` is built from: (params, base)."""
@@ -266,7 +288,10 @@ class ControllerNode(Node):
         verdict in :attr:`stability_verdict`, where :meth:`validate_parameters`
         takes both when its inputs are the same (Q(s) is built once per set).
         """
-        overrides = self.config_overrides(parameters)
+        try:
+            overrides = self.config_overrides(parameters)
+        except ConfigError:
+            return None
         if not overrides or any(isinstance(v, float) and math.isnan(v)
                                 for v in overrides.values()):
             return None
@@ -493,9 +518,24 @@ class ControllerNode(Node):
         self.get_logger().error(f'{trip}; set dob.enabled to re-arm')
 
     def note_fault(self, ns, what):
-        """Keep `what`, at the stamp `ns`, as the run's fault if it is the first."""
+        """Keep `what`, at the stamp `ns`, as the last fault, and as the run's if the first."""
+        self.last_fault = f'{what} at t={(ns or 0) / 1e9:.3f} s'
         if self.first_fault is None:
             self.first_fault = ((ns or 0) / 1e9, what)
+
+    def health(self):
+        """Return the loop health for /diagnostics (``core.diagnostics``; the status timer)."""
+        c = self.controller
+        fault = c.supervisor.fault
+        steps = c.steps
+        skipped = self.faults['skipped_joint_states']
+        return HealthSample(
+            mode='realtime' if self.realtime else 'lockstep',
+            period_target=self.controller_config.sample_time,
+            missed_percent=100.0 * skipped / max(steps, 1) if self.realtime else 0.0,
+            skipped=skipped, steps=steps, dob_enabled=bool(c.config.dob_enabled),
+            supervisor=FAULT_NAMES[fault] if fault else 'armed',
+            last_fault=self.last_fault, started=steps > 0)
 
     def run_fault(self):
         """Return the run's first fault, (t in s, what), or None (``runtime.node``)."""

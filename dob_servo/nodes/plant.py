@@ -53,6 +53,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 
 from .plant_realtime import RealtimeStepper
 from ..core.config import PlantConfig
+from ..core.diagnostics import HealthSample, missed_periods, percentiles
 from ..core.errors import ConfigError
 from ..core.param_tables import PLANT_PARAMETERS, RUN_MODES
 from ..core.plant_side import PlantSide
@@ -60,6 +61,7 @@ from ..core.plausibility import joint_entry
 from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.declare_params import declare_parameters
+from ..runtime.diagnostics import NodeDiagnostics
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.host_probe import HostSelfCheck, PLANT_STATS_QOS
 from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
@@ -78,7 +80,10 @@ EXIT_ACK_TIMEOUT = 5.0
 #: steps is reported as a fault (the axis stood at 0 V for 1 % of the experiment).
 WATCHDOG_FAULT_FRACTION = 0.01
 
-__all__ = ['EXIT_ACK_TIMEOUT', 'main', 'PlantNode', 'WATCHDOG_FAULT_FRACTION']
+__all__ = ['EXIT_ACK_TIMEOUT', 'main', 'PlantNode', 'WATCHDOG_FAULT_FRACTION', 'WATCHED_FAULTS']
+
+#: Fault counts whose growth is a WARN on /diagnostics (the watchdog has its thresholds).
+WATCHED_FAULTS = ('bad_command', 'bad_disturbance')
 
 
 class PlantNode(Node):
@@ -165,6 +170,11 @@ class PlantNode(Node):
         self.steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
         self.wait_timer = self.create_timer(0.01, self.check_start, clock=self.steady)
         self.watchdog = None  # lockstep: the peers' watchdog timer, from the start
+        self.command_delay = command_delay
+        # /diagnostics: the realtime timing read so far (stepping statistics, missed periods).
+        self.health_read = {'periods': 0, 'ages': 0, 'missed': 0}
+        self.diagnostics = NodeDiagnostics(self, self.health, lambda: {
+            name: self.faults[name] for name in WATCHED_FAULTS})
         self.get_logger().info(
             f'{self.mode} plant, dt={self.config.sample_time} s, '
             f'{self.config.duration} s run, command delay {command_delay} step(s); '
@@ -484,6 +494,36 @@ class PlantNode(Node):
                 f'exiting with samples of {waiting} not acknowledged after '
                 f'{EXIT_ACK_TIMEOUT:g} s: a reader that lags may miss the last ones')
         raise NodeExit(EXIT_OK, self.summary)
+
+    def health(self):
+        """
+        Return the loop health for /diagnostics (``core.diagnostics``; the status timer).
+
+        Realtime: the step intervals and command ages the stepping thread added
+        since the last status (copied by slicing, under the GIL; the arrays keep
+        growing there).
+        """
+        k = self.k
+        realtime = self.mode == 'realtime'
+        measured, age, missed = None, None, 0.0
+        stepper = self.stepper
+        if realtime and getattr(stepper, 'periods', None) is not None:
+            read = self.health_read
+            periods = stepper.periods[read['periods']:]
+            ages = stepper.ages[read['ages']:]
+            read['periods'] += len(periods)
+            read['ages'] += len(ages)
+            read['missed'] += missed_periods(periods, self.dt_ns)
+            missed = 100.0 * read['missed'] / max(k + read['missed'], 1)
+            if len(periods):
+                measured = sum(periods) / len(periods) / 1e9
+            age = percentiles(ages)
+        elif not realtime and k > 0:
+            age = (float(self.command_delay), float(self.command_delay))
+        return HealthSample(mode=self.mode, period_target=self.config.sample_time,
+                            measured_period=measured, missed_percent=missed, command_age=age,
+                            skipped=self.faults['stale'], watchdog=self.side.watchdog_steps,
+                            steps=k, started=self.started or k > 0)
 
     def run_fault(self):
         """

@@ -32,10 +32,16 @@ type), so ``runtime.node`` checks the files before ``rclpy.init``.
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 
-from ..core.errors import ConfigError, DobServoError
+from rclpy.parameter import Parameter as RclpyParameter
+import yaml
 
-__all__ = ['check_parameters', 'declare_parameters', 'descriptor', 'parameter_descriptor',
-           'parameter_value', 'reject_wrong_types']
+from ..core.config import controller_aliases
+from ..core.errors import ConfigError, DobServoError
+from ..core.param_tables import CONTROLLER_ALIASES, mirror_aliases
+
+__all__ = ['alias_parameter_sets', 'check_parameters', 'command_line_rules', 'declare_parameters',
+           'descriptor', 'parameter_descriptor', 'parameter_value', 'reject_wrong_types',
+           'start_up_aliases']
 
 
 def descriptor(description, units=None, minimum=None, maximum=None, read_only=False,
@@ -144,3 +150,78 @@ def parameter_value(parameter):
                            ParameterType.PARAMETER_STRING_ARRAY):
         return list(value)
     return value
+
+
+def command_line_rules(argv, node_name):
+    """
+    Return the params files and the ``-p`` rules of `argv` that apply to `node_name`.
+
+    Returns
+    -------
+    files : list of str
+        The ``--params-file`` paths, in order.
+    rules : dict
+        ``{name: value}`` of ``-p NAME:=VALUE`` (and ``-p NODE:NAME:=VALUE`` for this
+        node), the values read as YAML, as rcl does.
+
+    """
+    files, rules = [], {}
+    for flag, arg in zip(argv, argv[1:]):
+        if flag == '--params-file':
+            files.append(arg)
+        elif flag in ('-p', '--param') and ':=' in arg:
+            name, _, text = arg.partition(':=')
+            node, _, name = name.rpartition(':')
+            if node and node.strip('/').rsplit('/', 1)[-1] != node_name:
+                continue
+            try:
+                rules[name] = yaml.safe_load(text)
+            except yaml.YAMLError:
+                rules[name] = text
+    return files, rules
+
+
+def start_up_aliases(node, argv, values):
+    """
+    Set each aliased parameter and its partner alike from the start-up arguments.
+
+    `values` (``{name: value}`` after the declaration) is updated and returned.
+    The later source (params file, then ``-p``) wins; one that sets a name and
+    its alias to different values raises ConfigError naming both.
+    """
+    files, rules = command_line_rules(list(argv), node.get_name())
+    wanted = controller_aliases(files, rules)
+    changes = {name: value for name, value in wanted.items()
+               if name in values and values[name] != value}
+    if changes:
+        node.set_parameters([RclpyParameter(name, value=value)
+                             for name, value in changes.items()])
+        values.update(changes)
+    return values
+
+
+def alias_parameter_sets(parameters):
+    """
+    Pre-set callback: add each aliased parameter's partner, alike, to a set.
+
+    A set giving both names different values is left as it is, for the on-set
+    callback to refuse with both values.
+    """
+    given = {p.name: p for p in parameters}
+    try:
+        mirrored = mirror_aliases({name: parameter_value(p) for name, p in given.items()})
+    except ConfigError:
+        return list(parameters)
+    extra = [RclpyParameter(name, given[partner].type_, given[partner].value)
+             for name, partner in _partners(given, mirrored)]
+    return list(parameters) + extra
+
+
+def _partners(given, mirrored):
+    """Yield (name added, the given name it mirrors) of `mirrored`."""
+    for name in mirrored:
+        if name in given:
+            continue
+        partner = CONTROLLER_ALIASES.get(name) or next(
+            alias for alias, ours in CONTROLLER_ALIASES.items() if ours == name)
+        yield name, partner
