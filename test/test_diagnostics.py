@@ -14,7 +14,7 @@
 
 """The loop-health grading of /diagnostics (``core.diagnostics``), with numbers."""
 
-from dob_servo.core.diagnostics import (ERROR, HealthSample, health_status, HealthThresholds,
+from dob_servo.core.diagnostics import (ERROR, health_status, HealthSample, HealthThresholds,
                                         missed_periods, new_faults, OK, percentiles,
                                         STATUS_KEYS, WARN)
 from dob_servo.core.errors import ConfigError
@@ -28,8 +28,9 @@ DEFAULTS = HealthThresholds()
 
 def realtime(**changes):
     """Return a healthy realtime sample at 1 kHz with `changes`."""
-    values = dict(mode='realtime', period_target=DT, measured_period=DT, missed_percent=0.0,
-                  command_age=(0.0, 1.0), skipped=0, watchdog=0, steps=8000)
+    values = {'mode': 'realtime', 'period_target': DT, 'measured_period': DT,
+              'missed_percent': 0.0, 'command_age': (0.0, 1.0), 'skipped': 0, 'watchdog': 0,
+              'steps': 8000}
     values.update(changes)
     return HealthSample(**values)
 

@@ -28,14 +28,15 @@ import yaml
 
 from .errors import ConfigError
 from .paper import PAPER_CONTROLLERS, PAPER_EXPERIMENTS
-from .param_tables import (canonical_params, config_values, CONTROLLER_PARAMETERS,
-                           CONTROLLER_ALIASES, mirror_aliases, NODE_PARAMETERS, SOURCE_PARAMETERS,
-                           unknown_parameters)
+from .param_tables import (canonical_params, config_values, CONTROLLER_ALIASES,
+                           CONTROLLER_PARAMETERS, mirror_aliases, NODE_PARAMETERS,
+                           SOURCE_PARAMETERS, unknown_parameters)
 from .settings import ControllerConfig, ExperimentConfig, Params, PlantConfig
 
 # ExperimentConfig and PlantConfig live in the data-only settings module; named here too
 # because a run's settings are read from params files here.
-__all__ = ['check_known_names', 'config_dir', 'controller_aliases', 'controller_config_from_params',
+__all__ = ['check_known_names', 'config_dir', 'controller_aliases',
+           'controller_config_from_params',
            'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
            'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'section_node',

@@ -24,7 +24,7 @@ Rules (a value *exceeding* its threshold raises the level, as controller_manager
 ``diagnostics.threshold.*`` do):
 
 - realtime only (lockstep runs off the wall clock by design): the period error
-  \\|measured - target\\| / target (%), the missed periods (% of the periods of
+  |measured - target| / target (%), the missed periods (% of the periods of
   the run: the plant's missed deadlines, the controller's skipped joint
   states), the command age p99 (periods, the plant's);
 - both modes: the watchdog's zeroings (% of the steps);
@@ -65,7 +65,7 @@ class HealthThresholds:
     Attributes
     ----------
     period_error_warn, period_error_error : float
-        Realtime: \\|measured period - target\\| / target (%).
+        Realtime: |measured period - target| / target (%).
     missed_periods_warn, missed_periods_error : float
         Realtime: missed periods, share of the run's periods (%).
     command_age_warn, command_age_error : float

@@ -281,7 +281,7 @@ PLANT_PARAMETERS = (
 ) + DIAGNOSTICS_PARAMETERS
 
 #: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).
-CONTROLLER_PARAMETERS = (
+CONTROLLER_PARAMETERS: Tuple[Parameter, ...] = (
     _p('joint_name', 'servo', 'joint name', read_only=_RO),
     _p('mode', 'lockstep', "the plant's run mode: lockstep answers every joint state in order; "
        'realtime answers the newest one (those it could not answer in time are skipped and '
@@ -467,6 +467,7 @@ def canonical_params(sources: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
     for source in sources:
         merged.update(mirror_aliases(source))
     return merged
+
 
 #: Parameters of the reference and disturbance nodes (profile settings where ``field`` is set).
 SOURCE_PARAMETERS = (

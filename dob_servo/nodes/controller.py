@@ -80,8 +80,8 @@ from std_srvs.srv import Trigger
 
 from ..core.config import controller_config_from_params
 from ..core.controller import ServoController
-from ..core.errors import ConfigError, DobServoError
 from ..core.diagnostics import HealthSample
+from ..core.errors import ConfigError, DobServoError
 from ..core.param_tables import CONTROLLER_ALIASES, CONTROLLER_PARAMETERS, mirror_aliases
 from ..core.sample_alignment import SampleAlignment
 from ..core.stability import check_design_stability
