@@ -80,9 +80,11 @@ def start_loop(probe, tmp_path, variant, controller_args=()):
                             overrides={'plant': {'duration': 0.0}},
                             extra_args={'controller': list(controller_args)})
     loop.start()
-    # Two statuses of each: the second one measured over a whole period of stepping.
-    probe.wait_for(lambda: all(reader.count(n) >= 2 for n in NODES), ros_helpers.PATIENCE,
-                   'two /diagnostics statuses of /plant and /controller', loop.nodes.values())
+    # A status of each measured over a whole status period of stepping.
+    probe.wait_for(lambda: all(reader.count(n) and values_of(reader.last(n))[
+        'measured period (s)'] != 'n/a' for n in NODES), ros_helpers.PATIENCE,
+        'a /diagnostics status of /plant and of /controller with a measured period',
+        loop.nodes.values())
     return loop, reader
 
 

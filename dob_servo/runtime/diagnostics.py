@@ -56,7 +56,7 @@ class NodeDiagnostics:
     sample : callable
         Returns the node's ``core.diagnostics.HealthSample`` (executor thread);
         a ``measured_period`` of None is measured here, as the wall time per
-        step since the last status.
+        step since the last status (from the second status with steps on).
     faults : callable, optional
         Returns ``{name: count}`` of the faults whose growth since the last
         status raises a WARN and becomes the last fault.
@@ -110,7 +110,9 @@ class NodeDiagnostics:
         """Return this node's DiagnosticStatus now (and move the measuring window on)."""
         sample = self.sample()
         now = time.monotonic_ns()
-        if sample.measured_period is None and sample.steps > self.last_steps:
+        # A whole status period of stepping only: not the one in which the first step came.
+        if sample.measured_period is None and self.last_steps > 0 and \
+                sample.steps > self.last_steps:
             sample = dataclasses.replace(
                 sample, measured_period=(now - self.last_ns) / 1e9 / (sample.steps
                                                                       - self.last_steps))
