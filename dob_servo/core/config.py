@@ -128,8 +128,10 @@ def merge_params_files(paths: Iterable[PathLike]) -> Dict[str, Params]:
 
     As rcl does: a later value of a section replaces the earlier one in place, and
     the sections apply in the order they first appear, so a '/**' section that
-    comes after a node's own section overrides it.
+    comes after a node's own section overrides it. The controller's aliased names
+    are resolved by :func:`controller_aliases` (ConfigError on a conflicting pair).
     """
+    paths = list(paths)
     merged: Dict[str, Params] = {}
     for path in paths:
         for node, params in load_params_file(path).items():
@@ -138,6 +140,8 @@ def merge_params_files(paths: Iterable[PathLike]) -> Dict[str, Params]:
     for node, params in merged.items():
         for target in NODE_NAMES if node == '**' else (node,) if node in result else ():
             result[target].update(params)
+    # A control_toolbox name and ours set alike, by the file that set either last.
+    result['controller'].update(controller_aliases(paths))
     return result
 
 
@@ -274,7 +278,6 @@ def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> Ex
     paths = list(paths)
     check_known_names(paths)
     params = merge_params_files(paths)
-    params['controller'].update(controller_aliases(paths))
     return ExperimentConfig(
         name=name,
         plant=PlantConfig.from_params(params['plant']),
