@@ -19,8 +19,9 @@ A lockstep loop runs without end (so both nodes report meanwhile); the probe
 reads ``/diagnostics`` as rqt_robot_monitor would (default QoS) and checks each
 node's status: its full name, the joint as hardware id, level OK, every key,
 plausible values. The controller is started with ``-p p:=12.0``
-(control_toolbox's name of kp). The real ``ros2 topic echo --once
-/diagnostics`` shows both statuses where the CLI is installed.
+(control_toolbox's name of kp); ``i`` set at runtime sets ki, bumplessly. The
+real ``ros2 topic echo --once /diagnostics`` shows both statuses where the
+CLI is installed.
 """
 
 import shutil
@@ -28,6 +29,7 @@ import subprocess
 import threading
 
 from dob_servo.core.diagnostics import STATUS_KEYS
+import numpy as np
 import pytest
 
 import ros_helpers
@@ -114,12 +116,17 @@ def check_status(status, name, dob_enabled):
         assert values['watchdog zeroings'] == 'n/a', values
 
 
-def echo_once(name):
-    """Return the real ``ros2 topic echo --once /diagnostics`` of `name`'s status (or skip)."""
+def ros2_or_skip():
+    """Return the real ros2 CLI, or skip the test."""
     exe = shutil.which('ros2')
     if exe is None:
         pytest.skip('the real ros2 CLI is not installed (scripts/test.sh installs it from '
                     '../shared/tools/ros-clients where that exists)')
+    return exe
+
+
+def echo_once(exe, name):
+    """Return the real ``ros2 topic echo --once /diagnostics`` of `name`'s status."""
     proc = subprocess.run(
         # The type given: no discovery race for it (the daemon-less CLI looks briefly).
         [exe, 'topic', 'echo', '--once', '--no-daemon', '/diagnostics',
@@ -149,11 +156,40 @@ def test_diagnostics_of_pid_dob_and_control_toolbox_names(probe, tmp_path):
         result = probe.set_parameters({'diagnostics.watchdog.warn': 2.0}, node='plant')[0]
         assert not result.successful and 'diagnostics.watchdog.warn (2)' in result.reason \
             and 'diagnostics.watchdog.error (1)' in result.reason, result.reason
-        for name in NODES:
-            out = echo_once(name)
-            assert f"name: {name}" in out and 'hardware_id: servo' in out and \
-                'key: DOB enabled' in out and 'key: watchdog zeroings' in out, out
+        # The change applied bumplessly: the I term (stored in volts) moved by at most
+        # ki |e| dt per step, the larger ki of the two, across the set too.
+        before = probe.count()
+        probe.wait_for(lambda: probe.count() > before + 500, ros_helpers.PATIENCE,
+                       '500 controller states after the set', loop.nodes.values())
+        check_integral_steps(probe.states(), ki=40.0)
         assert all(node.poll() is None for node in loop.nodes.values()), loop.logs()
+    finally:
+        loop.stop()
+        loop.close()
+        reader.close()
+
+
+def check_integral_steps(states, ki, dt=1e-3):
+    """Check |I_k+1 - I_k| <= ki |e_k| dt on every pair of consecutive steps."""
+    t, i, e = (states[:, ros_helpers.FIELD[k]] for k in ('t', 'i', 'error'))
+    consecutive = np.isclose(np.diff(t), dt, rtol=0, atol=1e-9)
+    assert consecutive.sum() > 1000, f'only {consecutive.sum()} consecutive steps'
+    step = np.abs(np.diff(i))[consecutive]
+    bound = ki * np.abs(e[:-1])[consecutive] * dt * (1 + 1e-9) + 1e-12
+    worst = int(np.argmax(step - bound))
+    assert np.all(step <= bound), \
+        f'the I term jumped by {step[worst]:.3g} V at a step allowing {bound[worst]:.3g} V'
+
+
+def test_ros2_topic_echo_shows_both_statuses(probe, tmp_path):
+    exe = ros2_or_skip()
+    loop, reader = start_loop(probe, tmp_path, 'pid_dob')
+    try:
+        for name in NODES:
+            out = echo_once(exe, name)
+            assert f'name: {name}' in out and 'hardware_id: servo' in out and \
+                'key: DOB enabled' in out and 'key: watchdog zeroings' in out and \
+                'message: OK' in out, out
     finally:
         loop.stop()
         loop.close()
