@@ -79,9 +79,8 @@ def time_phases(paper_dir, out):
     claims.evaluate(report)
     phases['compute_s'] = time.perf_counter() - start
     start = time.perf_counter()
-    report['_models'] = models
     os.makedirs(out, exist_ok=True)
-    cli.write_figures(runs, report, Path(out))
+    cli.write_figures(runs, report, Path(out), models)
     phases['figures_s'] = time.perf_counter() - start
     messages = sum(sum(r.topics.values()) for r in runs)
     return {k: round(v, 3) for k, v in phases.items()}, messages

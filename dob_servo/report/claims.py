@@ -277,8 +277,9 @@ def stability_claims(report):
         measured_text += ' (left out, their supervisor tripped: ' + ', '.join(left_out) + ')'
     stable = {
         'id': 'closed-loop-stable', 'experiment': 'robust stability', 'figure': 'eq. (1)',
-        'claim': 'the PID + DOB loop is stable although eq. (12) fails (the test is only '
-                 'sufficient)',
+        'claim': ('the PID + DOB loop is stable, as eq. (12) guarantees' if norm <= 1.0 else
+                  'the PID + DOB loop is stable although eq. (12) fails (the test is only '
+                  'sufficient)'),
         'quantity': 'closed-loop poles; recorded runs bounded and settled',
         'criterion': 'all poles Re < 0; every run bounded, step runs within '
                      f'{100 * BAND:g} % before the disturbance',

@@ -40,6 +40,7 @@ from dob_servo.core.config import EXPERIMENTS
 from dob_servo.core.errors import DobServoError
 
 from . import claims, figures, markdown
+from .designs import designs
 from .models import models_for_runs
 from .robustness import bode_data
 from .runs import load
@@ -158,16 +159,29 @@ def report_files(out):
                   or (n.startswith('fig_') and n.endswith('.png')))
 
 
-def write_figures(runs, report, out):
+def write_figures(runs, report, out, models=None):
     """
     Write the PNG figures and return their file names relative to `out`.
+
+    Parameters
+    ----------
+    runs : list of Run
+    report : dict
+        From :func:`dob_servo.report.sections.build`.
+    out : Path
+        The output directory.
+    models : Models or list of Models, optional
+        Of every run, or one per run; ``report['_models']`` if None.
 
     Returns
     -------
     dict
-        ``{'bode': name, group: {'response': name, 'estimate': name}}``.
+        ``{'bode': [name per design], group: {'response': name, 'estimate': name}}``.
 
     """
+    models = report['_models'] if models is None else models
+    per_run = list(models) if isinstance(models, (list, tuple)) else [models] * len(runs)
+    styles = {s['label']: s['style'] for s in report['runs'] if 'style' in s}
     names = {}
     groups = {}
     for run, section in zip(runs, report['runs']):
@@ -178,12 +192,16 @@ def write_figures(runs, report, out):
         title = f'{key}: ' + ', '.join(f'{r.label}' for r in members)
         names[key] = {'response': f'fig_{stem}_response.png',
                       'estimate': f'fig_{stem}_estimate.png'}
-        figures.response_figure(members, str(out / names[key]['response']), title)
+        figures.response_figure(members, str(out / names[key]['response']), title, styles)
         figures.estimate_figure(members, str(out / names[key]['estimate']),
-                                f'{key}: u and delta against d, estimate error')
-    names['bode'] = 'fig_bode.png'
-    figures.bode_figure(bode_data(report['_models']), report['robust_stability'],
-                        str(out / names['bode']))
+                                f'{key}: u and δ against d, estimate error', styles)
+    analysed = designs(report['runs'], per_run)
+    names['bode'] = []
+    for i, ((name, design_models, _), design) in enumerate(zip(analysed, report['designs']), 1):
+        file = 'fig_bode.png' if len(analysed) == 1 else f'fig_bode_{i}.png'
+        figures.bode_figure(bode_data(design_models), design['robust_stability'],
+                            str(out / file), name)
+        names['bode'].append(file)
     return names
 
 
@@ -229,9 +247,7 @@ def run(args, argv):
     except OSError as error:
         raise DobServoError(f'{out}: cannot create the output directory '
                             f'({error.strerror})') from None
-    report['_models'] = models[0]
-    names = {} if args.no_figures else write_figures(runs, report, out)
-    del report['_models']
+    names = {} if args.no_figures else write_figures(runs, report, out, models)
     elapsed = time.perf_counter() - start
     arguments = sys.argv[1:] if argv is None else list(argv)
     command = ' '.join(shlex.quote(a) for a in [PROG] + arguments)

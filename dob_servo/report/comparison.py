@@ -126,8 +126,10 @@ def compare(sections, models):
     list of dict
         One entry per pair with measured and predicted attenuation entries,
         ``untrustworthy`` (``{run: reasons}`` of a run of the pair whose timing
-        makes its numbers untrustworthy) and, for a sine disturbance, the exact
-        frequency-domain ratio.
+        makes its numbers untrustworthy), ``mismatch`` (``{run: flags}`` of a run
+        whose samples differ from its recorded parameters), ``prediction``
+        (``{run: text}`` when a run of the pair is predicted by the sampled loop)
+        and, for a sine disturbance, the exact frequency-domain ratio.
 
     """
     groups = {}
@@ -150,10 +152,21 @@ def compare(sections, models):
                      'predicted': attenuation_entries(base, other, 'predicted'),
                      'untrustworthy': {s['label']: s['timing']['untrustworthy']
                                        for s in (base, other)
-                                       if s.get('timing', {}).get('untrustworthy')}}
+                                       if s.get('timing', {}).get('untrustworthy')},
+                     'mismatch': {s['label']: s['signals']['flags'] for s in (base, other)
+                                  if s.get('signals', {}).get('flags')}}
+            sampled = [s for s in (base, other)
+                       if s.get('prediction', {}).get('method') == 'sampled']
+            if sampled:
+                entry['prediction'] = {s['label']: s['prediction']['text'] for s in (base, other)
+                                       if 'prediction' in s}
             dist = other['disturbance']
             if dist['kind'] == 'sine':
                 entry['frequency_domain'] = frequency_domain_attenuation(
                     models_of[id(other)], dist['frequency_hz'])
+                if sampled:
+                    entry['frequency_domain']['note'] = (
+                        'the continuous design at zero command age, not the sampled loop the '
+                        'predicted ratio above is of')
             out.append(entry)
     return out

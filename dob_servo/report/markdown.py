@@ -22,10 +22,12 @@ Values come from :mod:`dob_servo.report.sections` (and the claims from
 import math
 
 from .models import loop_key
+from .recorded_signals import MISMATCH_LIMIT
 from .sections import BAND
 from .timing import RULE, timing_text
 
-__all__ = ['EFFORT_ROWS', 'fmt', 'METRIC_ROWS', 'models_text', 'render', 'terminal_summary']
+__all__ = ['bode_caption', 'EFFORT_ROWS', 'fmt', 'METRIC_ROWS', 'models_text', 'render',
+           'terminal_summary']
 
 #: Rows of the per-group metric table: (label, unit, path into a metrics section).
 METRIC_ROWS = (
@@ -122,8 +124,8 @@ def _source_text(models, params_files):
     origin = models.get('origin', 'default' if models['default'] else 'files')
     if origin == 'recorded':
         return ('Each run is predicted from the parameters its nodes ran with, recorded in '
-                "its bag (the `dob_servo.parameters` metadata record). The first run's, which "
-                f"the robust-stability check and the Bode figure use ({models['note']}):")
+                "its bag (the `dob_servo.parameters` metadata record). The first run's "
+                f"({models['note']}):")
     if origin == 'files':
         return ('The predictions and the robust-stability check use the params file(s) ' +
                 ', '.join(f'`{p}`' for p in params_files) + ' given with `--params-file`, '
@@ -162,8 +164,8 @@ def models_text(models, params_files, runs=()):
         if loop_key(other) != loop_key(models):
             lines += _models_lines(other)
     if others:
-        lines += ['', "The robust-stability check and the Bode figure use the first run's "
-                  "models; each run's predictions use its own."]
+        lines += ['', "Each run's predictions use its own models; the robust-stability check "
+                  'and the Bode figure are given per design.']
     return lines + ['']
 
 
@@ -218,10 +220,17 @@ def _comparison_lines(comparisons, group):
         if fd:
             lines += ['', 'Exact continuous \\|T_yd(j 2 pi f)\\| at f = {frequency_hz:.6g} Hz: '
                       '{gain_without:.5g} rad/V without DOB, {gain_with:.5g} rad/V with DOB, '
-                      'ratio {ratio:.4g} ({ratio_db:.2f} dB).'.format(**fd)]
+                      'ratio {ratio:.4g} ({ratio_db:.2f} dB)'.format(**fd) +
+                      (f" ({fd['note']})." if fd.get('note') else '.')]
+        for label, text in c.get('prediction', {}).items():
+            lines += ['', f'Predicted `{label}`: {text}.']
         for label, reasons in c.get('untrustworthy', {}).items():
             lines += ['', f'**Untrustworthy timing:** `{label}`: ' + '; '.join(reasons) +
                       "; the ratios above are not the design's."]
+        for label, flags in c.get('mismatch', {}).items():
+            lines += ['', f'**Mismatch with the recorded parameters:** `{label}`: ' +
+                      '; '.join(flags) + '; the measured ratios above are not of the run its '
+                      'parameters describe.']
         lines.append('')
     return lines
 
@@ -275,11 +284,52 @@ def _poles_text(entry):
     return ', '.join(parts)
 
 
-def _stability_lines(rs, figure):
+def _band_text(band, grid):
+    low, high = band
+    if low <= grid[0] and high >= grid[-1]:
+        return 'at every frequency of the grid'
+    if low <= grid[0]:
+        return f'below {high:.3g} Hz'
+    if high >= grid[-1]:
+        return f'above {low:.3g} Hz'
+    return f'from {low:.3g} to {high:.3g} Hz'
+
+
+def bode_caption(rs):
+    """
+    Return the caption of a Bode figure, from its eq. (12) verdict.
+
+    Parameters
+    ----------
+    rs : dict
+        :func:`dob_servo.report.robustness.robust_stability` of the design.
+
+    """
+    lead = ('Upper panel: |Q|, |1 - Q|, |S_DOB| (eq. 2) and |T_DOB| (eq. 3). Lower panel: '
+            'eq. (12) asks |Delta Q| <= 1, |Q| below 1/|Delta|, at every frequency; ')
+    peak = ('||Delta Q||_inf = {delta_q_hinf:.4g} at {delta_q_peak_hz:.3g} Hz'.format(**rs))
+    if rs['small_gain_satisfied']:
+        return lead + f'it holds: {peak} <= 1.'
+    bands = rs.get('violation_hz') or []
+    where = ', '.join(_band_text(b, rs.get('grid_hz', [0.0, 0.0])) for b in bands)
+    return lead + (f'it does not: |Delta Q| exceeds 1 {where} ({peak}).' if where else
+                   f'it does not: {peak} > 1.')
+
+
+def _design_lines(design, figure, level):
+    rs = design['robust_stability']
+
     def word(flag, yes, no):
         return yes if flag else no
-    lines = [
-        '## Robust stability', '',
+    lines = []
+    if level:
+        lines += [f"### {design['name']}", '', 'Runs: ' +
+                  ', '.join(f'`{label}`' for label in design['runs']) + '. Q(s) = ' +
+                  '({0}) / ({1}), tau = {2:g} s.'.format(
+                      _poly_text(design['models']['q']['num']),
+                      _poly_text(design['models']['q']['den']), design['models']['q']['tau']),
+                  '']
+    lines += [
         'Small-gain test of eq. (12) with Delta = P/Pn - 1 (eq. 11): '
         '||Delta Q||_inf = **{delta_q_hinf:.4g}** at {delta_q_peak_rad_s:.4g} rad/s '
         '({delta_q_peak_hz:.3g} Hz), |Delta(0)| = {delta_dc:.4g}, '
@@ -292,11 +342,20 @@ def _stability_lines(rs, figure):
         word(rs['without_dob']['stable'], 'stable', 'UNSTABLE') +
         ' (' + _poles_text(rs['without_dob']['poles']) + ') rad/s. Inner DOB loop poles: ' +
         _poles_text(rs['dob_inner_poles']) + ' rad/s (the pole at 0 is the integrator of Pn, '
-        'cancelled by the PID loop).', '',
-        f'![Bode magnitudes]({figure})', '',
-        'Upper panel: |Q|, |1 - Q|, |S_DOB| (eq. 2) and |T_DOB| (eq. 3). Lower panel: eq. (12) '
-        'asks |Q| to stay below 1/|Delta| at every frequency; it does not at low frequency, '
-        'where Q is 1 and |Delta| exceeds 1.', '']
+        'cancelled by the PID loop).', '']
+    if figure:
+        lines += [f'![Bode magnitudes]({figure})', '', bode_caption(rs), '']
+    return lines
+
+
+def _stability_lines(designs, figures):
+    """Return the robust-stability section: one subsection per design when there are several."""
+    lines = ['## Robust stability', '']
+    if len(designs) > 1:
+        lines += [f'{len(designs)} designs; each is analysed on its own.', '']
+    for i, design in enumerate(designs):
+        figure = figures[i] if i < len(figures) else ''
+        lines += _design_lines(design, figure, len(designs) > 1)
     return lines
 
 
@@ -334,8 +393,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         'straight lines (the response `scipy.signal.lsim` gives, computed by an exact '
         'first-order-hold discretisation), with the DOB when the run had it enabled. Where a '
         'closed form exists (sine amplitude |T_yd(j 2 pi f)|), it is given too.', '',
-        '**Signals.** The reference and the disturbance are recognised from the recorded '
-        'samples (step or sine, amplitude, onset, frequency); metrics follow from them '
+        '**Signals.** ' + _signals_source_text(runs) + ' Metrics follow from them '
         f'(step metrics before a later disturbance; settling band {100 * BAND:g} %).', '']
     if claims is not None:
         supported = sum(c['verdict'] == 'supported' for c in claims)
@@ -358,6 +416,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         lines += [f'## {group}', '',
                   'Reference: ' + _signal_text(first['reference'], 'rad') + '; disturbance: ' +
                   _signal_text(first['disturbance'], 'V') + '.', '']
+        lines += _check_lines(members)
         for s in members:
             if 'supervisor' in s:
                 lines += [f"**`{s['label']}`: {s['supervisor']['verdict']}.** Its predicted "
@@ -380,7 +439,10 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         lines += _metric_table(members) + ['']
         lines += _comparison_lines(report['comparisons'], group)
     lines += _estimate_lines(runs)
-    lines += _stability_lines(report['robust_stability'], figures.get('bode', 'fig_bode.png'))
+    designs = report.get('designs') or [{'name': '', 'runs': [s['label'] for s in runs],
+                                         'models': report['models'],
+                                         'robust_stability': report['robust_stability']}]
+    lines += _stability_lines(designs, figures.get('bode', []))
     lines += _timing_lines(runs)
     lines += ['## Runs', '']
     rows = []
@@ -400,6 +462,38 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     return '\n'.join(lines)
 
 
+def _signals_source_text(runs):
+    """Return where the runs' reference and disturbance come from, in one or two sentences."""
+    sources = {s.get('signals', {}).get('source', {}).get(name, 'samples')
+               for s in runs for name in ('reference', 'disturbance')}
+    recorded = ('The reference and the disturbance are the profiles the `/reference` and '
+                '`/disturbance` nodes ran with, recorded in each bag; the samples (r the '
+                'controller used, d the plant applied) only check that the run did what they '
+                f'say: a difference of more than {100 * MISMATCH_LIMIT:g} % flags the run.')
+    recognised = ('The reference and the disturbance are recognised from the recorded samples '
+                  '(step or sine, amplitude, onset, frequency) where a bag holds no recorded '
+                  'parameters; the run says so below.')
+    if sources == {'parameters'}:
+        return recorded
+    if sources == {'samples'}:
+        return recognised.replace(' where a bag holds no recorded parameters; the run says so '
+                                  'below', ': the bags hold no recorded parameters')
+    return recorded + ' ' + recognised
+
+
+def _check_lines(members):
+    """Return each run's check of its samples against its recorded signals, and the notes."""
+    lines = []
+    for s in members:
+        signals = s.get('signals') or {}
+        for check in signals.get('checks', []):
+            mark = '**MISMATCH** ' if check['flagged'] else ''
+            lines.append(f"- `{s['label']}`: {mark}{check['text']}.")
+        for note in signals.get('notes', []):
+            lines.append(f"- `{s['label']}`: {note}.")
+    return lines + [''] if lines else []
+
+
 def _signal_text(info, unit):
     kind = info['kind']
     if kind == 'none':
@@ -410,6 +504,8 @@ def _signal_text(info, unit):
     if kind == 'sine':
         return 'sine of amplitude {0} at {1}'.format(fmt(info['amplitude'], unit),
                                                      fmt(info['frequency_hz'], 'Hz', 6))
+    if info.get('profile'):
+        return f"{info['profile']} (neither step nor sine)"
     return 'not recognised (neither step nor sine)'
 
 
@@ -436,6 +532,9 @@ def terminal_summary(report, claims=None):
         for label, reasons in c.get('untrustworthy', {}).items():
             lines.append('{0}: UNTRUSTWORTHY timing of {1}: {2}'.format(
                 c['group'], label, '; '.join(reasons)))
+        for label, flags in c.get('mismatch', {}).items():
+            lines.append('{0}: MISMATCH of {1} with its recorded parameters: {2}'.format(
+                c['group'], label, '; '.join(flags)))
     if not lines:
         lines.append('{0} run(s), no comparison'.format(len(report['runs'])))
     return '\n'.join(lines)

@@ -62,6 +62,8 @@ class Models:
         C(s).
     config : ControllerConfig
         The controller settings.
+    plant_config : PlantConfig
+        The plant settings (the sampled prediction of a realtime run simulates them).
 
     """
 
@@ -74,6 +76,7 @@ class Models:
     config: object
     origin: str = 'default'
     note: str = ''
+    plant_config: object = None
 
     @classmethod
     def from_params(cls, params, source, origin, note=''):
@@ -86,13 +89,17 @@ class Models:
             Invalid model or controller settings.
 
         """
-        plant = PlantConfig.from_params(params.get('plant', {}))
+        plant_params = dict(params.get('plant', {}))
+        if not any(float(v) for v in plant_params.get('initial_state', ())):
+            plant_params['initial_state'] = []   # as the plant node: [0.0] means zeros
+        plant = PlantConfig.from_params(plant_params)
         config = controller_config_from_params(params.get('controller', {}))
         controller = loops.pid_controller(config.kp, config.ki, config.kd,
                                           config.derivative_filter_time)
         return cls(source=[str(f) for f in source], default=origin == 'default',
                    plant=plant.model(), nominal=config.nominal(), q=config.q_filter(),
-                   controller=controller, config=config, origin=origin, note=note)
+                   controller=controller, config=config, origin=origin, note=note,
+                   plant_config=plant)
 
     @classmethod
     def from_files(cls, params_files=None):
@@ -167,7 +174,8 @@ class Models:
                   'order': c.dob_order, 'relative_degree': c.dob_relative_degree},
             'pid': {'kp': c.kp, 'ki': c.ki, 'kd': c.kd,
                     'derivative_filter_time': c.derivative_filter_time},
-            'dob_method': c.dob_method, 'sample_time': c.sample_time,
+            'dob_method': c.dob_method, 'dob_input': c.dob_input,
+            'dob_prediction_steps': c.dob_prediction_steps, 'sample_time': c.sample_time,
         }
 
 

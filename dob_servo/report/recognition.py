@@ -15,9 +15,11 @@
 """
 Recognition of the reference and disturbance signals from their samples.
 
-The bag metadata carries no signal parameters, so a run's reference and
-disturbance are recognised from the recorded samples: none, step or sine, with
-amplitude, onset and frequency (:func:`recognise`). Times are s, frequencies Hz.
+A bag that records its nodes' parameters says what the reference and the
+disturbance were (:mod:`dob_servo.report.recorded_signals` reads them); a bag
+without that record (an older recorder, another tool) gets them recognised
+from the recorded samples: none, step or sine, with amplitude, onset and
+frequency (:func:`recognise`). Times are s, frequencies Hz.
 """
 
 from dataclasses import asdict, dataclass
@@ -46,6 +48,10 @@ class SignalInfo:
         Step instant or sine onset (s).
     frequency_hz : float
         Sine frequency (Hz), NaN otherwise.
+    source : {'samples', 'parameters'}
+        Recognised from the samples, or read from the recorded parameters.
+    profile : str
+        The recorded profile kind (``square``, ``chirp``...), '' when recognised.
 
     """
 
@@ -54,6 +60,8 @@ class SignalInfo:
     offset: float = 0.0
     start_time: float = 0.0
     frequency_hz: float = math.nan
+    source: str = 'samples'
+    profile: str = ''
 
     def describe(self, unit=''):
         """Return a short text such as ``sine 3 V at 1 Hz``."""
@@ -65,6 +73,8 @@ class SignalInfo:
         if self.kind == 'sine':
             return (f'sine of amplitude {self.amplitude:.4g}{unit} at '
                     f'{self.frequency_hz:.6g} Hz from {self.start_time:.4g} s')
+        if self.profile:
+            return f'{self.profile} (neither step nor sine)'
         return 'other (neither step nor sine)'
 
     def as_dict(self):

@@ -25,7 +25,7 @@ from dob_servo.core import freqresp, loops, robust
 from dob_servo.core.xferfcn import TransferFunction
 import numpy as np
 
-__all__ = ['bode_data', 'bode_grid', 'robust_stability']
+__all__ = ['bode_data', 'bode_grid', 'robust_stability', 'violation_bands']
 
 
 def bode_grid(f_min_hz=1e-4, f_max_hz=1e4, points_per_decade=60):
@@ -43,7 +43,9 @@ def robust_stability(models):
         ``delta_q_hinf`` (||Delta Q||_inf, its frequency in rad/s and Hz),
         ``delta_dc``, ``delta_peak``, ``small_gain_satisfied``, the smallest-tau
         search (``smallest_tau``), the poles with and without the DOB and of the
-        inner DOB loop, and whether each loop is stable.
+        inner DOB loop, whether each loop is stable, and ``violation_hz``: the
+        frequency bands ``[low, high]`` (Hz) of the Bode grid where
+        |Delta Q| > 1 (empty when eq. 12 holds), with ``grid_hz``, the grid's ends.
 
     """
     delta = robust.multiplicative_uncertainty(models.plant, models.nominal)
@@ -62,6 +64,8 @@ def robust_stability(models):
         'smallest_tau': {'tau': search.tau, 'norm': search.norm,
                          'tau_at_norm': search.tau_at_norm, 'reason': search.reason},
         'dob_inner_poles': _poles(inner.poles()),
+        'violation_hz': violation_bands(models),
+        'grid_hz': [float(f) for f in freqresp.rad_s_to_hz(bode_grid()[[0, -1]])],
     }
     for name, dob in (('without_dob', False), ('with_dob', True)):
         loop = models.loop(dob)
@@ -69,6 +73,30 @@ def robust_stability(models):
         out[name] = {'poles': _poles(poles), 'stable': loop.is_stable(),
                      'slowest_real_part': float(np.max(poles.real))}
     return out
+
+
+def violation_bands(models, omega=None):
+    """
+    Return the frequency bands (Hz) where |Delta(j w) Q(j w)| > 1 on a grid.
+
+    Parameters
+    ----------
+    models : Models
+    omega : ndarray, optional
+        Angular frequencies (rad/s); the Bode grid by default.
+
+    Returns
+    -------
+    list of [float, float]
+        ``[first, last]`` grid frequency (Hz) of each run of grid points above 1.
+
+    """
+    omega = bode_grid() if omega is None else omega
+    delta = robust.multiplicative_uncertainty(models.plant, models.nominal)
+    above = np.abs((delta * TransferFunction.of(models.q)).frequency_response(omega)) > 1.0
+    hz = freqresp.rad_s_to_hz(omega)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], above.astype(np.int8), [0]))))
+    return [[float(hz[a]), float(hz[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
 
 
 def _poles(poles):

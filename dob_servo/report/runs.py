@@ -20,8 +20,10 @@ state (``/servo/plant_state``) of a bag, joined on the step index
 ``k = round(t / dt)``, so ``delta`` (controller) and ``d`` (plant) belong to
 the same step. The states are read by :func:`dob_servo.bag.series.load_states`
 (``load_run`` decodes every servo topic, about three times slower on a
-recorded run); the reference and the disturbance are recognised by
-:func:`dob_servo.report.recognition.recognise`.
+recorded run); the reference and the disturbance come from the parameters
+recorded in the bag, their samples checked against them, or are recognised
+from the samples in a bag without that record
+(:func:`dob_servo.report.recorded_signals.run_signals`).
 
 Every value is in SI units: time s, position rad, voltage V.
 """
@@ -32,13 +34,14 @@ from pathlib import Path
 
 from dob_servo.bag.errors import BagError
 from dob_servo.bag.plant_stats import read_plant_stats
-from dob_servo.bag.recorded_params import read_parameters
+from dob_servo.bag.recorded_params import read_parameter_events, read_parameters
 from dob_servo.bag.series import load_states
 from dob_servo.core.supervisor import FAULT_NAMES
 from dob_servo.wire import topics
 import numpy as np
 
-from .recognition import recognise, SignalInfo
+from .recognition import SignalInfo
+from .recorded_signals import run_signals, RunSignals
 
 __all__ = ['load', 'Run']
 
@@ -79,6 +82,12 @@ class Run:
     topics : dict
         Message count per topic.
     reference, disturbance : SignalInfo
+        From the recorded parameters, or recognised from the samples.
+    signals : RunSignals
+        Both, their recorded profiles and the check of the samples against them.
+    command_age : ndarray, shape (n,)
+        Age (periods) of the command the plant applied at each step, k minus the
+        step of its stamp (``command_t``); NaN where the bag does not say.
     parameters : RecordedParameters or None
         The parameters the nodes ran with, recorded in the bag; None if it holds none.
     plant_stats : dict or None
@@ -108,6 +117,8 @@ class Run:
     disturbance: SignalInfo = None
     parameters: object = None
     plant_stats: object = None
+    signals: RunSignals = None
+    command_age: np.ndarray = None
     supervisor_fault: str = ''
     supervisor_trip_t: object = None
 
@@ -192,8 +203,11 @@ def load(bag_dir, label=None, experiment=None, require=()):
         run.supervisor_trip_t = float(values['t'][tripped[0]])
         # The variant is the one configured: on until the supervisor switched it off.
         run.dob = bool(enabled[:tripped[0] + 1].any()) or run.dob
+    run.command_age = common - np.floor(p['command_t'][ip] / dt + 1e-6)
     run.parameters = read_parameters(bag_dir)
     run.plant_stats = read_plant_stats(bag_dir)
-    run.reference = recognise(run.t, run.r)
-    run.disturbance = recognise(run.t, run.d)
+    events = read_parameter_events(bag_dir) if run.parameters is not None else None
+    run.signals = run_signals(run.t, {'reference': run.r, 'disturbance': run.d},
+                              run.parameters, events)
+    run.reference, run.disturbance = run.signals.reference, run.signals.disturbance
     return run

@@ -26,17 +26,18 @@ Every value is in SI units: time s, position rad, voltage V, frequency Hz.
 import math
 
 from dob_servo.core import metrics
-from dob_servo.core.errors import ConfigError
+from dob_servo.core.errors import ConfigError, DobServoError
 import numpy as np
 
 from .comparison import compare, group_key
-from .predictions import predict_output
+from .designs import designs, run_styles
+from .predictions import command_age, predict_output, predict_sampled
 from .recognition import fit_sines
 from .robustness import robust_stability
 from .timing import timing_section
 
-__all__ = ['BAND', 'build', 'estimate_error', 'json_safe', 'response_metrics', 'run_section',
-           'tracking_section']
+__all__ = ['BAND', 'build', 'estimate_error', 'json_safe', 'predict', 'response_metrics',
+           'run_section', 'signals_section', 'tracking_section']
 
 #: Settling band (fraction of the step) used throughout the report.
 BAND = 0.02
@@ -201,14 +202,18 @@ def run_section(run, models):
     Returns
     -------
     dict
-        Identification, recognised signals, ``measured`` and ``predicted``
-        response metrics, effort, saturation, the estimate error and the
-        timing (:func:`dob_servo.report.timing.timing_section`).
+        Identification, the signals (``reference``, ``disturbance``, and
+        ``signals``: where they come from, the check of the samples against the
+        recorded parameters, its ``flags``), ``measured`` and ``predicted``
+        response metrics (``prediction``: how), effort, saturation, the
+        estimate error and the timing
+        (:func:`dob_servo.report.timing.timing_section`).
 
     """
     peak_u, rms_u = metrics.control_effort(run.t, run.u)
     sat_s, sat_frac = metrics.time_in_saturation(run.t, run.saturated)
-    predicted_y = predict_output(run, models)
+    timing = timing_section(run)
+    predicted_y, prediction = predict(run, models, timing['mode'])
     predicted = response_metrics(run, predicted_y)
     if run.supervisor_fault:
         # The prediction assumes the loop the run was configured with, which it left.
@@ -219,17 +224,72 @@ def run_section(run, models):
         'dt': run.dt, 'steps': int(run.t.size), 'missing_steps': run.missing_steps,
         'duration': float(run.t[-1] - run.t[0]), 'topics': run.topics,
         'reference': run.reference.as_dict(), 'disturbance': run.disturbance.as_dict(),
+        'signals': signals_section(run),
         'measured': response_metrics(run, run.y),
-        'predicted': predicted,
+        'predicted': predicted, 'prediction': prediction,
         'effort': {'peak': peak_u, 'rms': rms_u},
         'saturation': {'seconds': sat_s, 'fraction': sat_frac},
         'estimate_error': estimate_error(run),
-        'timing': timing_section(run),
+        'timing': timing,
     }
     if run.supervisor_fault:
         section['supervisor'] = {'fault': run.supervisor_fault, 't': run.supervisor_trip_t,
                                  'verdict': run.fault_verdict}
     return section
+
+
+def signals_section(run):
+    """
+    Return where a run's reference and disturbance come from, and the check of its samples.
+
+    Returns
+    -------
+    dict
+        ``source`` per signal (``parameters`` or ``samples``), ``checks``
+        (:func:`dob_servo.report.recorded_signals.check_samples`), ``flags``
+        (the texts of the flagged checks) and ``notes``.
+
+    """
+    signals = run.signals
+    return {'source': {'reference': run.reference.source,
+                       'disturbance': run.disturbance.source},
+            'checks': list(signals.checks) if signals else [],
+            'flags': signals.flags if signals else [],
+            'notes': list(signals.notes) if signals else []}
+
+
+def predict(run, models, mode):
+    """
+    Predict a run's output: the continuous loop, or for a realtime run the sampled one.
+
+    Returns
+    -------
+    y : ndarray, shape (n,)
+    prediction : dict
+        ``method`` (``continuous`` or ``sampled``), ``text``, and for a sampled
+        prediction ``command_age_periods``, ``command_age_source`` and
+        ``delay_steps`` (the constant delay simulated).
+
+    """
+    continuous = {'method': 'continuous',
+                  'text': 'continuous loop of the models, driven by r and d'}
+    if mode != 'realtime':
+        return predict_output(run, models), continuous
+    age, source = command_age(run)
+    delay = 0 if age is None else int(round(age))
+    try:
+        y = predict_sampled(run, models, delay)
+    except DobServoError as error:
+        continuous['text'] += f' (no sampled prediction of this realtime run: {error})'
+        return predict_output(run, models), continuous
+    return y, {'method': 'sampled', 'command_age_periods': age, 'command_age_source': source,
+               'delay_steps': delay,
+               'text': f'sampled loop (offline simulator) with every command {delay} step(s) '
+                       f'late: the median command age {_age_text(age)} periods, from {source}'}
+
+
+def _age_text(age):
+    return 'unknown (0 assumed)' if age is None else f'{age:g}'
 
 
 def _not_applicable(metrics_):
@@ -256,10 +316,11 @@ def build(runs, models):
     Returns
     -------
     dict
-        ``models`` (those of the first run: the robust-stability check and the
-        Bode figure use them), ``models_differ`` (runs recorded with other
-        models), ``runs`` (sections, each with its ``models``),
-        ``comparisons``, ``robust_stability``.
+        ``models`` (those of the first run), ``models_differ`` (runs recorded
+        with other models), ``runs`` (sections, each with its ``models`` and
+        ``style``: label and colour), ``comparisons``, ``designs`` (one per
+        distinct design: ``name``, ``runs``, ``models``, ``robust_stability``),
+        ``robust_stability`` (the first design's).
 
     """
     if not runs:
@@ -273,13 +334,19 @@ def build(runs, models):
         section['group'] = group_key(run)
         section['models'] = run_models.describe()
         sections.append(section)
+    for section, style in zip(sections, run_styles(sections)):
+        section['style'] = style
     first = per_run[0]
+    analysed = [{'name': name, 'runs': labels, 'models': design_models.describe(),
+                 'robust_stability': robust_stability(design_models)}
+                for name, design_models, labels in designs(sections, per_run)]
     return {'models': first.describe(),
             'models_differ': [s['label'] for s, m in zip(sections, per_run)
                               if m.key() != first.key()],
             'runs': sections,
             'comparisons': compare(sections, per_run),
-            'robust_stability': robust_stability(first)}
+            'designs': analysed,
+            'robust_stability': analysed[0]['robust_stability']}
 
 
 def json_safe(value):
