@@ -77,7 +77,7 @@ def robust_stability(models):
 
 def violation_bands(models, omega=None):
     """
-    Return the frequency bands (Hz) where |Delta(j w) Q(j w)| > 1 on a grid.
+    Return the frequency bands (Hz) where |Delta(j w) Q(j w)| > 1.
 
     Parameters
     ----------
@@ -88,15 +88,29 @@ def violation_bands(models, omega=None):
     Returns
     -------
     list of [float, float]
-        ``[first, last]`` grid frequency (Hz) of each run of grid points above 1.
+        ``[low, high]`` of each band: where log |Delta Q| crosses 0, interpolated
+        linearly in log frequency between grid points, or the grid's end.
 
     """
     omega = bode_grid() if omega is None else omega
     delta = robust.multiplicative_uncertainty(models.plant, models.nominal)
-    above = np.abs((delta * TransferFunction.of(models.q)).frequency_response(omega)) > 1.0
+    level = np.log(np.maximum(np.abs((delta * TransferFunction.of(models.q)).frequency_response(
+        omega)), 1e-300))
     hz = freqresp.rad_s_to_hz(omega)
+    log_f = np.log(hz)
+    above = level > 0.0
     edges = np.flatnonzero(np.diff(np.concatenate(([0], above.astype(np.int8), [0]))))
-    return [[float(hz[a]), float(hz[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
+
+    def crossing(i, j):
+        """Return the frequency where the level crosses 0 between grid points i and j."""
+        x = log_f[i] + (log_f[j] - log_f[i]) * level[i] / (level[i] - level[j])
+        return float(np.exp(x))
+    bands = []
+    for first, end in zip(edges[::2], edges[1::2]):
+        low = crossing(first - 1, first) if first > 0 else float(hz[0])
+        high = crossing(end - 1, end) if end < omega.size else float(hz[-1])
+        bands.append([low, high])
+    return bands
 
 
 def _poles(poles):

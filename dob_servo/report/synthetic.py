@@ -41,20 +41,22 @@ def controller_rows(result):
                             result.dob_enabled, result.saturated, result.supervisor_fault))
 
 
-def plant_rows(result):
+def plant_rows(result, command_age_steps=0):
     """
     Return the plant-state rows of a SimResult, shape (n, 8) (velocity recorded as 0).
 
-    Each command applied at its own step, as in lockstep: ``command_t`` = t.
+    Each command stamped `command_age_steps` steps before the step that applies
+    it: ``command_t`` = t - age dt (0: its own step, as in lockstep).
     """
     zeros = np.zeros_like(result.t)
+    dt = float(np.median(np.diff(result.t))) if result.t.size > 1 else 0.0
     return np.column_stack((result.t, result.y_true, result.y, zeros, result.u, result.d,
-                            result.u + result.d, result.t))
+                            result.u + result.d, result.t - command_age_steps * dt))
 
 
 def write_result_bag(result, path, compression='zstd', parameters=None, plant_stats=None,
                      fields=(topics.CONTROLLER_STATE_FIELDS, topics.PLANT_STATE_FIELDS),
-                     **writer_options):
+                     command_age_steps=0, **writer_options):
     """
     Write a simulated run as a bag directory.
 
@@ -76,6 +78,8 @@ def write_result_bag(result, path, compression='zstd', parameters=None, plant_st
     fields : (sequence of str, sequence of str)
         The names in the controller and the plant states' labels, in the
         current layouts' order (another spelling writes a bag as older code did).
+    command_age_steps : int
+        The command age the plant states say (``command_t`` = t - age dt).
     **writer_options
         More :class:`~dob_servo.bag.writer.BagWriter` options, e.g.
         ``max_bag_size`` (bytes) or ``max_bag_duration`` (s) for a split bag.
@@ -88,7 +92,7 @@ def write_result_bag(result, path, compression='zstd', parameters=None, plant_st
         batch = []
         stamps = np.rint(result.t * 1e9).astype(np.int64)
         for stamp, c_row, p_row in zip(stamps.tolist(), controller_rows(result),
-                                       plant_rows(result)):
+                                       plant_rows(result, command_age_steps)):
             batch.append((cid, stamp, encode_float64_multi_array(c_label, c_row), stamp))
             batch.append((pid, stamp + 1, encode_float64_multi_array(p_label, p_row), stamp))
         bag.write_many(batch)
