@@ -27,14 +27,17 @@ report's code:
   made with;
 - a disturbance whose samples differ from its recorded amplitude by more than
   5 % is flagged with both numbers, and one within 5 % is not;
+- a recorded sine whose samples are held (a 30-ms stall, 0.546 V off) is read
+  from the parameters, predicted from them, and flagged; samples held a single
+  period (a realtime plant's normal lag) are counted, not flagged;
 - three DOB runs with different tau get three labels naming tau, distinct
   colours and three robust-stability sections, each with its own ||Delta Q||;
 - the eq. (12) caption follows the verdict;
 - a bag without recorded parameters is recognised from its samples and says so.
 """
 
+import dataclasses
 import json
-import math
 from pathlib import Path
 
 from dob_servo.core.config import (controller_config_from_params, experiment_files,
@@ -47,6 +50,7 @@ from dob_servo.report.markdown import bode_caption
 from dob_servo.report.recorded_signals import NO_RECORD
 import numpy as np
 import pytest
+from test_report import steady_amplitude
 
 #: Applied-input DOB against PID alone at a constant 3-step command delay, 8-s sine
 #: disturbance run, fit after 4 s (bench/results/delay.json, docs/DELAY.md: 30.7x).
@@ -74,12 +78,7 @@ def simulate_params(params, delay_steps=0):
 
 def amplitude(t, y, frequency_hz=1.0, t_min=4.0):
     """Return the amplitude of y at a known frequency, fitted over whole periods after t_min."""
-    periods = math.floor((t[-1] - t_min) * frequency_hz + 1e-9)
-    mask = t >= t[-1] - periods / frequency_hz - 1e-9
-    arg = 2.0 * np.pi * frequency_hz * t[mask]
-    basis = np.column_stack((np.ones(arg.size), np.sin(arg), np.cos(arg)))
-    coef, *_ = np.linalg.lstsq(basis, y[mask], rcond=None)
-    return math.hypot(coef[1], coef[2])
+    return steady_amplitude(t, y, frequency_hz, t_min)
 
 
 def realtime_stats(age_p50):
@@ -118,7 +117,7 @@ REALTIME = {'plant': {'mode': 'realtime'}, 'controller': {'dob.input': 'applied'
 @pytest.fixture(scope='module')
 def realtime_pair(tmp_path_factory):
     """
-    A realtime sine-disturbance pair: samples made with every command 1 step late.
+    Write a realtime sine-disturbance pair: samples made with every command 1 step late.
 
     The plant's statistics of the bags say a median command age of 3 periods, so the
     report must predict at 3 steps, not at the 1 the samples were made with.
@@ -149,13 +148,13 @@ def test_realtime_pair_gets_amplitude_and_attenuation_rows(realtime_pair, tmp_pa
     assert 'not recognised' not in text, 'report.md still says the disturbance is not recognised'
 
 
-def test_realtime_prediction_is_the_sampled_loop_at_the_recorded_command_age(realtime_pair,
-                                                                            tmp_path):
+def test_realtime_prediction_is_the_sampled_loop_at_the_recorded_command_age(
+        realtime_pair, tmp_path):
     work, _ = realtime_pair
     data, text = run_report(work / 'pid', work / 'pid_dob', tmp_path / 'r')
-    expected = {v: amplitude(*(lambda r: (r.t, r.y))(simulate_params(params_of(v, **REALTIME),
-                                                                      delay_steps=3)))
+    at_three = {v: simulate_params(params_of(v, **REALTIME), delay_steps=3)
                 for v in ('pid', 'pid_dob')}
+    expected = {v: amplitude(result.t, result.y) for v, result in at_three.items()}
     ratio = expected['pid'] / expected['pid_dob']
     assert ratio == pytest.approx(DELAY3_ATTENUATION, abs=0.05), \
         f'independent ratio at 3 steps {ratio}, docs/DELAY.md {DELAY3_ATTENUATION}x'
@@ -164,7 +163,7 @@ def test_realtime_prediction_is_the_sampled_loop_at_the_recorded_command_age(rea
         f"predicted ratio {row['ratio']}, the sampled loop at 3 steps gives {ratio}"
     measured = entry(data, 'periodic output amplitude')['ratio']
     assert abs(measured / row['ratio'] - 1.0) > 0.2, \
-        f'measured {measured} and predicted {row["ratio"]} agree: the test cannot tell ages'
+        f"measured {measured} and predicted {row['ratio']} agree: the test cannot tell ages"
     for section in data['runs']:
         prediction = section['prediction']
         assert (prediction['method'], prediction['delay_steps']) == ('sampled', 3), \
@@ -188,6 +187,25 @@ def test_realtime_command_age_from_the_plant_states(tmp_path):
     measured = data['runs'][0]['measured']['errors']['iae']
     assert predicted == pytest.approx(measured, rel=1e-9), \
         f'IAE predicted {predicted}, measured {measured} (same loop, same delay)'
+
+
+def test_lockstep_command_delay_is_predicted_at_the_recorded_delay(tmp_path):
+    """A lockstep plant with command_delay 3 is the simulator at 3 steps (docs/USAGE.md)."""
+    params = params_of('pid_dob', plant={'command_delay': 3}, controller={'dob.input': 'applied'})
+    params['plant']['duration'] = 3.0
+    result = simulate_params(params, delay_steps=3)
+    synthetic.write_result_bag(result, str(tmp_path / 'pid_dob'), parameters=params,
+                               command_age_steps=3)
+    data, text = run_report(tmp_path / 'pid_dob', tmp_path / 'r')
+    section = data['runs'][0]
+    assert (section['prediction']['method'], section['prediction']['delay_steps']) == \
+        ('sampled', 3), f"prediction {section['prediction']}"
+    predicted = section['predicted']['errors']['iae']
+    measured = section['measured']['errors']['iae']
+    assert predicted == pytest.approx(measured, rel=1e-9), \
+        f'IAE predicted {predicted}, measured {measured}: the same loop at the same delay'
+    assert "3 step(s) late: the command delay 3 periods, from the plant's recorded " \
+        'command_delay' in text, 'report.md does not say how the run was predicted'
 
 
 # -- samples against the recorded parameters -------------------------------------------------
@@ -218,7 +236,7 @@ def test_disturbance_amplitude_mismatch_is_flagged(sine_results, tmp_path, recor
             check['recorded'] == recorded, f'check {check}, fitted here {fitted} V'
         assert check['flagged'] is flagged, \
             f'{recorded} V recorded, {fitted:.4g} V applied ' \
-            f'({100 * (fitted / recorded - 1):.1f} %): flagged {check["flagged"]}'
+            f"({100 * (fitted / recorded - 1):.1f} %): flagged {check['flagged']}"
         reference = [c for c in section['signals']['checks'] if c['signal'] == 'reference'][0]
         assert not reference['flagged'], f'the matching reference is flagged: {reference}'
         if flagged:
@@ -232,6 +250,66 @@ def test_disturbance_amplitude_mismatch_is_flagged(sine_results, tmp_path, recor
         assert '**MISMATCH**' in text, 'report.md does not mark the mismatch'
     else:
         assert not mismatch and '**MISMATCH**' not in text, f'flagged within 5 %: {mismatch}'
+
+
+#: A 30-ms stall of the disturbance source from the zero crossing at 1 s, and single held
+#: samples (a sample a period late) every 50 steps: the realtime bag of issue 21 has 106
+#: held samples, up to 0.57 V off its recorded 3 V sine.
+STALL_START, STALL_STEPS, JITTER_EVERY = 1000, 30, 50
+
+
+def held_disturbance(d, stall):
+    """Return `d` with a sample held every JITTER_EVERY steps and, if `stall`, the stall."""
+    held = d.copy()
+    k = np.arange(d.size)
+    single = (k % JITTER_EVERY == 25) & ((k < STALL_START - 1) | (k > STALL_START + STALL_STEPS))
+    held[single] = d[np.flatnonzero(single) - 1]
+    if stall:
+        held[STALL_START:STALL_START + STALL_STEPS] = d[STALL_START - 1]
+    return held, int(np.count_nonzero(single)) + (STALL_STEPS if stall else 0)
+
+
+@pytest.mark.parametrize('stall', [True, False])
+def test_held_disturbance_samples_are_checked_against_the_recorded_sine(
+        sine_results, tmp_path, stall):
+    """The signal and the prediction come from the parameters; the samples only check them."""
+    (pid, pid_params), (dob, dob_params) = sine_results['pid'], sine_results['pid_dob']
+    d, held = held_disturbance(dob.d, stall)
+    synthetic.write_result_bag(pid, str(tmp_path / 'pid'), parameters=pid_params)
+    synthetic.write_result_bag(dataclasses.replace(dob, d=d), str(tmp_path / 'pid_dob'),
+                               parameters=dob_params)
+    synthetic.write_result_bag(dob, str(tmp_path / 'clean'), parameters=dob_params)
+    data, text = run_report(tmp_path / 'pid', tmp_path / 'pid_dob', tmp_path / 'r')
+    clean, _ = run_report(tmp_path / 'clean', tmp_path / 'c')
+    section = [s for s in data['runs'] if s['label'] == 'pid_dob'][0]
+    assert section['disturbance'] == dict(clean['runs'][0]['disturbance']) and \
+        (section['disturbance']['kind'], section['disturbance']['amplitude'],
+         section['disturbance']['frequency_hz'], section['signals']['source']['disturbance']) \
+        == ('sine', 3.0, 1.0, 'parameters'), f"disturbance {section['disturbance']}"
+    assert section['predicted'] == clean['runs'][0]['predicted'], \
+        'the prediction changed with the samples: it must come from the recorded sine'
+    check = [c for c in section['signals']['checks'] if c['signal'] == 'disturbance'][0]
+    ideal = 3.0 * np.sin(2.0 * np.pi * dob.t)          # the recorded profile, closed form
+    late = 3.0 * abs(np.sin(2.0 * np.pi * dob.t[STALL_START - 1]) -
+                     np.sin(2.0 * np.pi * dob.t[STALL_START + STALL_STEPS - 2])) if stall else 0.0
+    assert check['held_samples'] == held, f"held samples {check['held_samples']}, made {held}"
+    assert check['late_deviation'] == pytest.approx(late, rel=1e-9, abs=1e-12), \
+        f"deviation beyond a period {check['late_deviation']} V, the stall's {late} V"
+    assert check['max_deviation'] == pytest.approx(float(np.max(np.abs(d - ideal))), rel=1e-9), \
+        f"largest deviation {check['max_deviation']} V"
+    assert abs(check['relative_difference']) < 0.05, f'fitted amplitude off by > 5 %: {check}'
+    if stall:
+        assert late / 3.0 > 0.05 and check['flagged'] and \
+            check['reasons'] == ['deviation from the recorded profile'], \
+            f'a {late:.3g} V stall ({100 * late / 3:.1f} % of 3 V) not flagged: {check}'
+        assert f'{held} held sample(s)' in check['text'] and f'{late:.4g} V' in check['text']
+        assert data['comparisons'][0]['mismatch'] == {'pid_dob': [check['text']]}, \
+            f"comparison mismatch {data['comparisons'][0].get('mismatch')}"
+        assert f"**MISMATCH** (deviation from the recorded profile): {check['text']}" in text
+    else:
+        assert not check['flagged'] and not data['comparisons'][0]['mismatch'], \
+            f'samples a period late flagged: {check}'
+        assert f'{held} held sample(s)' in text, 'report.md does not count the held samples'
 
 
 def test_bag_without_parameters_is_recognised_and_says_so(sine_results, tmp_path):
@@ -264,18 +342,24 @@ def delta_q_norm(params):
     return float(np.max(np.abs((p / pn - 1.0) * q)))
 
 
-@pytest.fixture(scope='module')
-def tau_report(tmp_path_factory):
-    """Report on PID and three DOB runs with tau = 0.5, 1 and 5 ms (3-s runs), with figures."""
-    work = tmp_path_factory.mktemp('taus')
+def write_tau_bags(work):
+    """Write PID and three DOB runs with tau = 0.5, 1 and 5 ms (3 s) in `work`."""
     bags, params = [], {}
-    for name, variant, tau in [('pid', 'pid', 0.001)] + [(f'dob_tau{t:g}', 'pid_dob', t)
-                                                        for t in TAUS]:
+    runs = [('pid', 'pid', 0.001)] + [(f'dob_tau{t:g}', 'pid_dob', t) for t in TAUS]
+    for name, variant, tau in runs:
         params[name] = params_of(variant, controller={'dob.tau': tau})
         params[name]['plant']['duration'] = 3.0
         result = simulate_params(params[name])
         synthetic.write_result_bag(result, str(work / name), parameters=params[name])
         bags.append(work / name)
+    return bags, params
+
+
+@pytest.fixture(scope='module')
+def tau_report(tmp_path_factory):
+    """Report on PID and three DOB runs with tau = 0.5, 1 and 5 ms (3-s runs), with figures."""
+    work = tmp_path_factory.mktemp('taus')
+    bags, params = write_tau_bags(work)
     data, text = run_report(*bags, work / 'r', figures=True)
     return data, text, params, work / 'r'
 
@@ -312,16 +396,22 @@ def test_each_design_gets_its_robust_stability_section(tau_report):
 
 # -- captions --------------------------------------------------------------------------------
 
-def test_bode_caption_follows_the_verdict(tmp_path):
-    """The paper's models fail eq. (12) below 0.178 Hz; a nominal 5 % off the plant passes."""
+def write_verdict_bags(work):
+    """Write 1-s runs of the paper's models and of a nominal 5 % above the plant in `work`."""
     paper = params_of('pid_dob')
     close = params_of('pid_dob', controller={
         'nominal.num': [1.05 * c for c in paper['plant']['model.num']],
         'nominal.den': list(paper['plant']['model.den'])})
     for name, params in (('paper', paper), ('close', close)):
         params['plant']['duration'] = 1.0
-        synthetic.write_result_bag(simulate_params(params), str(tmp_path / name),
+        synthetic.write_result_bag(simulate_params(params), str(work / name),
                                    parameters=params)
+    return paper, close
+
+
+def test_bode_caption_follows_the_verdict(tmp_path):
+    """The paper's models fail eq. (12) below 0.178 Hz; a nominal 5 % off the plant passes."""
+    paper, close = write_verdict_bags(tmp_path)
     data, text = run_report(tmp_path / 'paper', tmp_path / 'close', tmp_path / 'r')
     failing, holding = (d['robust_stability'] for d in data['designs'])
     assert holding['delta_q_hinf'] == pytest.approx(delta_q_norm(close), rel=1e-3) and \
@@ -359,7 +449,7 @@ def test_small_gain_caption_text_for_both_verdicts():
 
 
 def test_recorded_zero_initial_state_means_zeros():
-    """The sampled prediction simulates the recorded plant settings, as the plant node reads them."""
+    """The sampled prediction simulates the recorded plant settings as the plant reads them."""
     from dob_servo.report.models import Models
     models = Models.from_params(params_of('pid', plant={'initial_state': [0.0]}), ['bag'],
                                 'recorded')

@@ -260,6 +260,10 @@ def stability_claims(report):
         'measured': {'pass': bool(norm <= 1.0),
                      'text': 'model property, no measured value (see Robust stability)'},
     }
+    designs = report.get('designs') or []
+    if len(designs) > 1:
+        small_gain['predicted']['text'] += (f" (the first of {len(designs)} designs, "
+                                            f"{designs[0]['name']}; Robust stability gives each)")
     small_gain['verdict'] = 'supported' if norm <= 1.0 else 'not supported'
     small_gain['prediction_agrees'] = True
     # A run whose supervisor tripped did not run the loop the poles describe.

@@ -166,6 +166,7 @@ def write_figures(runs, report, out, models=None):
     Parameters
     ----------
     runs : list of Run
+        The loaded runs, in the order of ``report['runs']``.
     report : dict
         From :func:`dob_servo.report.sections.build`.
     out : Path

@@ -72,7 +72,8 @@ def features(models, mode=''):
            ('filter', f"Tf = {_g(pid['derivative_filter_time'])} s", False),
            ('plant', 'P = ' + _poly(models['plant']['num']) + '/' +
             _poly(models['plant']['den']), False),
-           ('sample_time', f"T = {_g(1e3 * models['sample_time'])} ms", False)]
+           ('sample_time', f"T = {_g(1e3 * models['sample_time'])} ms", False),
+           ('command_delay', f"command delay {models.get('command_delay', 0)} steps", False)]
     return [(name, text, dob_only) for name, text, dob_only in out if text]
 
 
@@ -143,12 +144,14 @@ def designs(sections, models):
     """
     order, members = [], {}
     for section, run_models in zip(sections, models):
-        key = loop_key(run_models.describe())
+        # the analysis is of the continuous loop: a command delay makes no other design
+        key = loop_key(dict(run_models.describe(), command_delay=0))
         if key not in members:
             order.append((key, run_models))
             members[key] = []
         members[key].append(section['label'])
-    described = [features(m.describe()) for _, m in order]
+    described = [[f for f in features(m.describe()) if f[0] != 'command_delay']
+                 for _, m in order]
     differ = _differing([(True, d) for d in described])
     out = []
     for (key, run_models), entries in zip(order, described):

@@ -78,9 +78,10 @@ def _robust_limits(ax, arrays, low=0.5, high=99.5):
 
 def clip_note(name, unit, limits, arrays):
     """
-    Return the text naming what a clipped axis hides.
+    Return the text naming the range a clipped axis hides.
 
-    For example ``u clipped to ±12 V; peaks 343/386 V not shown``.
+    For example ``u clipped to [-1.79, 4.8] V; hides -223 to -1.79 V and 4.8 to
+    386 V (peaks 343/386 V)``.
 
     Parameters
     ----------
@@ -89,7 +90,8 @@ def clip_note(name, unit, limits, arrays):
     limits : tuple of float
         The axis limits.
     arrays : list of ndarray
-        The curves; each with values outside the limits adds its extreme one.
+        The curves; each with values outside the limits adds its extreme one to
+        the peaks.
 
     """
     lo, hi = limits
@@ -98,13 +100,23 @@ def clip_note(name, unit, limits, arrays):
     else:
         shown = f'[{lo:.3g}, {hi:.3g}] {unit}'
     peaks = []
+    below, above = math.inf, -math.inf
     for array in arrays:
         a = np.asarray(array, dtype=float)
         outside = a[np.isfinite(a) & ((a < lo) | (a > hi))]
         if outside.size:
             peaks.append(float(outside[np.argmax(np.abs(outside))]))
+            below, above = min(below, float(np.min(outside))), max(above, float(np.max(outside)))
+    ranges = []
+    if below < lo:
+        ranges.append(f'{below:.3g} to {lo:.3g} {unit}')
+    if above > hi:
+        ranges.append(f'{hi:.3g} to {above:.3g} {unit}')
+    if not ranges:
+        return f'{name} clipped to {shown}'
     hidden = '/'.join(f'{p:.3g}' for p in peaks)
-    return f'{name} clipped to {shown}; peaks {hidden} {unit} not shown'
+    return f'{name} clipped to {shown}; hides ' + ' and '.join(ranges) + \
+        f' (peaks {hidden} {unit})'
 
 
 def _style(run, styles):

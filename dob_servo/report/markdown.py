@@ -222,8 +222,6 @@ def _comparison_lines(comparisons, group):
                       '{gain_without:.5g} rad/V without DOB, {gain_with:.5g} rad/V with DOB, '
                       'ratio {ratio:.4g} ({ratio_db:.2f} dB)'.format(**fd) +
                       (f" ({fd['note']})." if fd.get('note') else '.')]
-        for label, text in c.get('prediction', {}).items():
-            lines += ['', f'Predicted `{label}`: {text}.']
         for label, reasons in c.get('untrustworthy', {}).items():
             lines += ['', f'**Untrustworthy timing:** `{label}`: ' + '; '.join(reasons) +
                       "; the ratios above are not the design's."]
@@ -387,12 +385,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
                   f'; {len(runs)} runs.', '']
     lines += models_text(report['models'], params_files, runs)
     lines += [
-        '**Predictions.** "predicted" values are the same metrics computed on the '
-        'continuous-time closed loop of `dob_servo.core.loops` (eq. 1 with the PID, the '
-        "configured models), driven on the run's time grid by the recorded r and d joined by "
-        'straight lines (the response `scipy.signal.lsim` gives, computed by an exact '
-        'first-order-hold discretisation), with the DOB when the run had it enabled. Where a '
-        'closed form exists (sine amplitude |T_yd(j 2 pi f)|), it is given too.', '',
+        '**Predictions.** ' + _predictions_text(runs), '',
         '**Signals.** ' + _signals_source_text(runs) + ' Metrics follow from them '
         f'(step metrics before a later disturbance; settling band {100 * BAND:g} %).', '']
     if claims is not None:
@@ -435,7 +428,7 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
         if 'response' in figs:
             lines += ['![{0} responses]({1})'.format(group, figs['response']), '']
         if 'estimate' in figs:
-            lines += ['![{0} u and delta against d]({1})'.format(group, figs['estimate']), '']
+            lines += ['![{0} u and δ against d]({1})'.format(group, figs['estimate']), '']
         lines += _metric_table(members) + ['']
         lines += _comparison_lines(report['comparisons'], group)
     lines += _estimate_lines(runs)
@@ -462,6 +455,27 @@ def render(report, claims=None, figures=None, command='', params_files=(), elaps
     return '\n'.join(lines)
 
 
+def _predictions_text(runs):
+    """Return how the runs are predicted: the continuous loop, the sampled one, or both."""
+    continuous = ('"predicted" values are the same metrics computed on the continuous-time '
+                  'closed loop of `dob_servo.core.loops` (eq. 1 with the PID, the configured '
+                  "models), driven on the run's time grid by its reference and disturbance "
+                  'joined by straight lines (the response `scipy.signal.lsim` gives, computed '
+                  'by an exact first-order-hold discretisation), with the DOB when the run had '
+                  'it enabled.')
+    sampled = [s['label'] for s in runs if s.get('prediction', {}).get('method') == 'sampled']
+    text = continuous if len(sampled) < len(runs) else ''
+    if sampled:
+        text += (' ' if text else '') + (
+            'A realtime run, or a lockstep run with a command delay (' +
+            ', '.join(f'`{label}`' for label in sampled) + '), is predicted by the sampled '
+            'loop instead: the offline simulator of its recorded settings with every command '
+            "late by the run's median measured command age (realtime) or its recorded "
+            '`command_delay` (lockstep); its section says by how much.')
+    return text + (' Where a closed form exists (sine amplitude |T_yd(j 2 pi f)|), it is '
+                   'given too.')
+
+
 def _signals_source_text(runs):
     """Return where the runs' reference and disturbance come from, in one or two sentences."""
     sources = {s.get('signals', {}).get('source', {}).get(name, 'samples')
@@ -469,28 +483,32 @@ def _signals_source_text(runs):
     recorded = ('The reference and the disturbance are the profiles the `/reference` and '
                 '`/disturbance` nodes ran with, recorded in each bag; the samples (r the '
                 'controller used, d the plant applied) only check that the run did what they '
-                f'say: a difference of more than {100 * MISMATCH_LIMIT:g} % flags the run.')
+                f'say: a size (sine amplitude, step size) more than {100 * MISMATCH_LIMIT:g} % '
+                'off the recorded one, or a sample further than that share of the size from '
+                'the recorded profile (a period late allowed), flags the run.')
     recognised = ('The reference and the disturbance are recognised from the recorded samples '
-                  '(step or sine, amplitude, onset, frequency) where a bag holds no recorded '
-                  'parameters; the run says so below.')
+                  '(step or sine, amplitude, onset, frequency)')
     if sources == {'parameters'}:
         return recorded
     if sources == {'samples'}:
-        return recognised.replace(' where a bag holds no recorded parameters; the run says so '
-                                  'below', ': the bags hold no recorded parameters')
-    return recorded + ' ' + recognised
+        return recognised + ': the bags hold no recorded parameters.'
+    return (recorded + ' ' + recognised + ' where a bag holds no recorded parameters; the run '
+            'says so below.')
 
 
 def _check_lines(members):
-    """Return each run's check of its samples against its recorded signals, and the notes."""
+    """Return each run's check of its samples against its recorded signals, notes, prediction."""
     lines = []
     for s in members:
         signals = s.get('signals') or {}
         for check in signals.get('checks', []):
-            mark = '**MISMATCH** ' if check['flagged'] else ''
+            mark = ('**MISMATCH** (' + ', '.join(check['reasons']) + '): '
+                    if check['flagged'] else '')
             lines.append(f"- `{s['label']}`: {mark}{check['text']}.")
         for note in signals.get('notes', []):
             lines.append(f"- `{s['label']}`: {note}.")
+        if s.get('prediction', {}).get('method') == 'sampled':
+            lines.append(f"- `{s['label']}`: predicted by the {s['prediction']['text']}.")
     return lines + [''] if lines else []
 
 

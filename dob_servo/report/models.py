@@ -64,6 +64,9 @@ class Models:
         The controller settings.
     plant_config : PlantConfig
         The plant settings (the sampled prediction of a realtime run simulates them).
+    command_delay : int
+        The plant's lockstep ``command_delay`` (steps): a run with one is predicted
+        by the sampled loop at that delay.
 
     """
 
@@ -77,6 +80,7 @@ class Models:
     origin: str = 'default'
     note: str = ''
     plant_config: object = None
+    command_delay: int = 0
 
     @classmethod
     def from_params(cls, params, source, origin, note=''):
@@ -99,7 +103,8 @@ class Models:
         return cls(source=[str(f) for f in source], default=origin == 'default',
                    plant=plant.model(), nominal=config.nominal(), q=config.q_filter(),
                    controller=controller, config=config, origin=origin, note=note,
-                   plant_config=plant)
+                   plant_config=plant,
+                   command_delay=int(plant_params.get('command_delay', 0) or 0))
 
     @classmethod
     def from_files(cls, params_files=None):
@@ -176,6 +181,7 @@ class Models:
                     'derivative_filter_time': c.derivative_filter_time},
             'dob_method': c.dob_method, 'dob_input': c.dob_input,
             'dob_prediction_steps': c.dob_prediction_steps, 'sample_time': c.sample_time,
+            'command_delay': self.command_delay,
         }
 
 

@@ -106,6 +106,7 @@ def predict_sampled(run, models, delay_steps):
     Parameters
     ----------
     run : Run
+        The run: its steps, its signals and whether it had the DOB.
     models : Models
         Their ``config`` and ``plant_config`` are simulated.
     delay_steps : int

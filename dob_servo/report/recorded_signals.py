@@ -20,10 +20,12 @@ The recorder stores the ``/reference`` and ``/disturbance`` nodes' parameters
 (:func:`signal_from_spec`). The recorded samples (r of the controller state, d
 the plant applied) only check that the run did what its parameters say
 (:func:`check_samples`): a sine's fitted amplitude, a step's size, or the RMS of
-any other profile, against the recorded value; a relative difference above
-:data:`MISMATCH_LIMIT` flags the run, naming both numbers. A bag without the
-record, or without one of the two nodes in it, has that signal recognised from
-its samples (:func:`dob_servo.report.recognition.recognise`), and says so.
+any other profile, against the recorded value, and each sample against the
+recorded profile (a period late allowed, as a realtime plant applies samples);
+a difference above :data:`MISMATCH_LIMIT` of the signal's size flags the run,
+naming both numbers. A bag without the record, or without one of the two nodes
+in it, has that signal recognised from its samples
+(:func:`dob_servo.report.recognition.recognise`), and says so.
 
 Times s, frequencies Hz; r in rad, d in V.
 """
@@ -38,8 +40,8 @@ import numpy as np
 
 from .recognition import fit_sines, recognise, SignalInfo
 
-__all__ = ['check_samples', 'MISMATCH_LIMIT', 'NO_RECORD', 'RunSignals', 'run_signals',
-           'signal_from_spec', 'spec_of']
+__all__ = ['check_samples', 'late_deviation', 'MISMATCH_LIMIT', 'NO_RECORD', 'RunSignals',
+           'run_signals', 'signal_from_spec', 'spec_of']
 
 #: Relative difference between the samples and the recorded parameters that flags a run.
 MISMATCH_LIMIT = 0.05
@@ -158,9 +160,46 @@ def _number(value, unit):
     return f'{value:.4g} {unit}'
 
 
+def _scale(info, ideal):
+    """Return the size of a signal the deviations are compared with (its unit)."""
+    if info.kind in ('sine', 'step'):
+        return abs(info.amplitude)
+    return float(np.max(np.abs(ideal))) if ideal.size else 0.0
+
+
+def late_deviation(ideal, x):
+    """
+    Return |x - ideal| where a sample one period late would not do better.
+
+    A realtime plant applies the newest sample it holds; one a period late is its
+    normal timing, so each sample is compared with the profile at its own step
+    and at the step before, and the smaller difference counts.
+
+    Parameters
+    ----------
+    ideal, x : ndarray, shape (n,)
+        The recorded profile and the samples, on the same steps.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+
+    """
+    previous = np.concatenate((ideal[:1], ideal[:-1]))
+    return np.minimum(np.abs(x - ideal), np.abs(x - previous))
+
+
 def check_samples(name, unit, info, ideal, t, x):
     """
     Check recorded samples against the signal their parameters describe.
+
+    Two checks, each flagging the run above :data:`MISMATCH_LIMIT`: the signal's
+    size (a sine's fitted amplitude, a step's size, the RMS of another profile)
+    against the recorded one, relative to it; and the largest deviation of a
+    sample from the recorded profile beyond one period of lag
+    (:func:`late_deviation`), relative to the signal's size (a sine's amplitude,
+    a step's size, the largest |value| of another profile). Samples held (equal
+    to the one before where the profile changed) are counted.
 
     Parameters
     ----------
@@ -178,10 +217,12 @@ def check_samples(name, unit, info, ideal, t, x):
     Returns
     -------
     dict
-        ``quantity``, ``recorded`` and ``measured`` (the compared values),
-        ``relative_difference``, ``flagged`` (above :data:`MISMATCH_LIMIT`),
-        ``max_deviation`` (largest |x - ideal|), ``held_samples`` (samples equal to
-        the one before where the profile changed) and ``text``.
+        ``quantity``, ``recorded`` and ``measured`` (the compared sizes),
+        ``relative_difference``, ``max_deviation`` (largest |x - ideal|),
+        ``late_deviation`` (largest beyond one period of lag) and
+        ``relative_deviation`` (it over ``scale``, the signal's size),
+        ``held_samples``, ``flagged`` (either check above the limit),
+        ``reasons`` (the checks that flagged it) and ``text``.
 
     """
     if info.kind == 'sine':
@@ -204,21 +245,31 @@ def check_samples(name, unit, info, ideal, t, x):
         measured = float(math.sqrt(np.mean(x ** 2)))
     if recorded != 0.0:
         relative = (measured - recorded) / abs(recorded)
-        flagged = not abs(relative) <= MISMATCH_LIMIT
     else:
         relative = math.inf if measured else 0.0
-        flagged = not measured == 0.0
-    deviation = np.abs(x - ideal)
+    deviation = float(np.max(np.abs(x - ideal)))
+    late = float(np.max(late_deviation(ideal, x)))
+    scale = _scale(info, ideal)
+    relative_deviation = late / scale if scale else (math.inf if late else 0.0)
+    reasons = []
+    if not abs(relative) <= MISMATCH_LIMIT:
+        reasons.append(quantity)
+    if not relative_deviation <= MISMATCH_LIMIT:
+        reasons.append('deviation from the recorded profile')
     held = int(np.count_nonzero((np.diff(x) == 0.0) & (np.diff(ideal) != 0.0)))
     text = (f'{name}: {quantity} {_number(measured, unit)} in the samples, '
             f'{_number(recorded, unit)} in the recorded parameters')
     if math.isfinite(relative) and recorded != 0.0:
         text += f' ({100.0 * relative:+.1f} %)'
-    text += (f'; at most {_number(float(np.max(deviation)), unit)} from the recorded profile, '
-             f'{held} held sample(s)')
+    text += f'; at most {_number(deviation, unit)} from the recorded profile'
+    if scale:
+        text += (f' ({_number(late, unit)} beyond one period of lag, '
+                 f'{100.0 * relative_deviation:.1f} % of {_number(scale, unit)})')
+    text += f', {held} held sample(s)'
     return {'quantity': quantity, 'unit': unit, 'recorded': recorded, 'measured': measured,
-            'relative_difference': relative, 'flagged': bool(flagged),
-            'limit': MISMATCH_LIMIT, 'max_deviation': float(np.max(deviation)),
+            'relative_difference': relative, 'flagged': bool(reasons), 'reasons': reasons,
+            'limit': MISMATCH_LIMIT, 'max_deviation': deviation, 'late_deviation': late,
+            'scale': scale, 'relative_deviation': relative_deviation,
             'held_samples': held, 'text': text}
 
 

@@ -82,6 +82,7 @@ def violation_bands(models, omega=None):
     Parameters
     ----------
     models : Models
+        The design: P, Pn and Q.
     omega : ndarray, optional
         Angular frequencies (rad/s); the Bode grid by default.
 

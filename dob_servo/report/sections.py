@@ -260,7 +260,11 @@ def signals_section(run):
 
 def predict(run, models, mode):
     """
-    Predict a run's output: the continuous loop, or for a realtime run the sampled one.
+    Predict a run's output: the continuous loop, or the sampled one at a command delay.
+
+    A realtime run is predicted by the sampled loop at its median measured
+    command age, a lockstep run with a recorded ``command_delay`` at that delay,
+    any other by the continuous loop.
 
     Returns
     -------
@@ -273,9 +277,12 @@ def predict(run, models, mode):
     """
     continuous = {'method': 'continuous',
                   'text': 'continuous loop of the models, driven by r and d'}
-    if mode != 'realtime':
+    if mode != 'realtime' and not models.command_delay:
         return predict_output(run, models), continuous
-    age, source = command_age(run)
+    if mode != 'realtime':
+        age, source = float(models.command_delay), "the plant's recorded command_delay"
+    else:
+        age, source = command_age(run)
     delay = 0 if age is None else int(round(age))
     try:
         y = predict_sampled(run, models, delay)
@@ -285,11 +292,13 @@ def predict(run, models, mode):
     return y, {'method': 'sampled', 'command_age_periods': age, 'command_age_source': source,
                'delay_steps': delay,
                'text': f'sampled loop (offline simulator) with every command {delay} step(s) '
-                       f'late: the median command age {_age_text(age)} periods, from {source}'}
+                       f'late: {_age_text(age, mode)} periods, from {source}'}
 
 
-def _age_text(age):
-    return 'unknown (0 assumed)' if age is None else f'{age:g}'
+def _age_text(age, mode):
+    if mode != 'realtime':
+        return f'the command delay {age:g}'
+    return 'the median command age ' + ('unknown (0 assumed)' if age is None else f'{age:g}')
 
 
 def _not_applicable(metrics_):
