@@ -17,17 +17,17 @@ The report reads what the bag says (issue 21 req 3), no ROS.
 
 Bags are written from the offline simulator with the parameters the recorder
 would store (:mod:`dob_servo.report.synthetic`). The reference values are
-computed here, from the simulator's arrays with a least-squares fit of this
-file or from the transfer-function coefficients with numpy, not with the
+computed here, from the simulator's arrays with a least-squares fit of the
+tests or from the transfer-function coefficients with numpy, not with the
 report's code:
 
 - a realtime sine-disturbance pair gets amplitude and attenuation rows, its
   prediction the sampled loop at the command age the bag records (the plant's
   statistics, or its states' ``command_t``), not at the age its samples were
-  made with;
+  made with; a lockstep run with a recorded ``command_delay`` at that delay;
 - a disturbance whose samples differ from its recorded amplitude by more than
   5 % is flagged with both numbers, and one within 5 % is not;
-- a recorded sine whose samples are held (a 30-ms stall, 0.546 V off) is read
+- a recorded sine whose samples are held (a 30-ms stall, 0.544 V off) is read
   from the parameters, predicted from them, and flagged; samples held a single
   period (a realtime plant's normal lag) are counted, not flagged;
 - three DOB runs with different tau get three labels naming tau, distinct
@@ -299,6 +299,7 @@ def test_held_disturbance_samples_are_checked_against_the_recorded_sine(
         f"largest deviation {check['max_deviation']} V"
     assert abs(check['relative_difference']) < 0.05, f'fitted amplitude off by > 5 %: {check}'
     if stall:
+        assert late == pytest.approx(0.5439, abs=1e-4), f'the stall is {late} V off'
         assert late / 3.0 > 0.05 and check['flagged'] and \
             check['reasons'] == ['deviation from the recorded profile'], \
             f'a {late:.3g} V stall ({100 * late / 3:.1f} % of 3 V) not flagged: {check}'
