@@ -260,6 +260,10 @@ def stability_claims(report):
         'measured': {'pass': bool(norm <= 1.0),
                      'text': 'model property, no measured value (see Robust stability)'},
     }
+    designs = report.get('designs') or []
+    if len(designs) > 1:
+        small_gain['predicted']['text'] += (f" (the first of {len(designs)} designs, "
+                                            f"{designs[0]['name']}; Robust stability gives each)")
     small_gain['verdict'] = 'supported' if norm <= 1.0 else 'not supported'
     small_gain['prediction_agrees'] = True
     # A run whose supervisor tripped did not run the loop the poles describe.
@@ -277,8 +281,9 @@ def stability_claims(report):
         measured_text += ' (left out, their supervisor tripped: ' + ', '.join(left_out) + ')'
     stable = {
         'id': 'closed-loop-stable', 'experiment': 'robust stability', 'figure': 'eq. (1)',
-        'claim': 'the PID + DOB loop is stable although eq. (12) fails (the test is only '
-                 'sufficient)',
+        'claim': ('the PID + DOB loop is stable, as eq. (12) guarantees' if norm <= 1.0 else
+                  'the PID + DOB loop is stable although eq. (12) fails (the test is only '
+                  'sufficient)'),
         'quantity': 'closed-loop poles; recorded runs bounded and settled',
         'criterion': 'all poles Re < 0; every run bounded, step runs within '
                      f'{100 * BAND:g} % before the disturbance',
