@@ -20,6 +20,8 @@ Sub-commands::
     dob-servo simulate [EXPERIMENT ...] [--controller pid|pid_dob|both] [--params-file F ...]
                        [--delay N] [--random-delay MAX --seed S]
                        [--dob-input commanded|applied] [--dob-prediction STEPS] [--json FILE]
+    dob-servo sweep EXPERIMENT [--set NAME=V1,V2,...|NAME=MIN:MAX:N ...] [--params-file F ...]
+                       [--delay N] [--json FILE] [--overwrite]
     dob-servo identify BAG [--joint NAME] [--command-topic TOPIC] [--order 2|3]
                        [--start S] [--end S] [--json FILE] [--params-out FILE]
     dob-servo bag info BAG
@@ -33,22 +35,14 @@ import dataclasses
 import json
 import sys
 
-import numpy as np
-
 from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files, load_params_file
-from .core.errors import DobServoError
+from .core.errors import ConfigError, DobServoError
 from .core.param_tables import NODE_PARAMETERS, parameter_help, parameters_markdown
-from .core.simulate import simulate
-from .core.stability import check_sampled_stability
 from .core.supervisor import FAULT_NAMES
+from .core.sweep import plan_run, run_plans
 
 __all__ = ['main', 'params_main', 'simulate_main']
-
-
-def _amplitude(y, t, start):
-    window = y[t >= start]
-    return float((window.max() - window.min()) / 2.0) if window.size else float('nan')
 
 
 def _files_setting_dob_enabled(paths):
@@ -109,21 +103,15 @@ def simulate_main(argv=None):
                     config, controller=config.controller.with_changes(**changes),
                     delay_steps=delay, random_delay=args.random_delay,
                     delay_seed=args.seed)
-                for steps in range(delay, delay + args.random_delay + 1):
-                    check_sampled_stability(config.controller, steps, config.plant.model())
-                result = simulate(config)
-                tripped = np.flatnonzero(result.supervisor_fault)
-                rows.append({
-                    'experiment': experiment, 'controller': variant,
-                    'delay_steps': delay, 'random_delay': args.random_delay,
-                    'supervisor_fault': int(np.max(result.supervisor_fault, initial=0)),
-                    'supervisor_trip_t': float(result.t[tripped[0]]) if tripped.size else None,
-                    'peak_y': float(np.max(result.y)),
-                    'amplitude_y_after_4s': _amplitude(result.y, result.t, 4.0),
-                    'rms_error_after_4s': float(np.sqrt(np.mean(result.error[result.t >= 4.0]
-                                                                ** 2))),
-                    'peak_abs_u': float(np.max(np.abs(result.u))),
-                })
+                plan = plan_run(config)
+                radius, refusal = plan.stability()
+                if refusal:
+                    raise ConfigError(refusal)
+                row = {'experiment': experiment, 'controller': variant,
+                       'delay_steps': delay, 'random_delay': args.random_delay,
+                       'spectral_radius': radius}
+                row.update(run_plans([plan])[0])
+                rows.append(row)
     except DobServoError as error:
         print(f'dob-servo simulate: {error}', file=sys.stderr)
         return 2
@@ -172,7 +160,7 @@ BAG_USAGE = """usage: dob-servo bag {info,recover} [-h] BAG
 def main(argv=None):
     """Dispatch ``dob-servo`` sub-commands; return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = 'usage: dob-servo {simulate,identify,bag info,bag recover,params,report} ...'
+    usage = 'usage: dob-servo {simulate,sweep,identify,bag info,bag recover,params,report} ...'
     if not argv or argv[0] in ('-h', '--help'):
         print(usage + '\n\n' + __doc__.strip())
         return 0 if argv else 2
@@ -181,6 +169,9 @@ def main(argv=None):
         return simulate_main(rest)
     if command == 'params':
         return params_main(rest)
+    if command == 'sweep':
+        from .tools.sweep import main as sweep_main
+        return sweep_main(rest)
     if command == 'identify':
         from .tools.identify import main as identify_main
         return identify_main(rest)

@@ -35,7 +35,8 @@ from .settings import ControllerConfig, ExperimentConfig, Params, PlantConfig
 # ExperimentConfig and PlantConfig live in the data-only settings module; named here too
 # because a run's settings are read from params files here.
 __all__ = ['check_known_names', 'config_dir', 'controller_config_from_params',
-           'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files', 'ExperimentConfig',
+           'CONTROLLER_VARIANTS', 'experiment_files', 'experiment_from_files',
+           'experiment_from_params', 'ExperimentConfig',
            'EXPERIMENTS', 'load_params_file', 'merge_params_files', 'NODE_NAMES',
            'overridden_names', 'paper_experiment', 'PlantConfig', 'profile_spec', 'unknown_names']
 
@@ -253,7 +254,19 @@ def experiment_from_files(paths: Iterable[PathLike], name: str = 'custom') -> Ex
     """
     paths = list(paths)
     check_known_names(paths)
-    params = merge_params_files(paths)
+    return experiment_from_params(merge_params_files(paths), name)
+
+
+def experiment_from_params(params: Mapping[str, Params], name: str = 'custom') -> ExperimentConfig:
+    """
+    Build an ExperimentConfig from ``{node: params}`` as :func:`merge_params_files` returns it.
+
+    Raises
+    ------
+    ConfigError
+        A bad value.
+
+    """
     return ExperimentConfig(
         name=name,
         plant=PlantConfig.from_params(params['plant']),

@@ -23,8 +23,9 @@ plain floats (fast for the low orders here).
 """
 
 from dataclasses import dataclass
+import functools
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,9 +34,26 @@ from scipy import signal
 from .errors import ModelError
 from .xferfcn import TransferFunction
 
-__all__ = ['DISCRETISATION_METHODS', 'DiscreteStateSpace', 'StateSpaceFilter']
+__all__ = ['DISCRETISATION_METHODS', 'DISCRETISED_CACHE_SIZE', 'DiscreteStateSpace',
+           'StateSpaceFilter']
 
 DISCRETISATION_METHODS = ('zoh', 'tustin', 'foh')
+
+#: Discretisations kept (a sweep builds the same Q and Pn for many cases).
+DISCRETISED_CACHE_SIZE = 1024
+
+
+@functools.lru_cache(maxsize=DISCRETISED_CACHE_SIZE)
+def _discretised(num: Tuple[float, ...], den: Tuple[float, ...], dt: float,
+                 method: str) -> Tuple[NDArray[np.float64], ...]:
+    """Return (Ad, Bd, Cd, Dd) of num/den, read-only (a pure function of its arguments)."""
+    A, B, C, D = signal.tf2ss(np.array(num), np.array(den))
+    scipy_method = 'bilinear' if method == 'tustin' else method
+    matrices = tuple(np.array(m, dtype=float) for m in
+                     signal.cont2discrete((A, B, C, D), dt, method=scipy_method)[:4])
+    for matrix in matrices:
+        matrix.setflags(write=False)
+    return matrices
 
 
 @dataclass(frozen=True)
@@ -84,11 +102,10 @@ class DiscreteStateSpace:
                 f'unknown discretisation method {method!r}; use one of {DISCRETISATION_METHODS}')
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ModelError(f'sample time must be positive and finite, got {dt!r}')
-        A, B, C, D = tf.to_state_space()
-        scipy_method = 'bilinear' if method == 'tustin' else method
-        Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), dt, method=scipy_method)
-        return cls(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd),
-                   float(dt), method)
+        if not tf.is_proper:
+            tf.to_state_space()  # raises, naming the model
+        matrices = _discretised(tuple(tf.num), tuple(tf.den), float(dt), method)
+        return cls(*matrices, float(dt), method)
 
     @property
     def order(self) -> int:

@@ -145,16 +145,26 @@ class MeasurementNoise:
         self._block_index: Optional[int] = None
         self._block: Any = None
 
+    def _standard_block(self, block_index: int) -> NDArray[np.float64]:
+        """Return the unit-variance draws of samples ``BLOCK * block_index`` onwards."""
+        return np.random.default_rng([self.seed, block_index]).standard_normal(self.BLOCK)
+
     def sample(self, k: int) -> float:
         """Return the noise zeta of sample `k` (rad)."""
         if self.stddev == 0.0:
             return 0.0
         block_index, offset = divmod(int(k), self.BLOCK)
         if block_index != self._block_index:
-            rng = np.random.default_rng([self.seed, block_index])
-            self._block = rng.standard_normal(self.BLOCK)
+            self._block = self._standard_block(block_index)
             self._block_index = block_index
         return self.stddev * float(self._block[offset])
+
+    def samples(self, count: int) -> NDArray[np.float64]:
+        """Return zeta of samples 0 .. `count` - 1 (rad), the values :meth:`sample` gives."""
+        if self.stddev == 0.0 or count <= 0:
+            return np.zeros(max(count, 0))
+        blocks = [self._standard_block(i) for i in range(-(-count // self.BLOCK))]
+        return self.stddev * np.concatenate(blocks)[:count]
 
     def measure(self, y_true: float, k: int) -> float:
         """Return the measured position of sample `k` for the true one `y_true` (rad)."""

@@ -57,7 +57,8 @@ from .simulate import ClosedLoop
 from .xferfcn import TransferFunction
 
 __all__ = ['check_design_stability', 'check_sampled_stability', 'DEFAULT_GAIN_MARGIN',
-           'model_error_set', 'sampled_loop_matrix', 'sampled_loop_spectral_radius',
+           'loop_matrix_radius', 'loop_state', 'model_error_set', 'refuse_unstable',
+           'sampled_loop_matrix', 'sampled_loop_spectral_radius', 'set_loop_state',
            'STABILITY_TOLERANCE']
 
 #: A spectral radius above 1 - STABILITY_TOLERANCE counts as >= 1 (a pure integrator
@@ -77,12 +78,14 @@ def _loop(controller: ServoController, delay_steps: int,
     return ClosedLoop(controller, PlantSide(plant_config, delay_steps))
 
 
-def _state(loop: ClosedLoop) -> NDArray[np.float64]:
+def loop_state(loop: ClosedLoop) -> NDArray[np.float64]:
+    """Return the loop's state x: plant, commands in flight, PID, DOB (module docstring)."""
     side = loop.plant_side
     return np.concatenate((side.plant.state, side.delay.state(), loop.controller.state()))
 
 
-def _set_state(loop: ClosedLoop, x: NDArray[np.float64]) -> None:
+def set_loop_state(loop: ClosedLoop, x: NDArray[np.float64]) -> None:
+    """Set the state of :func:`loop_state` (the plant side's step stays as it is)."""
     side = loop.plant_side
     n_plant = side.plant.state.size
     n_delay = side.delay.delay_steps + 1
@@ -119,15 +122,15 @@ def _identified(controller: ServoController, delay_steps: int,
                 plant: Optional[TransferFunction]) -> NDArray[np.float64]:
     """Return Phi of `controller` (linear) with `plant`; every column sets its whole state."""
     loop = _loop(controller, delay_steps, plant)
-    n = _state(loop).size
+    n = loop_state(loop).size
     phi = np.empty((n, n))
     for column in range(n):
         unit = np.zeros(n)
         unit[column] = 1.0
         loop.k = loop.plant_side.k = 0
-        _set_state(loop, unit)
+        set_loop_state(loop, unit)
         loop.step()
-        phi[:, column] = _state(loop)
+        phi[:, column] = loop_state(loop)
     return phi
 
 
@@ -140,10 +143,11 @@ def sampled_loop_spectral_radius(config: ControllerConfig, delay_steps: int = 0,
     integral with Ki = 0) is a constant offset, not a mode of the loop; it is
     left out.
     """
-    return _radius(sampled_loop_matrix(config, delay_steps, plant))
+    return loop_matrix_radius(sampled_loop_matrix(config, delay_steps, plant))
 
 
-def _radius(phi: NDArray[np.float64]) -> float:
+def loop_matrix_radius(phi: NDArray[np.float64]) -> float:
+    """Return max |eig(Phi)| over the states that move (see sampled_loop_spectral_radius)."""
     unit = np.eye(phi.shape[0])
     moving = [j for j in range(phi.shape[0]) if not np.array_equal(phi[j], unit[j])]
     return float(np.max(np.abs(np.linalg.eigvals(phi[np.ix_(moving, moving)])), initial=0.0))
@@ -168,12 +172,13 @@ def check_sampled_stability(config: ControllerConfig, delay_steps: int = 0,
         (PID gains; DOB N, r, tau, method, input; dt), the plant and the delay.
 
     """
-    return _refuse_unstable(sampled_loop_spectral_radius(config, delay_steps, plant), config,
-                            delay_steps, plant)
+    return refuse_unstable(sampled_loop_spectral_radius(config, delay_steps, plant), config,
+                           delay_steps, plant)
 
 
-def _refuse_unstable(radius: float, config: ControllerConfig, delay_steps: int,
-                     plant: Optional[TransferFunction]) -> float:
+def refuse_unstable(radius: float, config: ControllerConfig, delay_steps: int,
+                    plant: Optional[TransferFunction]) -> float:
+    """Return `radius`, or raise the ConfigError of check_sampled_stability if it is >= 1."""
     if not radius < 1.0 - STABILITY_TOLERANCE:
         c = config
         dob = (f'DOB N={c.dob_order}, r={c.dob_relative_degree}, tau={c.dob_tau:g} s, '
@@ -242,5 +247,5 @@ def check_design_stability(config: ControllerConfig, delay_steps: int = 0,
     # One controller for the set: each column of Phi sets its whole state (built once, as
     # the DOB's discretisation is most of the check's time).
     controller = ServoController(config.linear())
-    return max(_refuse_unstable(_radius(_identified(controller, delay_steps, plant)), config,
-                                delay_steps, plant) for plant in plants)
+    return max(refuse_unstable(loop_matrix_radius(_identified(controller, delay_steps, plant)),
+                               config, delay_steps, plant) for plant in plants)

@@ -105,13 +105,14 @@ import math
 from typing import Deque, Optional, Tuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import ConfigError
 from .lti import DiscreteStateSpace
 
 __all__ = ['delta_step_noise_gain', 'DOB_OFF', 'FAULT_NAMES', 'GrowthDetector', 'HOLD',
-           'NO_FAULT', 'NOISE_SIGMAS', 'NoiseLevel', 'SAFE_COMMAND', 'Supervisor',
-           'SupervisorLimits']
+           'may_trip', 'NO_FAULT', 'NOISE_SIGMAS', 'NoiseLevel', 'SAFE_COMMAND', 'SCREEN_MARGIN',
+           'Supervisor', 'SupervisorLimits']
 
 #: Fault codes (``supervisor_fault`` of ``/servo/controller_state``).
 NO_FAULT, DOB_OFF, HOLD = 0, 1, 2
@@ -123,6 +124,8 @@ SAFE_COMMAND = 0.0
 NOISE_SIGMAS = 6.0
 #: Longest impulse response summed by delta_step_noise_gain (steps).
 _IMPULSE_STEPS_MAX = 1_000_000
+#: may_trip counts a value within this fraction below a bound as reaching it.
+SCREEN_MARGIN = 1e-6
 
 
 def delta_step_noise_gain(y_path: DiscreteStateSpace) -> float:
@@ -457,3 +460,51 @@ class Supervisor:
         return (f'{what} grew more than {limits.growth_ratio:g}x per {limits.window}-step '
                 f'window {limits.growth_windows} times in a row, to {peak:.4g} {unit} '
                 f'(> {floor} {unit})')
+
+
+def may_trip(limits: SupervisorLimits, delta: NDArray[np.float64], u: NDArray[np.float64],
+             dob_enabled: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """
+    Return, per run, whether the supervisor might have tripped on it.
+
+    For runs stepped without the supervisor (the loop model of
+    :mod:`dob_servo.core.loop_model`): until a trip, the supervisor changes
+    nothing, so a run on which none of its tests could have fired is the run
+    with it. Stage 1 fires only on a non-finite value, ``|delta| >
+    delta_limit``, or window growth of ``|delta_k - delta_k-1|`` above a floor
+    that is never below ``delta_step_floor``; each is tested here with the
+    lowest floor and bounds lowered by ``SCREEN_MARGIN``, so False is certain
+    and True means "run it with the supervisor". Stage 2 follows stage 1 only;
+    with the DOB off only non-finite values count.
+
+    Parameters
+    ----------
+    limits : SupervisorLimits
+        The runs' supervisor settings.
+    delta, u : ndarray, shape (steps, runs)
+        The DOB estimate and the command of every step (V).
+    dob_enabled : ndarray of bool, shape (runs,)
+        The DOB compensates in the run.
+
+    Returns
+    -------
+    ndarray of bool, shape (runs,)
+
+    """
+    finite = np.all(np.isfinite(delta), axis=0) & np.all(np.isfinite(u), axis=0)
+    if not limits.enabled:
+        return ~finite
+    keep = 1.0 - SCREEN_MARGIN
+    above = np.max(np.abs(delta), axis=0, initial=0.0) > limits.delta_limit * keep
+    window, count = int(limits.window), int(limits.growth_windows)
+    windows = (delta.shape[0] - 1) // window
+    grown = np.zeros(delta.shape[1], dtype=bool)
+    if windows > count:
+        steps = np.abs(np.diff(delta, axis=0))[:windows * window]
+        peaks = steps.reshape(windows, window, -1).max(axis=1)
+        growing = np.concatenate((np.zeros((1, peaks.shape[1]), dtype=int), np.cumsum(
+            peaks[1:] > limits.growth_ratio * keep * peaks[:-1], axis=0)))
+        # growing[j] - growing[j - count] == count: windows j - count + 1 .. j all grew.
+        run = (growing[count:] - growing[:-count]) == count
+        grown = np.any(run & (peaks[count:] > limits.delta_step_floor * keep), axis=0)
+    return ~finite | (np.asarray(dob_enabled, dtype=bool) & (above | grown))
