@@ -37,10 +37,11 @@ import sys
 
 from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files, load_params_file
-from .core.errors import ConfigError, DobServoError
+from .core.errors import DobServoError
 from .core.param_tables import NODE_PARAMETERS, parameter_help, parameters_markdown
 from .core.supervisor import FAULT_NAMES
-from .core.sweep import plan_run, run_plans
+from .core.stability import check_sampled_stability
+from .core.sweep import simulated_figures
 
 __all__ = ['main', 'params_main', 'simulate_main']
 
@@ -103,14 +104,14 @@ def simulate_main(argv=None):
                     config, controller=config.controller.with_changes(**changes),
                     delay_steps=delay, random_delay=args.random_delay,
                     delay_seed=args.seed)
-                plan = plan_run(config)
-                radius, refusal = plan.stability()
-                if refusal:
-                    raise ConfigError(refusal)
+                # The step objects themselves (the nodes' lockstep path), not the loop model.
+                radius = max(check_sampled_stability(config.controller, steps,
+                                                     config.plant.model())
+                             for steps in range(delay, delay + args.random_delay + 1))
                 row = {'experiment': experiment, 'controller': variant,
                        'delay_steps': delay, 'random_delay': args.random_delay,
                        'spectral_radius': radius}
-                row.update(run_plans([plan])[0])
+                row.update(simulated_figures(config))
                 rows.append(row)
     except DobServoError as error:
         print(f'dob-servo simulate: {error}', file=sys.stderr)

@@ -53,7 +53,7 @@ from .supervisor import may_trip
 from .timebase import step_time
 
 __all__ = ['FIGURES_AFTER', 'parse_setting', 'plan_run', 'run_figures', 'run_plans', 'RunPlan',
-           'sweep', 'sweep_cases', 'SweepSetting', 'VECTORISED', 'PER_CASE']
+           'simulated_figures', 'sweep', 'sweep_cases', 'SweepSetting', 'VECTORISED', 'PER_CASE']
 
 #: Figures "after 4 s" start here (s): the paper's disturbance starts at 4 s.
 FIGURES_AFTER = 4.0
@@ -272,7 +272,13 @@ def plan_run(experiment: ExperimentConfig) -> RunPlan:
     return RunPlan(experiment, identify_loop(experiment), '')
 
 
-def _per_case(experiment: ExperimentConfig) -> Dict[str, Any]:
+def simulated_figures(experiment: ExperimentConfig) -> Dict[str, Any]:
+    """
+    Run `experiment` through :func:`~dob_servo.core.simulate.simulate`; return its figures.
+
+    The figures of ``dob-servo simulate``: :func:`run_figures`, ``supervisor_fault``
+    (the largest latched code) and ``supervisor_trip_t`` (s of the first trip, or None).
+    """
     result = simulate(experiment)
     tripped = np.flatnonzero(result.supervisor_fault)
     figures = run_figures(result.t, result.y, result.u, result.error)
@@ -339,7 +345,7 @@ def run_plans(plans: Sequence[RunPlan], progress: Optional[Progress] = None
                                       engine=VECTORISED, engine_reason='')
     retry += [(i, p.reason) for i, p in enumerate(plans) if p.model is None]
     for index, reason in sorted(retry):
-        results[index] = dict(_per_case(plans[index].experiment), engine=PER_CASE,
+        results[index] = dict(simulated_figures(plans[index].experiment), engine=PER_CASE,
                               engine_reason=reason)
         done += plans[index].experiment.plant.steps()
         if progress is not None:
