@@ -24,6 +24,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- mcap is not packaged by rosdep keys on every platform; pip key: -->
   <exec_depend>python3-mcap-pip</exec_depend>
 

@@ -39,8 +39,8 @@ from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files, load_params_file
 from .core.errors import DobServoError
 from .core.param_tables import NODE_PARAMETERS, parameter_help, parameters_markdown
-from .core.supervisor import FAULT_NAMES
 from .core.stability import check_sampled_stability
+from .core.supervisor import FAULT_NAMES
 from .core.sweep import simulated_figures
 
 __all__ = ['main', 'params_main', 'simulate_main']
@@ -108,10 +108,12 @@ def simulate_main(argv=None):
                 radius = max(check_sampled_stability(config.controller, steps,
                                                      config.plant.model())
                              for steps in range(delay, delay + args.random_delay + 1))
+                figures = simulated_figures(config)
                 row = {'experiment': experiment, 'controller': variant,
                        'delay_steps': delay, 'random_delay': args.random_delay,
-                       'spectral_radius': radius}
-                row.update(simulated_figures(config))
+                       'supervisor_fault': figures.pop('supervisor_fault'),
+                       'supervisor_trip_t': figures.pop('supervisor_trip_t')}
+                row.update(figures, spectral_radius=radius)
                 rows.append(row)
     except DobServoError as error:
         print(f'dob-servo simulate: {error}', file=sys.stderr)

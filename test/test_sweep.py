@@ -34,8 +34,8 @@ import math
 from dob_servo.cli import main as cli_main
 from dob_servo.core.config import experiment_files, experiment_from_files, paper_experiment
 from dob_servo.core.errors import ConfigError
-from dob_servo.core.param_tables import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, table_names
 from dob_servo.core.loop_model import identify_loop, run_inputs, run_loop_models
+from dob_servo.core.param_tables import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, table_names
 from dob_servo.core.simulate import simulate
 from dob_servo.core.stability import sampled_loop_spectral_radius
 from dob_servo.core.supervisor import may_trip, Supervisor, SupervisorLimits
@@ -99,7 +99,7 @@ GRID = ['dob.tau=0.0005,0.002', 'dob.order=2,3', 'kp=8.0,12.0', 'command_delay=0
 
 @pytest.fixture(scope='module')
 def grid_sweep():
-    """The sweep of GRID over sine_disturbance (24 cases: tau x order x kp x delay)."""
+    """Run the sweep of GRID over sine_disturbance (24 cases: tau x order x kp x delay)."""
     settings = [parse_setting(text) for text in GRID]
     return sweep(experiment_files('sine_disturbance', 'pid_dob'), settings,
                  name='sine_disturbance')
@@ -132,7 +132,8 @@ def test_refused_cases_are_those_simulate_refuses_with_the_same_radius(grid_swee
                                               experiment.plant.model())
         assert case['spectral_radius'] == radius, \
             f"case {case['params']}: radius {case['spectral_radius']} != the check's {radius}"
-        assert case['stable'] == (radius < 1.0 - 1e-9) and bool(case['refused']) != case['stable'], \
+        assert (case['stable'] == (radius < 1.0 - 1e-9)
+                and bool(case['refused']) != case['stable']), \
             f"case {case['params']}: radius {radius} but stable={case['stable']}"
 
 
@@ -158,6 +159,34 @@ def test_json_cases_equal_dob_servo_simulate_of_the_same_case(tmp_path, capsys):
         want = pid['amplitude_y_after_4s'] / pid_dob['amplitude_y_after_4s']
         assert case['attenuation'] == pytest.approx(want, rel=RTOL), \
             f"case {case['params']}: attenuation {case['attenuation']} != simulate's {want}"
+
+
+def test_an_unstable_case_is_refused_as_simulate_refuses_it(tmp_path, capsys):
+    # At 2 steps of delay the paper's design (tau = 1 ms) diverges (docs/DELAY.md); 3 ms holds.
+    out = tmp_path / 'sweep.json'
+    code = sweep_main(['sine_disturbance', '--set', 'dob.tau=0.001,0.003', '--delay', '2',
+                       '--json', str(out)])
+    assert code == 0, f'sweep exited {code}: {capsys.readouterr().err}'
+    unstable, stable = json.loads(out.read_text(encoding='utf-8'))['cases']
+    assert not unstable['stable'] and unstable['spectral_radius'] > 1.0, \
+        f"tau 1 ms at 2 steps: stable={unstable['stable']}, radius {unstable['spectral_radius']}"
+    assert stable['stable'] and stable['engine'] == 'vectorised', f'tau 3 ms: {stable}'
+    capsys.readouterr()
+    for index, case in enumerate((unstable, stable)):
+        extra = params_file(tmp_path, f'delay2_{index}', case['params'])
+        rows_file = tmp_path / f'delay2_{index}.json'
+        code = cli_main(['simulate', 'sine_disturbance', '--controller', 'pid_dob',
+                         '--params-file', str(extra), '--delay', '2', '--json', str(rows_file)])
+        err = capsys.readouterr().err
+        if not case['stable']:
+            assert code == 2, f'simulate ran the case sweep refused: exit {code}'
+            assert err.strip() == f"dob-servo simulate: {case['refused']}", \
+                f"sweep's refusal {case['refused']!r} is not simulate's {err!r}"
+            continue
+        assert code == 0, f"simulate of {case['params']} exited {code}: {err}"
+        (row,) = json.loads(rows_file.read_text(encoding='utf-8'))
+        assert_figures_equal(case, row, f"case {case['params']} at 2 steps against simulate")
+        assert case['spectral_radius'] == row['spectral_radius'], 'radius differs from simulate'
 
 
 def test_saturation_and_noise_cases(tmp_path):
@@ -220,7 +249,8 @@ def test_loop_model_outputs_equal_the_step_objects(experiment, changes):
         scale = np.max(np.abs(want))
         for got, what in ((single[name][:, 0], 'one case'), (batch[name][:, 1], 'in a batch')):
             error = np.max(np.abs(got - want)) / scale
-            assert error < RTOL, f'{experiment} {changes}, {what}: {name} off by {error:.2e} of max'
+            assert error < RTOL, \
+                f'{experiment} {changes}, {what}: {name} off by {error:.2e} of max'
 
 
 def test_loop_model_radius_is_the_stability_check():
@@ -274,6 +304,14 @@ def test_may_trip_is_true_whenever_the_supervisor_trips(kind):
     (['--set', 'kp=1.0', '--set', 'kp=2.0'], ['kp', 'twice']),
     (['--set', 'command_delay=0,1', '--delay', '1'], ['--delay', 'command_delay']),
     (['--params-file', 'no/such.yaml'], ['no/such.yaml']),
+    (['--set', 'kp=10.0,nan'], ['kp', 'nan', 'not a number']),
+    (['--set', 'kp=inf'], ['kp', 'not finite']),
+    (['--set', 'kp=1:nan:3'], ['kp', 'finite']),
+    (['--set', 'kp=2:1:3'], ['kp', 'MIN <= MAX']),
+    (['--set', 'kp=1:2:0'], ['kp', 'N >= 1']),
+    (['--set', 'kp=1:2:1'], ['kp', 'N = 1 only with MIN = MAX']),
+    (['--set', 'kp'], ['kp', 'NAME=V1,V2']),
+    (['--delay', '-1'], ['--delay', '>= 0']),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, words, capsys):
     code = sweep_main(['sine_disturbance'] + args)
@@ -310,16 +348,21 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_progress_bar_on_a_terminal_only(capsys):
+def test_progress_bar_on_a_terminal_only(capsys, monkeypatch):
     assert sweep_main(['step_disturbance', '--set', 'kp=9.0,10.0']) == 0, 'sweep failed'
     assert '\r' not in capsys.readouterr().err, 'a bar was drawn on a stderr that is no terminal'
     terminal = _Terminal()
+    monkeypatch.setattr('sys.stdout', _Terminal())
     bar = ProgressBar(terminal)
     for done in (0, 50, 100):
         bar(done, 100)
     bar.close()
     text = terminal.getvalue()
-    assert text.count('\r') == 3 and '100%' in text and text.endswith('\n'), repr(text)
-    quiet = io.StringIO()
-    ProgressBar(quiet)(50, 100)
-    assert quiet.getvalue() == '', 'a bar was drawn on a stream that is no terminal'
+    assert '\r' in text and '100/100' in text and text.endswith('\n'), repr(text)
+    for stderr, stdout in ((io.StringIO(), _Terminal()), (_Terminal(), io.StringIO())):
+        monkeypatch.setattr('sys.stdout', stdout)
+        bar = ProgressBar(stderr)
+        bar(50, 100)
+        bar.close()
+        assert stderr.getvalue() == '' and stdout.getvalue() == '', \
+            f'a bar was drawn with stderr a terminal: {stderr.isatty()}, stdout: {stdout.isatty()}'

@@ -68,6 +68,7 @@ def linear_reason(experiment: ExperimentConfig) -> str:
     Parameters
     ----------
     experiment : ExperimentConfig
+        The run.
 
     Returns
     -------

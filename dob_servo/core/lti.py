@@ -45,15 +45,16 @@ DISCRETISED_CACHE_SIZE = 1024
 
 @functools.lru_cache(maxsize=DISCRETISED_CACHE_SIZE)
 def _discretised(num: Tuple[float, ...], den: Tuple[float, ...], dt: float,
-                 method: str) -> Tuple[NDArray[np.float64], ...]:
+                 method: str) -> Tuple[NDArray[np.float64], NDArray[np.float64],
+                                       NDArray[np.float64], NDArray[np.float64]]:
     """Return (Ad, Bd, Cd, Dd) of num/den, read-only (a pure function of its arguments)."""
     A, B, C, D = signal.tf2ss(np.array(num), np.array(den))
     scipy_method = 'bilinear' if method == 'tustin' else method
-    matrices = tuple(np.array(m, dtype=float) for m in
-                     signal.cont2discrete((A, B, C, D), dt, method=scipy_method)[:4])
-    for matrix in matrices:
+    Ad, Bd, Cd, Dd = (np.array(m, dtype=float) for m in
+                      signal.cont2discrete((A, B, C, D), dt, method=scipy_method)[:4])
+    for matrix in (Ad, Bd, Cd, Dd):
         matrix.setflags(write=False)
-    return matrices
+    return Ad, Bd, Cd, Dd
 
 
 @dataclass(frozen=True)

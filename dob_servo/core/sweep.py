@@ -156,6 +156,12 @@ def _typed(entry: Parameter, value: Any) -> Any:
     error = entry.type_error(value)
     if error:
         raise ConfigError(error)
+    if isinstance(value, float) and math.isnan(value):
+        raise ConfigError(f'{entry.name} = nan is not a number')
+    if isinstance(value, float) and math.isinf(value) and not (
+            isinstance(entry.default, float) and math.isinf(entry.default)):
+        raise ConfigError(f'{entry.name} = {value} is not finite (only a limit whose default '
+                          'is infinite, i.e. none, takes an infinite value)')
     if entry.choices and value not in entry.choices:
         raise ConfigError(f"{entry.name} must be one of {', '.join(entry.choices)}, "
                           f'got {value!r}')
@@ -194,8 +200,11 @@ def parse_setting(text: str) -> SweepSetting:
         except ValueError:
             raise ConfigError(f'--set {name}={spec}: MIN:MAX:N needs two numbers and a '
                               'whole count') from None
-        if count < 1:
-            raise ConfigError(f'--set {name}={spec}: N must be >= 1')
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise ConfigError(f'--set {name}={spec}: MIN and MAX must be finite numbers')
+        if count < 1 or low > high or (count == 1 and low != high):
+            raise ConfigError(f'--set {name}={spec}: MIN:MAX:N needs MIN <= MAX and N >= 1 '
+                              '(N = 1 only with MIN = MAX)')
         raw: List[Any] = [float(v) for v in np.linspace(low, high, count)]
     elif len(parts) == 1:
         raw = [_number(v.strip()) for v in spec.split(',')]
@@ -332,7 +341,8 @@ def run_plans(plans: Sequence[RunPlan], progress: Optional[Progress] = None
                 if progress is not None:
                     progress(base + k * width, total)
 
-            out = run_loop_models([plans[i].model for i in chunk], inputs, report)
+            models = [plans[i].model for i in chunk]
+            out = run_loop_models([m for m in models if m is not None], inputs, report)
             done += inputs.shape[0] * len(chunk)
             figures = run_figures(t, out['y'], out['u'], out['error'])
             trips = _screen([plans[i].experiment for i in chunk], out['delta'], out['u'])
@@ -340,9 +350,11 @@ def run_plans(plans: Sequence[RunPlan], progress: Optional[Progress] = None
                 if trips[column]:
                     retry.append((index, 'the supervisor might trip (screen of the loop model)'))
                     continue
-                results[index] = {name: float(values[column]) for name, values in figures.items()}
-                results[index].update(supervisor_fault=0, supervisor_trip_t=None,
-                                      engine=VECTORISED, engine_reason='')
+                entry: Dict[str, Any] = {name: float(values[column])
+                                         for name, values in figures.items()}
+                entry.update(supervisor_fault=0, supervisor_trip_t=None, engine=VECTORISED,
+                             engine_reason='')
+                results[index] = entry
     retry += [(i, p.reason) for i, p in enumerate(plans) if p.model is None]
     for index, reason in sorted(retry):
         results[index] = dict(simulated_figures(plans[index].experiment), engine=PER_CASE,

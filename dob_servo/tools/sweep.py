@@ -32,8 +32,10 @@ from typing import Any, Dict, List, Optional, Sequence, TextIO
 
 from dob_servo.core.config import experiment_files, EXPERIMENTS
 from dob_servo.core.errors import DobServoError
+from dob_servo.core.stability import STABILITY_TOLERANCE
 from dob_servo.core.sweep import parse_setting, sweep
 from dob_servo.tools.output import refuse_existing, write_new
+from tqdm import tqdm
 
 __all__ = ['main', 'ProgressBar']
 
@@ -42,40 +44,37 @@ PROG = 'dob-servo sweep'
 
 class ProgressBar:
     """
-    A one-line progress bar on a terminal; nothing on anything else.
+    A progress bar (tqdm) of the simulated steps, drawn only on a terminal.
 
     Parameters
     ----------
     stream : file
-        Where to draw it (stderr); drawn only if it is a terminal.
+        Where to draw it (stderr).
+    enabled : bool, optional
+        Draw it; by default only if both stdout and `stream` are terminals (a
+        piped or redirected run, a log, CI get no bar).
 
     """
 
-    WIDTH = 40
-
-    def __init__(self, stream: TextIO) -> None:
+    def __init__(self, stream: TextIO, enabled: Optional[bool] = None) -> None:
         self.stream = stream
-        self.enabled = stream.isatty()
-        self._shown = -1
+        self.enabled = (stream.isatty() and sys.stdout.isatty()) if enabled is None else enabled
+        self._bar: Optional[tqdm] = None
 
     def __call__(self, done: int, total: int) -> None:
         """Show `done` of `total` (simulated steps)."""
         if not self.enabled or total <= 0:
             return
-        percent = min(100, int(100 * done / total))
-        if percent == self._shown:
-            return
-        self._shown = percent
-        filled = self.WIDTH * percent // 100
-        self.stream.write(f"\r{PROG}: [{'#' * filled}{'.' * (self.WIDTH - filled)}] "
-                          f'{percent:3d}%')
-        self.stream.flush()
+        if self._bar is None:
+            self._bar = tqdm(total=total, desc=PROG, unit='step', unit_scale=True,
+                             file=self.stream, dynamic_ncols=True)
+        self._bar.update(min(done, total) - self._bar.n)
 
     def close(self) -> None:
         """End the bar's line."""
-        if self.enabled and self._shown >= 0:
-            self.stream.write('\n')
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def _print_table(cases: List[Dict[str, Any]]) -> None:
@@ -87,7 +86,10 @@ def _print_table(cases: List[Dict[str, Any]]) -> None:
         radius = case['spectral_radius']
         cells.append(f'{radius:12.6f}' if radius is not None else f"{'-':>12}")
         if case['refused']:
-            print('  '.join(cells) + '  refused (unstable sampled loop or invalid design)')
+            why = ('unstable sampled loop'
+                   if radius is not None and radius >= 1.0 - STABILITY_TOLERANCE
+                   else case['refused'])
+            print('  '.join(cells) + f'  refused: {why}')
             continue
         attenuation = case['attenuation']
         cells += [f"{case['amplitude_y_after_4s']:12.6g}",
@@ -97,7 +99,7 @@ def _print_table(cases: List[Dict[str, Any]]) -> None:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run ``dob-servo sweep`` on `argv` (``sys.argv[1:]`` if None); return 0, or 2 on bad input."""
+    """Run ``dob-servo sweep`` on `argv` (default ``sys.argv[1:]``); return 0, or 2 if bad."""
     parser = argparse.ArgumentParser(
         prog=PROG, description='Run a grid of parameter values of one experiment offline, '
         'all cases at once (numpy over the cases).')
