@@ -114,6 +114,10 @@ def test_grid_cases_equal_the_step_objects(grid_sweep, tmp_path):
         f'the grid should hold stable and unstable cases: {len(ran)} ran, {len(refused)} refused'
     assert all(case['engine'] == 'vectorised' for case in ran), \
         f"linear cases ran per case: {[c['engine_reason'] for c in ran]}"
+    baselines = {(case['params']['kp'], case['params']['command_delay']) for case in ran}
+    assert grid_sweep['runs'] == len(ran) + len(baselines), \
+        (f"{grid_sweep['runs']} runs: the DOB-off run depends on kp and the delay only, "
+         f'{len(ran)} cases + {len(baselines)} DOB-off runs wanted')
     for index, case in enumerate(ran):
         on, off = (case_experiment('sine_disturbance', variant, case['params'], tmp_path, index)
                    for variant in ('pid_dob', 'pid'))

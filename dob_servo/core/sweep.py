@@ -46,14 +46,15 @@ from .config import check_known_names, experiment_from_params, merge_params_file
 from .errors import ConfigError
 from .loop_model import identify_loop, linear_reason, LoopModel, run_inputs, run_loop_models
 from .param_tables import CONTROLLER_PARAMETERS, Parameter, PLANT_PARAMETERS
-from .settings import ExperimentConfig, Params
+from .settings import ControllerConfig, ExperimentConfig, Params
 from .simulate import simulate
 from .stability import loop_matrix_radius, refuse_unstable, sampled_loop_spectral_radius
 from .supervisor import may_trip
 from .timebase import step_time
 
-__all__ = ['FIGURES_AFTER', 'parse_setting', 'plan_run', 'run_figures', 'run_plans', 'RunPlan',
-           'simulated_figures', 'sweep', 'sweep_cases', 'SweepSetting', 'VECTORISED', 'PER_CASE']
+__all__ = ['FIGURES_AFTER', 'parse_setting', 'plan_run', 'plan_sweep', 'run_figures', 'run_plans',
+           'RunPlan', 'simulated_figures', 'sweep', 'sweep_cases', 'SweepSetting', 'VECTORISED',
+           'PER_CASE']
 
 #: Figures "after 4 s" start here (s): the paper's disturbance starts at 4 s.
 FIGURES_AFTER = 4.0
@@ -63,6 +64,9 @@ VECTORISED, PER_CASE = 'vectorised', 'per-case'
 #: Names that change the time grid of a run, which the cases of a sweep share.
 _GRID_NAMES = ('sample_time', 'duration')
 _DELAY_NAME = 'command_delay'
+#: The controller settings that only the DOB uses.
+_DOB_FIELDS = ('dob_tau', 'dob_order', 'dob_relative_degree', 'dob_method', 'nominal_num',
+               'nominal_den', 'dob_input', 'dob_prediction_steps')
 
 Progress = Callable[[int, int], None]
 
@@ -390,6 +394,83 @@ def _case_experiment(params: Mapping[str, Params], settings: Sequence[SweepSetti
     return experiment
 
 
+def _dob_off(controller: ControllerConfig, files_controller: ControllerConfig
+             ) -> ControllerConfig:
+    """
+    Return `controller` with the DOB off, its DOB settings those of the params files.
+
+    With the DOB off its settings change neither y nor u (the estimate is not
+    compensated, and the supervisor then acts on non-finite values only), so
+    the cases of a tau x order grid share one DOB-off run. A case whose other
+    settings do not go with the files' DOB keeps its own.
+    """
+    try:
+        return controller.with_changes(dob_enabled=False, **{
+            name: getattr(files_controller, name) for name in _DOB_FIELDS})
+    except ConfigError:
+        return controller.with_changes(dob_enabled=False)
+
+
+def plan_sweep(files: Sequence[Any], settings: Sequence[SweepSetting],
+               delay: Optional[int] = None, name: str = 'sweep'
+               ) -> Tuple[List[Dict[str, Any]], List[RunPlan]]:
+    """
+    Return the cases of the grid and the runs they need, checked but not run.
+
+    Parameters
+    ----------
+    files, settings, delay, name
+        As :func:`sweep`.
+
+    Returns
+    -------
+    entries : list of dict
+        Per case its ``params``, ``stable``, ``spectral_radius`` and
+        ``refused``; a stable case also ``run`` and ``baseline``, the indices
+        of its run and of its DOB-off run in `plans` (-1: none stable).
+    plans : list of RunPlan
+        Every run, the DOB-off ones included (one per distinct DOB-off loop).
+
+    Raises
+    ------
+    ConfigError
+        A bad params file, or a --set that conflicts with `delay`.
+
+    """
+    if delay is not None and any(s.name == _DELAY_NAME for s in settings):
+        raise ConfigError(f'--delay and --set {_DELAY_NAME} both set the command delay')
+    check_known_names(files)
+    params = merge_params_files(files)
+    files_controller = experiment_from_params(params, name).controller  # a bad file fails here
+    entries: List[Dict[str, Any]] = []
+    plans: List[RunPlan] = []
+    baselines: Dict[Tuple[Any, ...], int] = {}
+    for number, case in enumerate(sweep_cases(settings)):
+        entry: Dict[str, Any] = {'params': dict(case)}
+        entries.append(entry)
+        try:
+            experiment = _case_experiment(params, settings, case, delay, f'{name} case {number}')
+            plan = plan_run(experiment)
+        except ConfigError as error:
+            entry.update(stable=False, spectral_radius=None, refused=str(error))
+            continue
+        radius, refusal = plan.stability()
+        entry.update(stable=not refusal, spectral_radius=radius, refused=refusal or None)
+        if refusal:
+            continue
+        entry['run'] = len(plans)
+        plans.append(plan)
+        off = replace(experiment, controller=_dob_off(experiment.controller, files_controller))
+        key = (off.controller, off.plant, off.delay_steps, off.random_delay)
+        if key not in baselines:
+            off_plan = plan_run(off)
+            baselines[key] = -1 if off_plan.stability()[1] else len(plans)
+            if baselines[key] >= 0:
+                plans.append(off_plan)
+        entry['baseline'] = baselines[key]
+    return entries, plans
+
+
 def sweep(files: Sequence[Any], settings: Sequence[SweepSetting], delay: Optional[int] = None,
           name: str = 'sweep', progress: Optional[Progress] = None) -> Dict[str, Any]:
     """
@@ -425,39 +506,7 @@ def sweep(files: Sequence[Any], settings: Sequence[SweepSetting], delay: Optiona
         A bad params file, or a --set that conflicts with ``delay``.
 
     """
-    if delay is not None and any(s.name == _DELAY_NAME for s in settings):
-        raise ConfigError(f'--delay and --set {_DELAY_NAME} both set the command delay')
-    check_known_names(files)
-    params = merge_params_files(files)
-    experiment_from_params(params, name)  # a bad file fails before any case
-    cases = sweep_cases(settings)
-    entries: List[Dict[str, Any]] = []
-    plans: List[RunPlan] = []
-    baselines: Dict[Tuple[Any, ...], int] = {}
-    for number, case in enumerate(cases):
-        entry: Dict[str, Any] = {'params': dict(case)}
-        entries.append(entry)
-        try:
-            experiment = _case_experiment(params, settings, case, delay, f'{name} case {number}')
-            plan = plan_run(experiment)
-        except ConfigError as error:
-            entry.update(stable=False, spectral_radius=None, refused=str(error))
-            continue
-        radius, refusal = plan.stability()
-        entry.update(stable=not refusal, spectral_radius=radius, refused=refusal or None)
-        if refusal:
-            continue
-        entry['run'] = len(plans)
-        plans.append(plan)
-        off = replace(experiment, controller=experiment.controller.with_changes(
-            dob_enabled=False))
-        key = (off.controller, off.plant, off.delay_steps, off.random_delay)
-        if key not in baselines:
-            off_plan = plan_run(off)
-            baselines[key] = -1 if off_plan.stability()[1] else len(plans)
-            if baselines[key] >= 0:
-                plans.append(off_plan)
-        entry['baseline'] = baselines[key]
+    entries, plans = plan_sweep(files, settings, delay, name)
     results = run_plans(plans, progress)
     for entry in entries:
         run = entry.pop('run', None)
