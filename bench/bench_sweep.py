@@ -24,13 +24,13 @@ computed). Its figure is simulated seconds per wall second, and per CPU
 second of the process (the same on a shared host whose load takes the CPUs).
 
 The reference, in the same run and on the same runs (each stable case and the
-DOB-off runs, :func:`dob_servo.core.sweep.plan_sweep`): :func:`scipy.signal.lsim` of the continuous closed loop of the
-same blocks (plant P, PID with its derivative filter, Q and Q/Pn of the DOB,
-interconnected by python-control), with the run's own r and d on the same
-time grid. Timed is lsim alone; building the loop is reported apart
-(``lsim_build_s``). The amplitude of y after 4 s of lsim against the sweep's
-(the continuous loop against the sampled one) is kept as a check that the two
-are the same loop.
+DOB-off runs, :func:`dob_servo.core.sweep.plan_sweep`): :func:`scipy.signal.lsim`
+of the continuous closed loop of the same blocks (plant P, PID with its
+derivative filter, Q and Q/Pn of the DOB, interconnected by python-control),
+with the run's own r and d on the same time grid. Timed is lsim alone;
+building the loop is reported apart (``lsim_build_s``). The amplitude of y
+after 4 s of lsim against the sweep's (the continuous loop against the
+sampled one) is kept as a check that the two are the same loop.
 
 A single case: ``simulate()`` of the paper's pid_dob run (the step objects,
 the path of ``dob-servo simulate``), the same case through the sweep's engine
@@ -179,7 +179,7 @@ def main():
         single_simulate.append(simulate_s)
         single_engine.append(engine_s)
         single_lsim.append(lsim_one)
-        print(f'repeat {repeat + 1}: sweep {result["runs"]} runs ({result["sim_seconds"]:.0f} '
+        print(f"repeat {repeat + 1}: sweep {result['runs']} runs ({result['sim_seconds']:.0f} "
               f'simulated s) in {wall:.2f} s = {sweep_rate[-1]:.0f} sim s/s; lsim {lsim_s:.2f} s '
               f'({lsim_s / wall:.1f}x the sweep); one case: simulate {simulate_s:.3f} s, '
               f'engine {engine_s:.3f} s, lsim {lsim_one:.3f} s', flush=True)

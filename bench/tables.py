@@ -435,11 +435,53 @@ def timer_floor_table():
         source(name, result)
 
 
+def sweep_table():
+    """PERFORMANCE.md: dob-servo sweep and one case against scipy lsim of the same loops."""
+    name = 'sweep.json'
+    result = load(name)
+    if result['repeats'] < MIN_REPEATS:
+        raise FigureRefused(f"{name}: {result['repeats']} repeats, at least {MIN_REPEATS} needed")
+    single = result['single_case']
+    meets = result['meets']
+    verdict = {True: 'yes', False: '**no**'}
+    rows = [
+        [f"sweep: {result['cases']} cases ({result['cases_refused']} refused), "
+         f"{result['runs']} runs of 8 s, simulated s per wall s",
+         spread(result['sweep_sim_s_per_wall_s'], '{:.0f}'),
+         f">= {result['target_sim_s_per_wall_s']:.0f}", verdict[meets['sim_s_per_wall_s']]],
+        ['the same sweep, simulated s per CPU s of the process',
+         spread(result['sweep_sim_s_per_cpu_s'], '{:.0f}'), '', ''],
+        ['the same runs: sweep wall time', spread(result['sweep_wall_s'], '{:.2f}', ' s'), '',
+         ''],
+        ['the same runs: scipy lsim of the continuous loops',
+         spread(result['lsim_wall_s'], '{:.2f}', ' s'), 'slower than the sweep',
+         verdict[meets['sweep_faster_than_lsim']]],
+        ['lsim time / sweep time, per repeat',
+         spread(result['lsim_over_sweep_per_repeat'], '{:.1f}', 'x'), '> 1x',
+         verdict[meets['sweep_faster_than_lsim']]],
+        ['one case: `simulate()` (step objects) / lsim',
+         spread(single['simulate_over_lsim_per_repeat'], '{:.2f}', 'x'), '<= 1x',
+         verdict[meets['single_simulate_no_slower_than_lsim']]],
+        ['one case: sweep engine (loop model) / lsim',
+         spread(single['sweep_engine_over_lsim_per_repeat'], '{:.2f}', 'x'), '<= 1x',
+         verdict[meets['single_sweep_engine_no_slower_than_lsim']]],
+    ]
+    difference = result['continuous_vs_sampled_amplitude_relative_difference']
+    load_average = result['load_average']
+    return (table([f"what ({result['repeats']} repeats; median (range))", 'figure', 'target',
+                   'met'], rows)
+            + f"\n\nGrid: `{' '.join(result['grid'])}` on `{result['experiment']}`. The lsim "
+            f"loop's amplitude of y after 4 s differs from the sampled loop's by "
+            f"{100 * difference['median']:.2g} % (median; max {100 * difference['max']:.2g} %). "
+            f"Run at nice {result['nice']}, load average {load_average['before'][0]:g} before, "
+            f"{load_average['after'][0]:g} after.\n\n" + source(name, result))
+
+
 #: Every table the script can make, by name (``--show NAME`` prints one, or its refusal).
 GENERATORS = {'paper_result': paper_result, 'delay': delay_table,
               'random_delay': random_delay_table, 'netem': netem_table,
               'speed': speed_table, 'realtime': realtime_table,
-              'timer_floor': timer_floor_table}
+              'timer_floor': timer_floor_table, 'sweep': sweep_table}
 
 #: (file, table name): the published tables. A table whose result the rules refuse is
 #: not published (``netem``: see docs/DELAY.md).
@@ -450,6 +492,7 @@ TABLES = (
     ('docs/PERFORMANCE.md', 'speed'),
     ('docs/PERFORMANCE.md', 'realtime'),
     ('docs/PERFORMANCE.md', 'timer_floor'),
+    ('docs/PERFORMANCE.md', 'sweep'),
 )
 
 
