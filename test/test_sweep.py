@@ -370,3 +370,15 @@ def test_progress_bar_on_a_terminal_only(capsys, monkeypatch):
         bar.close()
         assert stderr.getvalue() == '' and stdout.getvalue() == '', \
             f'a bar was drawn with stderr a terminal: {stderr.isatty()}, stdout: {stdout.isatty()}'
+
+
+def test_progress_reaches_every_simulated_step():
+    calls = []
+    result = sweep(experiment_files('sine_disturbance', 'pid_dob'),
+                   [parse_setting('dob.tau=0.001,0.002'), parse_setting('input_limit=inf,20.0')],
+                   name='sine_disturbance',
+                   progress=lambda done, total: calls.append((done, total)))
+    total = 8000 * result['runs']
+    assert calls and calls[-1] == (total, total), \
+        f'last progress {calls[-1] if calls else None}, ({total}, {total}) wanted'
+    assert all(a[0] <= b[0] for a, b in zip(calls, calls[1:])), 'progress went back'

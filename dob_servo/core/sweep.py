@@ -348,6 +348,8 @@ def run_plans(plans: Sequence[RunPlan], progress: Optional[Progress] = None
             models = [plans[i].model for i in chunk]
             out = run_loop_models([m for m in models if m is not None], inputs, report)
             done += inputs.shape[0] * len(chunk)
+            if progress is not None:
+                progress(done, total)
             figures = run_figures(t, out['y'], out['u'], out['error'])
             trips = _screen([plans[i].experiment for i in chunk], out['delta'], out['u'])
             for column, index in enumerate(chunk):
