@@ -375,7 +375,7 @@ def test_progress_bar_on_a_terminal_only(capsys, monkeypatch):
 def test_progress_reaches_every_simulated_step():
     calls = []
     result = sweep(experiment_files('sine_disturbance', 'pid_dob'),
-                   [parse_setting('dob.tau=0.001,0.002'), parse_setting('input_limit=inf,20.0')],
+                   [parse_setting('dob.tau=0.001,0.002,0.003')],  # all vectorised
                    name='sine_disturbance',
                    progress=lambda done, total: calls.append((done, total)))
     total = 8000 * result['runs']
