@@ -22,6 +22,10 @@ Sub-commands::
                        [--dob-input commanded|applied] [--dob-prediction STEPS] [--json FILE]
     dob-servo identify BAG [--joint NAME] [--command-topic TOPIC] [--order 2|3]
                        [--start S] [--end S] [--json FILE] [--params-out FILE]
+    dob-servo design [--params-file F ...] [--tau MIN:MAX:N] [--orders N/r,...]
+                     [--inputs commanded,applied] [--delay-max D] [--margin M]
+                     [--freq HZ ...] [--max-noise-gain V/RAD] [--json FILE]
+                     [--plots DIR] [--params-out FILE]
     dob-servo bag info BAG
     dob-servo bag recover BAG [-o DIR | --in-place] [--overwrite]   (writes BAG.recovered/)
     dob-servo params [--markdown] [NODE ...]
@@ -172,7 +176,8 @@ BAG_USAGE = """usage: dob-servo bag {info,recover} [-h] BAG
 def main(argv=None):
     """Dispatch ``dob-servo`` sub-commands; return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = 'usage: dob-servo {simulate,identify,bag info,bag recover,params,report} ...'
+    usage = ('usage: dob-servo {simulate,identify,design,bag info,bag recover,params,report} '
+             '...')
     if not argv or argv[0] in ('-h', '--help'):
         print(usage + '\n\n' + __doc__.strip())
         return 0 if argv else 2
@@ -184,6 +189,9 @@ def main(argv=None):
     if command == 'identify':
         from .tools.identify import main as identify_main
         return identify_main(rest)
+    if command == 'design':
+        from .tools.design import main as design_main
+        return design_main(rest)
     if command == 'bag' and (not rest or rest[0] in ('-h', '--help')):
         print(BAG_USAGE, file=sys.stdout if rest else sys.stderr)
         return 0 if rest else 2

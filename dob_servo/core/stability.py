@@ -58,7 +58,7 @@ from .xferfcn import TransferFunction
 
 __all__ = ['check_design_stability', 'check_sampled_stability', 'DEFAULT_GAIN_MARGIN',
            'model_error_set', 'sampled_loop_matrix', 'sampled_loop_spectral_radius',
-           'STABILITY_TOLERANCE']
+           'spectral_radius', 'STABILITY_TOLERANCE']
 
 #: A spectral radius above 1 - STABILITY_TOLERANCE counts as >= 1 (a pure integrator
 #: left open, e.g. all PID gains 0, is not stable).
@@ -140,10 +140,16 @@ def sampled_loop_spectral_radius(config: ControllerConfig, delay_steps: int = 0,
     integral with Ki = 0) is a constant offset, not a mode of the loop; it is
     left out.
     """
-    return _radius(sampled_loop_matrix(config, delay_steps, plant))
+    return spectral_radius(sampled_loop_matrix(config, delay_steps, plant))
 
 
-def _radius(phi: NDArray[np.float64]) -> float:
+def spectral_radius(phi: NDArray[np.float64]) -> float:
+    """
+    Return max |eig(phi)| over the states that change, the measure the check refuses at >= 1.
+
+    A state whose row of `phi` is the unit row never changes (an offset, e.g. the
+    PID integral with Ki = 0); it is left out.
+    """
     unit = np.eye(phi.shape[0])
     moving = [j for j in range(phi.shape[0]) if not np.array_equal(phi[j], unit[j])]
     return float(np.max(np.abs(np.linalg.eigvals(phi[np.ix_(moving, moving)])), initial=0.0))
@@ -242,5 +248,5 @@ def check_design_stability(config: ControllerConfig, delay_steps: int = 0,
     # One controller for the set: each column of Phi sets its whole state (built once, as
     # the DOB's discretisation is most of the check's time).
     controller = ServoController(config.linear())
-    return max(_refuse_unstable(_radius(_identified(controller, delay_steps, plant)), config,
-                                delay_steps, plant) for plant in plants)
+    return max(_refuse_unstable(spectral_radius(_identified(controller, delay_steps, plant)),
+                                config, delay_steps, plant) for plant in plants)

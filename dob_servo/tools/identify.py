@@ -25,7 +25,6 @@ input or too little excitation is one line on stderr and exit code 2.
 
 import argparse
 import json
-import os
 import sys
 from typing import Optional, Sequence
 
@@ -33,6 +32,7 @@ from dob_servo.bag.errors import BagError
 from dob_servo.bag.joint_record import read_joint_record
 from dob_servo.core.errors import DobServoError
 from dob_servo.core.identify import fit_nominal_model, IdentifiedModel
+from dob_servo.tools.output import write_new
 
 __all__ = ['main', 'params_text']
 
@@ -65,13 +65,6 @@ def params_text(model: IdentifiedModel, source: str) -> str:
             '  ros__parameters:\n'
             f'    nominal.num: {json.dumps(model.num)}\n'
             f'    nominal.den: {json.dumps(model.den)}\n')
-
-
-def _write_new(path: str, text: str, overwrite: bool) -> None:
-    if os.path.exists(path) and not overwrite:
-        raise DobServoError(f'{path}: exists, will not overwrite it (--overwrite replaces it)')
-    with open(path, 'w', encoding='utf-8') as stream:
-        stream.write(text)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -120,9 +113,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                        'sample_time': record.dt, 'bag': args.bag,
                        'window_s': [float(record.t[0]), float(record.t[-1])]})
         if args.json:
-            _write_new(args.json, json.dumps(result, indent=2) + '\n', args.overwrite)
+            write_new(args.json, json.dumps(result, indent=2) + '\n', args.overwrite)
         if args.params_out:
-            _write_new(args.params_out, params_text(model, args.bag), args.overwrite)
+            write_new(args.params_out, params_text(model, args.bag), args.overwrite)
     except (BagError, DobServoError, OSError) as error:
         print(f'{PROG}: error: {error}', file=sys.stderr)
         return 2

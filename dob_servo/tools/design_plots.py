@@ -1,0 +1,144 @@
+# Copyright 2026 The dob_servo Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The figures of ``dob-servo design`` (matplotlib ``Figure`` objects, Agg, no pyplot state).
+
+- ``design_bode.png``: |Q| and |1 - Q| of the recommended design, continuous and
+  as the controller runs it (Tustin, up to the Nyquist frequency), and 1/|Delta|,
+  Delta = P/Pn - 1 (eq. 12 holds where |Q| < 1/|Delta| everywhere);
+- ``design_tradeoff.png``: worst-case attenuation over the delays at the first
+  frequency against the noise gain, one point per candidate: filled where the
+  sampled loop is stable for the whole model-error set and the plant model at
+  every delay (the stable region, shaded), hollow otherwise; the noise-gain
+  bound and the recommended design marked.
+"""
+
+import math
+import os
+
+from dob_servo.core.design import frequency_key
+from dob_servo.core.freqresp import hz_to_rad_s
+from dob_servo.core.lti import DiscreteStateSpace
+from dob_servo.core.robust import multiplicative_uncertainty
+from dob_servo.tools.output import refuse_existing
+from matplotlib.figure import Figure
+import numpy as np
+
+__all__ = ['bode_figure', 'tradeoff_figure', 'write_plots']
+
+DPI = 90
+
+
+def _discrete_response(model, dt, frequency_hz):
+    sampled = DiscreteStateSpace.from_tf(model, dt, 'tustin')
+    z = np.exp(2j * np.pi * frequency_hz * dt)
+    n = sampled.A.shape[0]
+    x = np.linalg.solve(z[:, None, None] * np.eye(n) - sampled.A,
+                        np.broadcast_to(sampled.B, (z.size,) + sampled.B.shape))
+    return (sampled.C @ x + sampled.D)[:, 0, 0]
+
+
+def bode_figure(result, base, plant, path):
+    """Write the Bode magnitudes of Q, 1 - Q and 1/|Delta| of the recommended design."""
+    best = result.recommended
+    config = best.candidate.config(base)
+    q = config.q_filter()
+    nyquist = 0.5 / config.sample_time
+    f = np.logspace(-2, math.log10(nyquist * 10.0), 600)
+    sampled_f = f[f <= nyquist]
+    q_c = q.frequency_response(hz_to_rad_s(f))
+    q_d = _discrete_response(q, config.sample_time, sampled_f)
+    delta = multiplicative_uncertainty(plant, config.nominal())
+    fig = Figure(figsize=(8, 5))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.loglog(f, np.abs(q_c), color='tab:blue', ls='--', label='|Q| continuous')
+    ax.loglog(f, np.abs(1.0 - q_c), color='tab:orange', ls='--', label='|1 - Q| continuous')
+    ax.loglog(sampled_f, np.abs(q_d), color='tab:blue', label='|Q| sampled (Tustin)')
+    ax.loglog(sampled_f, np.abs(1.0 - q_d), color='tab:orange', label='|1 - Q| sampled')
+    with np.errstate(divide='ignore'):
+        ax.loglog(f, 1.0 / np.abs(delta.frequency_response(hz_to_rad_s(f))),
+                  color='tab:green', label='1/|Delta|, Delta = P/Pn - 1')
+    ax.axvline(nyquist, color='grey', lw=0.8, ls=':', label=f'Nyquist {nyquist:g} Hz')
+    c = best.candidate
+    ax.set_title(f'recommended: tau {c.tau * 1e3:.3g} ms, N/r {c.order}/{c.relative_degree}, '
+                 f'{c.dob_input}; ||Delta Q||inf {best.delta_q_hinf:.3g}')
+    ax.set_xlabel('frequency (Hz)')
+    ax.set_ylabel('magnitude')
+    ax.set_ylim(1e-6, 1e3)
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8, loc='lower left')
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+
+
+def tradeoff_figure(result, path):
+    """Write worst-case attenuation against noise gain, the stable candidates marked."""
+    key = frequency_key(result.frequencies_hz[0])
+    fig = Figure(figsize=(8, 5))
+    ax = fig.add_subplot(1, 1, 1)
+    stable_points = []
+    for r in result.candidates:
+        worst = r.worst_attenuation(key)
+        if r.noise_gain is None or worst is None:
+            continue
+        ok = r.stable and r.plant_stable
+        colour = 'tab:blue' if r.candidate.dob_input == 'commanded' else 'tab:purple'
+        ax.scatter(r.noise_gain, worst, s=30, edgecolors=colour,
+                   facecolors=colour if ok else 'none', zorder=3)
+        if ok:
+            stable_points.append((r.noise_gain, worst))
+    if stable_points:
+        xs, ys = zip(*stable_points)
+        ax.axvspan(min(xs) / 1.2, max(xs) * 1.2, color='tab:green', alpha=0.08,
+                   label='noise range of the stable candidates')
+    if math.isfinite(result.noise_bound):
+        ax.axvline(result.noise_bound, color='tab:red', ls='--',
+                   label=f'noise-gain bound {result.noise_bound:.3g} V/rad')
+    best = result.recommended
+    if best is not None:
+        ax.scatter(best.noise_gain, best.worst_attenuation(key), s=160, marker='*',
+                   color='tab:red', zorder=4, label='recommended')
+    ax.scatter([], [], color='tab:blue', label='commanded, stable (filled)')
+    ax.scatter([], [], color='tab:purple', label='applied, stable (filled)')
+    ax.scatter([], [], facecolors='none', edgecolors='grey',
+               label='unstable somewhere in the set or the delays')
+    ax.set_xscale('log')
+    ax.set_yscale('log')
+    ax.set_xlabel('noise gain, measurement to u, delay 0 (V/rad, H2)')
+    ax.set_ylabel(f'worst attenuation at {key} Hz over delays 0..{result.delay_max}')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+
+
+def write_plots(result, base, plant, directory, overwrite=False):
+    """
+    Write ``design_bode.png`` (if a design is recommended) and ``design_tradeoff.png``.
+
+    Raises
+    ------
+    DobServoError
+        If a figure exists and `overwrite` is false.
+
+    """
+    os.makedirs(directory, exist_ok=True)
+    names = ['design_tradeoff.png'] + (['design_bode.png'] if result.recommended else [])
+    for name in names:
+        refuse_existing(os.path.join(directory, name), overwrite)
+    tradeoff_figure(result, os.path.join(directory, 'design_tradeoff.png'))
+    if result.recommended:
+        bode_figure(result, base, plant, os.path.join(directory, 'design_bode.png'))
+    return [os.path.join(directory, name) for name in names]
