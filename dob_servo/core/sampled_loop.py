@@ -49,7 +49,7 @@ from .controller import ServoController
 from .errors import ConfigError
 from .lti import DiscreteStateSpace
 from .settings import ControllerConfig
-from .stability import spectral_radius, STABILITY_TOLERANCE
+from .stability import loop_matrix_radius, STABILITY_TOLERANCE
 
 __all__ = ['ControllerSystem', 'INPUTS', 'loop_gain', 'loop_system', 'LoopSystem', 'margin_grid',
            'margins', 'OUTPUTS']
@@ -133,12 +133,12 @@ class LoopSystem(_StateSpace):
     """
 
     def spectral_radius(self) -> float:
-        """Return max |eig(A)| over the states that change (``stability.spectral_radius``)."""
+        """Return max |eig(A)| over the states that change (``stability.loop_matrix_radius``)."""
         return self._radius
 
     @functools.cached_property
     def _radius(self) -> float:
-        return spectral_radius(self.A)
+        return loop_matrix_radius(self.A)
 
     @functools.cached_property
     def _balanced(self) -> Tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Output files of the tools: a user's existing file is replaced only when asked."""
+"""The tools' output files: a user's file is never replaced unless asked (``--overwrite``)."""
 
 import os
 
@@ -28,7 +28,7 @@ def refuse_existing(path: str, overwrite: bool) -> None:
     Raises
     ------
     DobServoError
-        Naming the file and ``--overwrite``.
+        Naming the file and the option that replaces it.
 
     """
     if os.path.exists(path) and not overwrite:
@@ -36,7 +36,7 @@ def refuse_existing(path: str, overwrite: bool) -> None:
 
 
 def write_new(path: str, text: str, overwrite: bool) -> None:
-    """Write `text` to `path`, refusing an existing file unless `overwrite`."""
+    """Write `text` to `path`; an existing file only with `overwrite` (:func:`refuse_existing`)."""
     refuse_existing(path, overwrite)
     with open(path, 'w', encoding='utf-8') as stream:
         stream.write(text)
