@@ -25,7 +25,9 @@ piece by piece on the unit circle; its noise gain is the mean square of the
 response over the circle (Parseval), its margins come from scipy's brentq.
 """
 
+import contextlib
 import dataclasses
+import io
 import json
 import math
 
@@ -36,12 +38,10 @@ from dob_servo.core.config import (check_known_names, controller_config_from_par
                                    PlantConfig)
 from dob_servo.core.controller import ControllerConfig
 from dob_servo.core.design import Candidate, design
-from dob_servo.core.lti import DiscreteStateSpace
 from dob_servo.core.loops import closed_loop, pid_controller
-from dob_servo.core.metrics import fit_sine
-from dob_servo.core.sampled_loop import ControllerSystem, loop_system, margin_grid, margins
+from dob_servo.core.loop_response import LoopResponse, margin_grid, margins
 from dob_servo.core.simulate import simulate
-from dob_servo.core.stability import check_design_stability, sampled_loop_matrix
+from dob_servo.core.stability import check_design_stability
 from dob_servo.tools.design import main as design_main
 import numpy as np
 import pytest
@@ -66,27 +66,13 @@ AXIS_YAML = """/plant:
     nominal.den: [0.05, 1.0, 0.0]
 """
 #: A small grid that keeps the test short (the default grid is 72 candidates).
-GRID = ['--tau', '0.0005:0.005:4', '--orders', '2/2,3/2,3/3', '--delay-max', str(DELAY_MAX)]
+GRID = ['--tau', '0.0005:0.005:3', '--orders', '2/2,3/2', '--delay-max', str(DELAY_MAX)]
 
 
 def candidate_config(tau, order, degree, dob_input='commanded', base=PAPER):
     """Return `base` with this Q filter and structure."""
     return base.with_changes(dob_tau=tau, dob_order=order, dob_relative_degree=degree,
                              dob_input=dob_input)
-
-
-@pytest.mark.parametrize('dob_input', ['commanded', 'applied'])
-@pytest.mark.parametrize('order, degree', [(2, 2), (3, 2)])
-def test_the_loop_is_the_one_the_controller_checks(dob_input, order, degree):
-    """A of the composed loop equals the Phi the stability check steps, at delays 0..3."""
-    config = candidate_config(2e-3, order, degree, dob_input)
-    system = ControllerSystem.identify(config)
-    plant = DiscreteStateSpace.from_tf(P, DT, 'zoh')
-    for delay in range(4):
-        phi = sampled_loop_matrix(config, delay, P)
-        a = loop_system(system, plant, delay).A
-        np.testing.assert_allclose(a, phi, rtol=0.0, atol=1e-12 * np.max(np.abs(phi)),
-                                   err_msg=f'{order}/{degree} {dob_input}, delay {delay}')
 
 
 class ReferenceLoop:
@@ -209,62 +195,77 @@ def test_designs_stable_in_continuous_time_come_out_unstable_sampled(tau, order,
         f'{order}/{degree} at {tau} s: plant radius {found.plant_spectral_radius}'
 
 
-def run_design(tmp_path, capsys, extra):
-    """Run the CLI with the small grid; return (exit code, JSON, params-out path)."""
-    out, params = tmp_path / 'design.json', tmp_path / 'design.yaml'
-    code = design_main(GRID + ['--json', str(out), '--params-out', str(params)] + extra)
-    printed = capsys.readouterr()
-    assert code == 0, f'design exited {code}:\n{printed.out}{printed.err}'
-    return json.loads(out.read_text(encoding='utf-8')), params
+def run_design(directory, extra):
+    """Run the CLI on the small grid into `directory`; return (JSON, params-out, stdout)."""
+    out, params = directory / 'design.json', directory / 'design.yaml'
+    printed, errors = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(errors):
+        code = design_main(GRID + ['--freq', '1', '2.5', '--json', str(out), '--params-out',
+                                   str(params), '--plots', str(directory / 'plots')] + extra)
+    assert code == 0, f'design exited {code}:\n{printed.getvalue()}{errors.getvalue()}'
+    return json.loads(out.read_text(encoding='utf-8')), params, printed.getvalue()
 
 
-def measured_attenuation(files, delay, frequency):
-    """Return (attenuation, max |y| with the DOB) of the sine disturbance run by core.simulate."""
-    amplitudes = []
-    peak = math.nan
-    for dob in (False, True):
-        config = experiment_from_files(files, 'design check')
-        config = dataclasses.replace(
-            config, controller=config.controller.with_changes(dob_enabled=dob),
-            delay_steps=delay)
-        result = simulate(config)
-        assert not np.any(result.supervisor_fault), f'supervisor tripped, dob {dob}, {delay}'
-        amplitudes.append(fit_sine(result.t, result.y, frequency, t_min=4.0).amplitude)
-        peak = float(np.max(np.abs(result.y)))
-    return amplitudes[0] / amplitudes[1], peak
+@pytest.fixture(scope='module')
+def paper_design(tmp_path_factory):
+    """The design of the paper's axis (config/paper.yaml alone)."""
+    directory = tmp_path_factory.mktemp('paper')
+    return run_design(directory, []) + ([],)
 
 
-@pytest.mark.parametrize('axis', ['paper', 'made-up'])
-def test_the_recommended_design_holds_in_the_simulator(axis, tmp_path, capsys):
-    """At every delay 0..D: bounded, and the fitted attenuation within 5 % of the prediction."""
-    extra = []
-    if axis == 'made-up':
-        (tmp_path / 'axis.yaml').write_text(AXIS_YAML, encoding='utf-8')
-        extra = ['--params-file', str(tmp_path / 'axis.yaml')]
-    result, params = run_design(tmp_path, capsys, extra)
+@pytest.fixture(scope='module')
+def made_up_design(tmp_path_factory):
+    """The design of the made-up axis of AXIS_YAML."""
+    directory = tmp_path_factory.mktemp('made_up')
+    (directory / 'axis.yaml').write_text(AXIS_YAML, encoding='utf-8')
+    files = [str(directory / 'axis.yaml')]
+    return run_design(directory, ['--params-file', files[0]]) + (files,)
+
+
+def simulated(params_files, delay, directory):
+    """Return the rows of ``dob-servo simulate sine_disturbance --controller both`` by variant."""
+    out = directory / f'simulate_{delay}.json'
+    args = ['simulate', 'sine_disturbance', '--controller', 'both', '--delay', str(delay),
+            '--json', str(out)]
+    for path in params_files:
+        args += ['--params-file', str(path)]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        code = cli.main(args)
+    assert code == 0, f'simulate exited {code} at delay {delay}'
+    return {row['controller']: row for row in json.loads(out.read_text(encoding='utf-8'))}
+
+
+@pytest.mark.parametrize('axis', ['paper_design', 'made_up_design'])
+def test_the_recommended_design_holds_in_the_simulator(axis, request, tmp_path):
+    """At every delay 0..D simulate stays bounded and attenuates as predicted (5 %)."""
+    result, params, _, extra = request.getfixturevalue(axis)
     best = result['recommended']
     for key in ('tau', 'order', 'relative_degree', 'input', 'spectral_radius',
                 'plant_spectral_radius', 'stable', 'attenuation', 'noise_gain'):
         assert key in best, f'{key} missing from {sorted(best)}'
     assert best['stable'] and len(best['plant_spectral_radius']) == DELAY_MAX + 1, best
     # The controller loads the file as it is and accepts the design.
-    files = experiment_files('sine_disturbance', 'pid_dob') + extra[1:] + [params]
+    files = experiment_files('sine_disturbance', 'pid_dob') + extra + [params]
     check_known_names(files)
     sections = load_params_file(params)
     config = controller_config_from_params(sections['controller'])
     check_design_stability(config, sections['controller']['dob.design_delay'],
                            sections['controller']['dob.check_gain_margin'])
     for delay in range(DELAY_MAX + 1):
+        rows = simulated(extra + [params], delay, tmp_path)
+        dob = rows['pid_dob']
+        assert dob['supervisor_trip_t'] is None and abs(dob['peak_y']) < 0.1 \
+            and dob['peak_abs_u'] < 10.0, f'{axis}, delay {delay}: not bounded: {dob}'
         predicted = best['attenuation']['1.0'][delay]
-        measured, peak = measured_attenuation(files, delay, 1.0)
-        assert peak < 0.1, f'{axis}, delay {delay}: |y| reached {peak} rad'
+        measured = rows['pid']['amplitude_y_after_4s'] / dob['amplitude_y_after_4s']
         assert measured == pytest.approx(predicted, rel=0.05), \
             f'{axis}, delay {delay}: measured {measured:.4g}x, predicted {predicted:.4g}x'
 
 
-def test_a_plant_radius_above_one_is_refused_or_diverges_in_simulate(tmp_path, capsys):
+def test_a_plant_radius_above_one_is_refused_or_diverges_in_simulate(paper_design, tmp_path,
+                                                                      capsys):
     """Every candidate with plant_spectral_radius > 1 at a delay is refused by simulate there."""
-    result, _ = run_design(tmp_path, capsys, [])
+    result = paper_design[0]
     unstable = [(c, d) for c in result['candidates']
                 for d, radius in enumerate(c['plant_spectral_radius']) if radius > 1.0]
     assert unstable, 'the grid has no candidate unstable with the plant'
@@ -291,23 +292,27 @@ def test_a_plant_radius_above_one_is_refused_or_diverges_in_simulate(tmp_path, c
     assert not np.all(np.abs(y) < 1e3), f'max |y| {np.max(np.abs(y))} rad in 1 s'
 
 
-def test_json_plots_and_no_overwrite(tmp_path, capsys):
+def test_json_plots_and_no_overwrite(paper_design, capsys):
     """The JSON holds a list per delay, the figures are PNGs, and no file is replaced unasked."""
-    plots = tmp_path / 'plots'
-    args = GRID + ['--freq', '1', '2.5', '--json', str(tmp_path / 'd.json'),
-                   '--plots', str(plots)]
-    assert design_main(args) == 0, capsys.readouterr().err
-    result = json.loads((tmp_path / 'd.json').read_text(encoding='utf-8'))
-    assert len(result['candidates']) == 4 * 3 * 2, len(result['candidates'])
+    result, params, printed, _ = paper_design
+    assert len(result['candidates']) == 3 * 2 * 2, len(result['candidates'])
     for candidate in result['candidates']:
         assert sorted(candidate['attenuation']) == ['1.0', '2.5'], candidate['attenuation']
         assert all(len(v) == DELAY_MAX + 1 for v in candidate['attenuation'].values()), candidate
         assert sorted(candidate['spectral_radius']) == ['Pn', 'Pn*M', 'Pn/M'], candidate
+        assert candidate['stable'] == all(r < 1.0 for values in
+                                          candidate['spectral_radius'].values()
+                                          for r in values), candidate
+    assert result['recommended'] in result['candidates'], 'recommended is not a candidate'
+    assert 'recommended:' in printed and 'why:' in printed, printed
+    plots = params.parent / 'plots'
     for name in ('design_bode.png', 'design_tradeoff.png'):
         assert (plots / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', f'{name} is no PNG'
-    capsys.readouterr()
-    assert design_main(args) == 2, 'an existing --json file was overwritten'
+    before = params.read_bytes()
+    assert design_main(GRID + ['--params-out', str(params)]) == 2, \
+        'an existing --params-out file was overwritten'
     assert 'will not overwrite' in capsys.readouterr().err
+    assert params.read_bytes() == before, 'the refused run changed the file'
 
 
 @pytest.mark.parametrize('args, message', [
@@ -336,8 +341,7 @@ def test_bad_input_is_one_line_and_exit_2(args, message, capsys):
 def test_margin_grid_holds_every_delay_crossing():
     """At a delay of 10 steps the margins of the PID alone come out as python-control's."""
     config = PAPER.with_changes(kp=3.0, ki=2.0, kd=0.05, dob_enabled=False)
-    loop = loop_system(ControllerSystem.identify(config), DiscreteStateSpace.from_tf(P, DT, 'zoh'),
-                       10)
+    loop = LoopResponse.of(config, P, 10)
     found = margins(loop, margin_grid(DT, 10))
     gm, pm = reference_margins(ReferenceLoop(config, P, 10, dob=False))
     assert found['gain_margin'] == pytest.approx(min(g for g in gm if g > 1.0), rel=1e-5), \

@@ -18,8 +18,9 @@ DOB design over a grid of Q filters, every number from the sampled loop with its
 A candidate is a Q filter (tau, N, r of eq. 5) and a DOB structure
 (``commanded`` or ``applied``) on top of a base controller (PID gains, Pn,
 sample time, discretisation). For each candidate and each constant command
-delay 0..D (:mod:`dob_servo.core.sampled_loop`, whose A is the Phi the
-controller's check builds):
+delay 0..D (:class:`~dob_servo.core.loop_response.LoopResponse` of the loop
+model :mod:`dob_servo.core.loop_model`, whose Phi is the one the controller's
+check builds):
 
 - ``spectral_radius``: for the controller's model-error set Pn, Pn x M, Pn / M
   (``stability.model_error_set``), by delay; ``stable`` is true only if every
@@ -34,7 +35,7 @@ controller's check builds):
 - ``delta_q_hinf`` and ``small_gain``: ||Delta Q||_inf of eq. (12), Delta = P/Pn - 1,
   and whether it is <= 1 (sufficient, not necessary, for the continuous loop);
 - gain and phase margins of the loop gain at the plant's input, with P, by delay
-  (``sampled_loop.margins``).
+  (``loop_response.margins``).
 
 The rule for ``recommended`` (:func:`recommend`):
 
@@ -57,9 +58,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .errors import ConfigError, DobServoError
-from .lti import DiscreteStateSpace
 from .robust import hinf_norm_delta_q
-from .sampled_loop import ControllerSystem, loop_system, margin_grid, margins
+from .loop_response import LoopResponse, margin_grid, margins
 from .settings import ControllerConfig
 from .stability import (check_design_stability, check_sampled_stability, model_error_set,
                         STABILITY_TOLERANCE)
@@ -133,7 +133,7 @@ class CandidateResult:
     small_gain : bool
         ||Delta Q||_inf <= 1.
     margins : dict of str to list of float
-        ``sampled_loop.margins`` with P, by delay (NaN where unstable).
+        ``loop_response.margins`` with P, by delay (NaN where unstable).
     refused : str
         Why the controller's or simulate's check refused it, '' if not asked or passed.
 
@@ -223,37 +223,21 @@ def frequency_key(frequency_hz: float) -> str:
     return repr(float(frequency_hz))
 
 
-class _Plants:
-    """ZOH models of the plants of one design run, discretised once."""
-
-    def __init__(self, dt: float) -> None:
-        self.dt = dt
-        self._models: Dict[Tuple[Tuple[float, ...], Tuple[float, ...]], DiscreteStateSpace] = {}
-
-    def zoh(self, model: TransferFunction) -> DiscreteStateSpace:
-        key = (tuple(np.asarray(model.num, dtype=float)),
-               tuple(np.asarray(model.den, dtype=float)))
-        if key not in self._models:
-            self._models[key] = DiscreteStateSpace.from_tf(model, self.dt, 'zoh')
-        return self._models[key]
-
-
-def _pid_responses(base: ControllerConfig, plant: DiscreteStateSpace, delays: range,
+def _pid_responses(base: ControllerConfig, plant: TransferFunction, delays: range,
                    frequencies: Sequence[float]) -> List[Optional[np.ndarray]]:
     """Return |T_yd| of the PID alone with P per delay (None: unstable)."""
-    system = ControllerSystem.identify(base.with_changes(dob_enabled=False))
+    pid = base.with_changes(dob_enabled=False)
     out: List[Optional[np.ndarray]] = []
     for delay in delays:
-        loop = loop_system(system, plant, delay)
+        loop = LoopResponse.of(pid, plant, delay)
         out.append(np.abs(loop.response(frequencies, 'y', 'd')) if loop.is_stable() else None)
     return out
 
 
 def _evaluate(candidate: Candidate, base: ControllerConfig, plant_model: TransferFunction,
-              plants: _Plants, delays: range, margin: float, frequencies: Sequence[float],
+              delays: range, margin: float, frequencies: Sequence[float],
               pid: List[Optional[np.ndarray]]) -> CandidateResult:
     config = candidate.config(base)
-    system = ControllerSystem.identify(config)
     nominal_set = model_error_set(config.nominal(), margin)
     radii: Dict[str, Radii] = {name: [] for name in SET_NAMES}
     plant_radii: Radii = []
@@ -262,11 +246,11 @@ def _evaluate(candidate: Candidate, base: ControllerConfig, plant_model: Transfe
     noise: List[Optional[float]] = []
     margin_lists: Dict[str, List[float]] = {}
     for delay in delays:
-        nominal_radii = [loop_system(system, plants.zoh(model), delay).spectral_radius()
+        nominal_radii = [LoopResponse.of(config, model, delay).spectral_radius()
                          for model in nominal_set]
         for name, index in zip(SET_NAMES, (0, 1, 2)):
             radii[name].append(nominal_radii[min(index, len(nominal_radii) - 1)])
-        loop = loop_system(system, plants.zoh(plant_model), delay)
+        loop = LoopResponse.of(config, plant_model, delay)
         plant_radii.append(loop.spectral_radius())
         stable = loop.is_stable()
         reference = pid[delay]
@@ -290,13 +274,11 @@ def _evaluate(candidate: Candidate, base: ControllerConfig, plant_model: Transfe
         small_gain=bool(peak.norm <= 1.0), margins=margin_lists)
 
 
-def _base_noise_gain(base: ControllerConfig, plants: _Plants,
-                     plant_model: TransferFunction) -> float:
+def _base_noise_gain(base: ControllerConfig, plant_model: TransferFunction) -> float:
     """Return the base design's noise gain with P at delay 0 (inf: DOB off or unstable)."""
     if not base.dob_enabled:
         return math.inf
-    loop = loop_system(ControllerSystem.identify(base), plants.zoh(plant_model), 0)
-    return loop.h2_norm('u', 'zeta')
+    return LoopResponse.of(base, plant_model, 0).h2_norm('u', 'zeta')
 
 
 def design(base: ControllerConfig, plant: TransferFunction, candidates: Sequence[Candidate],
@@ -348,18 +330,16 @@ def design(base: ControllerConfig, plant: TransferFunction, candidates: Sequence
         raise ConfigError(f'--freq must be frequencies in (0, {nyquist:g}) Hz (below Nyquist at '
                           f'sample_time {base.sample_time:g} s), got {frequencies}')
     delays = range(int(delay_max) + 1)
-    plants = _Plants(base.sample_time)
-    pid = _pid_responses(base, plants.zoh(plant), delays, frequencies)
+    pid = _pid_responses(base, plant, delays, frequencies)
     results = []
     for candidate in candidates:
         try:
-            results.append(_evaluate(candidate, base, plant, plants, delays, margin, frequencies,
-                                     pid))
+            results.append(_evaluate(candidate, base, plant, delays, margin, frequencies, pid))
         except ConfigError as error:
             raise ConfigError(f'candidate tau={candidate.tau:g} s, N/r={candidate.order}/'
                               f'{candidate.relative_degree}: {error}') from None
     if max_noise_gain is None:
-        bound = _base_noise_gain(base, plants, plant)
+        bound = _base_noise_gain(base, plant)
         source = ("the params files' own design" if math.isfinite(bound)
                   else "none: the params files' design has no stable DOB")
     else:

@@ -41,7 +41,7 @@ from dob_servo.core.design import design, DesignResult, frequency_key
 from dob_servo.core.errors import ConfigError, DobServoError
 from dob_servo.core.param_tables import CONTROLLER_PARAMETERS
 from dob_servo.core.settings import ControllerConfig
-from dob_servo.tools.output import write_new
+from dob_servo.tools.output import refuse_existing, write_new
 import numpy as np
 from scipy.linalg import LinAlgWarning
 
@@ -288,6 +288,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         margin = (args.margin if args.margin is not None
                   else float(controller_params.get('dob.check_gain_margin', 1.25)))
         candidates = candidates_from(parse_tau(args.tau), parse_orders(args.orders), inputs)
+        for path in (args.json, args.params_out):
+            if path:
+                refuse_existing(path, args.overwrite)
         with warnings.catch_warnings():
             # The controller's own Tustin discretisation of Q Pn^-1 warns for N >= 4 at
             # small tau; the design reports what that controller would run.

@@ -13,27 +13,19 @@
 # limitations under the License.
 
 """
-The sampled servo loop as a discrete state-space model with inputs and outputs.
+Frequency response, noise gain and margins of the sampled loop model.
 
-The controller's linear map is identified by stepping a
-:class:`~dob_servo.core.controller.ServoController` of the linear design
-(``ControllerConfig.linear``) from each unit state and each unit input, as
-:mod:`dob_servo.core.stability` identifies its Phi: the numbers are those of
-the controller's own discretisation (Tustin DOB, Euler integral, Tustin
-derivative filter). The plant's ZOH model (as :class:`~dob_servo.core.plant.Plant`
-steps it) and the constant command delay line
-(:class:`~dob_servo.core.delay.CommandDelay`) are joined to it in the order of one
-step of the loop (:class:`~dob_servo.core.simulate.ClosedLoop`)::
+The loop is :func:`dob_servo.core.loop_model.identify_loop`'s model of one
+run, read off the step objects (plant ZOH, command delay line, PID, DOB as
+:class:`~dob_servo.core.controller.ServoController` runs them)::
 
-    y_k    = Cp xp_k                        measured y_k + zeta_k
-    u_k    = controller(y_k + zeta_k, w_k)  w_k = a_k-1, the input the plant reports
-    a_k    = u_k-D                          the newest command arrived (D = 0: u_k)
-    xp_k+1 = Ap xp_k + Bp (a_k + d_k)
+    x_k+1 = Phi x_k + G v_k,        (y_k, u_k, e_k, delta_k) = H x_k + J v_k
 
-The state is (plant, delay line, controller) in the order of
-``stability.sampled_loop_matrix``, and A is that matrix (``test/test_design.py``
-checks it to 1e-12). One controller identification serves every plant and
-every delay, which is what makes a design grid fast.
+with v_k = (r_k, d_k, zeta_k): the input disturbance d_k (V, added to the
+plant's input over [t_k, t_k+1]) and the measurement noise zeta_k (rad, added
+to y_k). Phi is the matrix the controller's stability check builds
+(:func:`~dob_servo.core.stability.sampled_loop_matrix`), so every number here
+belongs to the loop the controller accepts or refuses.
 """
 
 from dataclasses import dataclass
@@ -45,92 +37,83 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from .controller import ServoController
 from .errors import ConfigError
-from .lti import DiscreteStateSpace
-from .settings import ControllerConfig
+from .loop_model import identify_loop, INPUT_NAMES, LoopModel, OUTPUT_NAMES
+from .settings import ControllerConfig, ExperimentConfig, PlantConfig
 from .stability import loop_matrix_radius, STABILITY_TOLERANCE
+from .xferfcn import TransferFunction
 
-__all__ = ['ControllerSystem', 'INPUTS', 'loop_gain', 'loop_system', 'LoopSystem', 'margin_grid',
-           'margins', 'OUTPUTS']
+__all__ = ['loop_gain', 'LoopResponse', 'margin_grid', 'margins']
 
-#: Inputs of a :class:`LoopSystem`: the input disturbance d_k (V, added to the plant's
-#: input over [t_k, t_k+1]) and the measurement noise zeta_k (rad, added to y_k).
-INPUTS = ('d', 'zeta')
-#: Outputs of a :class:`LoopSystem` at step k: the plant's position y_k (noise-free,
-#: rad), the command u_k (V) and the input a_k applied over [t_k, t_k+1] (V).
-OUTPUTS = ('y', 'u', 'applied')
 #: Doublings of the H2 gramian's sum: 2^60 steps, enough for a radius of 1 - 1e-9.
 _MAX_DOUBLINGS = 60
 
 
 @dataclass(frozen=True)
-class _StateSpace:
+class LoopResponse:
     """
-    x_k+1 = A x_k + B w_k, z_k = C x_k + D w_k, sampled at `dt` (s).
+    The sampled loop of one design, one plant and one constant command delay.
 
     Attributes
     ----------
-    A : ndarray, shape (n, n)
-    B : ndarray, shape (n, inputs)
-    C : ndarray, shape (outputs, n)
-    D : ndarray, shape (outputs, inputs)
+    model : LoopModel
+        x_k+1 = Phi x_k + G v_k, z_k = H x_k + J v_k (:mod:`dob_servo.core.loop_model`).
     dt : float
+        Sample time (s).
+    delay_steps : int
+        Constant command delay D (steps): the plant applies u_k-D.
 
     """
 
-    A: NDArray[np.float64]
-    B: NDArray[np.float64]
-    C: NDArray[np.float64]
-    D: NDArray[np.float64]
+    model: LoopModel
     dt: float
-
-
-@dataclass(frozen=True)
-class ControllerSystem(_StateSpace):
-    """
-    The linear controller as one step maps it (a state space, :class:`_StateSpace`).
-
-    Inputs: the measured position y_k (rad) and the input w_k (V) the plant
-    reports applied over the last step; output: the command u_k (V).
-    """
+    delay_steps: int
 
     @classmethod
-    def identify(cls, config: ControllerConfig) -> 'ControllerSystem':
+    def of(cls, config: ControllerConfig, plant: TransferFunction,
+           delay_steps: int) -> 'LoopResponse':
         """
-        Step a ServoController of ``config.linear()`` once from each unit state and input.
+        Return the loop of `config` (limits and supervisor removed) with `plant` at a delay.
 
         Parameters
         ----------
         config : ControllerConfig
-            The design (validated here; command limits and supervisor removed).
+            The design.
+        plant : TransferFunction
+            P(s) (rad/V), ZOH-discretised at the controller's sample time.
+        delay_steps : int
+            Constant command delay (steps), >= 0.
 
         """
-        controller = ServoController(config.linear())
-        n = controller.state().size
-        after = np.empty((n, n + 2))
-        command = np.empty((1, n + 2))
-        for column in range(n + 2):
-            start = np.zeros(n)
-            if column < n:
-                start[column] = 1.0
-            controller.set_state(start)
-            out = controller.step(0.0, 1.0 if column == n else 0.0,
-                                  1.0 if column == n + 1 else 0.0)
-            after[:, column] = controller.state()
-            command[0, column] = out.u
-        return cls(after[:, :n], after[:, n:], command[:, :n], command[:, n:],
-                   controller.config.sample_time)
+        plant_config = PlantConfig(num=tuple(plant.num), den=tuple(plant.den),
+                                   sample_time=config.sample_time)
+        experiment = ExperimentConfig(name='design', plant=plant_config,
+                                      controller=config.linear(), delay_steps=delay_steps)
+        return cls(identify_loop(experiment), config.sample_time, int(delay_steps))
 
+    @property
+    def A(self) -> NDArray[np.float64]:  # noqa: N802 (the state-space names)
+        """Return Phi."""
+        n = self.model.states
+        return self.model.matrix[:n, :n]
 
-@dataclass(frozen=True)
-class LoopSystem(_StateSpace):
-    """
-    The closed sampled loop (a state space, :class:`_StateSpace`).
+    @property
+    def B(self) -> NDArray[np.float64]:  # noqa: N802
+        """Return G (inputs :data:`~dob_servo.core.loop_model.INPUT_NAMES`)."""
+        n = self.model.states
+        return self.model.matrix[:n, n:]
 
-    Inputs w = (d, zeta) of :data:`INPUTS`, outputs z = (y, u, applied) of
-    :data:`OUTPUTS`.
-    """
+    @property
+    def C(self) -> NDArray[np.float64]:  # noqa: N802
+        """Return H (outputs :data:`~dob_servo.core.loop_model.OUTPUT_NAMES`)."""
+        n = self.model.states
+        return self.model.matrix[n:, :n]
+
+    @property
+    def D(self) -> NDArray[np.float64]:  # noqa: N802
+        """Return J."""
+        n = self.model.states
+        return self.model.matrix[n:, n:]
 
     def spectral_radius(self) -> float:
         """Return max |eig(A)| over the states that change (``stability.loop_matrix_radius``)."""
@@ -149,8 +132,9 @@ class LoopSystem(_StateSpace):
         Lyapunov equation and the resolvent lose every digit.
         """
         unit = np.eye(self.A.shape[0])
+        driven = self.B[:, [INPUT_NAMES.index('d'), INPUT_NAMES.index('zeta')]]
         keep = [s for s in range(self.A.shape[0])
-                if not (np.array_equal(self.A[s], unit[s]) and not np.any(self.B[s]))]
+                if not (np.array_equal(self.A[s], unit[s]) and not np.any(driven[s]))]
         a = self.A[np.ix_(keep, keep)]
         _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
         return (a * scale[None, :] / scale[:, None], self.B[keep] / scale[:, None],
@@ -171,8 +155,8 @@ class LoopSystem(_StateSpace):
 
         Returns
         -------
-        ndarray of complex, shape (k, 3, 2)
-            ``[i, OUTPUTS.index(out), INPUTS.index(in)]`` (rad/V, V/V, V/rad, ...).
+        ndarray of complex, shape (k, 4, 3)
+            ``[i, OUTPUT_NAMES.index(out), INPUT_NAMES.index(in)]`` (rad/V, V/rad, ...).
 
         """
         f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
@@ -189,8 +173,8 @@ class LoopSystem(_StateSpace):
     def response(self, frequency_hz: ArrayLike, output: str,
                  input_: str) -> NDArray[np.complex128]:
         """Return the frequency response from `input_` to `output` (names), shape (k,)."""
-        return self.frequency_response(frequency_hz)[:, OUTPUTS.index(output),
-                                                     INPUTS.index(input_)]
+        return self.frequency_response(frequency_hz)[:, OUTPUT_NAMES.index(output),
+                                                     INPUT_NAMES.index(input_)]
 
     def h2_norm(self, output: str, input_: str) -> float:
         """
@@ -204,7 +188,7 @@ class LoopSystem(_StateSpace):
         """
         if not self.is_stable():
             return math.inf
-        i, j = OUTPUTS.index(output), INPUTS.index(input_)
+        i, j = OUTPUT_NAMES.index(output), INPUT_NAMES.index(input_)
         a, b_all, c_all = self._balanced
         b, c = b_all[:, j:j + 1], c_all[i:i + 1]
         gramian = b @ b.T
@@ -217,99 +201,17 @@ class LoopSystem(_StateSpace):
         return float(math.sqrt(float((c @ gramian @ c.T)[0, 0]) + float(self.D[i, j]) ** 2))
 
 
-def _delay_line(delay_steps: int) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """
-    Return (shift, entry) of the delay line's state s = (D commands in flight, last applied).
-
-    s_k+1 = shift s_k + entry u_k; the applied input a_k is ``s_k[0]`` (D > 0) or u_k.
-    """
-    size = delay_steps + 1
-    shift = np.zeros((size, size))
-    entry = np.zeros(size)
-    if delay_steps == 0:
-        entry[0] = 1.0
-        return shift, entry
-    for i in range(delay_steps - 1):
-        shift[i, i + 1] = 1.0
-    entry[delay_steps - 1] = 1.0
-    shift[delay_steps, 0] = 1.0
-    return shift, entry
-
-
-def loop_system(controller: ControllerSystem, plant: DiscreteStateSpace,
-                delay_steps: int) -> LoopSystem:
-    """
-    Join the controller, the plant and a constant command delay into the closed loop.
-
-    Parameters
-    ----------
-    controller : ControllerSystem
-        The identified controller.
-    plant : DiscreteStateSpace
-        The plant P(s) discretised by ZOH at the controller's step (strictly proper).
-    delay_steps : int
-        Constant command delay D (steps), >= 0.
-
-    Returns
-    -------
-    LoopSystem
-        State (plant, delay line, controller).
-
-    """
-    if isinstance(delay_steps, bool) or int(delay_steps) != delay_steps or delay_steps < 0:
-        raise ConfigError(f'delay must be an integer number of steps >= 0, got {delay_steps!r}')
-    delay_steps = int(delay_steps)
-    if plant.dt != controller.dt or np.any(plant.D):
-        raise ConfigError('the plant must be strictly proper and sampled at the controller step')
-    ap, bp, cp = plant.A, plant.B[:, 0], plant.C[0]
-    shift, entry = _delay_line(delay_steps)
-    n_p, n_s, n_c = ap.shape[0], shift.shape[0], controller.A.shape[0]
-    n = n_p + n_s + n_c
-    plant_rows, line_rows, ctrl_rows = (slice(0, n_p), slice(n_p, n_p + n_s),
-                                        slice(n_p + n_s, n))
-    # u_k = ku x_k + kz zeta_k: the controller sees y_k = Cp xp_k and w_k = the last applied.
-    ku = np.zeros(n)
-    ku[plant_rows] = controller.D[0, 0] * cp
-    ku[n_p + n_s - 1] = controller.D[0, 1]
-    ku[ctrl_rows] = controller.C[0]
-    kz = controller.D[0, 0]
-    # a_k = ka x_k + kaz zeta_k.
-    if delay_steps:
-        ka = np.zeros(n)
-        ka[n_p] = 1.0
-        kaz = 0.0
-    else:
-        ka, kaz = ku, kz
-    a = np.zeros((n, n))
-    b = np.zeros((n, 2))
-    a[plant_rows, plant_rows] = ap
-    a[plant_rows] += np.outer(bp, ka)
-    b[plant_rows, 0] = bp
-    b[plant_rows, 1] = bp * kaz
-    a[line_rows, line_rows] = shift
-    a[line_rows] += np.outer(entry, ku)
-    b[line_rows, 1] = entry * kz
-    a[ctrl_rows, ctrl_rows] = controller.A
-    a[ctrl_rows, plant_rows] += np.outer(controller.B[:, 0], cp)
-    a[ctrl_rows, n_p + n_s - 1] += controller.B[:, 1]
-    b[ctrl_rows, 1] = controller.B[:, 0]
-    c = np.zeros((3, n))
-    d = np.zeros((3, 2))
-    c[0, plant_rows] = cp
-    c[1], d[1, 1] = ku, kz
-    c[2], d[2, 1] = ka, kaz
-    return LoopSystem(a, b, c, d, controller.dt)
-
-
-def loop_gain(system: LoopSystem, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
+def loop_gain(system: LoopResponse, frequency_hz: ArrayLike) -> NDArray[np.complex128]:
     """
     Return the loop gain L at the plant's input, from the closed loop.
 
-    With d at the plant's input, the applied input is a = -L (a + d), so
-    L = -T / (1 + T), T = the response from d to the applied input. A gain g
-    at the plant's input (the plant P x g) closes 1 + g L = 0.
+    With d at the plant's input, the applied input a_k = u_k-D is a = -L (a + d),
+    so L = -T / (1 + T), T = z^-D times the response from d to u. A gain g at the
+    plant's input (the plant P x g) closes 1 + g L = 0.
     """
-    t = system.response(frequency_hz, 'applied', 'd')
+    f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+    shift = np.exp(-2j * np.pi * f * system.dt * system.delay_steps)
+    t = shift * system.response(f, 'u', 'd')
     return np.asarray(-t / (1.0 + t), dtype=np.complex128)
 
 
@@ -334,7 +236,7 @@ def margin_grid(dt: float, delay_steps: int = 0, f_min_hz: float = 1e-3,
 _BRACKET_POINTS = 24
 
 
-def _crossings(system: LoopSystem, low: NDArray[np.float64], high: NDArray[np.float64],
+def _crossings(system: LoopResponse, low: NDArray[np.float64], high: NDArray[np.float64],
                measure: Callable[[NDArray[np.complex128]], NDArray[np.float64]],
                levels: int = 2) -> List[Tuple[float, complex]]:
     """
@@ -366,7 +268,7 @@ def _crossings(system: LoopSystem, low: NDArray[np.float64], high: NDArray[np.fl
     return found
 
 
-def margins(system: LoopSystem, frequency_hz: ArrayLike) -> Dict[str, float]:
+def margins(system: LoopResponse, frequency_hz: ArrayLike) -> Dict[str, float]:
     """
     Return the gain and phase margins of the loop gain at the plant's input (:func:`loop_gain`).
 
