@@ -31,17 +31,18 @@ import io
 import json
 import math
 
-from dob_servo import cli
 import control
+from dob_servo import cli
 from dob_servo.core.config import (check_known_names, controller_config_from_params,
                                    experiment_files, experiment_from_files, load_params_file,
                                    PlantConfig)
 from dob_servo.core.controller import ControllerConfig
 from dob_servo.core.design import Candidate, design
-from dob_servo.core.loops import closed_loop, pid_controller
 from dob_servo.core.loop_response import LoopResponse, margin_grid, margins
+from dob_servo.core.loops import closed_loop, pid_controller
 from dob_servo.core.simulate import simulate
-from dob_servo.core.stability import check_design_stability
+from dob_servo.core.stability import (check_design_stability, model_error_set,
+                                      sampled_loop_spectral_radius)
 from dob_servo.tools.design import main as design_main
 import numpy as np
 import pytest
@@ -208,14 +209,14 @@ def run_design(directory, extra):
 
 @pytest.fixture(scope='module')
 def paper_design(tmp_path_factory):
-    """The design of the paper's axis (config/paper.yaml alone)."""
+    """Return the design of the paper's axis (config/paper.yaml alone)."""
     directory = tmp_path_factory.mktemp('paper')
     return run_design(directory, []) + ([],)
 
 
 @pytest.fixture(scope='module')
 def made_up_design(tmp_path_factory):
-    """The design of the made-up axis of AXIS_YAML."""
+    """Return the design of the made-up axis of AXIS_YAML."""
     directory = tmp_path_factory.mktemp('made_up')
     (directory / 'axis.yaml').write_text(AXIS_YAML, encoding='utf-8')
     files = [str(directory / 'axis.yaml')]
@@ -262,8 +263,8 @@ def test_the_recommended_design_holds_in_the_simulator(axis, request, tmp_path):
             f'{axis}, delay {delay}: measured {measured:.4g}x, predicted {predicted:.4g}x'
 
 
-def test_a_plant_radius_above_one_is_refused_or_diverges_in_simulate(paper_design, tmp_path,
-                                                                      capsys):
+def test_a_plant_radius_above_one_is_refused_or_diverges_in_simulate(
+        paper_design, tmp_path, capsys):
     """Every candidate with plant_spectral_radius > 1 at a delay is refused by simulate there."""
     result = paper_design[0]
     unstable = [(c, d) for c in result['candidates']
@@ -290,6 +291,26 @@ def test_a_plant_radius_above_one_is_refused_or_diverges_in_simulate(paper_desig
         candidate['input']).with_changes(supervisor_enabled=False))
     y = simulate(config, steps=1000).y
     assert not np.all(np.abs(y) < 1e3), f'max |y| {np.max(np.abs(y))} rad in 1 s'
+
+
+def test_radii_are_those_of_the_controllers_check(paper_design):
+    """Each radius is max |eig(Phi)| of stability.sampled_loop_matrix for its plant and delay."""
+    result = paper_design[0]
+    for candidate in result['candidates'][::3]:
+        config = candidate_config(candidate['tau'], candidate['order'],
+                                  candidate['relative_degree'], candidate['input'])
+        plants = dict(zip(('Pn', 'Pn*M', 'Pn/M'), model_error_set(config.nominal(), 1.25)))
+        for delay in range(DELAY_MAX + 1):
+            for name, plant in plants.items():
+                expected = sampled_loop_spectral_radius(config, delay, plant)
+                got = candidate['spectral_radius'][name][delay]
+                assert got == pytest.approx(expected, rel=1e-9, abs=1e-12), \
+                    f'{config.dob_tau} {config.dob_order}/{config.dob_relative_degree} ' \
+                    f'{config.dob_input}, {name}, delay {delay}: {got} vs {expected}'
+            expected = sampled_loop_spectral_radius(config, delay, P)
+            got = candidate['plant_spectral_radius'][delay]
+            assert got == pytest.approx(expected, rel=1e-9, abs=1e-12), \
+                f'plant radius at delay {delay}: {got} vs the check\'s {expected}'
 
 
 def test_json_plots_and_no_overwrite(paper_design, capsys):

@@ -58,8 +58,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .errors import ConfigError, DobServoError
-from .robust import hinf_norm_delta_q
 from .loop_response import LoopResponse, margin_grid, margins
+from .robust import hinf_norm_delta_q
 from .settings import ControllerConfig
 from .stability import (check_design_stability, check_sampled_stability, model_error_set,
                         STABILITY_TOLERANCE)

@@ -193,7 +193,8 @@ def _parser() -> _Parser:
                         "recommended design (default: the params files' design's; inf: none)")
     parser.add_argument('--min-phase-margin', type=float, default=DEFAULT_MIN_PHASE_MARGIN,
                         metavar='DEG', help='smallest phase margin of the recommended design '
-                        f'with the plant model at every delay (default {DEFAULT_MIN_PHASE_MARGIN:g})')
+                        'with the plant model at every delay (default '
+                        f'{DEFAULT_MIN_PHASE_MARGIN:g})')
     parser.add_argument('--json', metavar='FILE', help='write every candidate as JSON')
     parser.add_argument('--plots', metavar='DIR', help='write the PNG figures into DIR')
     parser.add_argument('--params-out', metavar='FILE',
@@ -298,8 +299,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             result = design(base, plant.model(), candidates, args.delay_max, margin,
                             args.freq, args.max_noise_gain, args.min_phase_margin)
         if args.json:
-            write_new(args.json, json.dumps(_json(result, base, plant, args.params_file),
-                                             indent=2) + '\n', args.overwrite)
+            text = json.dumps(_json(result, base, plant, args.params_file), indent=2)
+            write_new(args.json, text + '\n', args.overwrite)
         if args.params_out and result.recommended is not None:
             source = ', '.join(['config/paper.yaml'] + args.params_file)
             write_new(args.params_out, params_text(result, base, source), args.overwrite)

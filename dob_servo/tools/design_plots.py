@@ -21,8 +21,9 @@ The figures of ``dob-servo design`` (matplotlib ``Figure`` objects, Agg, no pypl
 - ``design_tradeoff.png``: worst-case attenuation over the delays at the first
   frequency against the noise gain, one point per candidate: filled where the
   sampled loop is stable for the whole model-error set and the plant model at
-  every delay (the stable region, shaded), hollow otherwise; the noise-gain
-  bound and the recommended design marked.
+  every delay, hollow otherwise; the stable region shaded (below the best
+  attenuation a stable candidate reaches at that noise gain or less); the
+  noise-gain bound and the recommended design marked.
 """
 
 import math
@@ -32,6 +33,7 @@ from dob_servo.core.design import frequency_key
 from dob_servo.core.freqresp import hz_to_rad_s
 from dob_servo.core.lti import DiscreteStateSpace
 from dob_servo.core.robust import multiplicative_uncertainty
+from dob_servo.core.xferfcn import TransferFunction
 from dob_servo.tools.output import refuse_existing
 from matplotlib.figure import Figure
 import numpy as np
@@ -51,34 +53,45 @@ def _discrete_response(model, dt, frequency_hz):
 
 
 def bode_figure(result, base, plant, path):
-    """Write the Bode magnitudes of Q, 1 - Q and 1/|Delta| of the recommended design."""
+    """Write the Bode plot (magnitude, phase) of Q, 1 - Q and 1/|Delta| of the recommendation."""
     best = result.recommended
     config = best.candidate.config(base)
     q = config.q_filter()
     nyquist = 0.5 / config.sample_time
     f = np.logspace(-2, math.log10(nyquist * 10.0), 600)
     sampled_f = f[f <= nyquist]
+    # 1 - Q as its own transfer function (den - num) / den: 1 - Q(jw) in floating point
+    # loses every digit where |1 - Q| is below 1e-9.
+    sensitivity = TransferFunction(np.polysub(q.den, q.num), q.den)
     q_c = q.frequency_response(hz_to_rad_s(f))
+    s_c = sensitivity.frequency_response(hz_to_rad_s(f))
     q_d = _discrete_response(q, config.sample_time, sampled_f)
+    s_d = _discrete_response(sensitivity, config.sample_time, sampled_f)
     delta = multiplicative_uncertainty(plant, config.nominal())
-    fig = Figure(figsize=(8, 5))
-    ax = fig.add_subplot(1, 1, 1)
-    ax.loglog(f, np.abs(q_c), color='tab:blue', ls='--', label='|Q| continuous')
-    ax.loglog(f, np.abs(1.0 - q_c), color='tab:orange', ls='--', label='|1 - Q| continuous')
-    ax.loglog(sampled_f, np.abs(q_d), color='tab:blue', label='|Q| sampled (Tustin)')
-    ax.loglog(sampled_f, np.abs(1.0 - q_d), color='tab:orange', label='|1 - Q| sampled')
+    fig = Figure(figsize=(8, 7))
+    ax, phase = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    curves = (('|Q|', 'tab:blue', q_c, q_d), ('|1 - Q|', 'tab:orange', s_c, s_d))
+    for name, colour, continuous, sampled in curves:
+        ax.loglog(f, np.abs(continuous), color=colour, ls='--', label=f'{name} continuous')
+        ax.loglog(sampled_f, np.abs(sampled), color=colour, label=f'{name} sampled (Tustin)')
+        phase.semilogx(f, np.degrees(np.unwrap(np.angle(continuous))), color=colour, ls='--')
+        phase.semilogx(sampled_f, np.degrees(np.unwrap(np.angle(sampled))), color=colour,
+                       label=f'arg {name[1:-1]} sampled')
     with np.errstate(divide='ignore'):
         ax.loglog(f, 1.0 / np.abs(delta.frequency_response(hz_to_rad_s(f))),
                   color='tab:green', label='1/|Delta|, Delta = P/Pn - 1')
-    ax.axvline(nyquist, color='grey', lw=0.8, ls=':', label=f'Nyquist {nyquist:g} Hz')
+    for axis in (ax, phase):
+        axis.axvline(nyquist, color='grey', lw=0.8, ls=':', label=f'Nyquist {nyquist:g} Hz')
+        axis.grid(True, which='both', alpha=0.3)
     c = best.candidate
     ax.set_title(f'recommended: tau {c.tau * 1e3:.3g} ms, N/r {c.order}/{c.relative_degree}, '
                  f'{c.dob_input}; ||Delta Q||inf {best.delta_q_hinf:.3g}')
-    ax.set_xlabel('frequency (Hz)')
     ax.set_ylabel('magnitude')
     ax.set_ylim(1e-6, 1e3)
-    ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8, loc='lower left')
+    ax.legend(fontsize=7, loc='lower left')
+    phase.set_xlabel('frequency (Hz)')
+    phase.set_ylabel('phase (deg)')
+    phase.legend(fontsize=7, loc='lower left')
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
 
@@ -100,9 +113,15 @@ def tradeoff_figure(result, path):
         if ok:
             stable_points.append((r.noise_gain, worst))
     if stable_points:
-        xs, ys = zip(*stable_points)
-        ax.axvspan(min(xs) / 1.2, max(xs) * 1.2, color='tab:green', alpha=0.08,
-                   label='noise range of the stable candidates')
+        # The stable region: at each noise gain, up to the best stable attenuation so far.
+        points = sorted(stable_points)
+        xs = [x for x, _ in points]
+        best_so_far = np.maximum.accumulate([y for _, y in points])
+        edge_x = xs + [xs[-1] * 1.5]
+        edge_y = list(best_so_far) + [best_so_far[-1]]
+        ax.fill_between(edge_x, min(y for _, y in points) / 1.5, edge_y, step='post',
+                        color='tab:green', alpha=0.12, label='stable region (reached by a '
+                        'stable candidate at this noise gain or less)')
     if math.isfinite(result.noise_bound):
         ax.axvline(result.noise_bound, color='tab:red', ls='--',
                    label=f'noise-gain bound {result.noise_bound:.3g} V/rad')
