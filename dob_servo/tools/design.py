@@ -312,7 +312,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     _print_table(result)
     if result.recommended is None:
-        print(f'{PROG}: {result.reason}', file=sys.stderr)
+        unwritten = f' ({args.params_out} not written)' if args.params_out else ''
+        print(f'{PROG}: {result.reason}{unwritten}', file=sys.stderr)
         return 1
     print(_describe(result.recommended, result))
     print(f'  why: {result.reason}')

@@ -120,7 +120,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'{PROG}: error: {error}', file=sys.stderr)
         return 2
     tcs = ', '.join(f'{tc:.6g}' for tc in model.time_constants)
-    print(f'{PROG}: Pn(s) = {model.gain:.6g} / (s ({tcs}) lags)  K = {model.gain:.6g} rad/(V s),'
+    lags = ' '.join(f'({tc:.6g} s + 1)' for tc in model.time_constants)
+    print(f'{PROG}: Pn(s) = {model.gain:.6g} / (s {lags})  K = {model.gain:.6g} rad/(V s),'
           f' T = {tcs} s')
     print(f'  nominal.num: {model.num}\n  nominal.den: {model.den}')
     print(f'  fit: nrmse {model.nrmse:.3g}, {model.samples} samples at {record.dt:.6g} s, '
