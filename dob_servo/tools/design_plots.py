@@ -21,9 +21,11 @@ The figures of ``dob-servo design`` (matplotlib ``Figure`` objects, Agg, no pypl
 - ``design_tradeoff.png``: worst-case attenuation over the delays at the first
   frequency against the noise gain, one point per candidate: filled where the
   sampled loop is stable for the whole model-error set and the plant model at
-  every delay, hollow otherwise; the stable region shaded (below the best
-  attenuation a stable candidate reaches at that noise gain or less); the
-  noise-gain bound and the recommended design marked.
+  every delay, hollow otherwise, crossed where a phase margin is below the
+  rule's minimum; the stable region shaded (below the best attenuation a stable
+  candidate reaches at that noise gain or less); the noise-gain bound and the
+  recommended design marked. Candidates unstable with the plant model at some
+  delay have no worst-case attenuation and are counted in the title.
 """
 
 import math
@@ -99,12 +101,14 @@ def bode_figure(result, base, plant, path):
 def tradeoff_figure(result, path):
     """Write worst-case attenuation against noise gain, the stable candidates marked."""
     key = frequency_key(result.frequencies_hz[0])
-    fig = Figure(figsize=(8, 5))
+    fig = Figure(figsize=(10, 5))
     ax = fig.add_subplot(1, 1, 1)
     stable_points = []
+    hidden = 0
     for r in result.candidates:
         worst = r.worst_attenuation(key)
         if r.noise_gain is None or worst is None:
+            hidden += 1
             continue
         ok = r.stable and r.plant_stable
         colour = 'tab:blue' if r.candidate.dob_input == 'commanded' else 'tab:purple'
@@ -112,6 +116,8 @@ def tradeoff_figure(result, path):
                    facecolors=colour if ok else 'none', zorder=3)
         if ok:
             stable_points.append((r.noise_gain, worst))
+            if min(r.margins['phase_margin_deg']) < result.min_phase_margin:
+                ax.scatter(r.noise_gain, worst, s=70, marker='x', color='black', zorder=4)
     if stable_points:
         # The stable region: at each noise gain, up to the best stable attenuation so far.
         points = sorted(stable_points)
@@ -121,24 +127,29 @@ def tradeoff_figure(result, path):
         edge_y = list(best_so_far) + [best_so_far[-1]]
         ax.fill_between(edge_x, min(y for _, y in points) / 1.5, edge_y, step='post',
                         color='tab:green', alpha=0.12, label='stable region (reached by a '
-                        'stable candidate at this noise gain or less)')
+                        'stable candidate\nat this noise gain or less)')
     if math.isfinite(result.noise_bound):
         ax.axvline(result.noise_bound, color='tab:red', ls='--',
                    label=f'noise-gain bound {result.noise_bound:.3g} V/rad')
     best = result.recommended
     if best is not None:
         ax.scatter(best.noise_gain, best.worst_attenuation(key), s=160, marker='*',
-                   color='tab:red', zorder=4, label='recommended')
+                   color='tab:red', zorder=5, label='recommended')
     ax.scatter([], [], color='tab:blue', label='commanded, stable (filled)')
     ax.scatter([], [], color='tab:purple', label='applied, stable (filled)')
     ax.scatter([], [], facecolors='none', edgecolors='grey',
-               label='unstable somewhere in the set or the delays')
+               label='unstable for Pn x/ M\nat some delay (hollow)')
+    ax.scatter([], [], marker='x', color='black',
+               label=f'stable, phase margin\n< {result.min_phase_margin:g} deg at some delay')
     ax.set_xscale('log')
     ax.set_yscale('log')
     ax.set_xlabel('noise gain, measurement to u, delay 0 (V/rad, H2)')
     ax.set_ylabel(f'worst attenuation at {key} Hz over delays 0..{result.delay_max}')
+    if hidden:
+        ax.set_title(f'not shown: {hidden} candidate(s) unstable with the plant model at some '
+                     'delay', fontsize=9)
     ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
 
