@@ -334,6 +334,11 @@ def test_json_plots_and_no_overwrite(paper_design, capsys):
         'an existing --params-out file was overwritten'
     assert 'will not overwrite' in capsys.readouterr().err
     assert params.read_bytes() == before, 'the refused run changed the file'
+    fresh = params.parent / 'fresh.json'
+    assert design_main(GRID + ['--json', str(fresh), '--plots', str(plots)]) == 2, \
+        'existing figures were overwritten'
+    assert 'design_tradeoff.png: exists' in capsys.readouterr().err
+    assert not fresh.exists(), 'a run refused for its figures wrote its JSON first'
 
 
 @pytest.mark.parametrize('args, message', [

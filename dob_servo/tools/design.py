@@ -29,6 +29,7 @@ line on stderr and exit code 2; no candidate to recommend is exit code 1.
 import argparse
 import json
 import math
+import os
 import sys
 from typing import Any, Dict, List, NoReturn, Optional, Sequence, Tuple
 import warnings
@@ -51,6 +52,8 @@ PROG = 'dob-servo design'
 DEFAULT_TAU = '0.0002:0.005:9'
 DEFAULT_ORDERS = '2/2,3/2,3/3,4/2'
 DOB_INPUTS = ('commanded', 'applied')
+#: The figures of ``--plots`` (``tools.design_plots``).
+PLOT_NAMES = ('design_tradeoff.png', 'design_bode.png')
 
 
 def _limits(name: str) -> Tuple[float, float]:
@@ -289,7 +292,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         margin = (args.margin if args.margin is not None
                   else float(controller_params.get('dob.check_gain_margin', 1.25)))
         candidates = candidates_from(parse_tau(args.tau), parse_orders(args.orders), inputs)
-        for path in (args.json, args.params_out):
+        figures = ([os.path.join(args.plots, name) for name in PLOT_NAMES]
+                   if args.plots else [])
+        for path in [args.json, args.params_out] + figures:
             if path:
                 refuse_existing(path, args.overwrite)
         with warnings.catch_warnings():
