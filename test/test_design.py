@@ -110,6 +110,16 @@ class ReferenceLoop:
         k = (pid + at(self.f)) / (1 - at(self.q)) if self.dob else pid
         return at(self.plant), k, pid, np.exp(-1j * omega * DT * self.delay)
 
+    def tracking(self, f):
+        """Return T_yr = z^-D P C / (1 - Q) / (1 + L): u = C / (1 - Q) r - K y."""
+        plant, k, pid, shift = self.pieces(f)
+        feed = pid / (1 - self.at_q(f)) if self.dob else pid
+        return shift * plant * feed / (1 + shift * plant * k)
+
+    def at_q(self, f):
+        """Return Q(e^(j w dt)) by Tustin."""
+        return self.q.frequency_response(2 * np.pi * np.atleast_1d(f)).complex.ravel()
+
     def loop_gain(self, f):
         """Return L = z^-D P K at the plant's input."""
         plant, k, _, shift = self.pieces(f)
@@ -168,6 +178,10 @@ def test_attenuation_noise_gain_and_margins_match_an_independent_loop(tau, order
         expected = float(loop.attenuation(f)[0])
         assert found.attenuation[repr(f)][delay] == pytest.approx(expected, rel=1e-6), \
             f'attenuation at {f} Hz, delay {delay}: {found.attenuation}, reference {expected}'
+    f = np.array([0.1, 1.0, 10.0, 100.0])
+    tracking = LoopResponse.of(config, P, delay).response(f, 'y', 'r')
+    np.testing.assert_allclose(tracking, loop.tracking(f), rtol=1e-6,
+                               err_msg=f'set-point to position, delay {delay}')
     h2 = loop.noise_gain()
     got = found.noise_gain_by_delay[delay]
     assert got == pytest.approx(h2, rel=1e-6), f'noise gain {got} V/rad, reference {h2}'

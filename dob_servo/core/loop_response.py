@@ -128,13 +128,15 @@ class LoopResponse:
         """
         Return (A, B, C) of the states that change, scaled by powers of 2 (LAPACK balancing).
 
+        A state that no input drives and whose row of A is that of the identity stays
+        at 0 in every response: it is left out.
+
         The DOB's realisation of Q Pn^-1 spans 1e-4..1e13 for N = 3: unscaled, the
         Lyapunov equation and the resolvent lose every digit.
         """
         unit = np.eye(self.A.shape[0])
-        driven = self.B[:, [INPUT_NAMES.index('d'), INPUT_NAMES.index('zeta')]]
         keep = [s for s in range(self.A.shape[0])
-                if not (np.array_equal(self.A[s], unit[s]) and not np.any(driven[s]))]
+                if not (np.array_equal(self.A[s], unit[s]) and not np.any(self.B[s]))]
         a = self.A[np.ix_(keep, keep)]
         _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
         return (a * scale[None, :] / scale[:, None], self.B[keep] / scale[:, None],
