@@ -387,3 +387,19 @@ def test_margin_grid_holds_every_delay_crossing():
     assert found['gain_margin'] == pytest.approx(min(g for g in gm if g > 1.0), rel=1e-5), \
         (found, gm)
     assert found['phase_margin_deg'] == pytest.approx(min(pm), abs=1e-3), (found, pm)
+
+
+def test_a_design_without_a_plant_model_of_its_own_says_so(tmp_path, capsys):
+    """Without /plant model.* in a params file the note names the paper's P; with it, none."""
+    one = ['--tau', '0.005:0.005:1', '--orders', '2/2', '--delay-max', '0']
+    nominal = tmp_path / 'pn.yaml'
+    nominal.write_text('/controller:\n  ros__parameters:\n    nominal.num: [1.6]\n'
+                       '    nominal.den: [0.028, 1.0, 0.0]\n', encoding='utf-8')
+    axis = tmp_path / 'axis.yaml'
+    axis.write_text(AXIS_YAML, encoding='utf-8')
+    assert design_main(one + ['--params-file', str(nominal)]) == 0
+    err = capsys.readouterr().err
+    assert "config/paper.yaml's plant model" in err, f'no note about the plant model: {err}'
+    assert design_main(one + ['--params-file', str(axis)]) == 0
+    err = capsys.readouterr().err
+    assert 'plant model' not in err, f'a note although the file sets the plant model: {err}'

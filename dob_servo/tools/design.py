@@ -35,8 +35,8 @@ from typing import Any, Dict, List, NoReturn, Optional, Sequence, Tuple
 import warnings
 
 from dob_servo.core.config import (check_known_names, config_dir,
-                                   controller_config_from_params, merge_params_files,
-                                   PlantConfig)
+                                   controller_config_from_params, load_params_file,
+                                   merge_params_files, PlantConfig)
 from dob_servo.core.design import Candidate, CandidateResult, DEFAULT_MIN_PHASE_MARGIN
 from dob_servo.core.design import design, DesignResult, frequency_key
 from dob_servo.core.errors import ConfigError, DobServoError
@@ -215,6 +215,18 @@ def _load(paths: Sequence[str]) -> Tuple[ControllerConfig, PlantConfig, Dict[str
             PlantConfig.from_params(params['plant']), params['controller'])
 
 
+def _plant_note(paths: Sequence[str]) -> str:
+    """Return a note if no params file sets the plant model ('' if one does)."""
+    for path in paths:
+        sections = load_params_file(path)
+        if any(name in sections.get(node, {}) for node in ('plant', '**')
+               for name in ('model.num', 'model.den')):
+            return ''
+    return (f'{PROG}: note: plant_spectral_radius, attenuation and margins use '
+            "config/paper.yaml's plant model (the paper's P); set /plant model.num and "
+            'model.den in a params file for your axis')
+
+
 def _json(result: DesignResult, base: ControllerConfig, plant: PlantConfig,
           files: Sequence[str]) -> Dict[str, Any]:
     return {
@@ -284,6 +296,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return int(stop.code or 0)
     try:
         base, plant, controller_params = _load(args.params_file)
+        note = _plant_note(args.params_file)
         inputs = [name.strip() for name in args.inputs.split(',')]
         unknown = [name for name in inputs if name not in DOB_INPUTS]
         if unknown:
@@ -315,6 +328,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (DobServoError, OSError) as error:
         print(f'{PROG}: error: {error}', file=sys.stderr)
         return 2
+    if note:
+        print(note, file=sys.stderr)
     _print_table(result)
     if result.recommended is None:
         unwritten = f' ({args.params_out} not written)' if args.params_out else ''
