@@ -20,7 +20,8 @@ The ``report`` executable.
 OUT`` reads the six runs of ``scripts/paper.sh`` (``OUT/<experiment>/<pid|pid_dob>/``)
 and adds the paper's claims. Bad input (missing, truncated or foreign file,
 missing topic) is one line on stderr and exit code 2, and so is a DIR that
-already holds report files, unless ``--overwrite``.
+already holds report files, unless ``--overwrite``. ``report --combined FILE.mcap
+BAG...`` writes the runs into one MCAP file instead (:mod:`.combined`).
 """
 
 import argparse
@@ -40,6 +41,7 @@ from dob_servo.core.config import EXPERIMENTS
 from dob_servo.core.errors import DobServoError
 
 from . import claims, figures, markdown
+from . import combined
 from .models import models_for_runs
 from .robustness import bode_data
 from .runs import load
@@ -77,6 +79,7 @@ def build_parser():
                         help='replace the files of an earlier report in DIR (report.md, '
                         'report.json, fig_*.png); without it they are refused. Other files '
                         'in DIR are never touched')
+    combined.add_argument(parser)
     return parser
 
 
@@ -273,6 +276,8 @@ def main(argv=None):
         0 on success, 2 for bad input or arguments, 130 on Ctrl-C.
 
     """
+    if combined.requested(sys.argv[1:] if argv is None else argv):
+        return combined.main(argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
