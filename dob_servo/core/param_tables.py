@@ -239,6 +239,11 @@ PLANT_PARAMETERS = (
     _p('command_delay', 0, 'lockstep: apply each command this many steps late (as '
        '`dob-servo simulate --delay`; the same core CommandDelay)', 'steps', 0, 1000,
        read_only=_RO),
+    _p('foxglove_port', 0, 'live view: serve the servo topics on this TCP port over the '
+       'Foxglove WebSocket protocol (foxglove-sdk; a thread of its own, off the realtime '
+       'path; 0 = off)', '', 0, 65535, read_only=_RO),
+    _p('foxglove_host', '127.0.0.1', 'live view: the address foxglove_port listens on '
+       '(0.0.0.0: every interface)', read_only=_RO),
 )
 
 #: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).

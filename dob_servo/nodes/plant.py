@@ -62,6 +62,7 @@ from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.declare_params import declare_parameters
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.host_probe import HostSelfCheck, PLANT_STATS_QOS
+from ..runtime.live_view import LiveView
 from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
 from ..runtime.messages import ns_to_stamp, SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
@@ -165,6 +166,11 @@ class PlantNode(Node):
         self.steady = RclpyClock(clock_type=ClockType.STEADY_TIME)
         self.wait_timer = self.create_timer(0.01, self.check_start, clock=self.steady)
         self.watchdog = None  # lockstep: the peers' watchdog timer, from the start
+        self.live_view = None
+        port = self.get_parameter('foxglove_port').value
+        if port:
+            self.live_view = LiveView(self, port, self.get_parameter('foxglove_host').value)
+            self.get_logger().info(f'live view: Foxglove WebSocket on {self.live_view.url}')
         self.get_logger().info(
             f'{self.mode} plant, dt={self.config.sample_time} s, '
             f'{self.config.duration} s run, command delay {command_delay} step(s); '
@@ -180,6 +186,8 @@ class PlantNode(Node):
                 (self.state_pub, PLANT_STATE, 'wait_for_state_subscribers')):
             wanted = self.get_parameter(parameter).value
             have = publisher.get_subscription_count()
+            if self.live_view is not None:
+                have -= self.live_view.readers_of(topic)
             if have < wanted:
                 missing.append(f'{wanted} subscriber(s) of {topic} (have {have})')
         if self.mode == 'lockstep':
@@ -501,7 +509,8 @@ class PlantNode(Node):
                 f"{self.get_parameter('command_timeout').value:g} s)")
 
     def on_shutdown(self):
-        """Drop the CPU latency request; write the timing statistics, if asked."""
+        """Stop the live view, drop the CPU latency request; write the timing statistics."""
+        self.close_live_view()
         self.cpu_latency.close()
         path = self.get_parameter('stats_file').value
         if not path:
@@ -509,6 +518,16 @@ class PlantNode(Node):
         stats = self.run_stats()
         with open(path, 'w', encoding='utf-8') as handle:
             json.dump(stats, handle, indent=2)
+
+    def close_live_view(self):
+        """Stop the live view's thread and server, if any."""
+        if getattr(self, 'live_view', None) is not None:
+            self.live_view.close()
+
+    def destroy_node(self):
+        """Stop the live view, then destroy the node."""
+        self.close_live_view()
+        return super().destroy_node()
 
 
 def main(args=None):
