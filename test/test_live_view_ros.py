@@ -26,22 +26,26 @@ uint32, the log time as uint64, the payload). The payloads are CDR joint
 states of the running loop: they decode, name the plant's joint, their stamps
 lie on the 1-ms step grid and advance, and they are the bag's own messages
 (the same bytes, stamp for stamp). The run ends as it does without the view
-(exit 0, every step run).
+(exit 0). The bag the recorder wrote has every field the shipped Foxglove and
+PlotJuggler layouts plot.
 """
 
-import json
 import socket
-import struct
-import threading
+import sys
 import time
 
 from dob_servo.bag.reader import BagReader
 from dob_servo.bag.typedefs import message_definition
+from dob_servo.report import layouts
 from dob_servo.wire import cdr, topics
 import pytest
 from ros_helpers import REPO, run_executable, VENV
 
-websockets_client = pytest.importorskip('websockets.sync.client')
+sys.path.insert(0, str(REPO / 'bench'))
+from foxglove_client import FoxgloveViewer, SUBPROTOCOLS  # noqa: E402, I100
+from test_viewers import flattened_fields, foxglove_paths, plotjuggler_curves  # noqa: E402
+
+pytest.importorskip('websockets.sync.client')
 pytest.importorskip('foxglove')
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -49,11 +53,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 RUN_EXPERIMENT = REPO / 'scripts' / 'run_experiment.sh'
 DURATION = 3.0
 DT_NS = 1_000_000
-SUBPROTOCOLS = ['foxglove.sdk.v1', 'foxglove.websocket.v1']
-#: Opcode of a binary Message Data frame, and its header (opcode, subscription, log time).
-MESSAGE_DATA = 1
-HEADER = struct.Struct('<BIQ')
-SUBSCRIPTION = 7
 
 
 def free_port():
@@ -63,63 +62,10 @@ def free_port():
         return probe.getsockname()[1]
 
 
-class Viewer(threading.Thread):
-    """A Foxglove WebSocket client subscribing to ``/joint_states``, in a thread."""
-
-    def __init__(self, port, deadline):
-        super().__init__(daemon=True)
-        self.port, self.deadline = port, deadline
-        self.subprotocol = None
-        self.channel = None
-        self.frames = []  # (subscription, log time, payload)
-        self.error = None
-
-    def run(self):
-        try:
-            self._run()
-        except Exception as error:  # noqa: BLE001 - reported by the test
-            self.error = error
-
-    def _connect(self):
-        while time.monotonic() < self.deadline:
-            try:
-                return websockets_client.connect(
-                    f'ws://127.0.0.1:{self.port}', subprotocols=SUBPROTOCOLS, max_size=None,
-                    open_timeout=2.0)
-            except OSError:
-                time.sleep(0.1)
-        raise AssertionError(f'no WebSocket server on port {self.port}')
-
-    def _run(self):
-        with self._connect() as ws:
-            self.subprotocol = ws.subprotocol
-            while time.monotonic() < self.deadline:
-                try:
-                    frame = ws.recv(timeout=0.5)
-                except TimeoutError:
-                    continue
-                except Exception:  # noqa: BLE001 - the server went with the run
-                    return
-                if isinstance(frame, str):
-                    self._on_json(ws, json.loads(frame))
-                elif frame[0] == MESSAGE_DATA:
-                    op, subscription, log_time = HEADER.unpack_from(frame)
-                    self.frames.append((subscription, log_time, bytes(frame[HEADER.size:])))
-
-    def _on_json(self, ws, message):
-        if message.get('op') != 'advertise':
-            return
-        for channel in message['channels']:
-            if channel['topic'] == topics.JOINT_STATES and self.channel is None:
-                self.channel = channel
-                ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
-                    {'id': SUBSCRIPTION, 'channelId': channel['id']}]}))
-
-
 @pytest.mark.parametrize('composed', [False, True], ids=['plant', 'servo'])
 def test_live_view_serves_the_joint_states(tmp_path, composed):
     port = free_port()
-    viewer = Viewer(port, time.monotonic() + 120.0)
+    viewer = FoxgloveViewer(port, time.monotonic() + 120.0, topics=[topics.JOINT_STATES])
     viewer.start()
     bag = tmp_path / 'run'
     args = [str(RUN_EXPERIMENT), *(['--composed'] if composed else []), 'step_disturbance',
@@ -135,20 +81,20 @@ def test_live_view_serves_the_joint_states(tmp_path, composed):
         f'the plant did not announce its live view:\n{log}'
     assert viewer.error is None, f'viewer failed: {viewer.error!r}'
     assert viewer.subprotocol in SUBPROTOCOLS, f'subprotocol {viewer.subprotocol}'
-    channel = viewer.channel
-    assert channel is not None, 'no /joint_states channel advertised'
+    assert len(viewer.channels) == 1, f'channels subscribed: {viewer.channels}'
+    channel = viewer.channels[1]
     assert (channel['encoding'], channel['schemaName'], channel['schemaEncoding']) == \
         ('cdr', topics.JOINT_STATE_TYPE, 'ros2msg'), f'channel: {channel}'
     assert channel['schema'] == message_definition(topics.JOINT_STATE_TYPE), \
         'the schema is not the ros2msg definition of JointState'
-    frames = viewer.frames
+    frames = viewer.received(topics.JOINT_STATES)
     steps = int(round(DURATION * 1e9 / DT_NS))
     # The viewer subscribes while the recorder and the nodes start: it sees the run but what
     # the best-effort relay (nice 19) dropped behind a lockstep loop on a loaded host.
     assert len(frames) >= steps // 10, f'{len(frames)} joint states of {steps} steps received'
-    assert {s for s, _, _ in frames} == {SUBSCRIPTION}, 'frames of another subscription'
+    assert len(frames) == len(viewer.frames), 'frames of another subscription'
     stamps = []
-    for _, _, payload in frames:
+    for payload in frames:
         stamp, names, position, _, _ = cdr.decode_joint_state(payload)
         assert names == ['servo'] and len(position) == 1, f'joint state {names} {position}'
         stamps.append(stamp)
@@ -157,5 +103,26 @@ def test_live_view_serves_the_joint_states(tmp_path, composed):
     with BagReader(str(bag)) as recorded:
         by_stamp = {cdr.decode_clock(data): data
                     for _, _, data, _ in recorded.messages([topics.JOINT_STATES])}
-    differ = [s for s, (_, _, payload) in zip(stamps, frames) if by_stamp.get(s) != payload]
+    differ = [s for s, payload in zip(stamps, frames) if by_stamp.get(s) != payload]
     assert not differ, f'{len(differ)} joint states differ from the bag, first at {differ[:3]}'
+    mcap = next(bag.glob('*.mcap'))
+    pj_names, fox_names = flattened_fields(mcap)
+    fox = foxglove_paths(layouts.foxglove_layout())
+    missing = [path for paths in fox.values() for path, _ in paths if path not in fox_names]
+    missing += [name for names in plotjuggler_curves(layouts.plotjuggler_layout()).values()
+                for name in names if name not in pj_names]
+    assert not missing, f'layout series not in the recorded bag: {missing}'
+
+
+def test_a_port_in_use_is_refused():
+    """A ``foxglove_port`` another process listens on stops the plant at start-up: one line."""
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        code, out, err = run_executable(VENV / 'bin' / 'plant',
+                                        ['--ros-args', '-p', f'foxglove_port:={port}'])
+    lines = err.strip().splitlines()
+    assert code == 2, f'exit {code}:\n{out}\n{err}'
+    assert len(lines) == 1 and f'foxglove_port {port}' in lines[0] and \
+        'in use' in lines[0], f'stderr: {err!r}'

@@ -145,6 +145,62 @@ def test_shipped_layouts_name_fields_of_a_recorded_bag(bags):
     assert len(layout_series(fox_views)) == 9, f'curves: {fox_views}'
 
 
+def mosaic_leaves(node):
+    """Return the panel ids of a Foxglove mosaic tree (a string leaf or a split)."""
+    if isinstance(node, str):
+        return [node]
+    assert set(node) >= {'first', 'second', 'direction'}, f'not a mosaic split: {node}'
+    assert node['direction'] in ('row', 'column'), f'direction {node["direction"]}'
+    return mosaic_leaves(node['first']) + mosaic_leaves(node['second'])
+
+
+def check_foxglove_format(layout):
+    """Assert what Foxglove's layout import reads: panels by id, a mosaic, the plot paths."""
+    assert {'configById', 'layout'} <= set(layout), f'keys: {sorted(layout)}'
+    leaves = mosaic_leaves(layout['layout'])
+    assert sorted(leaves) == sorted(layout['configById']), \
+        f'mosaic {leaves} against panels {sorted(layout["configById"])}'
+    for panel, config in layout['configById'].items():
+        kind, _, instance = panel.partition('!')
+        assert kind in ('Plot', 'StateTransitions') and instance, f'panel id {panel!r}'
+        assert config['paths'], f'{panel}: no paths'
+        methods = {path['timestampMethod'] for path in config['paths']}
+        assert methods == {'receiveTime'}, f'{panel}: curves on several time axes {methods}'
+        for path in config['paths']:
+            assert re.fullmatch(r'(/[A-Za-z0-9_]+)+\.[a-z_]+\[\d+\]', path['value']), \
+                f'{panel}: {path["value"]!r} is not a /topic.field[i] message path'
+        if kind == 'Plot':
+            assert config['xAxisVal'] == 'timestamp', f'{panel}: x axis {config["xAxisVal"]}'
+
+
+def check_plotjuggler_format(text):
+    """Assert the structure of PlotJuggler's saved layouts: root, tab, splitter, plots."""
+    root = ET.fromstring(text)
+    assert root.tag == 'root', f'root element {root.tag}'
+    widget = root.find('tabbed_widget')
+    assert widget is not None and widget.get('parent') == 'main_window', 'no tabbed_widget'
+    tabs = widget.findall('Tab')
+    assert len(tabs) == 1 and tabs[0].get('containers') == '1', 'one Tab, one Container'
+    splitter = tabs[0].find('Container/DockSplitter')
+    areas = splitter.findall('DockArea')
+    assert int(splitter.get('count')) == len(areas) == len(layouts.VIEWS), \
+        f'splitter count {splitter.get("count")}, {len(areas)} dock areas'
+    sizes = [float(size) for size in splitter.get('sizes').split(';')]
+    assert len(sizes) == len(areas) and abs(sum(sizes) - 1.0) < 1e-4, f'sizes {sizes}'
+    for area in areas:
+        plot = area.find('plot')
+        assert plot is not None and plot.get('mode') == 'TimeSeries', f'{area.get("name")}'
+        assert plot.findall('curve'), f'{area.get("name")}: no curves'
+    assert widget.find('currentTabIndex') is not None, 'no currentTabIndex'
+
+
+def test_shipped_layouts_follow_the_viewers_formats():
+    """The JSON and the XML parse and have the structure each viewer's layout files have."""
+    check_foxglove_format(json.loads((CONFIG / layouts.FOXGLOVE_FILE).read_text(
+        encoding='utf-8')))
+    check_plotjuggler_format((CONFIG / layouts.PLOTJUGGLER_FILE).read_text(encoding='utf-8'))
+
+
 def layout_series(views):
     """Return every ``(path, label)`` of the views."""
     return [item for paths in views.values() for item in paths]
@@ -200,30 +256,40 @@ def test_layout_values_match_the_bag(bags):
         assert got == list(column), f'{label} in the bag differs from the run ({by_label[label]})'
 
 
-def read_back(path):
-    """Return ``{topic: [(log time, data)]}`` and ``{topic: (schema, channel)}`` of a file."""
+def read_back(path, publish_times=None):
+    """
+    Return ``{topic: [(log time, data)]}`` and ``{topic: (schema, channel)}`` of a file.
+
+    `publish_times`, a dict, gets ``{topic: [(publish time, data)]}``.
+    """
     messages, kinds = defaultdict(list), {}
     with open(path, 'rb') as stream:
         for schema, channel, message in make_reader(stream).iter_messages(log_time_order=False):
             messages[channel.topic].append((message.log_time, message.data))
+            if publish_times is not None:
+                publish_times.setdefault(channel.topic, []).append(
+                    (message.publish_time, message.data))
             kinds[channel.topic] = (schema, channel)
     return messages, kinds
 
 
 def test_combined_file_holds_every_message_of_each_run(bags, tmp_path, capsys):
-    """``report --combined``: each run's messages, bytes, schemas under its prefix."""
+    """``report --combined``: each run's messages, bytes, schemas, log times under its prefix."""
     out = tmp_path / 'compare.mcap'
     code = report_cli.main(['--combined', str(out), str(bags['pid']), str(bags['pid_dob'])])
     assert code == 0, f'report --combined failed: {capsys.readouterr()}'
-    combined, kinds = read_back(out)
+    recorded_at = {}
+    combined, kinds = read_back(out, recorded_at)
     for prefix, variant in (('/pid', 'pid'), ('/pid_dob', 'pid_dob')):
         source, source_kinds = read_back(next(bags[variant].glob('*.mcap')))
         assert sum(map(len, source.values())) > 6 * STEPS, f'source {variant}: {source.keys()}'
         for topic, items in source.items():
             mine = combined.get(prefix + topic)
             assert mine is not None, f'{prefix}{topic} missing; topics: {sorted(combined)}'
-            assert Counter(d for _, d in mine) == Counter(d for _, d in items), \
-                f'{prefix}{topic}: payloads differ from {variant} ({len(mine)} vs {len(items)})'
+            assert len(mine) == len(items), \
+                f'{prefix}{topic}: {len(mine)} messages, {variant} has {len(items)}'
+            assert Counter(recorded_at[prefix + topic]) == Counter(items), \
+                f'{prefix}{topic}: (original log time, payload) pairs differ from {variant}'
             assert [d for _, d in sorted(mine, key=lambda m: m[0])] == \
                 [d for _, d in sorted(items, key=lambda m: m[0])], \
                 f'{prefix}{topic}: messages out of their recorded order'
@@ -273,6 +339,8 @@ def test_combined_layouts_overlay_the_runs(bags, tmp_path):
     pj_names, fox_paths = flattened_fields(out)
     fox = json.loads((tmp_path / 'compare.foxglove.json').read_text(encoding='utf-8'))
     pj_text = (tmp_path / 'compare.plotjuggler.xml').read_text(encoding='utf-8')
+    check_foxglove_format(fox)
+    check_plotjuggler_format(pj_text)
     views = foxglove_paths(fox)
     single = foxglove_paths(layouts.foxglove_layout())
     for title, paths in views.items():

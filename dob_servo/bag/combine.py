@@ -17,8 +17,9 @@ Several recorded runs in one MCAP file, each under a topic prefix, each timed fr
 
 Every message of every run is copied as recorded (the same CDR bytes, schemas
 and channel metadata) to the topic ``<prefix><topic>`` (``/pid/joint_states``).
-Its log and publish time become the time since its run's start, by the step
-it belongs to: the ``header.stamp`` of a JointState, the ``clock`` of a
+Its original log time becomes its publish time (so the file keeps when each
+message was recorded), and its log time becomes the time since its run's
+start, by the step it belongs to: the ``header.stamp`` of a JointState, the ``clock`` of a
 ``/clock`` message, the ``t`` field of a state (``Float64MultiArray``); a
 message without a step (``/servo/plant_stats``) keeps its distance to the
 run's first stamped message. The run's start is its earliest step time, so
@@ -54,8 +55,8 @@ __all__ = ['COMBINED_RECORD', 'combine_runs', 'REORDER_WINDOW_NS', 'sample_time_
 COMBINED_RECORD = 'dob_servo.combined'
 _LIBRARY = f'dob_servo {__version__} (combined runs, python mcap writer)'
 _STAMPED = (topics.JOINT_STATE_TYPE, topics.CLOCK_TYPE)
-#: Messages timed from their run's start: (ns, stream number, data).
-_Timed = Iterator[tuple[int, int, bytes]]
+#: Messages timed from their run's start: (ns, stream number, data, original log time ns).
+_Timed = Iterator[tuple[int, int, bytes, int]]
 #: How far (ns of step time) a run's messages may come out of order in its bag: a message
 #: is written once every message within this time before it is (the recorder's backlog,
 #: under load, is below 1 s).
@@ -118,24 +119,24 @@ def _first(path: str, topic: str, type_name: str) -> tuple[Optional[int], int]:
     raise BagError(f'{path}: no message on {topic}')  # pragma: no cover - counted above
 
 
-def _reordered(items: Iterator[tuple[int, int, bytes]], window: int) -> _Timed:
+def _reordered(items: _Timed, window: int) -> _Timed:
     """
     Yield `items` by their time, each once none within `window` (ns) of it can come before it.
 
     A message more than `window` older than one already seen keeps its place
     (the output stays complete, a little out of order there).
     """
-    heap: list[tuple[int, int, int, bytes]] = []
+    heap: list[tuple[int, int, int, bytes, int]] = []
     newest = None
-    for order, (time_ns, number, data) in enumerate(items):
-        heapq.heappush(heap, (time_ns, order, number, data))
+    for order, (time_ns, number, data, log_time) in enumerate(items):
+        heapq.heappush(heap, (time_ns, order, number, data, log_time))
         newest = time_ns if newest is None else max(newest, time_ns)
         while heap[0][0] < newest - window:
             done = heapq.heappop(heap)
-            yield done[0], done[2], done[3]
+            yield done[0], done[2], done[3], done[4]
     while heap:
         done = heapq.heappop(heap)
-        yield done[0], done[2], done[3]
+        yield done[0], done[2], done[3], done[4]
 
 
 def _run_stream(prefix: str, path: str, first_number: int
@@ -169,12 +170,12 @@ def _run_stream(prefix: str, path: str, first_number: int
     outputs = {numbers[name]: (prefix + name, *channels[name]) for name in infos}
     types = {name: info.type for name, info in infos.items()}
 
-    def timed() -> Iterator[tuple[int, int, bytes]]:
+    def timed() -> _Timed:
         with BagReader(path) as bag:
             for name, log_time, data, _ in bag.messages():
                 stamp = sample_time_ns(types[name], data)
                 step = log_time - offset if stamp is None else stamp
-                yield max(step - start, 0), numbers[name], data
+                yield max(step - start, 0), numbers[name], data, log_time
 
     record = {'prefix': prefix, 'source': os.path.abspath(path), 'start_ns': start,
               'messages': sum(info.count for info in infos.values())}
@@ -221,7 +222,7 @@ def combine_runs(runs: Sequence[tuple[str, str]], path: str, compression: str = 
             writer.start(profile=PROFILE, library=_LIBRARY)
             schema_ids: dict[tuple[str, bytes], int] = {}
             channel_ids: dict[int, int] = {}
-            for time_ns, number, data in heapq.merge(*streams):
+            for time_ns, number, data, log_time in heapq.merge(*streams):
                 channel_id = channel_ids.get(number)
                 if channel_id is None:
                     topic, channel, schema = outputs[number]
@@ -233,7 +234,7 @@ def combine_runs(runs: Sequence[tuple[str, str]], path: str, compression: str = 
                         topic, channel.message_encoding, schema_ids[key],
                         dict(channel.metadata))
                     counts[topic] = 0
-                writer.add_message(channel_id, time_ns, data, time_ns)
+                writer.add_message(channel_id, time_ns, data, log_time)
                 counts[outputs[number][0]] += 1
             writer.add_metadata(COMBINED_RECORD, {'runs': json.dumps(records)})
             writer.finish()

@@ -48,7 +48,7 @@ def add_argument(parser):
                         help='write the runs BAG... (or LABEL=BAG) into one MCAP file, each '
                         'under the topic prefix /<run name>, timed from its own start, with '
                         'FILE.foxglove.json and FILE.plotjuggler.xml overlaying them '
-                        '(no --out; see docs/BAGS.md)')
+                        '(no --out; see docs/USAGE.md)')
 
 
 def requested(argv):
@@ -142,7 +142,7 @@ def run(args):
     fox_path, pj_path = layout_paths(path)
     try:
         with open(fox_path, 'w', encoding='utf-8') as stream:
-            stream.write(foxglove_text(foxglove_layout(named, timestamp='receiveTime')))
+            stream.write(foxglove_text(foxglove_layout(named)))
         with open(pj_path, 'w', encoding='utf-8') as stream:
             stream.write(plotjuggler_layout(named, data_file=os.path.basename(path),
                                             data_topics=sorted(counts)))

@@ -136,19 +136,20 @@ def _label(series: Series, run_label: str) -> str:
     return f'{series.label}, {run_label}' if run_label else series.label
 
 
-def foxglove_layout(runs: Optional[Sequence[tuple[str, str]]] = None,
-                    timestamp: str = 'headerStamp') -> dict:
+def foxglove_layout(runs: Optional[Sequence[tuple[str, str]]] = None) -> dict:
     """
     Return the Foxglove layout of the views, each run's curves overlaid.
+
+    Every curve is drawn on the log time (``receiveTime``): the states have no
+    header, and a view mixing header stamps with log times would put its
+    curves on two time axes (a bag recorded on the wall clock). The package's
+    recorder logs on the loop's clock (``use_sim_time``), a combined file on
+    each run's step time from its start.
 
     Parameters
     ----------
     runs : sequence of (str, str), optional
         ``(topic prefix, label)`` of each run; one run without prefix if None.
-    timestamp : {'headerStamp', 'receiveTime'}
-        The time axis of the JointState curves (the states have no header: log
-        time). A bag as recorded: ``headerStamp``, the step's stamp; a combined
-        file, whose log times are the aligned step times: ``receiveTime``.
 
     Returns
     -------
@@ -164,7 +165,7 @@ def foxglove_layout(runs: Optional[Sequence[tuple[str, str]]] = None,
         for series in members:
             for prefix, run_label in runs:
                 path = {'value': series.foxglove_path(prefix), 'enabled': True,
-                        'timestampMethod': timestamp if series.joint_state else 'receiveTime',
+                        'timestampMethod': 'receiveTime',
                         'label': _label(series, run_label)}
                 if not state:
                     path['color'] = _COLOURS[len(paths) % len(_COLOURS)]
