@@ -125,8 +125,9 @@ def main():
               'added_missed_percent': added, 'tolerance_percent': TOLERANCE_PERCENT,
               'raises_missed_rate': added > TOLERANCE_PERCENT, 'runs': runs}
     write_result(opts.output, result)
-    print(f'bench_foxglove: missed periods {off["missed_percent_median"]:.3f} % without the '
-          f'live view, {on["missed_percent_median"]:.3f} % with it (medians); wrote '
+    without, with_view = off['missed_percent_median'], on['missed_percent_median']
+    print(f'bench_foxglove: missed periods {without:.3f} % without the '
+          f'live view, {with_view:.3f} % with it (medians); wrote '
           f'{opts.output}')
     return 0
 

@@ -16,9 +16,10 @@
 The plant's live view: a real WebSocket client receives the joint states of a running loop.
 
 ``scripts/run_experiment.sh`` runs a 3-s lockstep experiment (separate nodes,
-and the composed ``servo``; lockstep, so that the test does not depend on this
-host meeting a realtime period, which ``bench/bench_foxglove.py`` measures) with the recorder and ``foxglove_port`` set on the
-plant. This test connects with the ``websockets`` client, speaking the Foxglove
+and the composed ``servo``) with the recorder and ``foxglove_port`` set on the
+plant; lockstep, so that the test does not depend on this host meeting a
+realtime period (``bench/bench_foxglove.py`` measures that). The test connects
+with the ``websockets`` client (:mod:`foxglove_client`), speaking the Foxglove
 WebSocket protocol as the Foxglove app does (subprotocol ``foxglove.sdk.v1``:
 ``serverInfo`` and ``advertise`` JSON from the server, a ``subscribe`` op from
 the client, binary ``Message Data`` frames: opcode 1, the subscription id as
@@ -27,7 +28,7 @@ states of the running loop: they decode, name the plant's joint, their stamps
 lie on the 1-ms step grid and advance, and they are the bag's own messages
 (the same bytes, stamp for stamp). The run ends as it does without the view
 (exit 0). The bag the recorder wrote has every field the shipped Foxglove and
-PlotJuggler layouts plot.
+PlotJuggler layouts plot. A port in use is refused in one line.
 """
 
 import socket

@@ -60,6 +60,7 @@ def flattened_fields(mcap_path):
     tuple of set
         ``(plotjuggler, foxglove)``: PlotJuggler's series names and Foxglove's
         message paths of every numeric value present in at least one message.
+
     """
     plotjuggler, foxglove = set(), set()
     with open(mcap_path, 'rb') as stream:
@@ -150,7 +151,7 @@ def mosaic_leaves(node):
     if isinstance(node, str):
         return [node]
     assert set(node) >= {'first', 'second', 'direction'}, f'not a mosaic split: {node}'
-    assert node['direction'] in ('row', 'column'), f'direction {node["direction"]}'
+    assert node['direction'] in ('row', 'column'), 'direction ' + node['direction']
     return mosaic_leaves(node['first']) + mosaic_leaves(node['second'])
 
 
@@ -159,18 +160,19 @@ def check_foxglove_format(layout):
     assert {'configById', 'layout'} <= set(layout), f'keys: {sorted(layout)}'
     leaves = mosaic_leaves(layout['layout'])
     assert sorted(leaves) == sorted(layout['configById']), \
-        f'mosaic {leaves} against panels {sorted(layout["configById"])}'
+        f'mosaic {leaves} against panels ' + str(sorted(layout['configById']))
     for panel, config in layout['configById'].items():
         kind, _, instance = panel.partition('!')
         assert kind in ('Plot', 'StateTransitions') and instance, f'panel id {panel!r}'
         assert config['paths'], f'{panel}: no paths'
         methods = {path['timestampMethod'] for path in config['paths']}
         assert methods == {'receiveTime'}, f'{panel}: curves on several time axes {methods}'
-        for path in config['paths']:
-            assert re.fullmatch(r'(/[A-Za-z0-9_]+)+\.[a-z_]+\[\d+\]', path['value']), \
-                f'{panel}: {path["value"]!r} is not a /topic.field[i] message path'
+        for value in (path['value'] for path in config['paths']):
+            assert re.fullmatch(r'(/[A-Za-z0-9_]+)+\.[a-z_]+\[\d+\]', value), \
+                f'{panel}: {value!r} is not a /topic.field[i] message path'
         if kind == 'Plot':
-            assert config['xAxisVal'] == 'timestamp', f'{panel}: x axis {config["xAxisVal"]}'
+            axis = config['xAxisVal']
+            assert axis == 'timestamp', f'{panel}: x axis {axis}'
 
 
 def check_plotjuggler_format(text):
@@ -183,14 +185,15 @@ def check_plotjuggler_format(text):
     assert len(tabs) == 1 and tabs[0].get('containers') == '1', 'one Tab, one Container'
     splitter = tabs[0].find('Container/DockSplitter')
     areas = splitter.findall('DockArea')
-    assert int(splitter.get('count')) == len(areas) == len(layouts.VIEWS), \
-        f'splitter count {splitter.get("count")}, {len(areas)} dock areas'
+    count = splitter.get('count')
+    assert int(count) == len(areas) == len(layouts.VIEWS), \
+        f'splitter count {count}, {len(areas)} dock areas'
     sizes = [float(size) for size in splitter.get('sizes').split(';')]
     assert len(sizes) == len(areas) and abs(sum(sizes) - 1.0) < 1e-4, f'sizes {sizes}'
     for area in areas:
-        plot = area.find('plot')
-        assert plot is not None and plot.get('mode') == 'TimeSeries', f'{area.get("name")}'
-        assert plot.findall('curve'), f'{area.get("name")}: no curves'
+        plot, title = area.find('plot'), area.get('name')
+        assert plot is not None and plot.get('mode') == 'TimeSeries', f'{title}: no time plot'
+        assert plot.findall('curve'), f'{title}: no curves'
     assert widget.find('currentTabIndex') is not None, 'no currentTabIndex'
 
 
@@ -212,16 +215,19 @@ def test_layouts_show_y_r_u_delta_d_with_units_and_the_state(bags):
     controller = state_labels(mcap, topics.CONTROLLER_STATE)
     fox = json.loads((CONFIG / layouts.FOXGLOVE_FILE).read_text(encoding='utf-8'))
     by_label = {label: path for path, label in layout_series(foxglove_paths(fox))}
+
+    def state(name):
+        return f'{topics.CONTROLLER_STATE}.data[{controller.index(name)}]'
+
     expected = {
         'y (rad)': f'{topics.JOINT_STATES}.position[0]',
         'r (rad)': f'{topics.REFERENCE}.position[0]',
         'u commanded (V)': f'{topics.COMMAND}.effort[0]',
         'u applied (V)': f'{topics.JOINT_STATES}.effort[0]',
         'd (V)': f'{topics.DISTURBANCE}.effort[0]',
-        'δ (V)': f'{topics.CONTROLLER_STATE}.data[{controller.index("delta")}]',
-        'DOB on': f'{topics.CONTROLLER_STATE}.data[{controller.index("dob_enabled")}]',
-        'supervisor fault':
-            f'{topics.CONTROLLER_STATE}.data[{controller.index("supervisor_fault")}]',
+        'δ (V)': state('delta'),
+        'DOB on': state('dob_enabled'),
+        'supervisor fault': state('supervisor_fault'),
     }
     for label, path in expected.items():
         assert by_label.get(label) == path, \
@@ -242,8 +248,8 @@ def test_layout_values_match_the_bag(bags):
         for schema, channel, message in make_reader(stream).iter_messages():
             if schema.name == topics.JOINT_STATE_TYPE:
                 _, _, position, _, effort = cdr.decode_joint_state(message.data)
-                values[f'{channel.topic}.position[0]'].append(position[0] if len(position)
-                                                               else None)
+                first = position[0] if len(position) else None
+                values[f'{channel.topic}.position[0]'].append(first)
                 values[f'{channel.topic}.effort[0]'].append(effort[0] if len(effort) else None)
             elif schema.name == topics.MULTI_ARRAY_TYPE:
                 _, data = cdr.decode_float64_multi_array(message.data)
@@ -399,12 +405,12 @@ def test_combined_prefixes_from_names_and_labels(bags, tmp_path, capsys):
     assert f'/step_disturbance/pid{topics.JOINT_STATES}' in names and \
         f'/other/pid{topics.JOINT_STATES}' in names, f'topics: {sorted(names)}'
     out = tmp_path / 'labelled.mcap'
-    assert report_cli.main(['--combined', str(out), f'tau 0.5ms={bags["pid_dob"]}',
+    assert report_cli.main(['--combined', str(out), 'tau 0.5ms=' + str(bags['pid_dob']),
                             str(bags['pid'])]) == 0, capsys.readouterr()
     assert f'/tau_0_5ms{topics.JOINT_STATES}' in set(read_back(out)[0]), 'label not used'
     capsys.readouterr()
-    code = report_cli.main(['--combined', str(tmp_path / 'clash.mcap'), f'a={bags["pid"]}',
-                            f'a={bags["pid_dob"]}'])
+    code = report_cli.main(['--combined', str(tmp_path / 'clash.mcap'),
+                            'a=' + str(bags['pid']), 'a=' + str(bags['pid_dob'])])
     err = capsys.readouterr().err
     assert code == 2 and 'prefix /a' in err and err.count('\n') == 1, f'{code}: {err!r}'
     assert not os.path.exists(tmp_path / 'clash.mcap'), 'a refused run wrote a file'

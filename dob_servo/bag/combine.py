@@ -208,17 +208,19 @@ def combine_runs(runs: Sequence[tuple[str, str]], path: str, compression: str = 
         If a bag cannot be read or the file cannot be written.
 
     """
-    streams, outputs, records = [], {}, []
+    streams: list[_Timed] = []
+    outputs: dict[int, tuple[str, Any, Any]] = {}
+    records: list[dict[str, Any]] = []
     for prefix, bag in runs:
-        stream, named, record = _run_stream(prefix, bag, len(outputs))
-        streams.append(stream)
+        timed, named, record = _run_stream(prefix, bag, len(outputs))
+        streams.append(timed)
         outputs.update(named)
         records.append(record)
     temporary = path + '.partial'
     counts: dict[str, int] = {}
     try:
-        with open(temporary, 'wb') as stream:
-            writer = Writer(stream, compression=COMPRESSIONS[compression])
+        with open(temporary, 'wb') as output:
+            writer = Writer(output, compression=COMPRESSIONS[compression])
             writer.start(profile=PROFILE, library=_LIBRARY)
             schema_ids: dict[tuple[str, bytes], int] = {}
             channel_ids: dict[int, int] = {}

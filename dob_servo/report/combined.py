@@ -36,7 +36,7 @@ from dob_servo.core.errors import DobServoError
 from .layouts import foxglove_layout, foxglove_text, plotjuggler_layout
 
 __all__ = ['add_argument', 'build_parser', 'layout_paths', 'main', 'OPTION', 'requested',
-           'run_prefixes']
+           'run', 'run_prefixes']
 
 OPTION = '--combined'
 PROG = 'report'

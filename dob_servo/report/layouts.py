@@ -246,12 +246,13 @@ def plotjuggler_layout(runs: Optional[Sequence[tuple[str, str]]] = None,
               ' <use_relative_time_offset enabled="1"/>',
               ' <streaming_buffer_size value="60"/>']
     if data_file is not None:
+        selected = ';'.join(data_topics)
         lines += [' <previouslyLoaded_Datafiles>',
                   f'  <fileInfo filename={quoteattr(data_file)} prefix="">',
                   '   <plugin ID="DataLoad MCAP">',
                   '    <parameters use_timestamp="0" use_mcap_log_time="1" '
                   'clamp_large_arrays="0" max_array_size="500" '
-                  f'selected_topics={quoteattr(";".join(data_topics))}/>',
+                  f'selected_topics={quoteattr(selected)}/>',
                   '   </plugin>', '  </fileInfo>', ' </previouslyLoaded_Datafiles>']
     lines.append('</root>')
     return '\n'.join(lines) + '\n'

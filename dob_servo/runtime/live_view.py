@@ -73,8 +73,9 @@ def _start_server(name, host, port):
         server = foxglove.start_server(name=name, host=host, port=port,
                                        message_backlog_size=MESSAGE_BACKLOG)
     except RuntimeError as error:
+        reason = ' '.join(str(error).split())
         raise LiveViewError(f'foxglove_port {port}: cannot serve on {host}:{port} '
-                            f'({" ".join(str(error).split())})') from None
+                            f'({reason})') from None
     return foxglove, server
 
 
