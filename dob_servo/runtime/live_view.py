@@ -16,7 +16,9 @@
 Live view: the servo topics served over the Foxglove WebSocket protocol, without a ROS install.
 
 A :class:`LiveView` is a node of its own (``<owner>_live_view``) with its own
-executor in a thread of its own, at the lowest CPU priority (nice 19): it
+executor in a thread of its own, at the lowest CPU priority (nice 19), which
+the realtime set-up of the loop leaves ordinary (neither SCHED_FIFO nor pinned
+to ``realtime_cpu``, as the server's threads; :func:`~.realtime.keep_ordinary`): it
 subscribes to the servo topics over DDS (``raw=True``, best effort, so no
 writer ever waits for it) and hands each message's CDR bytes, as received, to
 a ``foxglove-sdk`` WebSocket server (``ros2msg`` schemas, ``cdr`` encoding:
@@ -40,6 +42,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from .realtime import keep_ordinary
 from ..bag.typedefs import message_definition
 from ..core.errors import ConfigError
 from ..wire.topics import CLOCK_TYPE, JOINT_STATE_TYPE, MULTI_ARRAY_TYPE, SERVO_TOPICS
@@ -63,12 +66,18 @@ class LiveViewError(ConfigError):
     """The live view cannot start (the port is taken, ``foxglove-sdk`` is missing)."""
 
 
+def _thread_ids():
+    return {int(tid) for tid in os.listdir('/proc/self/task')}
+
+
 def _start_server(name, host, port):
+    """Return ``(foxglove module, server, ids of the threads the server started)``."""
     try:
         import foxglove
     except ImportError:
         raise LiveViewError('foxglove_port needs the foxglove-sdk package '
                             '(pip install -r requirements.txt)') from None
+    before = _thread_ids()
     try:
         server = foxglove.start_server(name=name, host=host, port=port,
                                        message_backlog_size=MESSAGE_BACKLOG)
@@ -76,7 +85,7 @@ def _start_server(name, host, port):
         reason = ' '.join(str(error).split())
         raise LiveViewError(f'foxglove_port {port}: cannot serve on {host}:{port} '
                             f'({reason})') from None
-    return foxglove, server
+    return foxglove, server, _thread_ids() - before
 
 
 class LiveView:
@@ -105,7 +114,8 @@ class LiveView:
     def __init__(self, owner, port, host='127.0.0.1', topics=None):
         if topics is None:
             topics = {t: kind for t, kind in SERVO_TOPICS.items() if kind != CLOCK_TYPE}
-        self.foxglove, self.server = _start_server(f'dob_servo {owner.get_name()}', host, port)
+        self.foxglove, self.server, server_threads = _start_server(
+            f'dob_servo {owner.get_name()}', host, port)
         self.port = self.server.port
         self.host = host
         self.relayed = 0
@@ -126,6 +136,9 @@ class LiveView:
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, name='live_view', daemon=True)
         self.thread.start()
+        #: The view's threads: the loop's realtime set-up leaves them ordinary.
+        self.thread_ids = frozenset(server_threads | {self.thread.native_id})
+        keep_ordinary(self.thread_ids)
 
     def _relay(self, channel):
         def relay(data):
@@ -161,3 +174,4 @@ class LiveView:
         self.node.destroy_node()
         self.server.stop()
         self.server = None
+        keep_ordinary(self.thread_ids, keep=False)
