@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from .config import check_known_names, experiment_from_params, merge_params_files
 from .errors import ConfigError
 from .loop_model import identify_loop, linear_reason, LoopModel, run_inputs, run_loop_models
-from .param_tables import CONTROLLER_PARAMETERS, Parameter, PLANT_PARAMETERS
+from .param_tables import CONTROLLER_PARAMETERS, mirror_aliases, Parameter, PLANT_PARAMETERS
 from .settings import ControllerConfig, ExperimentConfig, Params
 from .simulate import simulate
 from .stability import loop_matrix_radius, refuse_unstable, sampled_loop_spectral_radius
@@ -389,7 +389,10 @@ def _case_experiment(params: Mapping[str, Params], settings: Sequence[SweepSetti
     changed = {node: dict(values) for node, values in params.items()}
     nodes = {s.name: s.node for s in settings}
     for key, value in case.items():
-        changed[nodes[key]][key] = value
+        node = nodes[key]
+        # A swept name moves its control_toolbox alias with it (the files set both alike).
+        changed[node].update(mirror_aliases({key: value}) if node == 'controller'
+                             else {key: value})
     experiment = experiment_from_params(changed, name)
     if delay is not None:
         experiment = replace(experiment, delay_steps=delay)
