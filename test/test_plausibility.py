@@ -40,8 +40,9 @@ JOINT = 'servo'
     (['other'], [1.0], 'wrong_joint'),
     ([], [1.0, 2.0], 'wrong_joint'),
     (['servo'], [1.0, 2.0, 3.0, 4.0, 5.0], 'wrong_length'),
-    (['servo', 'other'], [1.0, 2.0], 'wrong_length'),
-    (['servo', 'other'], [1.0], 'wrong_length'),
+    (['other', 'servo'], [1.0], 'wrong_length'),
+    (['servo', 'other'], [1.0, 2.0, 3.0], 'wrong_length'),
+    (['other', 'servo'], [1.0, math.nan], 'non_finite'),
     (['servo'], [math.nan], 'non_finite'),
     (['servo'], [math.inf], 'non_finite'),
     (['servo'], [-math.inf], 'non_finite'),
@@ -59,6 +60,23 @@ def test_bad_entries_are_rejected_by_kind(names, values, kind):
 def test_plausible_entries_pass(value):
     got = joint_entry([JOINT], [value], 'effort', JOINT, limit=1e4)
     assert got == (value, '', ''), f'{value} V within the 1e4 V bound rejected: {got}'
+
+
+def test_the_joint_is_taken_by_name_from_a_multi_joint_message():
+    names = ['shoulder', 'servo', 'wrist']
+    got = joint_entry(names, [1.0, -2.5, 3.0], 'position', JOINT)
+    assert got == (-2.5, '', ''), f'servo is the 2nd of {names}: got {got}'
+    value, kind, reason = joint_entry(names, [1.0, -2.5, 3.0], 'position', 'elbow')
+    assert (value, kind) == (None, 'wrong_joint') and 'shoulder, servo, wrist' in reason, \
+        f'a missing joint must name the joints seen: {(value, kind, reason)}'
+
+
+def test_an_empty_joint_takes_the_only_joint_and_refuses_several():
+    assert joint_entry(['joint1'], [0.25], 'position', '') == (0.25, '', ''), \
+        "joint '' must take the one joint, whatever its name"
+    value, kind, reason = joint_entry(['a', 'b'], [0.25, 0.5], 'position', '')
+    assert (value, kind) == (None, 'wrong_joint') and 'a, b' in reason, \
+        f"joint '' with two joints must be refused naming them: {(value, kind, reason)}"
 
 
 def test_saturate_clips_symmetrically_and_inf_is_the_identity():

@@ -59,12 +59,15 @@ def test_realtime_counts_each_gap_minus_one():
     assert alignment.counts['skipped_joint_states'] == 5, f'counted {alignment.counts}'
 
 
-def test_realtime_gap_off_the_grid_rounds_down():
-    """A stamp 2.5 periods after the last: floor(2.5) - 1 = 1 skipped."""
-    alignment = SampleAlignment(DT_NS, newest_only=True)
-    alignment.accepted(0, 0.0, None)
-    sample = alignment.accepted(5 * DT_NS // 2, 0.0, None)[0]
-    assert sample.skipped == 1, f'{sample.skipped} skipped for a 2.5-period gap'
+def test_realtime_gap_off_the_grid_rounds_to_the_nearest_period():
+    """Jittered hardware stamps: gaps of 0.8, 1.3, 2.2, 2.5 periods skip 0, 0, 1, 2 samples."""
+    for periods, expected in ((0.8, 0), (1.3, 0), (2.2, 1), (2.5, 2)):
+        alignment = SampleAlignment(DT_NS, newest_only=True)
+        alignment.accepted(0, 0.0, None)
+        sample = alignment.accepted(round(periods * DT_NS), 0.0, None)[0]
+        assert sample.skipped == expected, \
+            f'{sample.skipped} skipped for a {periods}-period gap, expected {expected}'
+    assert alignment.counts['skipped_joint_states'] == 2, f'counted {alignment.counts}'
 
 
 def test_realtime_stamp_back_in_time_skips_nothing_and_restarts_the_count():
@@ -178,7 +181,8 @@ def test_counts_go_into_the_given_mapping():
     alignment = SampleAlignment(DT_NS, newest_only=True, counts=faults)
     alignment.accepted(stamp(0), 0.0, None)
     alignment.accepted(stamp(4), 0.0, None)
-    assert faults == {'bad_joint_state': 0, 'skipped_joint_states': 3, 'late_reference': 2}, \
+    # No set-point ever came: none is late (the held reference, no reference node).
+    assert faults == {'bad_joint_state': 0, 'skipped_joint_states': 3, 'late_reference': 0}, \
         f'counted into {faults}'
 
 
@@ -227,3 +231,15 @@ def test_realtime_loop_on_a_ramp_equals_answering_every_sample(answered_steps):
         f'{core.steps} core steps, the twin {twin.steps}'
     worst = max(abs(a - b) for a, b in zip(core.state(), twin.state()))
     assert worst < 1e-9 and not math.isnan(worst), f'states differ by {worst:.3g}'
+
+
+def test_without_a_reference_node_the_reference_parameter_is_held_and_none_is_late():
+    alignment = SampleAlignment(DT_NS, newest_only=True, reference=0.3)
+    rs = [alignment.accepted(stamp(k), 0.0, None)[0].r for k in range(3)]
+    assert rs == [0.3, 0.3, 0.3] and alignment.counts['late_reference'] == 0, \
+        f'held set-points {rs}, counts {alignment.counts}'
+    alignment.store_reference(stamp(3), 1.0)
+    alignment.accepted(stamp(3), 0.0, None)
+    r = alignment.accepted(stamp(4), 0.0, None)[0].r
+    assert r == 1.0 and alignment.counts['late_reference'] == 1, \
+        f'after a set-point came, the next without its own is late: r={r}, {alignment.counts}'

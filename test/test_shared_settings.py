@@ -24,6 +24,7 @@ from dob_servo.core.errors import ConfigError
 from dob_servo.core.timebase import dt_to_ns, LockstepCheck, SampleTimeCheck
 from dob_servo.nodes.controller import ControllerNode
 from dob_servo.runtime import node as runtime_node
+import numpy as np
 import pytest
 
 from test_parameters import TYPOS
@@ -72,6 +73,38 @@ def test_a_new_run_restarts_the_interval():
 
 
 DT_NS = 1_000_000
+
+
+def jittered_stamps(period, count, jitter, seed, skip_every=0):
+    """Return hardware-like stamps (ns): k * period plus uniform jitter of +-`jitter` periods."""
+    rng = np.random.default_rng(seed)
+    ks = [k for k in range(count) if not skip_every or k % skip_every]
+    return [round((k + rng.uniform(-jitter, jitter)) * period * 1e9) for k in ks]
+
+
+@pytest.mark.parametrize('skip_every', [0, 10])
+def test_jittered_stamps_with_the_right_mean_period_are_accepted(skip_every):
+    """Stamps jittered by +-20 % of 1 ms (one in ten skipped): the mean period is 1 ms."""
+    check = SampleTimeCheck('controller', 0.001, '/joint_states', intervals=200, jittered=True)
+    stamps = jittered_stamps(0.001, 400, 0.2, seed=7, skip_every=skip_every)
+    intervals = np.diff(stamps)
+    assert intervals.min() < 0.7e6 and intervals.max() > 1.3e6, \
+        f'the stamps must jitter past the smallest-interval rule: {intervals.min()}'
+    for ns in stamps:
+        check.observe(ns)
+    assert check.done, 'the check did not decide within 400 stamps'
+    with pytest.raises(ConfigError, match='advance by'):
+        strict = SampleTimeCheck('controller', 0.001, '/joint_states', intervals=200)
+        for ns in stamps:
+            strict.observe(ns)
+
+
+@pytest.mark.parametrize('plant_dt', [0.0005, 0.002, 0.00106])
+def test_jittered_stamps_of_another_period_are_refused(plant_dt):
+    check = SampleTimeCheck('controller', 0.001, '/joint_states', intervals=200, jittered=True)
+    with pytest.raises(ConfigError, match=r'advance by .* on average'):
+        for ns in jittered_stamps(plant_dt, 400, 0.2, seed=3):
+            check.observe(ns)
 
 
 def test_a_plant_that_waits_passes_the_lockstep_check():

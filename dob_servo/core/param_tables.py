@@ -32,7 +32,7 @@ from .paper import (PAPER_DURATION, PAPER_KD, PAPER_KI, PAPER_KP, PAPER_NOMINAL_
                     SERVO_DERIVATIVE_FILTER_TIME)
 from .signals import PROFILE_KINDS
 
-__all__ = ['BUILTIN_PARAMETERS', 'CONTROLLER_PARAMETERS', 'config_values',
+__all__ = ['BUILTIN_PARAMETERS', 'COMMAND_INTERFACES', 'CONTROLLER_PARAMETERS', 'config_values',
            'MAX_SOURCE_BURST_STEPS', 'NODE_PARAMETERS', 'Parameter', 'parameter_help',
            'parameters_markdown', 'PLANT_PARAMETERS', 'PLAYER_PARAMETERS', 'RECORDER_PARAMETERS',
            'RUN_MODES', 'SOURCE_PARAMETERS', 'table_names', 'type_words', 'unknown_parameters',
@@ -171,13 +171,24 @@ def _p(name: str, default: Any, description: str, unit: str = '', minimum: Any =
 
 
 _RO = True
+#: What a command is on /servo/command: this package's JointState, or ros2_control's
+#: forward-command array.
+COMMAND_INTERFACES = ('joint_state', 'float64_multi_array')
 #: The run modes of the plant, and of the controller that follows it.
 RUN_MODES = ('lockstep', 'realtime')
 _MAX_INT32 = 2**31 - 1
 
 #: Parameters of the plant node (``PlantConfig`` fields where ``field`` is set).
 PLANT_PARAMETERS = (
-    _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('joint', 'servo', "the simulated joint's name in /joint_states and in the commands",
+       read_only=_RO),
+    _p('extra_joints', [''], 'names of more joints /joint_states reports, at rest (position, '
+       "velocity and effort 0), as a joint_state_broadcaster of a robot does ([''] = none)",
+       read_only=_RO),
+    _p('command_interface', 'joint_state', 'the command it reads on /servo/command: a '
+       'sensor_msgs/JointState (effort of `joint`), or a std_msgs/Float64MultiArray of one '
+       'element, as an effort_controllers/JointGroupEffortController of this one joint takes '
+       '(no stamp: command_t is NaN)', choices=COMMAND_INTERFACES, read_only=_RO),
     _p('model.num', list(PAPER_PLANT_NUM),
        'numerator of the actual plant P(s), descending powers of s', 'rad/V', read_only=_RO,
        field='num'),
@@ -243,7 +254,17 @@ PLANT_PARAMETERS = (
 
 #: Parameters of the controller node (``ControllerConfig`` fields where ``field`` is set).
 CONTROLLER_PARAMETERS = (
-    _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('joint', 'servo', 'the joint to control, taken by name from /joint_states, which may '
+       "carry other joints ('' = the message must have exactly one joint, of any name); the "
+       'command names it', read_only=_RO),
+    _p('command_interface', 'joint_state', 'the command it publishes on /servo/command: a '
+       'sensor_msgs/JointState (effort, stamped like the joint state it answers), or a '
+       'std_msgs/Float64MultiArray of one element for an '
+       'effort_controllers/JointGroupEffortController of this one joint (remap '
+       '/servo/command to /<controller>/commands with -r)', choices=COMMAND_INTERFACES,
+       read_only=_RO),
+    _p('reference', 0.0, 'the set-point held while no reference node publishes (realtime '
+       'against hardware)', 'rad'),
     _p('mode', 'lockstep', "the plant's run mode: lockstep answers every joint state in order; "
        'realtime answers the newest one (those it could not answer in time are skipped and '
        'counted) and never waits for a reference', choices=RUN_MODES, read_only=_RO),
@@ -324,7 +345,7 @@ CONTROLLER_PARAMETERS = (
 
 #: Parameters of the reference and disturbance nodes (profile settings where ``field`` is set).
 SOURCE_PARAMETERS = (
-    _p('joint_name', 'servo', 'joint name', read_only=_RO),
+    _p('joint', 'servo', 'joint name of the set-points it publishes', read_only=_RO),
     _p('profile', 'none', 'signal shape', choices=PROFILE_KINDS, field='profile'),
     _p('amplitude', 0.0, 'amplitude (slope per s for ramp, std for noise)', 'signal unit',
        field='amplitude'),

@@ -27,7 +27,7 @@ Realtime (``newest_only=True``) answers the newest joint state and never
 waits. The samples between the last answered stamp and the new one were
 skipped: (gap in periods) - 1 of them, counted in ``skipped_joint_states``. The
 set-point is the one stamped like the joint state, else the newest stamped
-before it (counted in ``late_reference``), else the last one used; the
+before it (counted in ``late_reference`` once any came), else the last one used; the
 set-points due by the answered stamp are dropped. Before the first answered
 sample the controller is settled at its y; before a later one it steps through
 the skipped samples (:meth:`SampleAlignment.catch_up`).
@@ -110,6 +110,9 @@ class SampleAlignment:
         (e.g. the node's fault counters); a new dict by default.
     max_catch_up_steps : int
         The most skipped samples :meth:`catch_up` steps through.
+    reference : float
+        The set-point (rad) before the first one received, held without a
+        reference node (``late_reference`` counts only once one came).
 
     Attributes
     ----------
@@ -121,7 +124,7 @@ class SampleAlignment:
 
     def __init__(self, sample_time_ns: int, newest_only: bool, wait_for_reference: bool = True,
                  counts: Optional[MutableMapping[str, int]] = None,
-                 max_catch_up_steps: int = MAX_CATCH_UP_STEPS) -> None:
+                 max_catch_up_steps: int = MAX_CATCH_UP_STEPS, reference: float = 0.0) -> None:
         self.sample_time_ns = int(sample_time_ns)
         self.newest_only = newest_only
         self.wait_for_reference = wait_for_reference
@@ -129,8 +132,10 @@ class SampleAlignment:
         for key in ('skipped_joint_states', 'late_reference'):
             self.counts.setdefault(key, 0)
         self.max_catch_up_steps = max_catch_up_steps
-        self.reference = 0.0
+        self.reference = reference
         self._references: Dict[int, float] = {}
+        # A set-point came: from now on a joint state without its own is late_reference.
+        self._referenced = False
         # Lockstep: (ns, y, applied) of the joint state waiting for its set-point.
         self._waiting: Optional[Tuple[int, float, Optional[float]]] = None
         # Realtime: the stamp (ns) and y (rad) of the last answered joint state.
@@ -139,6 +144,7 @@ class SampleAlignment:
 
     def store_reference(self, ns: int, r: float) -> None:
         """Keep set-point `r` (rad) stamped `ns` until its joint state comes."""
+        self._referenced = True
         self._references[ns] = r
         if len(self._references) > MAX_WAITING_REFERENCES:
             self._references.pop(next(iter(self._references)))
@@ -224,7 +230,9 @@ class SampleAlignment:
         """Count and return the samples between the last answered stamp and `ns`."""
         skipped = 0
         if self._answered_ns is not None and ns > self._answered_ns:
-            skipped = (ns - self._answered_ns) // self.sample_time_ns - 1
+            # Rounded: hardware stamps jitter around the grid.
+            step = self.sample_time_ns
+            skipped = max(0, (ns - self._answered_ns + step // 2) // step - 1)
             self.counts['skipped_joint_states'] += skipped
         self._answered_ns = ns
         return skipped
@@ -232,7 +240,7 @@ class SampleAlignment:
     def _reference_for(self, ns: int) -> float:
         """Return the set-point for stamp `ns` and drop the set-points due by it."""
         references = self._references
-        if ns not in references:
+        if ns not in references and self._referenced:
             self.counts['late_reference'] += 1
         due = [stamp for stamp in references if stamp <= ns]
         if due:

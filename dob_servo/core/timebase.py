@@ -23,7 +23,7 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS',
+__all__ = ['dt_to_ns', 'JITTERED_TOLERANCE', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS',
            'SampleTimeCheck', 'step_ns', 'step_time']
 
 
@@ -68,6 +68,11 @@ def ns_to_time(ns: int) -> float:
 #: sample-time check decides: it skips samples, a whole run of them at start-up.
 REALTIME_CHECK_INTERVALS = 200
 
+#: Relative difference of a jittered mean period from the node's dt still taken as
+#: equal (``SampleTimeCheck(jittered=True)``): 200 intervals of stamps jittered by 20 %
+#: of a step, one in ten skipped, give a mean within 0.7 % of it.
+JITTERED_TOLERANCE = 0.02
+
 
 class SampleTimeCheck:
     """
@@ -82,6 +87,14 @@ class SampleTimeCheck:
     `tolerance`, relative). A realtime reader that keeps only the newest
     sample skips some: it looks at more intervals before it decides. Stamps
     that go back (a new run) start the interval over.
+
+    Hardware stamps (``jittered``: a ros2_control joint_state_broadcaster stamps
+    from the controller manager's clock, which jitters) vary around the period,
+    so the smallest interval says nothing: the mean of the intervals shorter
+    than 1.5 node steps (a skip makes one about 2 steps or more) must equal the
+    node's dt within :data:`JITTERED_TOLERANCE`, and only an interval shorter
+    than half a step refuses at once. No interval that short: the smallest
+    is the period (every sample was skipped, or the period is a multiple).
 
     Parameters
     ----------
@@ -98,12 +111,19 @@ class SampleTimeCheck:
     stamped_by : str
         Who stamps the topic, for the message (``'the plant'``; the plant and
         the controller also check the sources' stamps: one sample per step).
+    jittered : bool
+        Judge the mean period, not the smallest interval (hardware stamps).
 
     """
 
     def __init__(self, node: str, sample_time: float, topic: str, intervals: int = 10,
-                 tolerance: float = 1e-3, stamped_by: str = 'the plant') -> None:
+                 tolerance: float = 1e-3, stamped_by: str = 'the plant',
+                 jittered: bool = False) -> None:
         self.node = node
+        self.jittered = jittered
+        # Jittered: the sum (ns) and count of the intervals shorter than 1.5 steps.
+        self._near_sum = 0
+        self._near_count = 0
         self.stamped_by = stamped_by
         self.sample_time = sample_time
         self.dt_ns = dt_to_ns(sample_time)
@@ -134,6 +154,9 @@ class SampleTimeCheck:
         interval = int(ns) - last
         self.smallest = interval if self.smallest is None else min(self.smallest, interval)
         self.seen += 1
+        if self.jittered:
+            self._observe_jittered(interval)
+            return
         slack = self.tolerance * self.dt_ns
         if self.smallest < self.dt_ns - slack or self.seen >= self.intervals:
             self.done = True
@@ -143,6 +166,25 @@ class SampleTimeCheck:
                     f'advance by {self.smallest / 1e9:g} s ({self.stamped_by}\'s '
                     f'sample_time); set '
                     f'sample_time once, in the params file\'s /** section')
+
+    def _observe_jittered(self, interval: int) -> None:
+        """Take one interval (ns) of jittered stamps; decide on their mean period."""
+        if 2 * interval < self.dt_ns:
+            period = float(interval)  # shorter than half a step: refused at once
+        else:
+            if 2 * interval < 3 * self.dt_ns:
+                self._near_sum += interval
+                self._near_count += 1
+            if self.seen < self.intervals:
+                return
+            period = (self._near_sum / self._near_count if self._near_count
+                      else float(self.smallest or interval))
+        self.done = True
+        if abs(period - self.dt_ns) > JITTERED_TOLERANCE * self.dt_ns:
+            raise ConfigError(
+                f'{self.node} sample_time {self.sample_time:g} s but {self.topic} stamps '
+                f'advance by {period / 1e9:g} s on average ({self.stamped_by}\'s period, '
+                f'{self._near_count} of {self.seen} intervals); set sample_time to it')
 
 
 class LockstepCheck:

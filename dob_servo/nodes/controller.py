@@ -88,7 +88,7 @@ from ..core.timebase import dt_to_ns, LockstepCheck, REALTIME_CHECK_INTERVALS, S
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
-from ..runtime.messages import control_path_qos, first_value, joint_state, SERVO_QOS
+from ..runtime.messages import control_path_qos, first_value, joint_state, queue_qos, SERVO_QOS
 from ..runtime.messages import stamp_to_ns
 from ..runtime.node import EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.param_precheck import precheck_parameter_sets
@@ -109,7 +109,10 @@ class ControllerNode(Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         values = declare_parameters(self, CONTROLLER_PARAMETERS)
-        self.joint = self.get_parameter('joint_name').value
+        self.joint = self.get_parameter('joint').value
+        # The name the JointState command gives the joint (joint '': the one seen).
+        self.command_joint = self.joint or 'servo'
+        self.command_interface = self.get_parameter('command_interface').value
         mode = self.get_parameter('mode').value
         self.realtime = mode == 'realtime'
         self.controller_config = controller_config_from_params(values)
@@ -122,10 +125,12 @@ class ControllerNode(Node):
         self.stability_verdict = None
         # A sample_time other than the step of the plant's stamps stops the node (exit 2).
         # Realtime keeps only the newest joint state: a skip lengthens an interval, so
-        # it looks at more of them before it decides.
+        # it looks at more of them before it decides, and on their mean period (hardware
+        # stamps, e.g. a joint_state_broadcaster's, jitter around it).
         self.sample_check = SampleTimeCheck(
             self.NODE_NAME, self.controller_config.sample_time, JOINT_STATES,
-            intervals=REALTIME_CHECK_INTERVALS if self.realtime else 10)
+            intervals=REALTIME_CHECK_INTERVALS if self.realtime else 10,
+            jittered=self.realtime)
         # The reference node publishes one set-point per step, stamped on its own grid.
         self.reference_check = SampleTimeCheck(
             self.NODE_NAME, self.controller_config.sample_time, REFERENCE,
@@ -142,7 +147,7 @@ class ControllerNode(Node):
         self.alignment = SampleAlignment(
             dt_to_ns(self.controller_config.sample_time), newest_only=self.realtime,
             wait_for_reference=self.get_parameter('wait_for_reference').value,
-            counts=self.faults)
+            counts=self.faults, reference=self.get_parameter('reference').value)
         # Set by a set of dob.enabled:=true: clear the supervisor's latch at the next step.
         self.rearm_pending = False
         self.last_u = 0.0
@@ -161,12 +166,14 @@ class ControllerNode(Node):
         precheck_parameter_sets(self, self.prepare_stability_check)
         # Inputs and outputs by topic (the composed servo wires them in the process).
         self.ports = Ports(self)
-        self.cmd_pub = self.ports.publisher(JointState, COMMAND, SERVO_QOS)
+        self.cmd_pub = self.ports.publisher(
+            Float64MultiArray if self.command_interface == 'float64_multi_array' else JointState,
+            COMMAND, SERVO_QOS)
         self.state_pub = self.ports.publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
         self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,),
                                               shared=(CLOCK, JOINT_STATES))
         self.reference_input = self.ports.subscribe(JointState, REFERENCE, self.on_reference,
-                                                    SERVO_QOS)
+                                                    queue_qos(mode))
         if self.realtime:
             # Drained at each step (drain_references).
             poll_subscription(self.reference_input.subscription)
@@ -191,7 +198,8 @@ class ControllerNode(Node):
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}, input '
             f'{c.dob_input}), dt={c.sample_time}; sampled loop stable at '
             f'{self.design_delay} step(s) of command delay for Pn x/ '
-            f'{self.gain_margin:g}; {mode}: answers '
+            f'{self.gain_margin:g}; joint {self.joint or "(the only one)"!r}, command '
+            f'{self.command_interface}; {mode}: answers '
             + ('the newest joint state' if self.realtime else 'every joint state'))
 
     def _controller_params(self, overrides=None):
@@ -285,6 +293,8 @@ class ControllerNode(Node):
         for p in parameters:
             if p.name == 'wait_for_reference':
                 self.alignment.wait_for_reference = p.value
+            if p.name == 'reference':
+                self.alignment.reference = p.value
             if p.name == 'dob.enabled' and p.value is True:
                 self.rearm_pending = True
         if self.candidate_config is not None:
@@ -330,7 +340,10 @@ class ControllerNode(Node):
         """Publish the command `u` (V) stamped `ns`; lockstep notes when it was sent."""
         if self.lockstep_check is not None:
             self.lockstep_check.command_sent(ns, time.time_ns())
-        self.cmd_pub.publish(joint_state(self.joint, ns, effort=[u]))
+        if self.command_interface == 'float64_multi_array':
+            self.cmd_pub.publish(Float64MultiArray(data=array('d', (u,))))
+        else:
+            self.cmd_pub.publish(joint_state(self.command_joint, ns, effort=[u]))
 
     def on_joint_state(self, msg):
         """Answer this measurement (``core.sample_alignment``): one controller step or more."""
@@ -346,11 +359,14 @@ class ControllerNode(Node):
             self.count_rejection('joint_state', kind)
             self.note_fault(ns, f'bad joint state ({reason}); held u={self.last_u} V')
             self.holding = True
-            self.get_logger().warn(
-                f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
+            # A joint not found is a wrong setting of `joint` (or a wrong robot): an error.
+            log = self.get_logger().error if kind == 'wrong_joint' else self.get_logger().warn
+            log(f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
             self.publish_command(ns, self.last_u)
             return
         self.sample_check.observe(ns)
+        if not self.joint:
+            self.command_joint = msg.name[0]
         if self.holding:
             self.holding = False
             self.resume_pending = True

@@ -56,17 +56,17 @@ from ..core.config import PlantConfig
 from ..core.errors import ConfigError
 from ..core.param_tables import PLANT_PARAMETERS, RUN_MODES
 from ..core.plant_side import PlantSide
-from ..core.plausibility import joint_entry
+from ..core.plausibility import array_entry, joint_entry
 from ..core.timebase import dt_to_ns, SampleTimeCheck
 from ..runtime.cpu_latency import CpuLatencyRequest
 from ..runtime.declare_params import declare_parameters
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.host_probe import HostSelfCheck, PLANT_STATS_QOS
 from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
-from ..runtime.messages import ns_to_stamp, SERVO_QOS, stamp_to_ns
+from ..runtime.messages import ns_to_stamp, queue_qos, SERVO_QOS, stamp_to_ns
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.ports import Ports
-from ..wire.cdr import decode_joint_state
+from ..wire.cdr import decode_float64_multi_array, decode_joint_state
 from ..wire.errors import WireError
 from ..wire.topics import CLOCK, COMMAND, DISTURBANCE, JOINT_STATES, PLANT_STATE
 from ..wire.topics import PLANT_STATE_FIELDS
@@ -96,7 +96,18 @@ class PlantNode(Node):
         self.mode = self.get_parameter('mode').value
         if self.mode not in RUN_MODES:
             raise ConfigError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
-        self.joint = self.get_parameter('joint_name').value
+        self.joint = self.get_parameter('joint').value
+        # /joint_states names these joints too, at rest (a robot's joint_state_broadcaster).
+        self.joint_names = [j for j in self.get_parameter('extra_joints').value if j] + [
+            self.joint]
+        self.rest = array('d', [0.0] * (len(self.joint_names) - 1))
+        # float64_multi_array: a forward command controller's command, one element, no stamp.
+        self.array_commands = (
+            self.get_parameter('command_interface').value == 'float64_multi_array')
+        if self.array_commands and self.mode != 'realtime':
+            raise ConfigError('command_interface float64_multi_array needs mode realtime: its '
+                              'commands carry no stamp, and a lockstep step waits for the one '
+                              'stamped like it')
         command_delay = self.get_parameter('command_delay').value
         if command_delay and self.mode != 'lockstep':
             raise ConfigError(f'command_delay is lockstep only (got {command_delay} steps with '
@@ -137,11 +148,12 @@ class PlantNode(Node):
         # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
         # the newest command only (keep-last 1), every disturbance (each waits for its step).
         self.cmd_sub = self.ports.subscribe(
-            JointState, COMMAND, self.on_command, control_path_qos(self.mode), raw=realtime,
+            Float64MultiArray if self.array_commands else JointState, COMMAND, self.on_command,
+            control_path_qos(self.mode), raw=realtime,
             take=self.hold_command_message if realtime else None,
             on_local=self._read_locally).subscription
         self.dist_sub = self.ports.subscribe(
-            JointState, DISTURBANCE, self.on_disturbance, SERVO_QOS, raw=realtime,
+            JointState, DISTURBANCE, self.on_disturbance, queue_qos(self.mode), raw=realtime,
             take=self.queue_disturbance_message if realtime else None,
             on_local=self._read_locally).subscription
         self.stepper = RealtimeStepper(self, self.cmd_sub, self.dist_sub) if realtime else None
@@ -222,11 +234,22 @@ class PlantNode(Node):
     # -- inputs -------------------------------------------------------------
     def read_input(self, msg, fault):
         """Return (value, stamp ns) of a command or disturbance, or None (counted as `fault`)."""
+        if fault == 'bad_command' and self.array_commands:
+            value, kind, reason = array_entry(msg.data, 'effort', self.plausible_limits[fault])
+            return self.accept_input(value, kind, reason, fault, None)
         value, kind, reason = first_value(msg, 'effort', self.joint, self.plausible_limits[fault])
         return self.accept_input(value, kind, reason, fault, stamp_to_ns(msg.header.stamp))
 
     def read_raw_input(self, data, fault):
         """As :meth:`read_input`, from the CDR bytes of a JointState (realtime)."""
+        if fault == 'bad_command' and self.array_commands:
+            try:
+                _, data = decode_float64_multi_array(data)
+            except WireError as error:
+                return self.accept_input(None, 'undecodable',
+                                         f'undecodable Float64MultiArray ({error})', fault, None)
+            value, kind, reason = array_entry(data, 'effort', self.plausible_limits[fault])
+            return self.accept_input(value, kind, reason, fault, None)
         try:
             stamp, names, _, _, effort = decode_joint_state(data)
         except WireError as error:
@@ -388,8 +411,15 @@ class PlantNode(Node):
         """
         ns = self.k * self.dt_ns
         sample = self.side.measure()
-        self.js_pub.publish(joint_state(self.joint, ns, [sample.y], [sample.velocity],
-                                        [sample.applied]))
+        if self.rest:
+            msg = joint_state(self.joint, ns, self.rest + array('d', (sample.y,)),
+                              self.rest + array('d', (sample.velocity,)),
+                              self.rest + array('d', (sample.applied,)))
+            msg.name = self.joint_names
+            self.js_pub.publish(msg)
+        else:
+            self.js_pub.publish(joint_state(self.joint, ns, [sample.y], [sample.velocity],
+                                            [sample.applied]))
         if self.k % self.clock_every == 0:
             clock = Clock()
             ns_to_stamp(ns, clock.clock)

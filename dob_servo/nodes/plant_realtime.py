@@ -172,7 +172,7 @@ class RealtimeStepper:
             if entry is None:
                 continue
             held_stamp = self.held_command[2]
-            if held_stamp is not None and entry[1] < held_stamp:
+            if held_stamp is not None and entry[1] is not None and entry[1] < held_stamp:
                 self.plant.faults['stale'] += 1
             else:
                 self.held_command = (entry[0], now, entry[1])
@@ -207,8 +207,9 @@ class RealtimeStepper:
         if received is None:
             u = None  # the core counts steps_without_command
         else:
-            # Command age in periods: 0 = the answer to the joint state of this step.
-            self.ages.append(plant.k - stamp // plant.dt_ns)
+            if stamp is not None:  # a Float64MultiArray command has none
+                # Command age in periods: 0 = the answer to the joint state of this step.
+                self.ages.append(plant.k - stamp // plant.dt_ns)
             silent_for = (now - received) / 1e9
         # The disturbance of this step: the newest one stamped at or before t_k
         # (a source publishing ahead sends some early).

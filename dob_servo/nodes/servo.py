@@ -166,6 +166,11 @@ def compose(plant, controller, reference, disturbance):
             f"servo: the plant's mode is {plant.mode} and the controller's "
             f"{'realtime' if controller.realtime else 'lockstep'}; set mode once, for both "
             "(-p mode:=... joins /**, or a params file's /** section)")
+    if controller.command_interface != ('float64_multi_array' if plant.array_commands
+                                        else 'joint_state'):
+        raise ConfigError(
+            f"servo: the controller's command_interface is {controller.command_interface} and "
+            "the plant's another; set command_interface once, in /**")
     intra = IntraProcess(controller)
     # A joint state reaches the sources before the controller: the set-points they
     # publish for it reach the controller ahead of the joint state they answer

@@ -93,7 +93,7 @@ class SignalSourceNode(Node):
         self.lookahead = self.get_parameter('lookahead').value
         self.lead_ns = self.get_parameter('lookahead_steps').value * self.dt_ns \
             if self.lookahead else 0
-        self.joint = self.get_parameter('joint_name').value
+        self.joint = self.get_parameter('joint').value
         self.spec = profile_spec(values)
         self.profile = make_profile(self.spec)
         # (spec, profile) built and validated by the on-set callback, staged after the set.

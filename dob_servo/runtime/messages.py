@@ -30,7 +30,8 @@ from sensor_msgs.msg import JointState
 from ..core.plausibility import joint_entry
 
 __all__ = ['control_path_qos', 'first_value', 'get_message', 'joint_state',
-           'JOINT_STATES_QOS', 'NEWEST_QOS', 'ns_to_stamp', 'SERVO_QOS', 'stamp_to_ns',
+           'JOINT_STATES_QOS', 'NEWEST_QOS', 'ns_to_stamp', 'queue_qos', 'REALTIME_QUEUE_QOS',
+           'SERVO_QOS', 'stamp_to_ns',
            'type_hash_string']
 
 
@@ -47,14 +48,26 @@ def _reliable_transient_local(depth):
 #: 1000, a recorder beside two CPU hogs lost 24-507 samples of 8000 there).
 SERVO_QOS = _reliable_transient_local(10000)
 
+def _reliable_volatile(depth):
+    """Return the reliable, volatile, keep-last `depth` profile of the realtime readers."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 #: QoS of the realtime control path's readers (the controller's /joint_states, the
 #: plant's /servo/command): keep-last 1, so a reader that fell behind takes the newest
-#: sample, never a backlog. Compatible with SERVO_QOS publishers, which keep their deep
-#: history for the other readers (the recorder) and never block on this one: a keep-last
-#: writer does not wait for acknowledgements, and this reader acknowledges what it drops.
-#: Transient-local: the first joint state, sent as soon as the plant sees the reader,
-#: still reaches a reader that matched it later (a volatile one missed it).
-NEWEST_QOS = _reliable_transient_local(1)
+#: sample, never a backlog. Volatile, as ros2_control's default QoS (reliable, volatile,
+#: keep last 10): a transient-local reader matches no volatile writer (a
+#: joint_state_broadcaster, a forward command controller, ``ros2 topic pub``), while a
+#: volatile one matches every writer. A SERVO_QOS publisher keeps its deep history for
+#: the other readers (the recorder) and never blocks on this one: a keep-last writer does
+#: not wait for acknowledgements, and this reader acknowledges what it drops.
+NEWEST_QOS = _reliable_volatile(1)
+
+#: QoS of the realtime readers that take every sample (the plant's /servo/disturbance,
+#: the controller's /servo/reference): volatile for the same reason, and deep.
+REALTIME_QUEUE_QOS = _reliable_volatile(10000)
 
 #: The plant's /joint_states keep the last 1000 (1 s at 1 kHz), not 10000: a realtime
 #: controller restarted into a running loop gets that history through its transient-local
@@ -65,6 +78,11 @@ JOINT_STATES_QOS = _reliable_transient_local(1000)
 def control_path_qos(mode):
     """Return the QoS of a control-path reader in `mode`: every sample, or the newest."""
     return NEWEST_QOS if mode == 'realtime' else SERVO_QOS
+
+
+def queue_qos(mode):
+    """Return the QoS of a reader of every sample in `mode` (a signal source's topic)."""
+    return REALTIME_QUEUE_QOS if mode == 'realtime' else SERVO_QOS
 
 
 def stamp_to_ns(stamp):
