@@ -101,9 +101,10 @@ def test_jittered_stamps_with_the_right_mean_period_are_accepted(skip_every):
 
 @pytest.mark.parametrize('plant_dt', [0.0005, 0.002, 0.00106])
 def test_jittered_stamps_of_another_period_are_refused(plant_dt):
+    """Periods of 0.5, 2 and 1.06 ms, stamps jittered by +-0.2 ms, against 1 ms: refused."""
     check = SampleTimeCheck('controller', 0.001, '/joint_states', intervals=200, jittered=True)
     with pytest.raises(ConfigError, match=r'advance by .* on average'):
-        for ns in jittered_stamps(plant_dt, 400, 0.2, seed=3):
+        for ns in jittered_stamps(plant_dt, 400, 0.2 * 0.001 / plant_dt, seed=3):
             check.observe(ns)
 
 

@@ -69,8 +69,8 @@ def ns_to_time(ns: int) -> float:
 REALTIME_CHECK_INTERVALS = 200
 
 #: Relative difference of a jittered mean period from the node's dt still taken as
-#: equal (``SampleTimeCheck(jittered=True)``): 200 intervals of stamps jittered by 20 %
-#: of a step, one in ten skipped, give a mean within 0.7 % of it.
+#: equal (``SampleTimeCheck(jittered=True)``): the sum of the intervals telescopes, so
+#: 200 intervals of stamps jittered by 20 % of a step give a mean within 0.2 % of it.
 JITTERED_TOLERANCE = 0.02
 
 
@@ -90,11 +90,11 @@ class SampleTimeCheck:
 
     Hardware stamps (``jittered``: a ros2_control joint_state_broadcaster stamps
     from the controller manager's clock, which jitters) vary around the period,
-    so the smallest interval says nothing: the mean of the intervals shorter
-    than 1.5 node steps (a skip makes one about 2 steps or more) must equal the
-    node's dt within :data:`JITTERED_TOLERANCE`, and only an interval shorter
-    than half a step refuses at once. No interval that short: the smallest
-    is the period (every sample was skipped, or the period is a multiple).
+    so the smallest interval says nothing: the mean period, the intervals' sum
+    over the steps they span (each rounded to whole node steps, skips included),
+    must equal the node's dt within :data:`JITTERED_TOLERANCE`; without one
+    interval of a single step the period is a multiple of dt, and an interval
+    shorter than half a step refuses at once.
 
     Parameters
     ----------
@@ -121,9 +121,10 @@ class SampleTimeCheck:
                  jittered: bool = False) -> None:
         self.node = node
         self.jittered = jittered
-        # Jittered: the sum (ns) and count of the intervals shorter than 1.5 steps.
-        self._near_sum = 0
-        self._near_count = 0
+        # Jittered: the intervals' sum (ns), the steps they span, those of one step.
+        self._span_ns = 0
+        self._span_steps = 0
+        self._single_steps = 0
         self.stamped_by = stamped_by
         self.sample_time = sample_time
         self.dt_ns = dt_to_ns(sample_time)
@@ -172,19 +173,22 @@ class SampleTimeCheck:
         if 2 * interval < self.dt_ns:
             period = float(interval)  # shorter than half a step: refused at once
         else:
-            if 2 * interval < 3 * self.dt_ns:
-                self._near_sum += interval
-                self._near_count += 1
+            # The steps it spans, skipped ones included: the stamps' sum telescopes.
+            steps = max(1, (interval + self.dt_ns // 2) // self.dt_ns)
+            self._span_ns += interval
+            self._span_steps += steps
+            self._single_steps += steps == 1
             if self.seen < self.intervals:
                 return
-            period = (self._near_sum / self._near_count if self._near_count
+            # No interval of one step: the period is a multiple of dt (or all skipped).
+            period = (self._span_ns / self._span_steps if self._single_steps
                       else float(self.smallest or interval))
         self.done = True
         if abs(period - self.dt_ns) > JITTERED_TOLERANCE * self.dt_ns:
             raise ConfigError(
                 f'{self.node} sample_time {self.sample_time:g} s but {self.topic} stamps '
                 f'advance by {period / 1e9:g} s on average ({self.stamped_by}\'s period, '
-                f'{self._near_count} of {self.seen} intervals); set sample_time to it')
+                f'over {self.seen} intervals); set sample_time to it')
 
 
 class LockstepCheck:
