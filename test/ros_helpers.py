@@ -121,16 +121,18 @@ DISTURBANCE_TOLERANCE = 0.05
 
 def deep_servo_qos():
     """
-    Return the servo QoS with a queue deeper than any run here, for the test's readers.
+    Return a reliable, volatile QoS with a queue deeper than any run here, for the test's readers.
 
     A keep-last reader drained by a test thread slower than the loop (a loaded
-    host) must not overwrite samples it has not taken yet.
+    host) must not overwrite samples it has not taken yet. Volatile, so that it
+    matches the realtime writers (volatile) as well as the lockstep ones
+    (transient-local); the readers exist before the nodes start.
     """
-    from rclpy.qos import QoSProfile
+    from rclpy.qos import DurabilityPolicy, QoSProfile
 
     from dob_servo.runtime.messages import SERVO_QOS
     return QoSProfile(history=SERVO_QOS.history, depth=PROBE_DEPTH,
-                      reliability=SERVO_QOS.reliability, durability=SERVO_QOS.durability)
+                      reliability=SERVO_QOS.reliability, durability=DurabilityPolicy.VOLATILE)
 
 
 def node_env(**extra):

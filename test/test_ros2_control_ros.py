@@ -32,10 +32,9 @@ import time
 
 import numpy as np
 import pytest
-from scipy import signal
-
 import ros_helpers
 from ros_helpers import NodeProcess, summary_faults
+from scipy import signal
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -274,3 +273,56 @@ def test_a_missing_joint_is_one_error_line_naming_the_joints(tmp_path):
     assert errors and all('shoulder, axis, wrist' in line for line in errors), \
         f'no error line naming the joints seen:\n{out}'
     assert code == 0 and 'Traceback' not in out, f'controller exited {code}:\n{out}'
+
+
+#: What the ROS CLI prints when QoS does not fit: none of it may appear.
+QOS_COMPLAINTS = ('incompatible', 'A message was lost')
+
+
+def cli_says(what, code, out, err):
+    """Assert a ros2 call succeeded without a QoS complaint; `what` names it."""
+    text = out + err
+    assert code == 0 and not any(c.lower() in text.lower() for c in QOS_COMPLAINTS), \
+        f'{what}: exit {code}\n{text}'
+
+
+def test_ros2_topic_pub_and_echo_with_default_qos_on_the_realtime_servo_topics(tmp_path):
+    """Real ros2cli, default QoS: echo each realtime writer's topic, pub to each reader's."""
+    from dob_servo.wire.topics import COMMAND, CONTROLLER_STATE, DISTURBANCE, JOINT_STATES
+    from dob_servo.wire.topics import PLANT_STATE, REFERENCE
+    from test_ros_cli_ros import ros2  # skips without the real CLI
+
+    ros2('--help')
+    plant = NodeProcess('plant', ros_helpers.BIN / 'plant', [
+        '-p', 'mode:=realtime', '-p', 'duration:=0.0', '-p', 'wait_for_subscribers:=1'],
+        tmp_path)
+    controller = NodeProcess('controller', ros_helpers.BIN / 'controller',
+                             ['-p', 'mode:=realtime'], tmp_path)
+    try:
+        end = time.monotonic() + 60.0
+        while 'starting' not in plant.output() and time.monotonic() < end:
+            assert plant.poll() is None, f'plant exited:\n{plant.output()}'
+            time.sleep(0.1)
+        assert 'starting' in plant.output(), f'the plant did not start:\n{plant.output()}'
+        for topic, msg_type in ((JOINT_STATES, 'sensor_msgs/msg/JointState'),
+                                (PLANT_STATE, 'std_msgs/msg/Float64MultiArray'),
+                                (COMMAND, 'sensor_msgs/msg/JointState'),
+                                (CONTROLLER_STATE, 'std_msgs/msg/Float64MultiArray')):
+            code, out, err = ros2('topic', 'echo', '--once', '--spin-time', '10', topic,
+                                  msg_type, timeout=90)
+            cli_says(f'ros2 topic echo --once {topic}', code, out, err)
+            assert 'stamp' in out or 'data' in out, f'echo {topic} printed no message:\n{out}'
+        for topic, node, value in ((REFERENCE, controller, 'position'),
+                                   (DISTURBANCE, plant, 'effort'),
+                                   (COMMAND, plant, 'effort')):
+            code, out, err = ros2('topic', 'pub', '--once', '-w', '1', '--spin-time', '10',
+                                  topic, 'sensor_msgs/msg/JointState',
+                                  f'{{name: [servo], {value}: [0.0]}}', timeout=90)
+            cli_says(f'ros2 topic pub {topic}', code, out, err)
+            assert 'publishing #1' in out, f'pub {topic} found no matching reader:\n{out}'
+        for node in (controller, plant):
+            assert node.poll() is None and 'incompatible' not in node.output().lower(), \
+                f'{node.name}:\n{node.output()}'
+    finally:
+        controller.close()
+        plant.close()

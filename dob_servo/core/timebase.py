@@ -23,7 +23,8 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'JITTERED_TOLERANCE', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS',
+__all__ = ['dt_to_ns', 'JITTERED_TOLERANCE', 'LockstepCheck', 'ns_to_time',
+           'REALTIME_CHECK_INTERVALS',
            'SampleTimeCheck', 'step_ns', 'step_time']
 
 

@@ -88,7 +88,8 @@ from ..core.timebase import dt_to_ns, LockstepCheck, REALTIME_CHECK_INTERVALS, S
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
-from ..runtime.messages import control_path_qos, first_value, joint_state, queue_qos, SERVO_QOS
+from ..runtime.messages import control_path_qos, first_value, joint_state, queue_qos
+from ..runtime.messages import writer_qos
 from ..runtime.messages import stamp_to_ns
 from ..runtime.node import EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.param_precheck import precheck_parameter_sets
@@ -168,8 +169,9 @@ class ControllerNode(Node):
         self.ports = Ports(self)
         self.cmd_pub = self.ports.publisher(
             Float64MultiArray if self.command_interface == 'float64_multi_array' else JointState,
-            COMMAND, SERVO_QOS)
-        self.state_pub = self.ports.publisher(Float64MultiArray, CONTROLLER_STATE, SERVO_QOS)
+            COMMAND, writer_qos(mode))
+        self.state_pub = self.ports.publisher(Float64MultiArray, CONTROLLER_STATE,
+                                              writer_qos(mode))
         self.writer_guard = SingleWriterGuard(self, (CONTROLLER_STATE,),
                                               shared=(CLOCK, JOINT_STATES))
         self.reference_input = self.ports.subscribe(JointState, REFERENCE, self.on_reference,
@@ -193,12 +195,13 @@ class ControllerNode(Node):
             label=self.label, size=size, stride=size)])
         c = self.controller_config
         state = 'on' if c.dob_enabled else 'off'
+        joint = repr(self.joint) if self.joint else '(the only one)'
         self.get_logger().info(
             f'PID kp={c.kp} ki={c.ki} kd={c.kd}, DOB {state} '
             f'(tau={c.dob_tau} s, N={c.dob_order}, r={c.dob_relative_degree}, input '
             f'{c.dob_input}), dt={c.sample_time}; sampled loop stable at '
             f'{self.design_delay} step(s) of command delay for Pn x/ '
-            f'{self.gain_margin:g}; joint {self.joint or "(the only one)"!r}, command '
+            f'{self.gain_margin:g}; joint {joint}, command '
             f'{self.command_interface}; {mode}: answers '
             + ('the newest joint state' if self.realtime else 'every joint state'))
 

@@ -63,7 +63,7 @@ from ..runtime.declare_params import declare_parameters
 from ..runtime.graph import SingleWriterGuard
 from ..runtime.host_probe import HostSelfCheck, PLANT_STATS_QOS
 from ..runtime.messages import control_path_qos, first_value, joint_state, JOINT_STATES_QOS
-from ..runtime.messages import ns_to_stamp, queue_qos, SERVO_QOS, stamp_to_ns
+from ..runtime.messages import ns_to_stamp, queue_qos, stamp_to_ns, writer_qos
 from ..runtime.node import EXIT_FAULT, EXIT_OK, EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.ports import Ports
 from ..wire.cdr import decode_float64_multi_array, decode_joint_state
@@ -141,10 +141,12 @@ class PlantNode(Node):
         realtime = self.mode == 'realtime'
         # Inputs and outputs by topic (the composed servo wires them in the process).
         self.ports = Ports(self)
-        self.clock_pub = self.create_publisher(Clock, CLOCK, SERVO_QOS)
-        self.js_pub = self.ports.publisher(JointState, JOINT_STATES, JOINT_STATES_QOS,
+        self.clock_pub = self.create_publisher(Clock, CLOCK, writer_qos(self.mode))
+        self.js_pub = self.ports.publisher(JointState, JOINT_STATES,
+                                           writer_qos(self.mode, JOINT_STATES_QOS),
                                            from_other_thread=realtime)
-        self.state_pub = self.create_publisher(Float64MultiArray, relative(PLANT_STATE), SERVO_QOS)
+        self.state_pub = self.create_publisher(Float64MultiArray, relative(PLANT_STATE),
+                                               writer_qos(self.mode))
         # Realtime: the stepping thread takes the inputs as CDR bytes (RealtimeStepper),
         # the newest command only (keep-last 1), every disturbance (each waits for its step).
         self.cmd_sub = self.ports.subscribe(

@@ -31,8 +31,7 @@ from ..core.plausibility import joint_entry
 
 __all__ = ['control_path_qos', 'first_value', 'get_message', 'joint_state',
            'JOINT_STATES_QOS', 'NEWEST_QOS', 'ns_to_stamp', 'queue_qos', 'REALTIME_QUEUE_QOS',
-           'SERVO_QOS', 'stamp_to_ns',
-           'type_hash_string']
+           'SERVO_QOS', 'stamp_to_ns', 'type_hash_string', 'writer_qos']
 
 
 def _reliable_transient_local(depth):
@@ -47,6 +46,7 @@ def _reliable_transient_local(depth):
 #: while, still gets every sample: 10000, 2 s of the composed lockstep loop (with
 #: 1000, a recorder beside two CPU hogs lost 24-507 samples of 8000 there).
 SERVO_QOS = _reliable_transient_local(10000)
+
 
 def _reliable_volatile(depth):
     """Return the reliable, volatile, keep-last `depth` profile of the realtime readers."""
@@ -66,7 +66,14 @@ def _reliable_volatile(depth):
 NEWEST_QOS = _reliable_volatile(1)
 
 #: QoS of the realtime readers that take every sample (the plant's /servo/disturbance,
-#: the controller's /servo/reference): volatile for the same reason, and deep.
+#: the controller's /servo/reference) and of the realtime writers (the plant's and the
+#: controller's): volatile for the same reason, and deep. A volatile writer replays no
+#: history: ``ros2 topic echo`` with its default QoS (keep last 5, durability taken from
+#: the writers) reports "A message was lost" for each sample of a deep transient-local
+#: history it cannot hold. Its deep history still serves a starved reader (the recorder)
+#: everything it has not acknowledged; depth is no matching policy, so a keep-last-10
+#: reader matches it. Lockstep keeps SERVO_QOS: each step waits for the one before, and a
+#: reader matched a little late (the recorder, a peer) still gets the first samples.
 REALTIME_QUEUE_QOS = _reliable_volatile(10000)
 
 #: The plant's /joint_states keep the last 1000 (1 s at 1 kHz), not 10000: a realtime
@@ -83,6 +90,11 @@ def control_path_qos(mode):
 def queue_qos(mode):
     """Return the QoS of a reader of every sample in `mode` (a signal source's topic)."""
     return REALTIME_QUEUE_QOS if mode == 'realtime' else SERVO_QOS
+
+
+def writer_qos(mode, lockstep=SERVO_QOS):
+    """Return the QoS of a servo writer in `mode`: `lockstep`'s, or volatile in realtime."""
+    return REALTIME_QUEUE_QOS if mode == 'realtime' else lockstep
 
 
 def stamp_to_ns(stamp):
