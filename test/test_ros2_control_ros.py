@@ -187,13 +187,13 @@ def controller_process(tmp_path, name, *args):
         '-r', f'servo/command:={COMMANDS_TOPIC}', *args], tmp_path)
 
 
-def drive(tmp_path, name, *args):
-    """Run the stand-in against a controller for RUN s; return (y rows, stand-in, output)."""
+def drive(tmp_path, name, *args, duration=RUN):
+    """Run the stand-in against a controller for `duration` s; return (y rows, robot, output)."""
     controller = controller_process(tmp_path, name, *args)
     robot = Ros2ControlStandIn()
     try:
         robot.wait_for_controller(controller)
-        rows = robot.run(RUN)
+        rows = robot.run(duration)
         time.sleep(0.2)
         code = controller.stop()
         out = controller.output()
@@ -259,20 +259,10 @@ def test_pid_dob_against_a_ros2_control_stand_in_attenuates_the_disturbance(tmp_
 
 
 def test_a_missing_joint_is_one_error_line_naming_the_joints(tmp_path):
-    controller = controller_process(tmp_path, 'missing', '-p', 'joint:=elbow')
-    robot = Ros2ControlStandIn()
-    try:
-        robot.wait_for_controller(controller)
-        robot.run(0.5)
-        code = controller.stop()
-        out = controller.output()
-    finally:
-        robot.close()
-        controller.close()
+    _, _, out = drive(tmp_path, 'missing', '-p', 'joint:=elbow', duration=0.5)
     errors = [line for line in out.splitlines() if '[ERROR]' in line and 'elbow' in line]
     assert errors and all('shoulder, axis, wrist' in line for line in errors), \
         f'no error line naming the joints seen:\n{out}'
-    assert code == 0 and 'Traceback' not in out, f'controller exited {code}:\n{out}'
 
 
 #: What the ROS CLI prints when QoS does not fit: none of it may appear.
@@ -326,3 +316,52 @@ def test_ros2_topic_pub_and_echo_with_default_qos_on_the_realtime_servo_topics(t
     finally:
         controller.close()
         plant.close()
+
+
+def test_the_plant_plays_the_ros2_control_robot(tmp_path):
+    """The package's plant with three joints and array commands: the controller holds r."""
+    import threading
+
+    from std_msgs.msg import Float64MultiArray
+
+    from dob_servo.wire.topics import PLANT_STATE, PLANT_STATE_FIELDS
+    hardware = ['-p', f'joint:={JOINT}', '-p', 'command_interface:=float64_multi_array',
+                '-r', f'servo/command:={COMMANDS_TOPIC}']
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_helpers.DOMAIN)
+    node = rclpy.create_node('plant_state_reader', context=context)
+    rows = []
+    node.create_subscription(Float64MultiArray, PLANT_STATE,
+                             lambda m: rows.append(tuple(m.data)), ros_helpers.deep_servo_qos())
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=lambda: executor.spin(), daemon=True)
+    spinner.start()
+    controller = controller_process(tmp_path, 'controller', '-p', 'reference:=0.2')
+    plant = NodeProcess('plant', ros_helpers.BIN / 'plant', hardware + [
+        '-p', 'mode:=realtime', '-p', 'duration:=4.0', '-p', 'extra_joints:=[shoulder, wrist]',
+        '-p', 'wait_for_state_subscribers:=1', '-p', 'wait_for_disturbance:=false'], tmp_path)
+    try:
+        plant_code = plant.wait(60.0)
+        code = controller.stop()
+        plant_out, out = plant.output(), controller.output()
+    finally:
+        plant.close()
+        controller.close()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    assert plant_code in (0, 5) and code == 0, f'plant {plant_code}, controller {code}:\n' \
+        f'{plant_out}\n{out}'
+    faults = summary_faults(out, 'controller')
+    assert faults['bad_joint_state'] == 0 and faults['no_applied_input'] == 0, \
+        f'the controller did not find its joint or effort among three: {faults}\n{out}'
+    assert summary_faults(plant_out, 'plant')['bad_command'] == 0, \
+        f'the plant refused array commands:\n{plant_out}'
+    data = np.array(rows).reshape(-1, len(PLANT_STATE_FIELDS))
+    t, y = data[:, PLANT_STATE_FIELDS.index('t')], data[:, PLANT_STATE_FIELDS.index('y_true')]
+    u = data[:, PLANT_STATE_FIELDS.index('u')]
+    late = t >= 3.0
+    assert late.sum() > 100 and np.all(np.abs(y[late] - 0.2) < 0.02), \
+        (f'y did not settle at the held reference 0.2 rad: {y[late].min() if late.any() else []}'
+         f'..{y[late].max() if late.any() else []} over {late.sum()} steps')
+    assert np.any(u != 0.0), 'no array command was applied'

@@ -363,8 +363,13 @@ class ControllerNode(Node):
             self.note_fault(ns, f'bad joint state ({reason}); held u={self.last_u} V')
             self.holding = True
             # A joint not found is a wrong setting of `joint` (or a wrong robot): an error.
-            log = self.get_logger().error if kind == 'wrong_joint' else self.get_logger().warn
-            log(f'bad joint state ({reason}); holding u={self.last_u}', throttle_duration_sec=1.0)
+            # (rclpy's throttled call sites keep one severity each.)
+            if kind == 'wrong_joint':
+                self.get_logger().error(f'bad joint state ({reason}); holding u={self.last_u}',
+                                        throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warn(f'bad joint state ({reason}); holding u={self.last_u}',
+                                       throttle_duration_sec=1.0)
             self.publish_command(ns, self.last_u)
             return
         self.sample_check.observe(ns)

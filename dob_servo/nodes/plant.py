@@ -222,7 +222,10 @@ class PlantNode(Node):
         else:
             self.self_check = HostSelfCheck(self, self.dt_ns, self.cpu_latency,
                                             self.publish_stats)
-            self.self_check.start_round_trip()
+            if self.array_commands:
+                self.self_check.finish([])  # array commands carry no stamp to pair
+            else:
+                self.self_check.start_round_trip()
             self.publish_step()
             self.stepper.start(self.get_parameter('lock_memory').value,
                                self.get_parameter('realtime_cpu').value, self.on_realtime_done)
