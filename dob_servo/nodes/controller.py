@@ -89,8 +89,7 @@ from ..runtime.declare_params import check_parameters, declare_parameters, param
 from ..runtime.executor import poll_subscription, take_messages
 from ..runtime.graph import SilentWriterCheck, SingleWriterGuard
 from ..runtime.messages import control_path_qos, first_value, joint_state, queue_qos
-from ..runtime.messages import writer_qos
-from ..runtime.messages import stamp_to_ns
+from ..runtime.messages import stamp_to_ns, writer_qos
 from ..runtime.node import EXIT_PEER_TIMEOUT, NodeExit, run_node
 from ..runtime.param_precheck import precheck_parameter_sets
 from ..runtime.ports import Ports
