@@ -17,9 +17,17 @@ PID + DOB controller node: a thin ROS wrapper around ``core.controller.ServoCont
 
 Each joint state (with the reference of the same stamp, when a reference node
 runs) gives one controller step; the command goes out stamped like the joint
-state it answers. With ``dob.input: applied`` the DOB estimates from the joint
-state's ``effort[0]``, the command the plant applied over the last step (the
+state it answers. With ``dob.input: applied`` the DOB estimates from the joint's
+effort in the joint state, the command the plant applied over the last step (the
 servo amplifier's report; held, late or zeroed commands included).
+
+Against a ros2_control robot (``docs/USAGE.md``, A ros2_control robot) the
+joint is taken by name (``joint``) from a joint_state_broadcaster's multi-joint
+``/joint_states``, the command goes out as a one-element
+``std_msgs/Float64MultiArray`` (``command_interface``) to a
+JointGroupEffortController, and without a reference node the ``reference``
+parameter is the set-point. In realtime the readers and writers are volatile
+(``runtime.messages.REALTIME_QUEUE_QOS``), as ros2_control's default QoS.
 
 In lockstep (``mode``) it answers every joint state, in order. In realtime it
 answers the newest: its /joint_states reader keeps only the last sample, and
