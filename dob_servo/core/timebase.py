@@ -23,7 +23,8 @@ from typing import Optional
 
 from .errors import ConfigError
 
-__all__ = ['dt_to_ns', 'LockstepCheck', 'ns_to_time', 'REALTIME_CHECK_INTERVALS',
+__all__ = ['dt_to_ns', 'JITTERED_TOLERANCE', 'LockstepCheck', 'ns_to_time',
+           'REALTIME_CHECK_INTERVALS',
            'SampleTimeCheck', 'step_ns', 'step_time']
 
 
@@ -68,6 +69,11 @@ def ns_to_time(ns: int) -> float:
 #: sample-time check decides: it skips samples, a whole run of them at start-up.
 REALTIME_CHECK_INTERVALS = 200
 
+#: Relative difference of a jittered mean period from the node's dt still taken as
+#: equal (``SampleTimeCheck(jittered=True)``): the sum of the intervals telescopes, so
+#: 200 intervals of stamps jittered by 20 % of a step give a mean within 0.2 % of it.
+JITTERED_TOLERANCE = 0.02
+
 
 class SampleTimeCheck:
     """
@@ -82,6 +88,14 @@ class SampleTimeCheck:
     `tolerance`, relative). A realtime reader that keeps only the newest
     sample skips some: it looks at more intervals before it decides. Stamps
     that go back (a new run) start the interval over.
+
+    Hardware stamps (``jittered``: a ros2_control joint_state_broadcaster stamps
+    from the controller manager's clock, which jitters) vary around the period,
+    so the smallest interval says nothing: the mean period, the intervals' sum
+    over the steps they span (each rounded to whole node steps, skips included),
+    must equal the node's dt within :data:`JITTERED_TOLERANCE`; without one
+    interval of a single step the period is a multiple of dt, and an interval
+    shorter than half a step refuses at once.
 
     Parameters
     ----------
@@ -98,12 +112,20 @@ class SampleTimeCheck:
     stamped_by : str
         Who stamps the topic, for the message (``'the plant'``; the plant and
         the controller also check the sources' stamps: one sample per step).
+    jittered : bool
+        Judge the mean period, not the smallest interval (hardware stamps).
 
     """
 
     def __init__(self, node: str, sample_time: float, topic: str, intervals: int = 10,
-                 tolerance: float = 1e-3, stamped_by: str = 'the plant') -> None:
+                 tolerance: float = 1e-3, stamped_by: str = 'the plant',
+                 jittered: bool = False) -> None:
         self.node = node
+        self.jittered = jittered
+        # Jittered: the intervals' sum (ns), the steps they span, those of one step.
+        self._span_ns = 0
+        self._span_steps = 0
+        self._single_steps = 0
         self.stamped_by = stamped_by
         self.sample_time = sample_time
         self.dt_ns = dt_to_ns(sample_time)
@@ -134,6 +156,9 @@ class SampleTimeCheck:
         interval = int(ns) - last
         self.smallest = interval if self.smallest is None else min(self.smallest, interval)
         self.seen += 1
+        if self.jittered:
+            self._observe_jittered(interval)
+            return
         slack = self.tolerance * self.dt_ns
         if self.smallest < self.dt_ns - slack or self.seen >= self.intervals:
             self.done = True
@@ -143,6 +168,28 @@ class SampleTimeCheck:
                     f'advance by {self.smallest / 1e9:g} s ({self.stamped_by}\'s '
                     f'sample_time); set '
                     f'sample_time once, in the params file\'s /** section')
+
+    def _observe_jittered(self, interval: int) -> None:
+        """Take one interval (ns) of jittered stamps; decide on their mean period."""
+        if 2 * interval < self.dt_ns:
+            period = float(interval)  # shorter than half a step: refused at once
+        else:
+            # The steps it spans, skipped ones included: the stamps' sum telescopes.
+            steps = max(1, (interval + self.dt_ns // 2) // self.dt_ns)
+            self._span_ns += interval
+            self._span_steps += steps
+            self._single_steps += steps == 1
+            if self.seen < self.intervals:
+                return
+            # No interval of one step: the period is a multiple of dt (or all skipped).
+            period = (self._span_ns / self._span_steps if self._single_steps
+                      else float(self.smallest or interval))
+        self.done = True
+        if abs(period - self.dt_ns) > JITTERED_TOLERANCE * self.dt_ns:
+            raise ConfigError(
+                f'{self.node} sample_time {self.sample_time:g} s but {self.topic} stamps '
+                f'advance by {period / 1e9:g} s on average ({self.stamped_by}\'s period, '
+                f'over {self.seen} intervals); set sample_time to it')
 
 
 class LockstepCheck:

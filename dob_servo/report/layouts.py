@@ -53,7 +53,7 @@ from dob_servo.wire import topics
 __all__ = ['DEFAULT_JOINT', 'FOXGLOVE_FILE', 'foxglove_layout', 'foxglove_text', 'main',
            'PLOTJUGGLER_FILE', 'plotjuggler_layout', 'Series', 'VIEWS']
 
-#: The plant's default ``joint_name``: the JointState arrays PlotJuggler names by it.
+#: The plant's default ``joint``: the JointState arrays PlotJuggler names by it.
 DEFAULT_JOINT = 'servo'
 #: Paths of the shipped layouts, relative to the package's ``config`` directory.
 FOXGLOVE_FILE = os.path.join('foxglove', 'servo.json')
@@ -209,7 +209,7 @@ def plotjuggler_layout(runs: Optional[Sequence[tuple[str, str]]] = None,
     runs : sequence of (str, str), optional
         ``(topic prefix, label)`` of each run; one run without prefix if None.
     joint : str
-        The plant's ``joint_name`` (PlotJuggler names JointState series by it).
+        The plant's ``joint`` (PlotJuggler names JointState series by it).
     data_file : str, optional
         An MCAP file (relative to the layout's directory) PlotJuggler loads with
         the layout, on log time; none if None.

@@ -52,7 +52,7 @@ class NodeDiagnostics:
     ----------
     node : rclpy.node.Node
         A node that declared :data:`~dob_servo.core.param_tables.DIAGNOSTICS_PARAMETERS`
-        and ``joint_name``.
+        and ``joint``.
     sample : callable
         Returns the node's ``core.diagnostics.HealthSample`` (executor thread);
         a ``measured_period`` of None is measured here, as the wall time per
@@ -75,7 +75,7 @@ class NodeDiagnostics:
         self.thresholds = diagnostics_thresholds(self._values({}))
         self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.name = node.get_fully_qualified_name()
-        self.hardware_id = node.get_parameter('joint_name').value
+        self.hardware_id = node.get_parameter('joint').value or self.name
         self.last_ns = time.monotonic_ns()
         self.last_steps = 0
         self.last_counts = dict(faults()) if faults else {}
