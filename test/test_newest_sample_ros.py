@@ -63,6 +63,11 @@ def answer_backlog(probe, tmp_path, mode, paced=False):
         return lambda: any(abs(row[FIELD['t']] - k / 1e3) < 1e-9 for row in probe.rows)
     probe.reset()  # the module's probe holds the states of the tests before
     try:
+        # In realtime the controller's reader and writer are volatile (ros2_control's QoS):
+        # a sample sent before they match is not delivered, so wait for both matches.
+        probe.wait_for(lambda: pub.get_subscription_count() > 0
+                       and probe.sub.get_publisher_count() > 0, PATIENCE,
+                       "the controller's /joint_states reader and state writer", (controller,))
         pub.publish(joint_state('servo', 0, [0.0], [0.0], [0.0]))
         probe.wait_for(answered(0), PATIENCE, 'the answer to joint state 0', (controller,))
         for k in range(1, BACKLOG):
