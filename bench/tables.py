@@ -477,11 +477,42 @@ def sweep_table():
             f"{load_average['after'][0]:g} after.\n\n" + source(name, result))
 
 
+def live_view_table():
+    """PERFORMANCE.md: the realtime loop's missed periods with and without the live view."""
+    name = 'foxglove.json'
+    result = load(name)
+    without, with_view = result['without_live_view'], result['with_live_view']
+    for kind in (without, with_view):
+        if kind['runs'] < MIN_REPEATS:
+            raise FigureRefused(f"{name}: {kind['runs']} runs, at least {MIN_REPEATS} needed")
+
+    def missed(view):
+        return [run['missed_percent'] for run in result['runs'] if run['live_view'] == view]
+
+    def age(view):
+        return [run['command_age_p99_periods'] for run in result['runs']
+                if run['live_view'] == view]
+    rows = [[label, str(kind['runs']), spread(median_range(missed(view)), '{:.3f}', ' %'),
+             spread(median_range(age(view)), '{:.0f}')]
+            for label, kind, view in (('off', without, False),
+                                      ('on, a viewer subscribed to every topic', with_view,
+                                       True))]
+    verdict = 'raises' if result['raises_missed_rate'] else 'does not raise'
+    loop = 'the composed `servo`' if result['composed'] else 'four processes'
+    return (table(['live view', 'runs', 'missed periods, median (range)',
+                   'command age p99 (periods)'], rows)
+            + f"\n\n{result['duration_s']:.0f}-s realtime runs of {loop}, the two kinds "
+            f"interleaved: the view {verdict} the missed-period rate (median "
+            f"{result['added_missed_percent']:+.3f} points, tolerance "
+            f"{result['tolerance_percent']} points).\n\n" + source(name, result))
+
+
 #: Every table the script can make, by name (``--show NAME`` prints one, or its refusal).
 GENERATORS = {'paper_result': paper_result, 'delay': delay_table,
               'random_delay': random_delay_table, 'netem': netem_table,
               'speed': speed_table, 'realtime': realtime_table,
-              'timer_floor': timer_floor_table, 'sweep': sweep_table}
+              'timer_floor': timer_floor_table, 'sweep': sweep_table,
+              'live_view': live_view_table}
 
 #: (file, table name): the published tables. A table whose result the rules refuse is
 #: not published (``netem``: see docs/DELAY.md).
@@ -493,6 +524,7 @@ TABLES = (
     ('docs/PERFORMANCE.md', 'realtime'),
     ('docs/PERFORMANCE.md', 'timer_floor'),
     ('docs/PERFORMANCE.md', 'sweep'),
+    ('docs/PERFORMANCE.md', 'live_view'),
 )
 
 

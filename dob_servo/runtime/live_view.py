@@ -15,150 +15,108 @@
 """
 Live view: the servo topics served over the Foxglove WebSocket protocol, without a ROS install.
 
-A :class:`LiveView` is a node of its own (``<owner>_live_view``) with its own
-executor in a thread of its own, at the lowest CPU priority (nice 19), which
-the realtime set-up of the loop leaves ordinary (neither SCHED_FIFO nor pinned
-to ``realtime_cpu``, as the server's threads; :func:`~.realtime.keep_ordinary`): it
-subscribes to the servo topics over DDS (``raw=True``, best effort, so no
-writer ever waits for it) and hands each message's CDR bytes, as received, to
-a ``foxglove-sdk`` WebSocket server (``ros2msg`` schemas, ``cdr`` encoding:
-the Foxglove app decodes them as it decodes a ROS 2 bag). The owner's
-realtime stepping thread and its executor never touch it: the only cost on
-their path is one more best-effort reader per topic for DDS to send to, and
-the GIL the relay thread takes for each message (measured by
-``bench/bench_foxglove.py``). The server keeps at most
+A :class:`LiveView` starts the relay as a process of its own
+(``python -m dob_servo.runtime.live_view``, at nice 19, ended with its owner):
+a node ``<owner>_live_view`` in the owner's namespace that subscribes to the
+servo topics over DDS (``raw=True``, best effort, so no writer ever waits for
+it) and hands each message's CDR bytes, as received, to a ``foxglove-sdk``
+WebSocket server (``ros2msg`` schemas, ``cdr`` encoding: the Foxglove app
+decodes them as it decodes a ROS 2 bag). In a process of its own it takes no
+GIL from the owner's realtime stepping thread (a relay thread in the plant's
+process raised the missed periods from 0.05-0.2 % to 2.7-6.4 %,
+``bench/bench_foxglove.py``); the only cost on the loop's path is one more
+best-effort reader per topic for DDS to send to. The server keeps at most
 :data:`MESSAGE_BACKLOG` messages per client and drops the oldest: a slow
 viewer loses samples, it never slows the loop.
 """
 
+import argparse
+import ctypes
 import os
-import threading
+import select
+import signal
+import subprocess
+import sys
 import time
 
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
-from .realtime import keep_ordinary
-from ..bag.typedefs import message_definition
 from ..core.errors import ConfigError
-from ..wire.topics import CLOCK_TYPE, JOINT_STATE_TYPE, MULTI_ARRAY_TYPE, SERVO_TOPICS
+from ..wire.topics import CLOCK_TYPE, JOINT_STATE_TYPE, MULTI_ARRAY_TYPE, relative, SERVO_TOPICS
 
-__all__ = ['LiveView', 'LiveViewError', 'MESSAGE_BACKLOG', 'RELAY_QOS', 'RELAY_THREAD_NICE']
+__all__ = ['LiveView', 'LiveViewError', 'MESSAGE_BACKLOG', 'RELAY_NICE', 'START_TIMEOUT']
 
 #: Messages the server buffers per client before it drops the oldest (2 s of 6 topics at
 #: 1 kHz).
 MESSAGE_BACKLOG = 12_000
-#: The relay's readers: best effort (no writer waits for an acknowledgement), volatile.
-RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
-#: The relay thread's nice value (Linux: per thread).
-RELAY_THREAD_NICE = 19
-_MESSAGE_TYPES = {JOINT_STATE_TYPE: JointState, MULTI_ARRAY_TYPE: Float64MultiArray,
-                  CLOCK_TYPE: Clock}
+#: The relay process's nice value.
+RELAY_NICE = 19
+#: Seconds the owner waits for the relay to serve (or to say why it cannot).
+START_TIMEOUT = 30.0
+#: The topics served: the servo topics but /clock.
+TOPICS = {t: kind for t, kind in SERVO_TOPICS.items() if kind != CLOCK_TYPE}
+_PR_SET_PDEATHSIG = 1
 
 
 class LiveViewError(ConfigError):
     """The live view cannot start (the port is taken, ``foxglove-sdk`` is missing)."""
 
 
-def _thread_ids():
-    return {int(tid) for tid in os.listdir('/proc/self/task')}
-
-
-def _start_server(name, host, port):
-    """Return ``(foxglove module, server, ids of the threads the server started)``."""
+def _die_with_parent():
+    """In the relay (before exec): SIGTERM when the owner dies, and the lowest priority."""
     try:
-        import foxglove
-    except ImportError:
-        raise LiveViewError('foxglove_port needs the foxglove-sdk package '
-                            '(pip install -r requirements.txt)') from None
-    before = _thread_ids()
-    try:
-        server = foxglove.start_server(name=name, host=host, port=port,
-                                       message_backlog_size=MESSAGE_BACKLOG)
-    except RuntimeError as error:
-        reason = ' '.join(str(error).split())
-        raise LiveViewError(f'foxglove_port {port}: cannot serve on {host}:{port} '
-                            f'({reason})') from None
-    return foxglove, server, _thread_ids() - before
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        pass
+    os.nice(RELAY_NICE)
 
 
 class LiveView:
     """
-    Serve the servo topics to Foxglove over WebSocket from a thread of their own.
+    Serve the servo topics to Foxglove over WebSocket from a relay process.
 
     Parameters
     ----------
     owner : rclpy.node.Node
-        The node whose process serves the view (its name names the relay node
-        and the server, its context is used).
+        The node that asks for the view (its name names the relay node and the
+        server; the relay runs in its namespace, on the same ROS domain).
     port : int
         TCP port of the WebSocket server, 1..65535.
     host : str
         Address to listen on (``127.0.0.1``: this machine only).
-    topics : dict, optional
-        ``{topic: type}`` to serve; the servo topics but ``/clock`` if None.
 
     Raises
     ------
     LiveViewError
-        If the server cannot start.
+        If the relay cannot serve (the reason it gave, in one line).
 
     """
 
-    def __init__(self, owner, port, host='127.0.0.1', topics=None):
-        if topics is None:
-            topics = {t: kind for t, kind in SERVO_TOPICS.items() if kind != CLOCK_TYPE}
-        self.foxglove, self.server, server_threads = _start_server(
-            f'dob_servo {owner.get_name()}', host, port)
-        self.port = self.server.port
+    def __init__(self, owner, port, host='127.0.0.1'):
         self.host = host
-        self.relayed = 0
-        name = f'{owner.get_name()}_live_view'
-        # A node-local rename outranks a process-wide ``-r __node:=`` (the owner's).
-        self.node = Node(name, context=owner.context, namespace=owner.get_namespace(),
-                         cli_args=['--ros-args', '-r', f'__node:={name}'])
-        self.channels = {}
-        for topic, kind in topics.items():
-            schema = self.foxglove.Schema(name=kind, encoding='ros2msg',
-                                          data=message_definition(kind).encode())
-            channel = self.foxglove.Channel(self.node.resolve_topic_name(topic),
-                                            message_encoding='cdr', schema=schema)
-            self.channels[topic] = channel
-            self.node.create_subscription(_MESSAGE_TYPES[kind], topic, self._relay(channel),
-                                          RELAY_QOS, raw=True)
-        self.executor = SingleThreadedExecutor(context=owner.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, name='live_view', daemon=True)
-        self.thread.start()
-        #: The view's threads: the loop's realtime set-up leaves them ordinary.
-        self.thread_ids = frozenset(server_threads | {self.thread.native_id})
-        keep_ordinary(self.thread_ids)
+        self.port = port
+        self.process = subprocess.Popen(
+            [sys.executable, '-m', 'dob_servo.runtime.live_view', '--owner', owner.get_name(),
+             '--namespace', owner.get_namespace(), '--host', host, '--port', str(port)],
+            stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+            preexec_fn=_die_with_parent)
+        line = self._first_line()
+        if not line.startswith('serving '):
+            self.close()
+            raise LiveViewError(line or f'foxglove_port {port}: the relay gave no answer in '
+                                f'{START_TIMEOUT:.0f} s')
 
-    def _relay(self, channel):
-        def relay(data):
-            channel.log(data, log_time=time.time_ns())
-            self.relayed += 1
-        return relay
-
-    def _spin(self):
-        try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), RELAY_THREAD_NICE)
-        except (AttributeError, OSError):  # pragma: no cover - not Linux, or not allowed
-            pass
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
+    def _first_line(self):
+        end = time.monotonic() + START_TIMEOUT
+        while time.monotonic() < end:
+            ready, _, _ = select.select([self.process.stdout], [], [], 0.1)
+            if ready:
+                return self.process.stdout.readline().strip()
+            if self.process.poll() is not None:
+                return ''
+        return ''
 
     def readers_of(self, topic):
         """Return how many of `topic`'s matched readers are this view's (0 or 1)."""
-        return int(topic in self.channels)
+        return int(topic in TOPICS)
 
     @property
     def url(self):
@@ -166,12 +124,91 @@ class LiveView:
         return f'ws://{self.host}:{self.port}'
 
     def close(self):
-        """Stop the relay thread and the server (idempotent)."""
-        if self.server is None:
-            return
-        self.executor.shutdown(timeout_sec=1.0)
-        self.thread.join(timeout=2.0)
-        self.node.destroy_node()
-        self.server.stop()
-        self.server = None
-        keep_ordinary(self.thread_ids, keep=False)
+        """Stop the relay process (idempotent)."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+            self.process.stdout = None
+
+
+def _start_server(name, host, port):
+    """Return ``(foxglove module, server)``; LiveViewError if it cannot serve."""
+    try:
+        import foxglove
+    except ImportError:
+        raise LiveViewError('foxglove_port needs the foxglove-sdk package '
+                            '(pip install -r requirements.txt)') from None
+    try:
+        server = foxglove.start_server(name=name, host=host, port=port,
+                                       message_backlog_size=MESSAGE_BACKLOG)
+    except RuntimeError as error:
+        reason = ' '.join(str(error).split())
+        raise LiveViewError(f'foxglove_port {port}: cannot serve on {host}:{port} '
+                            f'({reason})') from None
+    return foxglove, server
+
+
+def relay(owner, namespace, host, port):
+    """Run the relay node until SIGTERM or SIGINT (the relay process's body)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from ..bag.typedefs import message_definition
+
+    kinds = {JOINT_STATE_TYPE: JointState, MULTI_ARRAY_TYPE: Float64MultiArray}
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                     reliability=ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.VOLATILE)
+    foxglove, server = _start_server(f'dob_servo {owner}', host, port)
+    rclpy.init(args=['--ros-args', '-r', f'__ns:={namespace}'])
+    node = rclpy.create_node(f'{owner}_live_view')
+
+    def forward(channel):
+        return lambda data: channel.log(data, log_time=time.time_ns())
+
+    for topic, kind in TOPICS.items():
+        schema = foxglove.Schema(name=kind, encoding='ros2msg',
+                                 data=message_definition(kind).encode())
+        channel = foxglove.Channel(node.resolve_topic_name(relative(topic)),
+                                   message_encoding='cdr', schema=schema)
+        node.create_subscription(kinds[kind], relative(topic), forward(channel), qos, raw=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    signal.signal(signal.SIGINT, lambda *_: rclpy.try_shutdown())
+    print(f'serving ws://{host}:{server.port}', flush=True)
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    finally:
+        server.stop()
+
+
+def main(argv=None):
+    """``python -m dob_servo.runtime.live_view``: the relay process a LiveView starts."""
+    parser = argparse.ArgumentParser(prog='live_view')
+    parser.add_argument('--owner', required=True)
+    parser.add_argument('--namespace', default='/')
+    parser.add_argument('--host', default='127.0.0.1')
+    parser.add_argument('--port', type=int, required=True)
+    args = parser.parse_args(argv)
+    try:
+        relay(args.owner, args.namespace, args.host, args.port)
+    except LiveViewError as error:
+        print(error, flush=True)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -23,17 +23,13 @@ import ctypes
 import os
 import time
 
-__all__ = ['keep_ordinary', 'lock_memory', 'MCL_CURRENT', 'MCL_FUTURE', 'middleware_scheduling',
-           'ordinary_threads', 'pin_to_cpu',
+__all__ = ['lock_memory', 'MCL_CURRENT', 'MCL_FUTURE', 'middleware_scheduling', 'pin_to_cpu',
            'REALTIME_CONTROLLER_PRIORITY', 'REALTIME_EXECUTOR_PRIORITY',
            'REALTIME_MIDDLEWARE_NICE', 'REALTIME_PRIORITY', 'realtime_scheduling',
            'REALTIME_SPIN_NS', 'REALTIME_SWITCH_INTERVAL', 'wait_for_deadline']
 
 #: SCHED_FIFO priority of the stepping thread (when permitted).
 REALTIME_PRIORITY = 80
-#: Threads (Linux thread ids) that stay as they are: not raised by
-#: :func:`middleware_scheduling`, not pinned by :func:`pin_to_cpu` (the live view's).
-_ORDINARY_THREADS: set = set()
 #: The executor thread shares the GIL with the stepping thread: preempted by
 #: ordinary load while it holds the GIL, it would stall the stepping thread.
 REALTIME_EXECUTOR_PRIORITY = 70
@@ -88,8 +84,6 @@ def pin_to_cpu(cpu):
     """
     Pin every thread of the process to one CPU; the threads it starts later inherit it.
 
-    The threads :func:`keep_ordinary` names keep their CPUs.
-
     Each vCPU of a shared VM stalls on its own now and then (the host runs something
     else there); a thread that may run on any CPU, or waits for the GIL held by one
     that may, suffers the stalls of all of them. On this machine CPU 0 also takes
@@ -111,39 +105,14 @@ def pin_to_cpu(cpu):
     allowed = sorted(os.sched_getaffinity(0))
     if cpu not in allowed:
         return False, f'not pinned: CPU {cpu} is not available (allowed: {allowed})'
-    for tid in _threads():
+    for tid in os.listdir('/proc/self/task'):
         try:
-            os.sched_setaffinity(tid, {cpu})
+            os.sched_setaffinity(int(tid), {cpu})
         except ProcessLookupError:  # the thread ended meanwhile
             pass
         except OSError as error:
             return False, f'not pinned: {error}'
     return True, f'pinned to CPU {cpu}'
-
-
-def keep_ordinary(thread_ids, keep=True):
-    """
-    Leave `thread_ids` out of the realtime set-up of the process (or, `keep` False, no more).
-
-    Threads that are not on the loop's path (the live view's relay and its
-    server's) keep their ordinary scheduling and CPUs when the loop raises and
-    pins the middleware's threads.
-    """
-    if keep:
-        _ORDINARY_THREADS.update(thread_ids)
-    else:
-        _ORDINARY_THREADS.difference_update(thread_ids)
-
-
-def ordinary_threads():
-    """Return the thread ids :func:`keep_ordinary` leaves out, a frozenset."""
-    return frozenset(_ORDINARY_THREADS)
-
-
-def _threads():
-    """Return the ids of the process's threads but the ordinary ones."""
-    return [int(tid) for tid in os.listdir('/proc/self/task')
-            if int(tid) not in _ORDINARY_THREADS]
 
 
 def realtime_scheduling(priority, tid=0):
@@ -158,8 +127,6 @@ def realtime_scheduling(priority, tid=0):
 def middleware_scheduling(nice=REALTIME_MIDDLEWARE_NICE):
     """
     Give every SCHED_OTHER thread of the process the nice value `nice` if permitted.
-
-    The threads :func:`keep_ordinary` names are left as they are.
 
     Called once the loop runs (after discovery) by a thread already raised: the
     threads left at ordinary scheduling are the middleware's, and those it starts
@@ -178,11 +145,11 @@ def middleware_scheduling(nice=REALTIME_MIDDLEWARE_NICE):
 
     """
     raised = 0
-    for tid in _threads():
+    for tid in os.listdir('/proc/self/task'):
         try:
-            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+            if os.sched_getscheduler(int(tid)) != os.SCHED_OTHER:
                 continue
-            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
             raised += 1
         except ProcessLookupError:  # the thread ended meanwhile
             continue
