@@ -42,7 +42,8 @@ import time
 from ..core.errors import ConfigError
 from ..wire.topics import CLOCK_TYPE, JOINT_STATE_TYPE, MULTI_ARRAY_TYPE, relative, SERVO_TOPICS
 
-__all__ = ['LiveView', 'LiveViewError', 'MESSAGE_BACKLOG', 'RELAY_NICE', 'START_TIMEOUT']
+__all__ = ['LiveView', 'LiveViewError', 'main', 'MESSAGE_BACKLOG', 'relay', 'RELAY_NICE',
+           'START_TIMEOUT', 'TOPICS']
 
 #: Messages the server buffers per client before it drops the oldest (2 s of 6 topics at
 #: 1 kHz).

@@ -144,7 +144,7 @@ def params_text(result: DesignResult, base: ControllerConfig, source: str) -> st
         f'loop stable for Pn, Pn x {result.margin:g}, Pn / {result.margin:g}',
         f'# and the plant model at command delays 0..{result.delay_max}; worst-case attenuation '
         f'{attenuation:.4g}x at {frequency} Hz, noise gain {best.noise_gain:.4g} V/rad.',
-        '/controller:', '  ros__parameters:',
+        '/**/controller:', '  ros__parameters:',
     ]
     values: Dict[str, Any] = {
         'kp': config.kp, 'ki': config.ki, 'kd': config.kd,
