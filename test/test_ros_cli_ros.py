@@ -83,7 +83,11 @@ def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
                                    tmp_path)
     try:
         started(node)
-        code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '12.5')
+        end = time.monotonic() + 60.0
+        while True:  # each --no-daemon call discovers anew: on a loaded host it may miss
+            code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '12.5')
+            if 'Node not found' not in out + err or time.monotonic() > end:
+                break
         assert 'Set parameter successful' in out, \
             f'ros2 param set kp 12.5: exit {code}\n{out}{err}\n{node.output()}'
         code, out, err = get_kp()
