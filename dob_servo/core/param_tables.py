@@ -269,7 +269,8 @@ PLANT_PARAMETERS = (
     _p('wait_for_clock_subscribers', 0, 'start once /clock has this many matched subscribers',
        '', 0, 100, read_only=_RO),
     _p('wait_for_state_subscribers', 0,
-       'start once /servo/plant_state has this many matched subscribers', '', 0, 100,
+       'start once /servo/plant_state (in the composed servo: every output of its '
+       'nodes) has this many matched subscribers', '', 0, 100,
        read_only=_RO),
     _p('wait_for_disturbance', True,
        'lockstep: wait for the disturbance of every step (false: d = 0 if none)',

@@ -168,6 +168,8 @@ class PlantNode(Node):
         #: Publishers whose readers must have every sample before the process exits
         #: (the composed servo adds the other nodes' ones).
         self.exit_publishers = [self.js_pub, self.state_pub, self.clock_pub]
+        #: The composed servo's other outputs, which need the observers of plant_state too.
+        self.observed_outputs = []
         # Realtime: the self-check at the start and the run's statistics at the end (latched).
         self.stats_pub = self.create_publisher(String, relative(PLANT_STATS), PLANT_STATS_QOS) \
             if realtime else None
@@ -214,6 +216,15 @@ class PlantNode(Node):
                 have -= self.live_view.readers_of(topic)
             if have < wanted:
                 missing.append(f'{wanted} subscriber(s) of {topic} (have {have})')
+        wanted = self.get_parameter('wait_for_state_subscribers').value
+        for topic, output in self.observed_outputs:
+            # DDS readers only: a realtime writer is volatile, so an observer
+            # (the recorder) matched after the first step has lost that step.
+            have = output.publisher.get_subscription_count()
+            if self.live_view is not None:
+                have -= self.live_view.readers_of(topic)
+            if have < wanted:
+                missing.append(f'{wanted} subscriber(s) of {output.topic_name} (have {have})')
         if self.mode == 'lockstep':
             if self.cmd_sub.get_publisher_count() < 1:
                 missing.append(f'a publisher of {COMMAND}')
@@ -342,6 +353,17 @@ class PlantNode(Node):
     def flush_at_exit(self, publishers):
         """At the end of the run, wait for the readers of `publishers` too (the composed servo)."""
         self.exit_publishers.extend(publishers)
+
+    def wait_for_observers_of(self, outputs):
+        """
+        Start only once each port of `outputs` has ``wait_for_state_subscribers`` DDS readers.
+
+        `outputs` is a ``{topic: OutputPort}`` mapping (a node's ``ports.outputs``).
+
+        The composed servo's controller and sources publish from this process:
+        their observers (the recorder) must be matched before the first step.
+        """
+        self.observed_outputs.extend(outputs.items())
 
     # -- stepping -----------------------------------------------------------
     def try_advance(self):

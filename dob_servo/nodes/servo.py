@@ -185,9 +185,11 @@ def compose(plant, controller, reference, disturbance):
                 output.send_through(intra.send_after_delivery)
         # The plant already raised the shared executor thread (above the controller's).
         controller.leave_thread_scheduling()
-    # The process ends with the plant's run: every node's readers get their last samples.
-    plant.flush_at_exit([output for node in (controller, reference, disturbance)
-                         for output in node.ports.outputs.values()])
+    # The run starts once the observers of the plant's state see the other nodes'
+    # outputs too, and ends once every node's readers have their last samples.
+    for node in (controller, reference, disturbance):
+        plant.wait_for_observers_of(node.ports.outputs)
+        plant.flush_at_exit(list(node.ports.outputs.values()))
 
 
 class Servo:
