@@ -19,9 +19,14 @@ Realtime under load, with the recorder (issue 10 req 3, issue 11 req 6, separate
 real processes, the recorder included; 8 s), idle and with two CPU-bound
 processes of this test competing for both CPUs. Every run stays bounded and
 finite, the DOB runs keep |y| < 0.1 rad past the first second, and the PID run
-made under the same load is attenuated at least 10x at 1 Hz by the DOB. The
-references: the offline simulator's PID amplitude (``core.simulate``, no delay),
-which a bounded realtime PID run must come close to, and the DOB's own bound.
+made under the same load is attenuated at least 10x at 1 Hz by the DOB. Both
+loops are judged on their gain from the disturbance the plant applied (its fitted
+1-Hz amplitude, in the plant's states) to y: beside the hogs the disturbance
+source can fall behind and less of the 3 V reaches the plant (2.943 V fitted in
+one of four runs here, 1.8 V once in CI), which scales y, not the loop's gain.
+The disturbance must reach the plant with at least half its amplitude. The
+references: the offline simulator's PID gain (``core.simulate``, no delay),
+which a bounded realtime PID run must come within 20 % of, and the DOB's own bound.
 """
 
 from pathlib import Path
@@ -43,8 +48,10 @@ SCRIPT_TIMEOUT = 240.0
 #: The DOB runs' bound past the first second (rad), and the attenuation the test asks.
 BOUND = 0.1
 MIN_ATTENUATION = 10.0
-#: A bounded realtime PID run is within this factor of the offline PID amplitude.
-PID_AMPLITUDE_FACTOR = 1.5
+#: A bounded realtime PID run's d -> y gain is within this share of the offline one.
+PID_GAIN_TOLERANCE = 0.2
+#: Least share of the profile's amplitude the fitted applied disturbance must have.
+MIN_APPLIED_SHARE = 0.5
 
 
 def run_realtime(tmp_path, controller):
@@ -69,6 +76,18 @@ def past_first_second(run, what):
     assert np.count_nonzero(late) > 6000, \
         f'{what}: only {np.count_nonzero(late)} plant states past 1 s of an 8-s run'
     return t[late], y[late]
+
+
+def applied_disturbance_amplitude(run, what, profile_amplitude):
+    """Return the fitted 1-Hz amplitude (V) of the disturbance the plant applied past 1 s."""
+    t, d = run.plant['t'], run.plant['disturbance']
+    late = t > 1.0
+    amplitude = fit_sine(t[late], d[late], 1.0, t_min=1.0).amplitude
+    assert amplitude >= MIN_APPLIED_SHARE * profile_amplitude, (
+        f'{what}: the plant applied {amplitude:.3f} V of the {profile_amplitude} V disturbance '
+        f'(fitted at 1 Hz, {np.count_nonzero(late)} states past 1 s), less than '
+        f'{MIN_APPLIED_SHARE:.0%}: the disturbance source did not keep up')
+    return amplitude
 
 
 def sine_amplitude(run, what):
@@ -100,14 +119,20 @@ def test_realtime_under_two_cpu_hogs_bounded_and_attenuated(tmp_path):
     with CpuHogs(2):
         dob_run, dob_log = run_realtime(tmp_path, 'pid_dob')
         pid_run, _ = run_realtime(tmp_path, 'pid')
+    experiment = paper_experiment('sine_disturbance', 'pid')
+    profile_amplitude = experiment.disturbance['amplitude']
     dob_amplitude = assert_dob_bounded(dob_run, 'pid_dob, two CPU hogs', dob_log)
-    pid_amplitude = sine_amplitude(pid_run, 'pid, two CPU hogs')
-    offline = steady_sine_amplitude(paper_experiment('sine_disturbance', 'pid'), 1.0, 1.0)
-    assert offline / PID_AMPLITUDE_FACTOR < pid_amplitude < offline * PID_AMPLITUDE_FACTOR, \
-        (f'pid, two CPU hogs: 1-Hz amplitude {pid_amplitude:.4g} rad, the offline PID loop '
-         f'gives {offline:.4g} rad')
-    ratio = pid_amplitude / dob_amplitude
+    dob_gain = dob_amplitude / applied_disturbance_amplitude(
+        dob_run, 'pid_dob, two CPU hogs', profile_amplitude)
+    pid_applied = applied_disturbance_amplitude(pid_run, 'pid, two CPU hogs', profile_amplitude)
+    pid_gain = sine_amplitude(pid_run, 'pid, two CPU hogs') / pid_applied
+    offline_gain = steady_sine_amplitude(experiment, 1.0, 1.0) / profile_amplitude
+    assert abs(pid_gain / offline_gain - 1.0) <= PID_GAIN_TOLERANCE, (
+        f'pid, two CPU hogs: 1-Hz gain from the applied disturbance {pid_gain:.4g} rad/V '
+        f'({pid_applied:.3f} V applied), the offline PID loop gives {offline_gain:.4g} rad/V '
+        f'(tolerance {PID_GAIN_TOLERANCE:.0%})')
+    ratio = pid_gain / dob_gain
     assert ratio >= MIN_ATTENUATION, \
         (f'two CPU hogs: the DOB attenuates the 1-Hz disturbance {ratio:.1f}x '
-         f'(pid {pid_amplitude:.4g} rad, pid_dob {dob_amplitude:.4g} rad), expected '
-         f'>= {MIN_ATTENUATION}x')
+         f'(pid {pid_gain:.4g} rad/V, pid_dob {dob_gain:.4g} rad/V from the applied '
+         f'disturbance), expected >= {MIN_ATTENUATION}x')
