@@ -310,8 +310,11 @@ else
   if [ "$mode" = realtime ] && [ "$source_priority" -gt 0 ] && chrt -f "$source_priority" true 2>/dev/null; then
     source_sched=(chrt -f "$source_priority")
   fi
-  start reference "${source_sched[@]}" "$venv/bin/reference" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"}
-  start disturbance "${source_sched[@]}" "$venv/bin/disturbance" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"}
+  # Realtime: a source's writer is volatile, so it sends its first steps once its reader
+  # (the controller, the plant) and the recorder have matched.
+  source_args=(-p "mode:=$mode" -p "wait_for_subscribers:=$((1 + recording))")
+  start reference "${source_sched[@]}" "$venv/bin/reference" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} "${source_args[@]}"
+  start disturbance "${source_sched[@]}" "$venv/bin/disturbance" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} "${source_args[@]}"
   wait_for_recorder
   # shellcheck disable=SC2086
   set -m

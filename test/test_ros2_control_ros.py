@@ -288,6 +288,7 @@ def test_ros2_topic_pub_and_echo_with_default_qos_on_the_realtime_servo_topics(t
         tmp_path)
     controller = NodeProcess('controller', ros_helpers.BIN / 'controller',
                              ['-p', 'mode:=realtime'], tmp_path)
+    sources = []
     try:
         end = time.monotonic() + 60.0
         while 'starting' not in plant.output() and time.monotonic() < end:
@@ -310,10 +311,20 @@ def test_ros2_topic_pub_and_echo_with_default_qos_on_the_realtime_servo_topics(t
                                   f'{{name: [servo], {value}: [0.0]}}', timeout=90)
             cli_says(f'ros2 topic pub {topic}', code, out, err)
             assert 'publishing #1' in out, f'pub {topic} found no matching reader:\n{out}'
-        for node in (controller, plant):
+        # The realtime sources after the pubs (a second writer of their topic stops them).
+        sources = [NodeProcess(name, ros_helpers.BIN / name, ['-p', 'mode:=realtime'], tmp_path)
+                   for name in ('reference', 'disturbance')]
+        for topic in (REFERENCE, DISTURBANCE):
+            code, out, err = ros2('topic', 'echo', '--once', '--spin-time', '10', topic,
+                                  'sensor_msgs/msg/JointState', timeout=90)
+            cli_says(f'ros2 topic echo --once {topic}', code, out, err)
+            assert 'stamp' in out, f'echo {topic} printed no message:\n{out}'
+        for node in (controller, plant, *sources):
             assert node.poll() is None and 'incompatible' not in node.output().lower(), \
                 f'{node.name}:\n{node.output()}'
     finally:
+        for node in reversed(sources):
+            node.close()
         controller.close()
         plant.close()
 

@@ -522,6 +522,12 @@ SOURCE_PARAMETERS = (
        'clock_every)', 'steps', 1, MAX_SOURCE_BURST_STEPS, read_only=_RO),
     _p('trigger', 'auto', 'what marks a step: the ROS clock (use_sim_time) or the joint states',
        choices=('auto', 'clock', 'joint_states'), read_only=_RO),
+    _p('mode', 'lockstep', "the loop's run mode: in realtime the writer is volatile "
+       "(ros2_control's default QoS), in lockstep transient-local", choices=RUN_MODES,
+       read_only=_RO),
+    _p('wait_for_subscribers', 1, 'realtime: publish the start-up steps once the topic has '
+       'this many matched subscribers (a volatile writer loses what it sends before)', '',
+       0, 100, read_only=_RO),
 )
 
 #: Parameters of the recorder node.

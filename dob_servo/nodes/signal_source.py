@@ -62,7 +62,7 @@ from ..core.signals import make_profile
 from ..core.timebase import dt_to_ns, REALTIME_CHECK_INTERVALS, SampleTimeCheck
 from ..runtime.declare_params import check_parameters, declare_parameters, parameter_value
 from ..runtime.graph import SingleWriterGuard
-from ..runtime.messages import joint_state, SERVO_QOS, stamp_to_ns
+from ..runtime.messages import control_path_qos, joint_state, stamp_to_ns, writer_qos
 from ..runtime.ports import Ports
 from ..wire.topics import CLOCK, JOINT_STATES
 
@@ -104,7 +104,10 @@ class SignalSourceNode(Node):
         self.add_post_set_parameters_callback(self.stage_parameters)
         # Inputs and outputs by topic (the composed servo wires them in the process).
         self.ports = Ports(self)
-        self.pub = self.ports.publisher(JointState, self.TOPIC, SERVO_QOS)
+        self.mode = self.get_parameter('mode').value
+        self.pub = self.ports.publisher(JointState, self.TOPIC, writer_qos(self.mode))
+        self.wanted_readers = self.get_parameter('wait_for_subscribers').value \
+            if self.mode == 'realtime' else 0
         self.writer_guard = SingleWriterGuard(self, (self.TOPIC,), shared=(CLOCK, JOINT_STATES))
         self.trigger = self._trigger()
         self.jump_handle = None
@@ -118,18 +121,26 @@ class SignalSourceNode(Node):
             self.ports.add_input(JOINT_STATES, self.on_joint_state,
                                  on_local=self._stop_clock_trigger)
         else:
-            self.ports.subscribe(JointState, JOINT_STATES, self.on_joint_state, SERVO_QOS)
+            # Realtime: the newest joint state (volatile matches any writer, ros2_control's
+            # too); a skipped one's steps are published with the next.
+            self.ports.subscribe(JointState, JOINT_STATES, self.on_joint_state,
+                                 control_path_qos(self.mode))
         self.get_logger().info(f'{self.TOPIC}: {self.spec} (trigger: {self.trigger})')
         self.next_ns = 0
         self.start_timer = None
+        self.clock_sub = None
         if self.trigger == 'clock':
             # use_sim_time's /clock subscription is best effort: a /clock sent before it
             # has matched the plant is lost. Publishing the first steps only once it has
             # matched holds the loop (which waits for them) until no step can be missed.
             clock = self.resolve_topic_name(CLOCK)
             self.clock_sub = next(sub for sub in self.subscriptions if sub.topic_name == clock)
+        if self.wanted_readers:
+            self.get_logger().info(f'{self.TOPIC}: realtime, publishing once '
+                                   f'{self.wanted_readers} subscriber(s) have matched')
+        if self.clock_sub is not None or self.wanted_readers:
             self.start_timer = self.create_timer(
-                0.005, self.start_when_clock_matched,
+                0.005, self.start_when_matched,
                 clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
         else:
             self.publish_through(self.lead_ns)
@@ -140,9 +151,11 @@ class SignalSourceNode(Node):
             self.jump_handle.unregister()
             self.jump_handle = None
 
-    def start_when_clock_matched(self):
-        """Publish the start-up steps once the /clock subscription has a publisher."""
-        if self.clock_sub.get_publisher_count() < 1:
+    def start_when_matched(self):
+        """Publish the start-up steps once /clock (trigger clock) and the readers are matched."""
+        if self.clock_sub is not None and self.clock_sub.get_publisher_count() < 1:
+            return
+        if self.pub.get_subscription_count() < self.wanted_readers:
             return
         self.start_timer.cancel()
         self.publish_through(self.lead_ns)
