@@ -86,9 +86,16 @@ def poll_subscription(subscription):
     return subscription
 
 
-def take_messages(subscription):
+def take_messages(subscription, with_info=False):
     """
     Take every message queued on `subscription`, oldest first.
+
+    Parameters
+    ----------
+    subscription : rclpy.subscription.Subscription
+    with_info : bool
+        Return ``(message, info)`` pairs, `info` rclpy's message info
+        (``received_timestamp``: ns of the system clock, ...).
 
     Returns
     -------
@@ -105,7 +112,7 @@ def take_messages(subscription):
                 taken = handle.take_message(subscription.msg_type, subscription.raw)
                 if taken is None:
                     return messages
-                messages.append(taken[0])
+                messages.append(taken if with_info else taken[0])
     except InvalidHandle:
         return messages
 

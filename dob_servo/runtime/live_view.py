@@ -25,7 +25,9 @@ decodes them as it decodes a ROS 2 bag). In a process of its own it takes no
 GIL from the owner's realtime stepping thread (a relay thread in the plant's
 process raised the missed periods from 0.05-0.2 % to 2.7-6.4 %,
 ``bench/bench_foxglove.py``); the only cost on the loop's path is one more
-best-effort reader per topic for DDS to send to. The server keeps at most
+best-effort reader per topic for DDS to send to. The relay takes every sample its
+readers hold :data:`FORWARD_RATE_HZ` times a second (no wake-up per message), each
+logged at the time its reader received it. The server keeps at most
 :data:`MESSAGE_BACKLOG` messages per client and drops the oldest: a slow
 viewer loses samples, it never slows the loop.
 """
@@ -42,12 +44,17 @@ import time
 from ..core.errors import ConfigError
 from ..wire.topics import CLOCK_TYPE, JOINT_STATE_TYPE, MULTI_ARRAY_TYPE, relative, SERVO_TOPICS
 
-__all__ = ['LiveView', 'LiveViewError', 'main', 'MESSAGE_BACKLOG', 'relay', 'RELAY_NICE',
-           'START_TIMEOUT', 'TOPICS']
+__all__ = ['FORWARD_RATE_HZ', 'LiveView', 'LiveViewError', 'main', 'MESSAGE_BACKLOG',
+           'READER_DEPTH', 'relay', 'RELAY_NICE', 'START_TIMEOUT', 'TOPICS']
 
 #: Messages the server buffers per client before it drops the oldest (2 s of 6 topics at
 #: 1 kHz).
 MESSAGE_BACKLOG = 12_000
+#: How often the relay forwards what its readers hold (Hz): every sample, in batches,
+#: so that its process wakes 50 times a second, not once per message (6000 a second).
+FORWARD_RATE_HZ = 50.0
+#: Each reader's keep-last depth: 5 forwarding periods of a 1-kHz topic.
+READER_DEPTH = 100
 #: The relay process's nice value.
 RELAY_NICE = 19
 #: Seconds the owner waits for the relay to serve (or to say why it cannot).
@@ -158,31 +165,38 @@ def _start_server(name, host, port):
 def relay(owner, namespace, host, port):
     """Run the relay node until SIGTERM or SIGINT (the relay process's body)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from ..bag.typedefs import message_definition
+    from .executor import LeanExecutor, poll_subscription, take_messages
 
     kinds = {JOINT_STATE_TYPE: JointState, MULTI_ARRAY_TYPE: Float64MultiArray}
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=READER_DEPTH,
                      reliability=ReliabilityPolicy.BEST_EFFORT,
                      durability=DurabilityPolicy.VOLATILE)
     foxglove, server = _start_server(f'dob_servo {owner}', host, port)
     rclpy.init(args=['--ros-args', '-r', f'__ns:={namespace}'])
     node = rclpy.create_node(f'{owner}_live_view')
-
-    def forward(channel):
-        return lambda data: channel.log(data, log_time=time.time_ns())
-
+    feeds = []
     for topic, kind in TOPICS.items():
         schema = foxglove.Schema(name=kind, encoding='ros2msg',
                                  data=message_definition(kind).encode())
         channel = foxglove.Channel(node.resolve_topic_name(relative(topic)),
                                    message_encoding='cdr', schema=schema)
-        node.create_subscription(kinds[kind], relative(topic), forward(channel), qos, raw=True)
-    executor = SingleThreadedExecutor()
+        subscription = node.create_subscription(kinds[kind], relative(topic), lambda _: None,
+                                                qos, raw=True)
+        feeds.append((poll_subscription(subscription), channel))
+
+    def forward():
+        for subscription, channel in feeds:
+            for data, info in take_messages(subscription, with_info=True):
+                channel.log(data, log_time=info['received_timestamp'])
+
+    node.create_timer(1.0 / FORWARD_RATE_HZ, forward)
+    executor = LeanExecutor()
     executor.add_node(node)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     signal.signal(signal.SIGINT, lambda *_: rclpy.try_shutdown())
