@@ -93,6 +93,7 @@ def take_messages(subscription, with_info=False):
     Parameters
     ----------
     subscription : rclpy.subscription.Subscription
+        A subscription marked with :func:`poll_subscription`.
     with_info : bool
         Return ``(message, info)`` pairs, `info` rclpy's message info
         (``received_timestamp``: ns of the system clock, ...).
