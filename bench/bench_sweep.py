@@ -32,9 +32,10 @@ building the loop is reported apart (``lsim_build_s``). The amplitude of y
 after 4 s of lsim against the sweep's (the continuous loop against the
 sampled one) is kept as a check that the two are the same loop.
 
-A single case: ``simulate()`` of the paper's pid_dob run (the step objects,
-the path of ``dob-servo simulate``), the same case through the sweep's engine
-(loop model, one case), and lsim of it.
+A single case: the paper's pid_dob run as ``dob-servo simulate`` runs it
+(:func:`dob_servo.core.sweep.simulate_case`: the stability check and the loop
+model), as ``dob-servo simulate --exact`` runs it (the step objects), and lsim
+of it.
 
 Each figure is repeated ``--repeats`` times (median and range); the ratios
 are per repeat, measured in the same repeat. Writes
@@ -131,17 +132,19 @@ def time_sweep(files, settings):
 
 
 def time_single(experiment):
-    """Return the wall s of simulate(), of the sweep engine and of lsim for one case."""
-    from dob_servo.core.simulate import simulate
-    from dob_servo.core.sweep import plan_run, run_plans
+    """Return the wall s of ``dob-servo simulate``'s case, of its ``--exact`` and of lsim."""
+    from dob_servo.core.sweep import simulate_case
     start = time.perf_counter()
-    simulate(experiment)
-    step_objects = time.perf_counter() - start
+    figures, _ = simulate_case(experiment)
+    default = time.perf_counter() - start
+    if figures['engine'] != 'vectorised':
+        raise SystemExit(f"bench_sweep: the single case ran {figures['engine']} "
+                         f"({figures['engine_reason']}), not as its loop model")
     start = time.perf_counter()
-    run_plans([plan_run(experiment)])
-    engine = time.perf_counter() - start
+    simulate_case(experiment, exact=True)
+    exact = time.perf_counter() - start
     _, lsim_s, _ = lsim_runs([experiment])
-    return step_objects, engine, lsim_s
+    return default, exact, lsim_s
 
 
 def main():
@@ -162,7 +165,7 @@ def main():
     time_single(single)
     load_before = load_average()
     sweep_wall, sweep_rate, sweep_cpu_rate, lsim_wall, build_wall, speedup = ([] for _ in range(6))
-    single_simulate, single_engine, single_lsim = [], [], []
+    single_simulate, single_exact, single_lsim = [], [], []
     for repeat in range(opts.repeats):
         wall, cpu, result = time_sweep(files, settings)
         runs = case_runs(files, settings)
@@ -175,23 +178,23 @@ def main():
         lsim_wall.append(lsim_s)
         build_wall.append(build)
         speedup.append(lsim_s / wall)
-        simulate_s, engine_s, lsim_one = time_single(single)
+        simulate_s, exact_s, lsim_one = time_single(single)
         single_simulate.append(simulate_s)
-        single_engine.append(engine_s)
+        single_exact.append(exact_s)
         single_lsim.append(lsim_one)
         print(f"repeat {repeat + 1}: sweep {result['runs']} runs ({result['sim_seconds']:.0f} "
               f'simulated s) in {wall:.2f} s = {sweep_rate[-1]:.0f} sim s/s; lsim {lsim_s:.2f} s '
               f'({lsim_s / wall:.1f}x the sweep); one case: simulate {simulate_s:.3f} s, '
-              f'engine {engine_s:.3f} s, lsim {lsim_one:.3f} s', flush=True)
+              f'--exact {exact_s:.3f} s, lsim {lsim_one:.3f} s', flush=True)
     stable = [case for case in result['cases'] if not case['refused']]
     sampled = [case['amplitude_y_after_4s'] for case in stable]
     on_amplitudes = [a for run, a in zip(runs, amplitudes) if run.controller.dob_enabled]
     difference = [abs(c - s) / s for c, s in zip(on_amplitudes, sampled)]
     ratio_simulate = [s / lsim for s, lsim in zip(single_simulate, single_lsim)]
-    ratio_engine = [e / lsim for e, lsim in zip(single_engine, single_lsim)]
+    ratio_exact = [e / lsim for e, lsim in zip(single_exact, single_lsim)]
     report = {
         'benchmark': 'dob-servo sweep (core.sweep.sweep) against scipy.signal.lsim of the same '
-                     'closed loops, and one case: simulate(), the sweep engine, lsim',
+                     'closed loops, and one case: dob-servo simulate, its --exact, lsim',
         'experiment': EXPERIMENT, 'grid': list(GRID), 'cases': len(result['cases']),
         'cases_refused': len(result['cases']) - len(stable), 'runs': result['runs'],
         'runs_vectorised': result['runs_vectorised'], 'sim_seconds': result['sim_seconds'],
@@ -207,15 +210,14 @@ def main():
             'median': statistics.median(difference), 'max': max(difference)},
         'single_case': {
             'case': f'{EXPERIMENT}/pid_dob, the paper design',
-            'simulate_s': spread(single_simulate), 'sweep_engine_s': spread(single_engine),
+            'simulate_s': spread(single_simulate), 'exact_s': spread(single_exact),
             'lsim_s': spread(single_lsim),
             'simulate_over_lsim_per_repeat': spread(ratio_simulate, 2),
-            'sweep_engine_over_lsim_per_repeat': spread(ratio_engine, 2)},
+            'exact_over_lsim_per_repeat': spread(ratio_exact, 2)},
         'meets': {
             'sim_s_per_wall_s': statistics.median(sweep_rate) >= TARGET_SIM_S_PER_WALL_S,
             'sweep_faster_than_lsim': max(sweep_wall) < min(lsim_wall),
-            'single_simulate_no_slower_than_lsim': statistics.median(ratio_simulate) <= 1.0,
-            'single_sweep_engine_no_slower_than_lsim': statistics.median(ratio_engine) <= 1.0},
+            'single_simulate_no_slower_than_lsim': statistics.median(ratio_simulate) <= 1.0},
         'nice': os.nice(0),
         'load_average': {'before': load_before, 'after': load_average()},
         'provenance': provenance(),

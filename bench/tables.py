@@ -459,12 +459,11 @@ def sweep_table():
         ['lsim time / sweep time, per repeat',
          spread(result['lsim_over_sweep_per_repeat'], '{:.1f}', 'x'), '> 1x',
          verdict[meets['sweep_faster_than_lsim']]],
-        ['one case: `simulate()` (step objects) / lsim',
+        ['one case: `dob-servo simulate` (loop model) / lsim',
          spread(single['simulate_over_lsim_per_repeat'], '{:.2f}', 'x'), '<= 1x',
          verdict[meets['single_simulate_no_slower_than_lsim']]],
-        ['one case: sweep engine (loop model) / lsim',
-         spread(single['sweep_engine_over_lsim_per_repeat'], '{:.2f}', 'x'), '<= 1x',
-         verdict[meets['single_sweep_engine_no_slower_than_lsim']]],
+        ['one case: `dob-servo simulate --exact` (step objects) / lsim',
+         spread(single['exact_over_lsim_per_repeat'], '{:.2f}', 'x'), '', ''],
     ]
     difference = result['continuous_vs_sampled_amplitude_relative_difference']
     load_average = result['load_average']

@@ -19,7 +19,8 @@ Sub-commands::
 
     dob-servo simulate [EXPERIMENT ...] [--controller pid|pid_dob|both] [--params-file F ...]
                        [--delay N] [--random-delay MAX --seed S]
-                       [--dob-input commanded|applied] [--dob-prediction STEPS] [--json FILE]
+                       [--dob-input commanded|applied] [--dob-prediction STEPS] [--exact]
+                       [--json FILE]
     dob-servo sweep EXPERIMENT [--set NAME=V1,V2,...|NAME=MIN:MAX:N ...] [--params-file F ...]
                        [--delay N] [--json FILE] [--overwrite]
     dob-servo identify BAG [--joint NAME] [--command-topic TOPIC] [--order 2|3]
@@ -43,9 +44,8 @@ from .core.config import CONTROLLER_VARIANTS, experiment_files, EXPERIMENTS
 from .core.config import experiment_from_files, load_params_file
 from .core.errors import DobServoError
 from .core.param_tables import NODE_PARAMETERS, parameter_help, parameters_markdown
-from .core.stability import check_sampled_stability
 from .core.supervisor import FAULT_NAMES
-from .core.sweep import simulated_figures
+from .core.sweep import simulate_case
 
 __all__ = ['main', 'params_main', 'simulate_main']
 
@@ -82,6 +82,10 @@ def simulate_main(argv=None):
                         help="DOB structure (default: the params files', commanded)")
     parser.add_argument('--dob-prediction', type=float, metavar='STEPS',
                         help='prediction horizon of the applied-input DOB (steps)')
+    parser.add_argument('--exact', action='store_true',
+                        help="step the nodes' own objects (the lockstep run bit for bit) even "
+                             'where the loop is linear (default: the loop model there, equal '
+                             'to 1e-9 and about 6x faster)')
     parser.add_argument('--json', help='write the figures to this JSON file')
     args = parser.parse_args(argv)
     controller_changes = {name: value for name, value in (
@@ -108,11 +112,7 @@ def simulate_main(argv=None):
                     config, controller=config.controller.with_changes(**changes),
                     delay_steps=delay, random_delay=args.random_delay,
                     delay_seed=args.seed)
-                # The step objects themselves (the nodes' lockstep path), not the loop model.
-                radius = max(check_sampled_stability(config.controller, steps,
-                                                     config.plant.model())
-                             for steps in range(delay, delay + args.random_delay + 1))
-                figures = simulated_figures(config)
+                figures, radius = simulate_case(config, exact=args.exact)
                 row = {'experiment': experiment, 'controller': variant,
                        'delay_steps': delay, 'random_delay': args.random_delay,
                        'supervisor_fault': figures.pop('supervisor_fault'),

@@ -154,7 +154,7 @@ def test_json_cases_equal_dob_servo_simulate_of_the_same_case(tmp_path, capsys):
         extra = params_file(tmp_path, f'sim{index}', case['params'])
         rows_file = tmp_path / f'sim{index}.json'
         code = cli_main(['simulate', 'sine_disturbance', '--params-file', str(extra), '--delay',
-                         '1', '--json', str(rows_file)])
+                         '1', '--exact', '--json', str(rows_file)])
         assert code == 0, f"simulate of {case['params']} exited {code}"
         pid, pid_dob = json.loads(rows_file.read_text(encoding='utf-8'))
         assert_figures_equal(case, pid_dob, f"case {case['params']} against simulate")
@@ -163,6 +163,32 @@ def test_json_cases_equal_dob_servo_simulate_of_the_same_case(tmp_path, capsys):
         want = pid['amplitude_y_after_4s'] / pid_dob['amplitude_y_after_4s']
         assert case['attenuation'] == pytest.approx(want, rel=RTOL), \
             f"case {case['params']}: attenuation {case['attenuation']} != simulate's {want}"
+
+
+@pytest.mark.parametrize('args, plant, engine', [
+    ([], None, 'vectorised'),
+    (['--delay', '1'], None, 'vectorised'),
+    (['--random-delay', '1', '--seed', '3'], None, 'per-case'),  # not linear: step objects
+    ([], {'input_limit': 2.5}, 'per-case'),  # the clip
+])
+def test_simulate_runs_the_loop_model_equal_to_exact(args, plant, engine, tmp_path, capsys):
+    if plant:
+        args = [*args, '--params-file', str(params_file(tmp_path, 'plant', plant=plant))]
+    rows = {}
+    for mode in ('default', 'exact'):
+        out = tmp_path / f'{mode}.json'
+        code = cli_main(['simulate', 'sine_disturbance', *args, '--json', str(out),
+                         *(['--exact'] if mode == 'exact' else [])])
+        assert code == 0, f'simulate {args} ({mode}) exited {code}: {capsys.readouterr().err}'
+        rows[mode] = json.loads(out.read_text(encoding='utf-8'))
+    for default, exact in zip(rows['default'], rows['exact']):
+        what = f"simulate {args}, {default['controller']}"
+        assert default['engine'] == engine and exact['engine'] == 'per-case', \
+            f"{what}: engines {default['engine']} ({default['engine_reason']}) and " \
+            f"{exact['engine']}, expected {engine} and per-case"
+        assert_figures_equal(exact, default, f'{what}: the loop model against --exact')
+        assert default['spectral_radius'] == exact['spectral_radius'], \
+            f"{what}: radius {default['spectral_radius']} != {exact['spectral_radius']}"
 
 
 def test_an_unstable_case_is_refused_as_simulate_refuses_it(tmp_path, capsys):

@@ -53,6 +53,7 @@ from .supervisor import may_trip
 from .timebase import step_time
 
 __all__ = ['FIGURES_AFTER', 'parse_setting', 'plan_run', 'plan_sweep', 'run_figures', 'run_plans',
+           'simulate_case',
            'RunPlan', 'simulated_figures', 'sweep', 'sweep_cases', 'SweepSetting', 'VECTORISED',
            'PER_CASE']
 
@@ -298,6 +299,33 @@ def simulated_figures(experiment: ExperimentConfig) -> Dict[str, Any]:
     figures.update(supervisor_fault=int(np.max(result.supervisor_fault, initial=0)),
                    supervisor_trip_t=float(result.t[tripped[0]]) if tripped.size else None)
     return figures
+
+
+def simulate_case(experiment: ExperimentConfig, exact: bool = False
+                  ) -> Tuple[Dict[str, Any], float]:
+    """
+    Run one case as ``dob-servo simulate`` does; return its figures and spectral radius.
+
+    A linear case runs as its sampled loop model (:func:`run_plans`, equal to
+    the step objects to 1e-9), any other, or every one with `exact`, through
+    the step objects (:func:`simulated_figures`, the nodes' lockstep path bit
+    for bit). The figures are :func:`run_plans`' (``engine``, ``engine_reason``
+    included); the radius is the largest over the case's delays.
+
+    Raises
+    ------
+    ConfigError
+        The sampled loop is unstable at one of its delays (the controller's message).
+
+    """
+    plan = plan_run(experiment)
+    radius, refusal = plan.stability()
+    if refusal:
+        raise ConfigError(refusal)
+    if exact:
+        return dict(simulated_figures(experiment), engine=PER_CASE,
+                    engine_reason='exact: the step objects'), radius
+    return run_plans([plan])[0], radius
 
 
 def _group_key(experiment: ExperimentConfig) -> Tuple[Any, ...]:
