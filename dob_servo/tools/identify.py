@@ -124,8 +124,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f'{PROG}: Pn(s) = {model.gain:.6g} / (s {lags})  K = {model.gain:.6g} rad/(V s),'
           f' T = {tcs} s')
     print(f'  nominal.num: {model.num}\n  nominal.den: {model.den}')
+    delay = f'delay {model.delay_steps} samples'
+    if model.delay_steps < 0:
+        # An effort state stamped t_k reports the input applied over the period before t_k.
+        delay += ' (the input is stamped at the end of the period it was applied)'
     print(f'  fit: nrmse {model.nrmse:.3g}, {model.samples} samples at {record.dt:.6g} s, '
-          f'delay {model.delay_steps} samples, input {record.input_source}, band '
+          f'{delay}, input {record.input_source}, band '
           f'{model.excited_band_hz[0]:.3g}-{model.excited_band_hz[1]:.3g} Hz, relative '
           f'errors {model.relative_errors}')
     return 0
