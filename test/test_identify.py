@@ -97,6 +97,24 @@ def test_quantised_record_gives_the_axis_back(time_constants):
         f'residual rms {rms} rad, quantisation {COUNT / math.sqrt(12)} rad'
 
 
+def test_an_extra_lag_stays_in_the_search_range_and_keeps_k_and_t():
+    """
+    An order-3 fit of a one-lag axis keeps K and T; its second lag stays >= dt / 2.
+
+    The refinement is bounded by the grid's range: unbounded, the second time
+    constant of such a fit ran to 1e-17 s with a standard error of 1e-18 (the
+    position does not depend on it there).
+    """
+    u = chirp_input(f1=10.0)
+    y = quantise(scipy_position(u, K_AXIS, [T_AXIS]))
+    model = fit_nominal_model(y, u, DT, order=3)
+    assert model.gain == pytest.approx(K_AXIS, rel=1e-3), f'K = {model.gain}'
+    assert model.time_constants[0] == pytest.approx(T_AXIS, rel=1e-3), \
+        f'T = {model.time_constants}'
+    assert model.time_constants[1] >= 0.5 * DT * (1.0 - 1e-9), \
+        f'the second lag {model.time_constants[1]} s left the search range (>= {0.5 * DT} s)'
+
+
 def test_a_delayed_input_is_found():
     """A record whose position lags the input by 2 samples is fitted with delay 2."""
     u = chirp_input()

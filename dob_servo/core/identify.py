@@ -26,7 +26,8 @@ than a count; the output error sees quantisation only as white noise on y.
 For fixed time constants the simulated position is linear in K and in the
 free response of the model (initial position and velocity), so those come
 from linear least squares and only the time constants are searched
-(variable projection): a log-spaced grid, then a bounded refinement. The
+(variable projection): a log-spaced grid, then a refinement (a bounded scalar
+search for one time constant, Levenberg-Marquardt for two). The
 input-to-output delay (0 to 2 samples, or the sample before: -1) is chosen
 by the residual.
 
@@ -46,13 +47,15 @@ from scipy import optimize, signal
 
 from .errors import DobServoError
 
-__all__ = ['excited_band', 'fit_nominal_model', 'IdentificationError', 'IdentifiedModel',
-           'MAX_RELATIVE_ERROR', 'model_position']
+__all__ = ['DOUBLE_LAG_RESIDUAL', 'excited_band', 'fit_nominal_model', 'IdentificationError',
+           'IdentifiedModel', 'MAX_RELATIVE_ERROR', 'model_position']
 
 #: Largest relative standard error (of K and of each T) the fit accepts.
 MAX_RELATIVE_ERROR = 0.05
 #: Share of the input's largest power spectral density that counts as excited.
 BAND_FLOOR = 0.01
+#: Residual (rad) of each sample that stands for two equal time constants in the search.
+DOUBLE_LAG_RESIDUAL = 1e3
 #: Input-to-output delays (samples) tried; -1: the input sample after the position.
 DELAYS = (-1, 0, 1, 2)
 
@@ -238,10 +241,20 @@ def _search(y: NDArray[np.float64], u: NDArray[np.float64], dt: float, order: in
     pairs = [(a, b) for i, a in enumerate(coarse) for b in coarse[i + 1:]]
     costs = [_residual_norm(y, u, dt, np.array(p), delay) for p in pairs]
     start = np.array(pairs[int(np.argmin(costs))])
-    found = optimize.minimize(lambda g: _residual_norm(y, u, dt, g, delay), start,
-                              method='Nelder-Mead',
-                              options={'xatol': 1e-9, 'fatol': 1e-18, 'maxiter': 4000})
-    return np.asarray(found.x), float(found.fun)
+
+    def residual(log_tc: NDArray[np.float64]) -> NDArray[np.float64]:
+        time_constants = sorted(np.exp(log_tc), reverse=True)
+        if time_constants[1] > (1.0 - 1e-6) * time_constants[0]:
+            return np.full(y.size, DOUBLE_LAG_RESIDUAL)  # the partial fractions do not hold
+        return _solve(y, _basis(u, dt, time_constants, delay))[1]
+
+    # Trust-region least squares on the projected residual from the best pair of the grid,
+    # within the grid's range: the optimum a Nelder-Mead search finds (to 1e-10 of K and T
+    # here) in a few % of the calls.
+    found = optimize.least_squares(residual, start, method='trf', bounds=(grid[0], grid[-1]),
+                                   xtol=1e-14, ftol=1e-15, gtol=1e-15)
+    left = residual(found.x)
+    return np.asarray(found.x), float(left @ left)
 
 
 def _relative_errors(u: NDArray[np.float64], dt: float, time_constants: Sequence[float],
@@ -327,13 +340,17 @@ def fit_nominal_model(y: ArrayLike, u: ArrayLike, dt: float, order: int = 2,
     coef, residual = _solve(y, _basis(u, dt, time_constants, delay))
     gain = float(coef[0])
     errors = _relative_errors(u, dt, time_constants, delay, coef, residual)
-    worst = max([errors['K']] + list(np.atleast_1d(errors['T'])))
+    t_errors = list(np.atleast_1d(errors['T']))
+    worst = max([errors['K']] + t_errors)
     if not worst <= max_relative_error:
+        # The corner of the least certain time constant (of T when K is the worst).
+        uncertain = int(np.argmax(t_errors)) if max(t_errors) >= errors['K'] else 0
         raise IdentificationError(
             f'too little excitation: the input excites {band[0]:.3g}-{band[1]:.3g} Hz, which '
             f'leaves K or T uncertain by {100 * worst:.3g} % (at most '
             f'{100 * max_relative_error:.3g} % accepted); excite around the corner '
-            f'1/(2 pi T) = {1.0 / (2 * math.pi * time_constants[0]):.3g} Hz')
+            f'1/(2 pi T) = {1.0 / (2 * math.pi * time_constants[uncertain]):.3g} Hz'
+            + (' or fit one order lower' if order == 3 and uncertain == 1 else ''))
     spread = np.linalg.norm(y - y.mean())
     nrmse = float(np.linalg.norm(residual) / spread) if spread > 0 else math.inf
     den = _denominator(time_constants)
