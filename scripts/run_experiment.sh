@@ -275,6 +275,10 @@ controller_args=(-p "mode:=$mode")
 plant_args=(-p "mode:=$mode" -p "wait_for_subscribers:=$js_subscribers"
             -p "wait_for_clock_subscribers:=$clock_subscribers"
             -p "wait_for_state_subscribers:=$state_subscribers")
+# Composed: the plant also waits for the recorder on the other nodes' outputs, and the
+# realtime sources send their first steps once it has matched them (local reader + 1).
+[ "$composed" -eq 1 ] && plant_args+=(-p "wait_for_output_subscribers:=$recording"
+                                     -p "wait_for_readers:=$((1 + recording))")
 if [ "$composed" -eq 1 ]; then
   # One process: the plant in it starts once the recorder has matched its topics.
   # shellcheck disable=SC2086  # DOB_SERVO_PLANT_ARGS: words, as for the plant below
@@ -312,7 +316,7 @@ else
   fi
   # Realtime: a source's writer is volatile, so it sends its first steps once its reader
   # (the controller, the plant) and the recorder have matched.
-  source_args=(-p "mode:=$mode" -p "wait_for_subscribers:=$((1 + recording))")
+  source_args=(-p "mode:=$mode" -p "wait_for_readers:=$((1 + recording))")
   start reference "${source_sched[@]}" "$venv/bin/reference" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} "${source_args[@]}"
   start disturbance "${source_sched[@]}" "$venv/bin/disturbance" --ros-args "${params[@]}" ${ns_args[@]+"${ns_args[@]}"} "${source_args[@]}"
   wait_for_recorder

@@ -269,9 +269,12 @@ PLANT_PARAMETERS = (
     _p('wait_for_clock_subscribers', 0, 'start once /clock has this many matched subscribers',
        '', 0, 100, read_only=_RO),
     _p('wait_for_state_subscribers', 0,
-       'start once /servo/plant_state (in the composed servo: every output of its '
-       'nodes) has this many matched subscribers', '', 0, 100,
+       'start once /servo/plant_state has this many matched subscribers', '', 0, 100,
        read_only=_RO),
+    _p('wait_for_output_subscribers', 0,
+       "composed servo: start once every output of its other nodes has this many matched "
+       'DDS subscribers (a realtime writer is volatile: a recorder matched late loses the '
+       'first samples)', '', 0, 100, read_only=_RO),
     _p('wait_for_disturbance', True,
        'lockstep: wait for the disturbance of every step (false: d = 0 if none)',
        read_only=_RO),
@@ -525,8 +528,8 @@ SOURCE_PARAMETERS = (
     _p('mode', 'lockstep', "the loop's run mode: in realtime the writer is volatile "
        "(ros2_control's default QoS), in lockstep transient-local", choices=RUN_MODES,
        read_only=_RO),
-    _p('wait_for_subscribers', 1, 'realtime: publish the start-up steps once the topic has '
-       'this many matched subscribers (a volatile writer loses what it sends before)', '',
+    _p('wait_for_readers', 1, 'realtime: publish the start-up steps once the topic has '
+       'this many matched readers (a volatile writer loses what it sends before)', '',
        0, 100, read_only=_RO),
 )
 

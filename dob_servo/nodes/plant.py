@@ -168,7 +168,7 @@ class PlantNode(Node):
         #: Publishers whose readers must have every sample before the process exits
         #: (the composed servo adds the other nodes' ones).
         self.exit_publishers = [self.js_pub, self.state_pub, self.clock_pub]
-        #: The composed servo's other outputs, which need the observers of plant_state too.
+        #: The composed servo's other outputs (``wait_for_output_subscribers``).
         self.observed_outputs = []
         # Realtime: the self-check at the start and the run's statistics at the end (latched).
         self.stats_pub = self.create_publisher(String, relative(PLANT_STATS), PLANT_STATS_QOS) \
@@ -216,7 +216,7 @@ class PlantNode(Node):
                 have -= self.live_view.readers_of(topic)
             if have < wanted:
                 missing.append(f'{wanted} subscriber(s) of {topic} (have {have})')
-        wanted = self.get_parameter('wait_for_state_subscribers').value
+        wanted = self.get_parameter('wait_for_output_subscribers').value
         for topic, output in self.observed_outputs:
             # DDS readers only: a realtime writer is volatile, so an observer
             # (the recorder) matched after the first step has lost that step.
@@ -356,7 +356,7 @@ class PlantNode(Node):
 
     def wait_for_observers_of(self, outputs):
         """
-        Start only once each port of `outputs` has ``wait_for_state_subscribers`` DDS readers.
+        Start only once each port of `outputs` has ``wait_for_output_subscribers`` DDS readers.
 
         `outputs` is a ``{topic: OutputPort}`` mapping (a node's ``ports.outputs``).
 

@@ -185,8 +185,8 @@ def compose(plant, controller, reference, disturbance):
                 output.send_through(intra.send_after_delivery)
         # The plant already raised the shared executor thread (above the controller's).
         controller.leave_thread_scheduling()
-    # The run starts once the observers of the plant's state see the other nodes'
-    # outputs too, and ends once every node's readers have their last samples.
+    # The run starts once every node's output has its observers (the recorder:
+    # wait_for_output_subscribers), and ends once their readers have the last samples.
     for node in (controller, reference, disturbance):
         plant.wait_for_observers_of(node.ports.outputs)
         plant.flush_at_exit(list(node.ports.outputs.values()))

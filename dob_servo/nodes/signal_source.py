@@ -106,7 +106,7 @@ class SignalSourceNode(Node):
         self.ports = Ports(self)
         self.mode = self.get_parameter('mode').value
         self.pub = self.ports.publisher(JointState, self.TOPIC, writer_qos(self.mode))
-        self.wanted_readers = self.get_parameter('wait_for_subscribers').value \
+        self.wanted_readers = self.get_parameter('wait_for_readers').value \
             if self.mode == 'realtime' else 0
         self.writer_guard = SingleWriterGuard(self, (self.TOPIC,), shared=(CLOCK, JOINT_STATES))
         self.trigger = self._trigger()
@@ -137,7 +137,7 @@ class SignalSourceNode(Node):
             self.clock_sub = next(sub for sub in self.subscriptions if sub.topic_name == clock)
         if self.wanted_readers:
             self.get_logger().info(f'{self.TOPIC}: realtime, publishing once '
-                                   f'{self.wanted_readers} subscriber(s) have matched')
+                                   f'{self.wanted_readers} reader(s) have matched')
         if self.clock_sub is not None or self.wanted_readers:
             self.start_timer = self.create_timer(
                 0.005, self.start_when_matched,
