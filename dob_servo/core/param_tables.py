@@ -272,7 +272,7 @@ PLANT_PARAMETERS = (
        'start once /servo/plant_state has this many matched subscribers', '', 0, 100,
        read_only=_RO),
     _p('wait_for_output_subscribers', 0,
-       "composed servo: start once every output of its other nodes has this many matched "
+       'composed servo: start once every output of its other nodes has this many matched '
        'DDS subscribers (a realtime writer is volatile: a recorder matched late loses the '
        'first samples)', '', 0, 100, read_only=_RO),
     _p('wait_for_disturbance', True,
