@@ -496,14 +496,14 @@ def live_view_table():
             for label, kind, view in (('off', without, False),
                                       ('on, a viewer subscribed to every topic', with_view,
                                        True))]
-    verdict = 'raises' if result['raises_missed_rate'] else 'does not raise'
+    verdict = 'above' if result['raises_missed_rate'] else 'within'
     loop = 'the composed `servo`' if result['composed'] else 'four processes'
     return (table(['live view', 'runs', 'missed periods, median (range)',
                    'command age p99 (periods)'], rows)
             + f"\n\n{result['duration_s']:.0f}-s realtime runs of {loop}, the two kinds "
-            f"interleaved: the view {verdict} the missed-period rate (median "
-            f"{result['added_missed_percent']:+.3f} points, tolerance "
-            f"{result['tolerance_percent']} points).\n\n" + source(name, result))
+            f"interleaved: the view changes the median missed-period rate by "
+            f"{result['added_missed_percent']:+.3f} points, {verdict} the bench's tolerance "
+            f"of {result['tolerance_percent']} points.\n\n" + source(name, result))
 
 
 #: Every table the script can make, by name (``--show NAME`` prints one, or its refusal).
