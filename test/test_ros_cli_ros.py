@@ -20,6 +20,7 @@ workplace provides them (CI does); elsewhere these tests skip and say why. The
 real ``ros2 param set`` exits 0 even when a set is refused, so its output is read.
 """
 
+import atexit
 import re
 import shutil
 import subprocess
@@ -38,11 +39,24 @@ NO_CLIENTS = ('the real {} CLI is not installed (scripts/test.sh installs it fro
               '../shared/tools/ros-clients where that exists)')
 
 
+#: The ros2 executable whose daemon is stopped when the test process ends (once).
+_DAEMON_CLI = []
+
+
+def _stop_daemon(exe):
+    """Stop the ros2 daemon of the test's domain (``topic echo`` and ``pub`` start one)."""
+    subprocess.run([exe, 'daemon', 'stop'], env=ros_helpers.node_env(), capture_output=True,
+                   text=True, timeout=60.0, stdin=subprocess.DEVNULL, check=False)
+
+
 def ros2(*args, timeout=60.0):
-    """Run the real ros2 CLI (no daemon) on the test's domain; return (code, stdout, stderr)."""
+    """Run the real ros2 CLI on the test's domain; return (code, stdout, stderr)."""
     exe = shutil.which('ros2')
     if exe is None:
         pytest.skip(NO_CLIENTS.format('ros2'))
+    if not _DAEMON_CLI:
+        _DAEMON_CLI.append(exe)
+        atexit.register(_stop_daemon, exe)
     proc = subprocess.run([exe, *args], env=ros_helpers.node_env(), capture_output=True,
                           text=True, timeout=timeout, stdin=subprocess.DEVNULL)
     return proc.returncode, proc.stdout, proc.stderr
