@@ -26,8 +26,8 @@ than a count; the output error sees quantisation only as white noise on y.
 For fixed time constants the simulated position is linear in K and in the
 free response of the model (initial position and velocity), so those come
 from linear least squares and only the time constants are searched
-(variable projection): a log-spaced grid, then a refinement (a bounded scalar
-search for one time constant, Levenberg-Marquardt for two). The
+(variable projection): a log-spaced grid, then a refinement within its range (a
+bounded scalar search for one time constant, trust-region least squares for two). The
 input-to-output delay (0 to 2 samples, or the sample before: -1) is chosen
 by the residual.
 
@@ -216,13 +216,19 @@ def excited_band(u: ArrayLike, dt: float) -> tuple[float, float]:
     return (float(freq[keep].min()), float(freq[keep].max()))
 
 
-def _residual_norm(y: NDArray[np.float64], u: NDArray[np.float64], dt: float,
-                   log_tc: NDArray[np.float64], delay: int) -> float:
+def _residual(y: NDArray[np.float64], u: NDArray[np.float64], dt: float,
+              log_tc: NDArray[np.float64], delay: int) -> Optional[NDArray[np.float64]]:
+    """Return the position error (rad) of the best fit with these time constants, or None."""
     time_constants = sorted(np.exp(log_tc), reverse=True)
     if len(time_constants) > 1 and time_constants[1] > (1.0 - 1e-6) * time_constants[0]:
-        return math.inf  # a double lag: the partial fractions do not hold
-    _, residual = _solve(y, _basis(u, dt, time_constants, delay))
-    return float(residual @ residual)
+        return None  # a double lag: the partial fractions do not hold
+    return _solve(y, _basis(u, dt, time_constants, delay))[1]
+
+
+def _residual_norm(y: NDArray[np.float64], u: NDArray[np.float64], dt: float,
+                   log_tc: NDArray[np.float64], delay: int) -> float:
+    residual = _residual(y, u, dt, log_tc, delay)
+    return math.inf if residual is None else float(residual @ residual)
 
 
 def _search(y: NDArray[np.float64], u: NDArray[np.float64], dt: float, order: int,
@@ -243,18 +249,15 @@ def _search(y: NDArray[np.float64], u: NDArray[np.float64], dt: float, order: in
     start = np.array(pairs[int(np.argmin(costs))])
 
     def residual(log_tc: NDArray[np.float64]) -> NDArray[np.float64]:
-        time_constants = sorted(np.exp(log_tc), reverse=True)
-        if time_constants[1] > (1.0 - 1e-6) * time_constants[0]:
-            return np.full(y.size, DOUBLE_LAG_RESIDUAL)  # the partial fractions do not hold
-        return _solve(y, _basis(u, dt, time_constants, delay))[1]
+        found = _residual(y, u, dt, log_tc, delay)
+        return np.full(y.size, DOUBLE_LAG_RESIDUAL) if found is None else found
 
     # Trust-region least squares on the projected residual from the best pair of the grid,
     # within the grid's range: the optimum a Nelder-Mead search finds (to 1e-10 of K and T
-    # here) in a few % of the calls.
+    # here) in a few % of the calls. Its cost is half the sum of squares.
     found = optimize.least_squares(residual, start, method='trf', bounds=(grid[0], grid[-1]),
                                    xtol=1e-14, ftol=1e-15, gtol=1e-15)
-    left = residual(found.x)
-    return np.asarray(found.x), float(left @ left)
+    return np.asarray(found.x), 2.0 * float(found.cost)
 
 
 def _relative_errors(u: NDArray[np.float64], dt: float, time_constants: Sequence[float],

@@ -206,25 +206,21 @@ class PlantNode(Node):
     def peers_ready(self):
         """Return (ready, what is missing)."""
         missing = []
-        for publisher, topic, parameter in (
-                (self.js_pub, JOINT_STATES, 'wait_for_subscribers'),
-                (self.clock_pub, CLOCK, 'wait_for_clock_subscribers'),
-                (self.state_pub, PLANT_STATE, 'wait_for_state_subscribers')):
-            wanted = self.get_parameter(parameter).value
-            have = publisher.get_subscription_count()
+        counts = [(publisher.get_subscription_count(), topic, self.get_parameter(parameter).value)
+                  for publisher, topic, parameter in (
+                      (self.js_pub, JOINT_STATES, 'wait_for_subscribers'),
+                      (self.clock_pub, CLOCK, 'wait_for_clock_subscribers'),
+                      (self.state_pub, PLANT_STATE, 'wait_for_state_subscribers'))]
+        # The composed servo's other outputs: DDS readers only, as a realtime writer is
+        # volatile and an observer (the recorder) matched after the first step lost it.
+        wanted = self.get_parameter('wait_for_output_subscribers').value
+        counts += [(output.publisher.get_subscription_count(), topic, wanted)
+                   for topic, output in self.observed_outputs]
+        for have, topic, wanted in counts:
             if self.live_view is not None:
                 have -= self.live_view.readers_of(topic)
             if have < wanted:
                 missing.append(f'{wanted} subscriber(s) of {topic} (have {have})')
-        wanted = self.get_parameter('wait_for_output_subscribers').value
-        for topic, output in self.observed_outputs:
-            # DDS readers only: a realtime writer is volatile, so an observer
-            # (the recorder) matched after the first step has lost that step.
-            have = output.publisher.get_subscription_count()
-            if self.live_view is not None:
-                have -= self.live_view.readers_of(topic)
-            if have < wanted:
-                missing.append(f'{wanted} subscriber(s) of {output.topic_name} (have {have})')
         if self.mode == 'lockstep':
             if self.cmd_sub.get_publisher_count() < 1:
                 missing.append(f'a publisher of {COMMAND}')
