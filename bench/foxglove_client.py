@@ -21,10 +21,18 @@ sends a ``subscribe`` op for each channel of the topics asked for, and keeps the
 binary ``Message Data`` frames (opcode 1, subscription id uint32, log time
 uint64, then the payload; all little-endian) until its deadline or the server
 closes. Used by ``bench/bench_foxglove.py`` and ``test/test_live_view_ros.py``.
+
+As a process (``python bench/foxglove_client.py --port P``), it collects until
+SIGTERM and then prints ``{topic: messages received}`` as one JSON line:
+``bench_foxglove.py`` runs the viewer so, apart from its own process, at a
+scheduling priority of its choice.
 """
 
+import argparse
 import json
+import signal
 import struct
+import sys
 import threading
 import time
 
@@ -121,3 +129,29 @@ class FoxgloveViewer(threading.Thread):
         """Return the payloads received on `topic`, in arrival order."""
         numbers = {n for n, channel in self.channels.items() if channel['topic'] == topic}
         return [payload for number, _, payload in self.frames if number in numbers]
+
+
+def main(argv=None):
+    """Collect every topic until SIGTERM, then print the messages received per topic."""
+    parser = argparse.ArgumentParser(description='Foxglove WebSocket viewer (bench)')
+    parser.add_argument('--port', type=int, required=True)
+    parser.add_argument('--timeout', type=float, default=600.0, help='longest run (s)')
+    opts = parser.parse_args(argv)
+    viewer = FoxgloveViewer(opts.port, time.monotonic() + opts.timeout)
+
+    def stop(*_):
+        viewer.deadline = time.monotonic()
+    signal.signal(signal.SIGTERM, stop)
+    viewer.start()
+    while viewer.is_alive():
+        viewer.join(timeout=0.2)
+    if viewer.error is not None:
+        print(json.dumps({'error': repr(viewer.error)}), flush=True)
+        return 1
+    print(json.dumps({channel['topic']: len(viewer.received(channel['topic']))
+                      for channel in viewer.channels.values()}), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -477,33 +477,38 @@ def sweep_table():
 
 
 def live_view_table():
-    """PERFORMANCE.md: the realtime loop's missed periods with and without the live view."""
+    """PERFORMANCE.md: the realtime loop's missed periods without the live view and with it."""
     name = 'foxglove.json'
     result = load(name)
-    without, with_view = result['without_live_view'], result['with_live_view']
-    for kind in (without, with_view):
-        if kind['runs'] < MIN_REPEATS:
-            raise FigureRefused(f"{name}: {kind['runs']} runs, at least {MIN_REPEATS} needed")
+    arms = (('off', 'without_live_view', 'off'),
+            ("on, a viewer under SCHED_IDLE subscribed to every topic (the view's own cost)",
+             'with_live_view', 'idle viewer'),
+            ('on, the same viewer at normal priority (a viewer app on this host)',
+             'with_live_view_viewer_competing', 'viewer'))
+    for _, key, _ in arms:
+        if result[key]['runs'] < MIN_REPEATS:
+            raise FigureRefused(f"{name}: {result[key]['runs']} runs of {key}, at least "
+                                f'{MIN_REPEATS} needed')
 
-    def missed(view):
-        return [run['missed_percent'] for run in result['runs'] if run['live_view'] == view]
-
-    def age(view):
-        return [run['command_age_p99_periods'] for run in result['runs']
-                if run['live_view'] == view]
-    rows = [[label, str(kind['runs']), spread(median_range(missed(view)), '{:.3f}', ' %'),
-             spread(median_range(age(view)), '{:.0f}')]
-            for label, kind, view in (('off', without, False),
-                                      ('on, a viewer subscribed to every topic', with_view,
-                                       True))]
+    def figures(arm, field):
+        return [run[field] for run in result['runs'] if run['arm'] == arm]
+    rows = [[label, str(result[key]['runs']),
+             spread(median_range(figures(arm, 'missed_percent')), '{:.3f}', ' %'),
+             spread(median_range(figures(arm, 'command_age_p99_periods')), '{:.0f}'),
+             spread(median_range(figures(arm, 'step_work_p99_ms')), '{:.2f}', ' ms')]
+            for label, key, arm in arms]
     verdict = 'above' if result['raises_missed_rate'] else 'within'
     loop = 'the composed `servo`' if result['composed'] else 'four processes'
     return (table(['live view', 'runs', 'missed periods, median (range)',
-                   'command age p99 (periods)'], rows)
-            + f"\n\n{result['duration_s']:.0f}-s realtime runs of {loop}, the two kinds "
+                   'command age p99 (periods)', "plant's step work p99"], rows)
+            + f"\n\n{result['duration_s']:.0f}-s realtime runs of {loop}, the three kinds "
             f"interleaved: the view changes the median missed-period rate by "
-            f"{result['added_missed_percent']:+.3f} points, {verdict} the bench's tolerance "
-            f"of {result['tolerance_percent']} points.\n\n" + source(name, result))
+            f"{result['added_missed_percent']:+.3f} points (one-sided Mann-Whitney p = "
+            f"{result['with_live_view']['p_value_above_off']:.2g}), {verdict} the bench's "
+            f"tolerance of {result['tolerance_percent']} points; a viewer competing for the "
+            f"CPUs at normal priority changes it by {result['viewer_added_missed_percent']:+.3f}"
+            f" points (p = {result['with_live_view_viewer_competing']['p_value_above_off']:.2g}"
+            f').\n\n' + source(name, result))
 
 
 #: Every table the script can make, by name (``--show NAME`` prints one, or its refusal).

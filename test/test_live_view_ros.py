@@ -91,7 +91,7 @@ def test_live_view_serves_the_joint_states(tmp_path, composed):
     frames = viewer.received(topics.JOINT_STATES)
     steps = int(round(DURATION * 1e9 / DT_NS))
     # The viewer subscribes while the recorder and the nodes start: it sees the run but what
-    # the best-effort relay (nice 19) dropped behind a lockstep loop on a loaded host.
+    # the best-effort relay (SCHED_IDLE) dropped behind a lockstep loop on a loaded host.
     assert len(frames) >= steps // 10, f'{len(frames)} joint states of {steps} steps received'
     assert len(frames) == len(viewer.frames), 'frames of another subscription'
     stamps = []

@@ -16,7 +16,7 @@
 Live view: the servo topics served over the Foxglove WebSocket protocol, without a ROS install.
 
 A :class:`LiveView` starts the relay as a process of its own
-(``python -m dob_servo.runtime.live_view``, at nice 19, ended with its owner):
+(``python -m dob_servo.runtime.live_view``, under ``SCHED_IDLE``, ended with its owner):
 a node ``<owner>_live_view`` in the owner's namespace that subscribes to the
 servo topics over DDS (``raw=True``, best effort, so no writer ever waits for
 it) and hands each message's CDR bytes, as received, to a ``foxglove-sdk``
@@ -24,7 +24,10 @@ WebSocket server (``ros2msg`` schemas, ``cdr`` encoding: the Foxglove app
 decodes them as it decodes a ROS 2 bag). In a process of its own it takes no
 GIL from the owner's realtime stepping thread (a relay thread in the plant's
 process raised the missed periods from 0.05-0.2 % to 2.7-6.4 %,
-``bench/bench_foxglove.py``); the only cost on the loop's path is one more
+``bench/bench_foxglove.py``), and under ``SCHED_IDLE`` it runs only on a CPU that
+no other process wants, so it never delays a loop process's wake-up (nice 19
+alone still takes a CPU slice from one). Under full load the view stalls
+rather than the loop. The only cost left on the loop's path is one more
 best-effort reader per topic for DDS to send to. The relay takes every sample its
 readers hold :data:`FORWARD_RATE_HZ` times a second (no wake-up per message), each
 logged at the time its reader received it. The server keeps at most
@@ -44,8 +47,8 @@ import time
 from ..core.errors import ConfigError
 from ..wire.topics import CLOCK_TYPE, JOINT_STATE_TYPE, MULTI_ARRAY_TYPE, relative, SERVO_TOPICS
 
-__all__ = ['FORWARD_RATE_HZ', 'LiveView', 'LiveViewError', 'main', 'MESSAGE_BACKLOG',
-           'READER_DEPTH', 'relay', 'RELAY_NICE', 'START_TIMEOUT', 'TOPICS']
+__all__ = ['FORWARD_RATE_HZ', 'LiveView', 'LiveViewError', 'lowest_priority', 'main',
+           'MESSAGE_BACKLOG', 'READER_DEPTH', 'relay', 'RELAY_NICE', 'START_TIMEOUT', 'TOPICS']
 
 #: Messages the server buffers per client before it drops the oldest (2 s of 6 topics at
 #: 1 kHz).
@@ -55,7 +58,7 @@ MESSAGE_BACKLOG = 12_000
 FORWARD_RATE_HZ = 50.0
 #: Each reader's keep-last depth: 5 forwarding periods of a 1-kHz topic.
 READER_DEPTH = 100
-#: The relay process's nice value.
+#: The relay process's nice value where ``SCHED_IDLE`` is refused.
 RELAY_NICE = 19
 #: Seconds the owner waits for the relay to serve (or to say why it cannot).
 START_TIMEOUT = 30.0
@@ -68,13 +71,21 @@ class LiveViewError(ConfigError):
     """The live view cannot start (the port is taken, ``foxglove-sdk`` is missing)."""
 
 
+def lowest_priority():
+    """Put the calling process under ``SCHED_IDLE`` (or at nice :data:`RELAY_NICE`)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux, or refused
+        os.nice(RELAY_NICE)
+
+
 def _die_with_parent():
     """In the relay (before exec): SIGTERM when the owner dies, and the lowest priority."""
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except (AttributeError, OSError):  # pragma: no cover - not Linux
         pass
-    os.nice(RELAY_NICE)
+    lowest_priority()
 
 
 class LiveView:
