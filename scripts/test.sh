@@ -3,6 +3,10 @@
 # report) inside the project's .venv: every tier. Extra arguments go to pytest;
 # the tiers (markers, pytest.ini): -m "not ros" (no DDS, under a minute),
 # -m "not stress" (no CPU hogs, netns, SIGKILL/restart or long runs; a few minutes).
+# Two pytest sessions: the tests without DDS side by side on every CPU
+# (pytest-xdist, whole files per worker), then the ROS tests one at a time, as their
+# timing is part of what they test. A -m expression narrows both; -n N overrides
+# the workers of the first.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
@@ -33,4 +37,29 @@ if [ -x "$clients/install.sh" ]; then
   [ -e "$repo/.ros-clients/env.sh" ] && source "$repo/.ros-clients/env.sh"
 fi
 cd "$repo"
-exec python -m pytest -p no:cacheprovider "$@"
+marker=''
+args=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    -m) marker="${2:?test.sh: -m needs an expression}"; shift 2 ;;
+    -m=*) marker="${1#-m=}"; shift ;;
+    -m*) marker="${1#-m}"; shift ;;
+    *) args+=("$1"); shift ;;
+  esac
+done
+tier() { if [ -n "$marker" ]; then echo "($1) and ($marker)"; else echo "$1"; fi; }
+status=()
+for session in 'not ros' 'ros'; do
+  workers=()
+  [ "$session" = 'not ros' ] && workers=(-n auto --dist loadfile)
+  code=0
+  python -m pytest -p no:cacheprovider "${workers[@]}" -m "$(tier "$session")" \
+    ${args[@]+"${args[@]}"} || code=$?
+  status+=("$code")
+done
+# pytest's 5 is "no test selected": fine for one session, not for both.
+for code in "${status[@]}"; do
+  if [ "$code" != 0 ] && [ "$code" != 5 ]; then exit "$code"; fi
+done
+[ "${status[0]}" = 5 ] && [ "${status[1]}" = 5 ] && exit 5
+exit 0

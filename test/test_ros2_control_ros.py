@@ -280,7 +280,16 @@ def test_ros2_topic_pub_and_echo_with_default_qos_on_the_realtime_servo_topics(t
     """Real ros2cli, default QoS: echo each realtime writer's topic, pub to each reader's."""
     from dob_servo.wire.topics import COMMAND, CONTROLLER_STATE, DISTURBANCE, JOINT_STATES
     from dob_servo.wire.topics import PLANT_STATE, REFERENCE
-    from test_ros_cli_ros import ros2  # skips without the real CLI
+    from test_ros_cli_ros import ros2, ros2_all  # skips without the real CLI
+
+    def echo_each(topics_and_types):
+        """Echo one message of each topic, the CLIs side by side."""
+        results = ros2_all([('topic', 'echo', '--once', '--spin-time', '10', topic, msg_type)
+                            for topic, msg_type in topics_and_types], timeout=120)
+        for (topic, msg_type), (code, out, err) in zip(topics_and_types, results):
+            cli_says(f'ros2 topic echo --once {topic}', code, out, err)
+            field = 'stamp' if msg_type.endswith('/JointState') else 'data'
+            assert field in out, f'echo {topic} printed no message ({field}):\n{out}'
 
     ros2('--help')
     plant = NodeProcess('plant', ros_helpers.BIN / 'plant', [
@@ -295,30 +304,22 @@ def test_ros2_topic_pub_and_echo_with_default_qos_on_the_realtime_servo_topics(t
             assert plant.poll() is None, f'plant exited:\n{plant.output()}'
             time.sleep(0.1)
         assert 'starting' in plant.output(), f'the plant did not start:\n{plant.output()}'
-        for topic, msg_type in ((JOINT_STATES, 'sensor_msgs/msg/JointState'),
-                                (PLANT_STATE, 'std_msgs/msg/Float64MultiArray'),
-                                (COMMAND, 'sensor_msgs/msg/JointState'),
-                                (CONTROLLER_STATE, 'std_msgs/msg/Float64MultiArray')):
-            code, out, err = ros2('topic', 'echo', '--once', '--spin-time', '10', topic,
-                                  msg_type, timeout=90)
-            cli_says(f'ros2 topic echo --once {topic}', code, out, err)
-            assert 'stamp' in out or 'data' in out, f'echo {topic} printed no message:\n{out}'
-        for topic, node, value in ((REFERENCE, controller, 'position'),
-                                   (DISTURBANCE, plant, 'effort'),
-                                   (COMMAND, plant, 'effort')):
-            code, out, err = ros2('topic', 'pub', '--once', '-w', '1', '--spin-time', '10',
-                                  topic, 'sensor_msgs/msg/JointState',
-                                  f'{{name: [servo], {value}: [0.0]}}', timeout=90)
+        echo_each(((JOINT_STATES, 'sensor_msgs/msg/JointState'),
+                   (PLANT_STATE, 'std_msgs/msg/Float64MultiArray'),
+                   (COMMAND, 'sensor_msgs/msg/JointState'),
+                   (CONTROLLER_STATE, 'std_msgs/msg/Float64MultiArray')))
+        pubs = ((REFERENCE, 'position'), (DISTURBANCE, 'effort'), (COMMAND, 'effort'))
+        results = ros2_all([('topic', 'pub', '--once', '-w', '1', '--spin-time', '10', topic,
+                             'sensor_msgs/msg/JointState', f'{{name: [servo], {value}: [0.0]}}')
+                            for topic, value in pubs], timeout=120)
+        for (topic, _), (code, out, err) in zip(pubs, results):
             cli_says(f'ros2 topic pub {topic}', code, out, err)
             assert 'publishing #1' in out, f'pub {topic} found no matching reader:\n{out}'
         # The realtime sources after the pubs (a second writer of their topic stops them).
         sources = [NodeProcess(name, ros_helpers.BIN / name, ['-p', 'mode:=realtime'], tmp_path)
                    for name in ('reference', 'disturbance')]
-        for topic in (REFERENCE, DISTURBANCE):
-            code, out, err = ros2('topic', 'echo', '--once', '--spin-time', '10', topic,
-                                  'sensor_msgs/msg/JointState', timeout=90)
-            cli_says(f'ros2 topic echo --once {topic}', code, out, err)
-            assert 'stamp' in out, f'echo {topic} printed no message:\n{out}'
+        echo_each(((REFERENCE, 'sensor_msgs/msg/JointState'),
+                   (DISTURBANCE, 'sensor_msgs/msg/JointState')))
         for node in (controller, plant, *sources):
             assert node.poll() is None and 'incompatible' not in node.output().lower(), \
                 f'{node.name}:\n{node.output()}'

@@ -51,15 +51,38 @@ def _stop_daemon(exe):
 
 def ros2(*args, timeout=60.0):
     """Run the real ros2 CLI on the test's domain; return (code, stdout, stderr)."""
+    return ros2_all([args], timeout=timeout)[0]
+
+
+def ros2_all(calls, timeout=60.0):
+    """
+    Run the real ros2 CLI once per argument list of `calls`, all at the same time.
+
+    Returns ``[(code, stdout, stderr)]`` in the order of `calls`; raises
+    ``subprocess.TimeoutExpired`` (and kills every call) if they take longer than
+    `timeout` seconds together.
+    """
     exe = shutil.which('ros2')
     if exe is None:
         pytest.skip(NO_CLIENTS.format('ros2'))
     if not _DAEMON_CLI:
         _DAEMON_CLI.append(exe)
         atexit.register(_stop_daemon, exe)
-    proc = subprocess.run([exe, *args], env=ros_helpers.node_env(), capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
-    return proc.returncode, proc.stdout, proc.stderr
+    procs = [subprocess.Popen([exe, *args], env=ros_helpers.node_env(), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+             for args in calls]
+    end = time.monotonic() + timeout
+    try:
+        results = []
+        for proc in procs:
+            out, err = proc.communicate(timeout=max(0.0, end - time.monotonic()))
+            results.append((proc.returncode, out, err))
+        return results
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
 
 
 def test_ros2_run_finds_every_executable():

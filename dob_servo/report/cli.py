@@ -122,8 +122,13 @@ def load_runs(jobs, processes):
     if processes <= 1 or len(jobs) <= 1:
         return [_load_job(job) for job in jobs]
     # fork is the fastest start, but forking a process that runs threads (a test
-    # process with rclpy's) can leave a worker dead on a lock: then a fresh server forks.
-    context = multiprocessing.get_context('fork' if _single_threaded() else 'forkserver')
+    # process with rclpy's) can leave a worker dead on a lock: then a fresh server forks,
+    # with this module imported once in the server rather than in every worker.
+    if _single_threaded():
+        context = multiprocessing.get_context('fork')
+    else:
+        context = multiprocessing.get_context('forkserver')
+        context.set_forkserver_preload([__name__])
     with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
         return list(pool.map(_load_job, jobs))
 
