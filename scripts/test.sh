@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Run the whole test suite (linters, numeric core, nodes over real DDS, bags,
 # report) inside the project's .venv: every tier. Extra arguments go to pytest;
-# the tiers (markers, pytest.ini): -m "not ros" (no DDS, under a minute),
-# -m "not stress" (no CPU hogs, netns, SIGKILL/restart or long runs; a few minutes).
+# the tiers (markers, pytest.ini): -m "not ros" (no DDS),
+# -m "not stress" (no CPU hogs, netns, SIGKILL/restart or long runs).
 # Two pytest sessions: the tests without DDS side by side on every CPU
 # (pytest-xdist, whole files per worker), then the ROS tests one at a time, as their
 # timing is part of what they test. A -m expression narrows both; -n N overrides
