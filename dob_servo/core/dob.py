@@ -75,7 +75,6 @@ from typing import Deque, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
 from .checks import finite_number
 from .errors import ConfigError
@@ -94,6 +93,7 @@ DOB_INPUTS = ('commanded', 'applied')
 
 
 def _discrete_tf(model: DiscreteStateSpace) -> Tuple[NDArray[np.float64], NDArray[np.float64]]:
+    from scipy import signal  # where used: a --help starts without scipy
     num, den = signal.ss2tf(model.A, model.B, model.C, model.D)
     return np.atleast_1d(np.asarray(num, dtype=float).ravel()), np.asarray(den, dtype=float)
 
@@ -141,6 +141,7 @@ def applied_input_model(nominal: TransferFunction, q: TransferFunction, dt: floa
             break
         num, den = num_reduced, den_reduced
     num = num[-den.size:] if num.size > den.size else num
+    from scipy import signal
     a, b, c, d = signal.tf2ss(num / den[0], den / den[0])
     return DiscreteStateSpace(np.atleast_2d(a), np.atleast_2d(b).reshape(-1, 1),
                               np.atleast_2d(c), np.atleast_2d(d), float(dt), method)

@@ -29,7 +29,6 @@ from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
 from .errors import ModelError
 from .xferfcn import TransferFunction
@@ -48,6 +47,7 @@ def _discretised(num: Tuple[float, ...], den: Tuple[float, ...], dt: float,
                  method: str) -> Tuple[NDArray[np.float64], NDArray[np.float64],
                                        NDArray[np.float64], NDArray[np.float64]]:
     """Return (Ad, Bd, Cd, Dd) of num/den, read-only (a pure function of its arguments)."""
+    from scipy import signal  # where used: a --help starts without scipy
     A, B, C, D = signal.tf2ss(np.array(num), np.array(den))
     scipy_method = 'bilinear' if method == 'tustin' else method
     Ad, Bd, Cd, Dd = (np.array(m, dtype=float) for m in

@@ -30,7 +30,6 @@ from typing import Any, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
 from .errors import ModelError
 
@@ -286,6 +285,7 @@ class TransferFunction:
         """
         if not self.is_proper:
             raise ModelError(f'{self.name}: an improper transfer function has no realisation')
+        from scipy import signal  # where used: a --help starts without scipy
         return tuple(signal.tf2ss(self.num, self.den))
 
     def __add__(self, other: Any) -> 'TransferFunction':
