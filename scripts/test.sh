@@ -48,10 +48,15 @@ while [ $# -gt 0 ]; do
   esac
 done
 tier() { if [ -n "$marker" ]; then echo "($1) and ($marker)"; else echo "$1"; fi; }
+parallel=(-n auto --dist loadfile)
+if ! python -c 'import xdist' 2>/dev/null; then
+  echo "test.sh: pytest-xdist is missing (run scripts/setup.sh): one worker" >&2
+  parallel=()
+fi
 status=()
 for session in 'not ros' 'ros'; do
   workers=()
-  [ "$session" = 'not ros' ] && workers=(-n auto --dist loadfile)
+  [ "$session" = 'not ros' ] && workers=(${parallel[@]+"${parallel[@]}"})
   code=0
   python -m pytest -p no:cacheprovider "${workers[@]}" -m "$(tier "$session")" \
     ${args[@]+"${args[@]}"} || code=$?
