@@ -109,9 +109,24 @@ def started(node, timeout=60.0):
             f'ros2 node list never showed /controller in {timeout} s:\n{out}{err}'
 
 
+def on_the_node(*args, timeout=60.0):
+    """
+    Run a ``ros2 ... --no-daemon`` call on a node again while it says ``Node not found``.
+
+    Each ``--no-daemon`` call discovers anew, and on a loaded host it may miss the node
+    (exit 1, "Node not found"); any other answer, or the `timeout`, ends the retries.
+    Returns the last call's (code, stdout, stderr).
+    """
+    end = time.monotonic() + timeout
+    while True:
+        code, out, err = ros2(*args)
+        if 'Node not found' not in out + err or time.monotonic() > end:
+            return code, out, err
+
+
 def get_kp():
     """Return ``ros2 param get /controller kp`` (discovery given 5 s on a loaded host)."""
-    return ros2('param', 'get', '--no-daemon', '--spin-time', '5', '/controller', 'kp')
+    return on_the_node('param', 'get', '--no-daemon', '--spin-time', '5', '/controller', 'kp')
 
 
 def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
@@ -120,18 +135,16 @@ def test_ros2_param_set_and_get_on_a_running_controller(tmp_path):
                                    tmp_path)
     try:
         started(node)
-        end = time.monotonic() + 60.0
-        while True:  # each --no-daemon call discovers anew: on a loaded host it may miss
-            code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '12.5')
-            if 'Node not found' not in out + err or time.monotonic() > end:
-                break
+        code, out, err = on_the_node('param', 'set', '--no-daemon', '/controller', 'kp', '12.5')
         assert 'Set parameter successful' in out, \
             f'ros2 param set kp 12.5: exit {code}\n{out}{err}\n{node.output()}'
         code, out, err = get_kp()
         assert 'Double value is: 12.5' in out, f'ros2 param get kp: exit {code}\n{out}{err}'
         # An unstable design: refused by the on-set check, with the spectral radius.
-        code, out, err = ros2('param', 'set', '--no-daemon', '/controller', 'kp', '5000000000.0')
-        assert code == 0, f'ros2 param set exits 0 on a refused set (ros2cli 0.32.2); got {code}'
+        code, out, err = on_the_node('param', 'set', '--no-daemon', '/controller', 'kp',
+                                     '5000000000.0')
+        assert code == 0, \
+            f'ros2 param set exits 0 on a refused set (ros2cli 0.32.2); got {code}:\n{out}{err}'
         assert 'Setting parameter failed' in err and 'spectral radius' in err, \
             f'kp 5e9 V/rad was not refused with its reason:\n{out}{err}'
         code, out, err = get_kp()

@@ -24,13 +24,12 @@ WebSocket server (``ros2msg`` schemas, ``cdr`` encoding: the Foxglove app
 decodes them as it decodes a ROS 2 bag). In a process of its own it takes no
 GIL from the owner's realtime stepping thread (a relay thread in the plant's
 process raised the missed periods from 0.05-0.2 % to 2.7-6.4 %,
-``bench/bench_foxglove.py``), and under ``SCHED_IDLE`` it runs only on a CPU that
-no other process wants, so it never delays a loop process's wake-up (nice 19
-alone still takes a CPU slice from one). Under full load the view stalls
-rather than the loop. The only cost left on the loop's path is one more
-best-effort reader per topic for DDS to send to. The relay takes every sample its
-readers hold :data:`FORWARD_RATE_HZ` times a second (no wake-up per message), each
-logged at the time its reader received it. The server keeps at most
+``bench/bench_foxglove.py``), and under ``SCHED_IDLE`` it runs only when a CPU
+has nothing else to run: under full load the view stalls rather than the loop.
+The cost left on the loop's path is one more best-effort reader per topic, sent
+to by the publishing thread (docs/PERFORMANCE.md measures it). The relay takes
+every sample its readers hold :data:`FORWARD_RATE_HZ` times a second (no wake-up
+per message), each logged at the time its reader received it. The server keeps at most
 :data:`MESSAGE_BACKLOG` messages per client and drops the oldest: a slow
 viewer loses samples, it never slows the loop.
 """
