@@ -5,8 +5,8 @@
 # -m "not stress" (no CPU hogs, netns, SIGKILL/restart or long runs).
 # Two pytest sessions: the tests without DDS side by side on every CPU
 # (pytest-xdist, whole files per worker), then the ROS tests one at a time, as their
-# timing is part of what they test. A -m expression narrows both; -n N overrides
-# the workers of the first.
+# timing is part of what they test. A -m expression narrows both; -n N sets the
+# workers of the first only.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${DOB_SERVO_VENV:-$repo/.venv}"
@@ -38,27 +38,31 @@ if [ -x "$clients/install.sh" ]; then
 fi
 cd "$repo"
 marker=''
+workers='auto'
 args=()
 while [ $# -gt 0 ]; do
   case "$1" in
     -m) marker="${2:?test.sh: -m needs an expression}"; shift 2 ;;
     -m=*) marker="${1#-m=}"; shift ;;
     -m*) marker="${1#-m}"; shift ;;
+    -n|--numprocesses) workers="${2:?test.sh: -n needs a number}"; shift 2 ;;
+    --numprocesses=*) workers="${1#--numprocesses=}"; shift ;;
+    -n*) workers="${1#-n}"; shift ;;
     *) args+=("$1"); shift ;;
   esac
 done
 tier() { if [ -n "$marker" ]; then echo "($1) and ($marker)"; else echo "$1"; fi; }
-parallel=(-n auto --dist loadfile)
+parallel=(-n "$workers" --dist loadfile)
 if ! python -c 'import xdist' 2>/dev/null; then
   echo "test.sh: pytest-xdist is missing (run scripts/setup.sh): one worker" >&2
   parallel=()
 fi
 status=()
 for session in 'not ros' 'ros'; do
-  workers=()
-  [ "$session" = 'not ros' ] && workers=(${parallel[@]+"${parallel[@]}"})
+  spread=()
+  [ "$session" = 'not ros' ] && spread=(${parallel[@]+"${parallel[@]}"})
   code=0
-  python -m pytest -p no:cacheprovider "${workers[@]}" -m "$(tier "$session")" \
+  python -m pytest -p no:cacheprovider ${spread[@]+"${spread[@]}"} -m "$(tier "$session")" \
     ${args[@]+"${args[@]}"} || code=$?
   status+=("$code")
 done
